@@ -1,0 +1,286 @@
+//! Command-line interface: argument definitions (clap) and the commands' output.
+//!
+//! Exit codes: 0 success, 1 the work failed (bad input, write error), 2 usage error.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand, ValueEnum};
+
+use crate::bvh::Bvh;
+use crate::convert::{self, Report, Settings};
+use crate::keys::KeyMode;
+use crate::skeleton;
+use crate::units::{auto_scale, ScaleSetting, UpAxis};
+
+const EXAMPLES: &str = "\
+Examples:
+  bvh2gltf convert samples/walk.bvh -o out/walk.glb
+  bvh2gltf convert mocap.bvh -o mocap.gltf --scale 0.01 --report json
+  bvh2gltf convert zup.bvh -o zup.glb --up z
+  bvh2gltf info samples/walk.bvh";
+
+/// Convert motion-capture BVH files into glTF 2.0 skeleton animations.
+#[derive(Debug, Parser)]
+#[command(name = "bvh2gltf", version, about, after_help = EXAMPLES)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Convert one BVH file to .glb (or .gltf + .bin when OUTPUT ends in .gltf).
+    #[command(after_help = "Examples:
+  bvh2gltf convert walk.bvh -o walk.glb
+  bvh2gltf convert walk.bvh -o walk.gltf --keys all --scale 0.01 --report json")]
+    Convert(ConvertArgs),
+    /// Show a BVH file's skeleton tree, channels, frames, frame rate and detected units.
+    #[command(after_help = "Examples:
+  bvh2gltf info walk.bvh
+  bvh2gltf info walk.bvh --json")]
+    Info(InfoArgs),
+}
+
+/// Report formats for `convert`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ReportFormat {
+    /// One JSON object on stdout.
+    Json,
+    /// One human-readable line on stderr (the default).
+    Text,
+}
+
+/// Key modes on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum KeysArg {
+    /// Every BVH frame becomes a key (exact).
+    All,
+}
+
+impl From<KeysArg> for KeyMode {
+    fn from(k: KeysArg) -> KeyMode {
+        match k {
+            KeysArg::All => KeyMode::All,
+        }
+    }
+}
+
+/// Up axes on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum UpArg {
+    /// The source is Y-up (BVH convention): no rotation.
+    Y,
+    /// The source is Z-up: rotate -90 degrees about X into glTF's Y-up.
+    Z,
+}
+
+impl From<UpArg> for UpAxis {
+    fn from(u: UpArg) -> UpAxis {
+        match u {
+            UpArg::Y => UpAxis::Y,
+            UpArg::Z => UpAxis::Z,
+        }
+    }
+}
+
+/// Arguments of `convert`.
+#[derive(Debug, clap::Args)]
+pub struct ConvertArgs {
+    /// The BVH file to convert.
+    pub input: PathBuf,
+    /// Output file: .glb (binary) or .gltf (JSON + .bin beside it). Default: INPUT with .glb.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Which frames become keys.
+    #[arg(long, value_enum, default_value = "all")]
+    pub keys: KeysArg,
+    /// Output units per BVH unit: 'auto' (cm -> m only when the skeleton is clearly in cm) or a factor.
+    #[arg(long, default_value = "auto")]
+    pub scale: ScaleSetting,
+    /// The source's up axis.
+    #[arg(long, value_enum, default_value = "y")]
+    pub up: UpArg,
+    /// Reject lines after the declared frames (extra frames, trailers) instead of ignoring them with a warning.
+    #[arg(long)]
+    pub strict: bool,
+    /// Print the conversion report: 'json' (one object on stdout) or 'text' (one line on stderr).
+    #[arg(long, value_enum, default_value = "text")]
+    pub report: ReportFormat,
+}
+
+/// Arguments of `info`.
+#[derive(Debug, clap::Args)]
+pub struct InfoArgs {
+    /// The BVH file to describe.
+    pub input: PathBuf,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Reject lines after the declared frames instead of ignoring them with a warning.
+    #[arg(long)]
+    pub strict: bool,
+}
+
+/// Runs the command line; returns the process exit code.
+pub fn main() -> i32 {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() { 2 } else { 0 };
+        }
+    };
+    let result = match cli.command {
+        Command::Convert(a) => run_convert(a),
+        Command::Info(a) => run_info(a),
+    };
+    match result {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("bvh2gltf: error: {e:#}");
+            1
+        }
+    }
+}
+
+fn run_convert(a: ConvertArgs) -> anyhow::Result<()> {
+    let output = a
+        .output
+        .clone()
+        .unwrap_or_else(|| convert::default_output(&a.input));
+    let settings = Settings {
+        keys: a.keys.into(),
+        scale: a.scale,
+        up: a.up.into(),
+        strict: a.strict,
+    };
+    let report = convert::convert_file(&a.input, &output, &settings)?;
+    for w in &report.warnings {
+        eprintln!("bvh2gltf: warning: {w}");
+    }
+    match a.report {
+        ReportFormat::Json => {
+            let mut out = std::io::stdout().lock();
+            serde_json::to_writer(&mut out, &report)?;
+            writeln!(out)?;
+        }
+        ReportFormat::Text => eprintln!("{}", summary_line(&report)),
+    }
+    Ok(())
+}
+
+/// One human-readable line describing a conversion.
+pub fn summary_line(r: &Report) -> String {
+    format!(
+        "{} -> {}: {} joints, {}/{} frames kept ({:.1}% removed), {} bytes, error max {:.3e}% mean {:.3e}% of height; scale {} ({}); {:.3}s",
+        r.input,
+        r.output,
+        r.joints,
+        r.kept_frames,
+        r.frames,
+        r.removed_pct,
+        r.bytes,
+        r.error.sampler.max_pct,
+        r.error.sampler.mean_pct,
+        r.scale,
+        r.scale_reason,
+        r.seconds
+    )
+}
+
+fn run_info(a: InfoArgs) -> anyhow::Result<()> {
+    let bvh = convert::read_bvh(&a.input, a.strict)?;
+    for w in &bvh.warnings {
+        eprintln!(
+            "bvh2gltf: warning: {}:{}: {}",
+            a.input.display(),
+            w.line,
+            w.message
+        );
+    }
+    let height = skeleton::height(&bvh);
+    let scale = auto_scale(skeleton::body_size(&bvh));
+    let mut out = std::io::stdout().lock();
+    if a.json {
+        let joints: Vec<serde_json::Value> = bvh
+            .joints
+            .iter()
+            .map(|j| {
+                serde_json::json!({
+                    "name": j.name,
+                    "parent": j.parent.map(|p| bvh.joints[p].name.clone()),
+                    "end_site": j.end_site,
+                    "offset": j.offset,
+                    "channels": j.channels.iter().map(|c| c.name()).collect::<Vec<_>>(),
+                })
+            })
+            .collect();
+        let v = serde_json::json!({
+            "input": a.input.display().to_string(),
+            "joints": bvh.joint_count(),
+            "end_sites": bvh.joints.len() - bvh.joint_count(),
+            "channels": bvh.channels,
+            "frames": bvh.frames,
+            "frame_time": bvh.frame_time,
+            "fps": 1.0 / bvh.frame_time,
+            "duration": bvh.duration(),
+            "height": height,
+            "scale_auto": scale.factor,
+            "scale_reason": scale.reason,
+            "skeleton": joints,
+            "warnings": bvh.warnings.iter().map(|w| format!("line {}: {}", w.line, w.message)).collect::<Vec<_>>(),
+        });
+        serde_json::to_writer(&mut out, &v)?;
+        writeln!(out)?;
+    } else {
+        write!(
+            out,
+            "{}",
+            info_text(&a.input.display().to_string(), &bvh, height, &scale.reason)
+        )?;
+    }
+    Ok(())
+}
+
+/// The text form of `info`.
+pub fn info_text(name: &str, bvh: &Bvh, height: f64, scale_reason: &str) -> String {
+    let mut s = String::new();
+    s.push_str(&format!("{name}\n"));
+    s.push_str(&format!(
+        "  {} frames at {:.4} fps ({:.3} s), frame time {} s\n",
+        bvh.frames,
+        1.0 / bvh.frame_time,
+        bvh.duration(),
+        bvh.frame_time
+    ));
+    s.push_str(&format!(
+        "  {} joints + {} End Sites, {} channels per frame\n",
+        bvh.joint_count(),
+        bvh.joints.len() - bvh.joint_count(),
+        bvh.channels
+    ));
+    s.push_str(&format!("  height {height:.4} units; {scale_reason}\n"));
+    s.push_str("skeleton:\n");
+    let mut depth = vec![0usize; bvh.joints.len()];
+    for (i, j) in bvh.joints.iter().enumerate() {
+        depth[i] = j.parent.map_or(0, |p| depth[p] + 1);
+        let chans: Vec<&str> = j.channels.iter().map(|c| c.name()).collect();
+        s.push_str(&format!(
+            "  {}{}{}  offset ({}, {}, {})\n",
+            "  ".repeat(depth[i]),
+            j.name,
+            if j.end_site {
+                " (End Site)".to_string()
+            } else {
+                format!(" [{}]", chans.join(" "))
+            },
+            j.offset[0],
+            j.offset[1],
+            j.offset[2]
+        ));
+    }
+    s
+}

@@ -1,0 +1,23 @@
+//! bvh2gltf: motion-capture BVH to small, valid glTF 2.0 animations.
+//!
+//! The modules follow the pipeline:
+//! [`parse`] (BVH text) -> [`bvh`] (data model) -> [`skeleton`] (forward kinematics) ->
+//! [`units`] (scale, up axis) -> [`keys`] (key selection, [`features`]) -> [`animation`] (scene model) ->
+//! [`write`] (glTF bytes) -> [`restore`] (runtime sampling, [`ik`]) -> [`measure`] (error vs the BVH).
+//! [`convert`] runs one file through all of it; the binary's [`cli`] sits on top.
+
+pub mod animation;
+pub mod bvh;
+pub mod cli;
+pub mod convert;
+pub mod error;
+pub mod features;
+pub mod keys;
+pub mod measure;
+pub mod parse;
+pub mod restore;
+pub mod skeleton;
+pub mod units;
+pub mod write;
+
+pub use error::{Error, Result};

@@ -1,0 +1,413 @@
+//! Playback runtime: loads a glTF skeleton animation and samples it exactly as the glTF 2.0 spec
+//! defines LINEAR interpolation (lerp for translations, shortest-path slerp for rotations).
+//!
+//! This is the library an engine embeds to restore dropped frames; the converter also uses it to
+//! measure what a runtime will show. It reads files with the `gltf` crate, not with our writer's code.
+
+use std::path::Path;
+
+use glam::{DQuat, DVec3};
+
+use crate::error::{Error, Result};
+use crate::skeleton::Transform;
+
+/// Which node property a channel drives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Target {
+    /// Node translation.
+    Translation,
+    /// Node rotation.
+    Rotation,
+    /// Node scale.
+    Scale,
+}
+
+/// One animation channel, decoded to f32 keys.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Channel {
+    /// Target node index.
+    pub node: usize,
+    /// Target property.
+    pub target: Target,
+    /// Key times in seconds.
+    pub times: Vec<f32>,
+    /// Key values: 3 floats per key (translation, scale) or 4 (rotation x, y, z, w).
+    pub values: Vec<f32>,
+    /// True for STEP interpolation (LINEAR otherwise; CUBICSPLINE is rejected at load).
+    pub step: bool,
+}
+
+/// A node of the loaded scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RigNode {
+    /// Node name ("" when absent).
+    pub name: String,
+    /// Parent node index.
+    pub parent: Option<usize>,
+    /// Static local transform (translation, rotation; scale kept separately).
+    pub rest: Transform,
+    /// Static local scale.
+    pub scale: DVec3,
+}
+
+/// A loaded skeleton with one animation, ready to sample.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rig {
+    /// All nodes of the file.
+    pub nodes: Vec<RigNode>,
+    /// Node indices with every parent before its children.
+    pub order: Vec<usize>,
+    /// The channels of the chosen animation.
+    pub channels: Vec<Channel>,
+    /// Name of the chosen animation.
+    pub animation: Option<String>,
+    /// The animation's `extras` JSON, if any.
+    pub extras: Option<serde_json::Value>,
+}
+
+fn gltf_err(path: &Path, message: impl Into<String>) -> Error {
+    Error::Gltf {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+impl Rig {
+    /// Loads a `.glb` or `.gltf` (external buffers are read relative to the file) and its first animation.
+    pub fn load(path: &Path) -> Result<Rig> {
+        let bytes = std::fs::read(path).map_err(|source| Error::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Rig::from_slice(&bytes, path)
+    }
+
+    /// Loads from bytes; `path` names the file in errors and anchors relative buffer URIs.
+    pub fn from_slice(bytes: &[u8], path: &Path) -> Result<Rig> {
+        let gltf = gltf::Gltf::from_slice(bytes).map_err(|e| gltf_err(path, e.to_string()))?;
+        let doc = &gltf.document;
+        let mut buffers: Vec<Vec<u8>> = Vec::new();
+        for b in doc.buffers() {
+            let data = match b.source() {
+                gltf::buffer::Source::Bin => gltf.blob.clone().ok_or_else(|| {
+                    gltf_err(path, "buffer refers to a GLB BIN chunk that is missing")
+                })?,
+                gltf::buffer::Source::Uri(uri) => {
+                    if uri.starts_with("data:") {
+                        return Err(gltf_err(path, "data: URIs are not supported"));
+                    }
+                    let file = path
+                        .parent()
+                        .unwrap_or(Path::new("."))
+                        .join(percent_decode(uri));
+                    std::fs::read(&file).map_err(|source| Error::Read { path: file, source })?
+                }
+            };
+            if data.len() < b.length() {
+                return Err(gltf_err(
+                    path,
+                    format!(
+                        "buffer {} holds {} bytes, {} declared",
+                        b.index(),
+                        data.len(),
+                        b.length()
+                    ),
+                ));
+            }
+            buffers.push(data);
+        }
+        let mut nodes: Vec<RigNode> = doc
+            .nodes()
+            .map(|n| {
+                let (t, r, s) = n.transform().decomposed();
+                RigNode {
+                    name: n.name().unwrap_or("").to_string(),
+                    parent: None,
+                    rest: Transform {
+                        rotation: DQuat::from_xyzw(
+                            r[0] as f64,
+                            r[1] as f64,
+                            r[2] as f64,
+                            r[3] as f64,
+                        ),
+                        translation: DVec3::new(t[0] as f64, t[1] as f64, t[2] as f64),
+                    },
+                    scale: DVec3::new(s[0] as f64, s[1] as f64, s[2] as f64),
+                }
+            })
+            .collect();
+        for n in doc.nodes() {
+            for c in n.children() {
+                if nodes[c.index()].parent.is_some() {
+                    return Err(gltf_err(
+                        path,
+                        format!("node {} has two parents", c.index()),
+                    ));
+                }
+                nodes[c.index()].parent = Some(n.index());
+            }
+        }
+        let order = topological_order(&nodes)
+            .ok_or_else(|| gltf_err(path, "the node hierarchy has a cycle"))?;
+        let mut channels = Vec::new();
+        let anim = doc.animations().next();
+        if let Some(a) = &anim {
+            for ch in a.channels() {
+                let target = match ch.target().property() {
+                    gltf::animation::Property::Translation => Target::Translation,
+                    gltf::animation::Property::Rotation => Target::Rotation,
+                    gltf::animation::Property::Scale => Target::Scale,
+                    gltf::animation::Property::MorphTargetWeights => continue,
+                };
+                let step = match ch.sampler().interpolation() {
+                    gltf::animation::Interpolation::Linear => false,
+                    gltf::animation::Interpolation::Step => true,
+                    gltf::animation::Interpolation::CubicSpline => {
+                        return Err(gltf_err(path, "CUBICSPLINE samplers are not supported"))
+                    }
+                };
+                let reader = ch.reader(|b| buffers.get(b.index()).map(|v| v.as_slice()));
+                let times: Vec<f32> = reader
+                    .read_inputs()
+                    .ok_or_else(|| gltf_err(path, "animation sampler input cannot be read"))?
+                    .collect();
+                let values: Vec<f32> = match reader
+                    .read_outputs()
+                    .ok_or_else(|| gltf_err(path, "animation sampler output cannot be read"))?
+                {
+                    gltf::animation::util::ReadOutputs::Translations(it) => it.flatten().collect(),
+                    gltf::animation::util::ReadOutputs::Scales(it) => it.flatten().collect(),
+                    gltf::animation::util::ReadOutputs::Rotations(r) => {
+                        r.into_f32().flatten().collect()
+                    }
+                    gltf::animation::util::ReadOutputs::MorphTargetWeights(_) => continue,
+                };
+                let width = if target == Target::Rotation { 4 } else { 3 };
+                if times.is_empty() || values.len() != times.len() * width {
+                    return Err(gltf_err(
+                        path,
+                        format!(
+                            "channel on node {} has {} key times but {} values",
+                            ch.target().node().index(),
+                            times.len(),
+                            values.len() / width
+                        ),
+                    ));
+                }
+                if !crate::animation::strictly_increasing(&times) {
+                    return Err(gltf_err(
+                        path,
+                        "animation key times are not strictly increasing",
+                    ));
+                }
+                channels.push(Channel {
+                    node: ch.target().node().index(),
+                    target,
+                    times,
+                    values,
+                    step,
+                });
+            }
+        }
+        let extras = anim.as_ref().and_then(|a| {
+            a.extras()
+                .as_ref()
+                .and_then(|raw| serde_json::from_str(raw.get()).ok())
+        });
+        Ok(Rig {
+            nodes,
+            order,
+            channels,
+            animation: anim.and_then(|a| a.name().map(str::to_string)),
+            extras,
+        })
+    }
+
+    /// Index of the first node with this name.
+    pub fn node_named(&self, name: &str) -> Option<usize> {
+        self.nodes.iter().position(|n| n.name == name)
+    }
+
+    /// Time of the last key of any channel (0 without animation).
+    pub fn duration(&self) -> f64 {
+        self.channels
+            .iter()
+            .filter_map(|c| c.times.last())
+            .fold(0.0f64, |a, &t| a.max(t as f64))
+    }
+
+    /// Local transforms (translation, rotation) and scales of every node at time `t`.
+    pub fn local_pose(&self, t: f64, out: &mut Vec<(Transform, DVec3)>) {
+        out.clear();
+        out.extend(self.nodes.iter().map(|n| (n.rest, n.scale)));
+        for c in &self.channels {
+            let (k, u) = locate(&c.times, t, c.step);
+            let slot = &mut out[c.node];
+            match c.target {
+                Target::Translation => slot.0.translation = lerp3(&c.values, k, u),
+                Target::Scale => slot.1 = lerp3(&c.values, k, u),
+                Target::Rotation => slot.0.rotation = slerp(&c.values, k, u),
+            }
+        }
+    }
+
+    /// World transforms (scale ignored unless non-uniform is absent) and world positions at time `t`.
+    pub fn world_positions(
+        &self,
+        t: f64,
+        scratch: &mut Vec<(Transform, DVec3)>,
+        out: &mut Vec<DVec3>,
+    ) {
+        self.local_pose(t, scratch);
+        // World as (rotation, translation, uniform-or-not scale) composed with full scale support.
+        let mut world: Vec<Option<glam::DMat4>> = vec![None; self.nodes.len()];
+        for &i in &self.order {
+            let (tr, s) = scratch[i];
+            let local =
+                glam::DMat4::from_scale_rotation_translation(s, tr.rotation, tr.translation);
+            world[i] = Some(match self.nodes[i].parent.and_then(|p| world[p]) {
+                Some(pw) => pw * local,
+                None => local,
+            });
+        }
+        out.clear();
+        out.extend(
+            world
+                .iter()
+                .map(|m| m.map_or(DVec3::ZERO, |m| m.w_axis.truncate())),
+        );
+    }
+}
+
+/// Key index and interpolation factor for time `t` (clamped to the first/last key).
+fn locate(times: &[f32], t: f64, step: bool) -> (usize, f64) {
+    let n = times.len();
+    if n == 1 || t <= times[0] as f64 {
+        return (0, 0.0);
+    }
+    if t >= times[n - 1] as f64 {
+        return (n - 1, 0.0);
+    }
+    // times[k] <= t < times[k + 1]
+    let k = times.partition_point(|&x| (x as f64) <= t) - 1;
+    if step {
+        return (k, 0.0);
+    }
+    let (a, b) = (times[k] as f64, times[k + 1] as f64);
+    (k, (t - a) / (b - a))
+}
+
+fn vec3_at(v: &[f32], k: usize) -> DVec3 {
+    DVec3::new(v[3 * k] as f64, v[3 * k + 1] as f64, v[3 * k + 2] as f64)
+}
+
+fn quat_at(v: &[f32], k: usize) -> DQuat {
+    DQuat::from_xyzw(
+        v[4 * k] as f64,
+        v[4 * k + 1] as f64,
+        v[4 * k + 2] as f64,
+        v[4 * k + 3] as f64,
+    )
+}
+
+fn lerp3(v: &[f32], k: usize, u: f64) -> DVec3 {
+    let a = vec3_at(v, k);
+    if u == 0.0 {
+        return a;
+    }
+    a + (vec3_at(v, k + 1) - a) * u
+}
+
+/// The glTF spec's slerp: shortest path, normalized result.
+fn slerp(v: &[f32], k: usize, u: f64) -> DQuat {
+    let a = quat_at(v, k);
+    if u == 0.0 {
+        return a.normalize();
+    }
+    slerp_quat(a, quat_at(v, k + 1), u)
+}
+
+/// Spherical linear interpolation from `a` to `b` along the shorter arc, as the glTF spec writes it.
+pub fn slerp_quat(a: DQuat, b: DQuat, u: f64) -> DQuat {
+    let d = a.dot(b);
+    let (b, d) = if d < 0.0 { (-b, -d) } else { (b, d) };
+    if d > 1.0 - 1e-12 {
+        return (a + (b - a) * u).normalize();
+    }
+    let theta = d.min(1.0).acos();
+    let s = theta.sin();
+    let wa = ((1.0 - u) * theta).sin() / s;
+    let wb = (u * theta).sin() / s;
+    (a * wa + b * wb).normalize()
+}
+
+fn topological_order(nodes: &[RigNode]) -> Option<Vec<usize>> {
+    let mut order = Vec::with_capacity(nodes.len());
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); nodes.len()];
+    for (i, n) in nodes.iter().enumerate() {
+        if let Some(p) = n.parent {
+            children[p].push(i);
+        }
+    }
+    let mut stack: Vec<usize> = (0..nodes.len())
+        .rev()
+        .filter(|&i| nodes[i].parent.is_none())
+        .collect();
+    while let Some(i) = stack.pop() {
+        order.push(i);
+        stack.extend(children[i].iter().rev());
+    }
+    (order.len() == nodes.len()).then_some(order)
+}
+
+fn percent_decode(s: &str) -> String {
+    let hex = |c: u8| (c as char).to_digit(16).map(|d| d as u8);
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' && i + 2 < b.len() {
+            if let (Some(h), Some(l)) = (hex(b[i + 1]), hex(b[i + 2])) {
+                out.push(h * 16 + l);
+                i += 3;
+                continue;
+            }
+        }
+        out.push(b[i]);
+        i += 1;
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn locate_clamps_and_interpolates() {
+        let t = [0.0f32, 1.0, 3.0];
+        assert_eq!(locate(&t, -1.0, false), (0, 0.0));
+        assert_eq!(locate(&t, 0.5, false), (0, 0.5));
+        assert_eq!(locate(&t, 2.0, false), (1, 0.5));
+        assert_eq!(locate(&t, 1.0, false), (1, 0.0));
+        assert_eq!(locate(&t, 5.0, false), (2, 0.0));
+        assert_eq!(locate(&t, 2.0, true), (1, 0.0));
+    }
+
+    #[test]
+    fn slerp_takes_the_short_way_and_halves_the_angle() {
+        let a = DQuat::IDENTITY;
+        let b = -DQuat::from_rotation_y(1.0); // same rotation, other hemisphere
+        let m = slerp_quat(a, b, 0.5);
+        let want = DQuat::from_rotation_y(0.5);
+        assert!(m.dot(want).abs() > 1.0 - 1e-12, "{m:?}");
+    }
+
+    #[test]
+    fn percent_decoding_of_uris() {
+        assert_eq!(percent_decode("a%20b.bin"), "a b.bin");
+        assert_eq!(percent_decode("plain.bin"), "plain.bin");
+        assert_eq!(percent_decode("bad%2"), "bad%2");
+        assert_eq!(percent_decode("%é%zz"), "%é%zz");
+    }
+}
