@@ -1,0 +1,56 @@
+//! Helpers shared by the integration tests: where the shared corpora and tools are.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+/// `../shared/<sub>` beside the repository, or None (after printing why) when it is absent.
+pub fn shared(sub: &str) -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("shared")
+        .join(sub);
+    if p.is_dir() {
+        Some(p)
+    } else {
+        eprintln!("skipped: {} not found", p.display());
+        None
+    }
+}
+
+/// Every `.bvh` below a folder, sorted.
+pub fn bvh_files(dir: &Path) -> Vec<PathBuf> {
+    let mut out: Vec<PathBuf> = walkdir::WalkDir::new(dir)
+        .into_iter()
+        .filter_map(|e| e.ok())
+        .map(|e| e.into_path())
+        .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("bvh")))
+        .collect();
+    out.sort();
+    out
+}
+
+/// The corpus files, or None when ../shared/corpus is absent.
+pub fn corpus() -> Option<Vec<PathBuf>> {
+    shared("corpus").map(|d| bvh_files(&d))
+}
+
+/// The project's own samples.
+pub fn samples() -> Vec<PathBuf> {
+    bvh_files(&Path::new(env!("CARGO_MANIFEST_DIR")).join("samples"))
+}
+
+/// A short name for a corpus file: `source/file.bvh`.
+pub fn short(p: &Path) -> String {
+    let parent = p
+        .parent()
+        .and_then(|d| d.file_name())
+        .map(|s| s.to_string_lossy().into_owned());
+    let name = p
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    match parent {
+        Some(d) => format!("{d}/{name}"),
+        None => name,
+    }
+}

@@ -1,0 +1,203 @@
+//! Every corpus file converts, and `--keys all` output is exact: sampled back from the written
+//! file (read with the `gltf` crate, sampled by the crate's LINEAR sampler), every joint and End
+//! Site is within 1e-4 % of the skeleton height of the BVH forward kinematics at every frame.
+
+mod common;
+
+use std::path::Path;
+
+use bvh2gltf::convert::{convert_file, read_bvh, Settings};
+use bvh2gltf::measure;
+use bvh2gltf::restore::Rig;
+use bvh2gltf::skeleton;
+use bvh2gltf::units::{Conversion, ScaleSetting, UpAxis};
+
+/// The bound the issue sets for float32 storage: 1e-4 % of the skeleton height.
+const EXACT_PCT: f64 = 1e-4;
+
+fn check_exact(input: &Path, output: &Path, settings: &Settings) -> f64 {
+    let report = convert_file(input, output, settings)
+        .unwrap_or_else(|e| panic!("{}: conversion failed: {e}", input.display()));
+    let bvh = read_bvh(input, false).unwrap();
+    let rig =
+        Rig::load(output).unwrap_or_else(|e| panic!("{}: cannot read back: {e}", output.display()));
+    // Structure: one node per joint and End Site, named as in the BVH, in the same order.
+    assert_eq!(rig.nodes.len(), bvh.joints.len(), "{}", input.display());
+    for (n, j) in rig.nodes.iter().zip(&bvh.joints) {
+        assert_eq!(n.name, j.name);
+    }
+    assert_eq!(
+        rig.animation.as_deref(),
+        input.file_stem().and_then(|s| s.to_str())
+    );
+    // Every channel keys every frame in --keys all.
+    for c in &rig.channels {
+        assert_eq!(c.times.len(), bvh.frames, "{}", input.display());
+    }
+    let reference = skeleton::world_positions(&bvh);
+    let height = skeleton::height(&bvh);
+    let conv = Conversion::new(report.scale, settings.up);
+    let stats = measure::compare(&bvh, &reference, &rig, &conv, height).unwrap();
+    assert!(
+        stats.max_pct <= EXACT_PCT,
+        "{}: max error {}% of height at frame {} joint {} (bound {EXACT_PCT}%)",
+        input.display(),
+        stats.max_pct,
+        stats.max_frame,
+        stats.max_joint
+    );
+    // The report's own figure is the same measurement of the same bytes.
+    assert!((report.error.sampler.max_pct - stats.max_pct).abs() <= 1e-9);
+    assert_eq!(report.kept_frames, bvh.frames);
+    assert_eq!(report.frames, bvh.frames);
+    assert_eq!(
+        report.bytes,
+        std::fs::metadata(output).unwrap().len() + {
+            let bin = output.with_extension("bin");
+            if output.extension().is_some_and(|e| e == "gltf") {
+                std::fs::metadata(bin).unwrap().len()
+            } else {
+                0
+            }
+        }
+    );
+    stats.max_pct
+}
+
+#[test]
+fn every_corpus_file_converts_exactly() {
+    let Some(files) = common::corpus() else {
+        return;
+    };
+    assert_eq!(files.len(), 47, "the corpus README lists 47 files");
+    let dir = tempfile::tempdir().unwrap();
+    let mut worst = (0.0, String::new());
+    for f in &files {
+        let out = dir
+            .path()
+            .join(format!("{}.glb", common::short(f).replace('/', "__")));
+        let e = check_exact(f, &out, &Settings::default());
+        if e > worst.0 {
+            worst = (e, common::short(f));
+        }
+    }
+    eprintln!(
+        "{} files exact; worst max error {:.3e}% of height ({})",
+        files.len(),
+        worst.0,
+        worst.1
+    );
+}
+
+#[test]
+fn gltf_with_bin_is_exact_too() {
+    let Some(files) = common::corpus() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    for f in files.iter().filter(|f| {
+        let s = common::short(f);
+        s.contains("01_01") || s.contains("walk_normal") || s.contains("milad")
+    }) {
+        let out = dir.path().join(format!(
+            "{} x.gltf",
+            f.file_stem().unwrap().to_string_lossy()
+        ));
+        check_exact(f, &out, &Settings::default());
+        assert!(out.with_extension("bin").is_file());
+    }
+}
+
+#[test]
+fn fixed_scale_and_z_up_stay_exact() {
+    let Some(files) = common::corpus() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let settings = Settings {
+        scale: ScaleSetting::Factor(0.0254),
+        up: UpAxis::Z,
+        ..Settings::default()
+    };
+    for f in files.iter().filter(|f| {
+        let s = common::short(f);
+        s.contains("bvh_example") || s.contains("walks_run") || s.contains("louise")
+    }) {
+        let out = dir
+            .path()
+            .join(format!("{}.glb", f.file_stem().unwrap().to_string_lossy()));
+        check_exact(f, &out, &settings);
+    }
+}
+
+#[test]
+fn samples_convert_exactly() {
+    let files = common::samples();
+    let dir = tempfile::tempdir().unwrap();
+    for f in &files {
+        let out = dir
+            .path()
+            .join(format!("{}.glb", f.file_stem().unwrap().to_string_lossy()));
+        check_exact(f, &out, &Settings::default());
+    }
+}
+
+#[test]
+fn output_is_byte_identical_across_runs() {
+    let Some(files) = common::corpus() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    for f in files.iter().step_by(5) {
+        let a = dir.path().join("a.glb");
+        let b = dir.path().join("b.glb");
+        convert_file(f, &a, &Settings::default()).unwrap();
+        convert_file(f, &b, &Settings::default()).unwrap();
+        assert_eq!(
+            std::fs::read(&a).unwrap(),
+            std::fs::read(&b).unwrap(),
+            "{}",
+            f.display()
+        );
+    }
+}
+
+#[test]
+fn the_measurement_sees_a_one_degree_error() {
+    // Guard against a measurement that cannot fail: turn one joint by one degree at one key.
+    let Some(files) = common::corpus() else {
+        return;
+    };
+    let f = files
+        .iter()
+        .find(|f| common::short(f).contains("walk01"))
+        .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("w.glb");
+    let report = convert_file(f, &out, &Settings::default()).unwrap();
+    let bvh = read_bvh(f, false).unwrap();
+    let mut rig = Rig::load(&out).unwrap();
+    let c = rig
+        .channels
+        .iter_mut()
+        .find(|c| c.target == bvh2gltf::restore::Target::Rotation && c.node == 1)
+        .unwrap();
+    let q =
+        glam::Quat::from_slice(&c.values[40..44]) * glam::Quat::from_rotation_x(1f32.to_radians());
+    c.values[40..44].copy_from_slice(&q.to_array());
+    let conv = Conversion::new(report.scale, UpAxis::Y);
+    let stats = measure::compare(
+        &bvh,
+        &skeleton::world_positions(&bvh),
+        &rig,
+        &conv,
+        skeleton::height(&bvh),
+    )
+    .unwrap();
+    assert!(
+        stats.max_pct > 0.1,
+        "a 1-degree turn of a spine joint must show: {}",
+        stats.max_pct
+    );
+    assert_eq!(stats.max_frame, 10);
+}

@@ -1,0 +1,165 @@
+//! Independent checks with code this project did not write (../shared/tools): the Khronos
+//! glTF-Validator must report 0 errors and 0 warnings on every output, and three.js (BVHLoader vs
+//! GLTFLoader, the `oracle`) must agree with the BVH within 1e-3 % of the skeleton height.
+//!
+//! Skips with a printed reason when ../shared/tools or Node.js is absent.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Mutex;
+
+fn tool(name: &str) -> Option<PathBuf> {
+    let dir = common::shared("tools")?;
+    if Command::new("node").arg("--version").output().is_err() {
+        eprintln!("skipped: node not found");
+        return None;
+    }
+    Some(dir.join(name))
+}
+
+fn run(cmd: &mut Command) -> String {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
+    let s = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed: {s}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    s
+}
+
+fn last_line_field(text: &str, key: &str) -> Option<String> {
+    let line = text.lines().rev().find(|l| !l.trim().is_empty())?;
+    line.split_whitespace()
+        .find_map(|kv| kv.strip_prefix(&format!("{key}=")).map(str::to_string))
+}
+
+fn convert(input: &Path, output: &Path, extra: &[&str]) {
+    let out = Command::new(env!("CARGO_BIN_EXE_bvh2gltf"))
+        .arg("convert")
+        .arg(input)
+        .arg("-o")
+        .arg(output)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "convert {}: {}",
+        input.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Runs `check` over `files` on two worker threads; returns the failures.
+fn parallel(
+    files: &[PathBuf],
+    check: impl Fn(&Path) -> Result<String, String> + Sync,
+) -> Vec<String> {
+    let next = Mutex::new(0usize);
+    let failures = Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| loop {
+                let i = {
+                    let mut n = next.lock().unwrap();
+                    *n += 1;
+                    *n - 1
+                };
+                let Some(f) = files.get(i) else { break };
+                match check(f) {
+                    Ok(line) => eprintln!("{line}"),
+                    Err(e) => failures.lock().unwrap().push(e),
+                }
+            });
+        }
+    });
+    failures.into_inner().unwrap()
+}
+
+#[test]
+fn validator_and_oracle_accept_every_corpus_output() {
+    let (Some(validate), Some(oracle)) = (tool("validate"), tool("oracle")) else {
+        return;
+    };
+    let Some(files) = common::corpus() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let failures = parallel(&files, |f| {
+        let out = dir
+            .path()
+            .join(format!("{}.glb", common::short(f).replace('/', "__")));
+        convert(f, &out, &[]);
+        let v = run(Command::new(&validate).arg(&out));
+        let errors = last_line_field(&v, "errors");
+        let warnings = last_line_field(&v, "warnings");
+        if errors.as_deref() != Some("0") || warnings.as_deref() != Some("0") {
+            return Err(format!("{}: validator: {v}", common::short(f)));
+        }
+        let o = run(Command::new(&oracle)
+            .arg("--bvh")
+            .arg(f)
+            .arg("--gltf")
+            .arg(&out));
+        let max: f64 = last_line_field(&o, "max_err_pct")
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(f64::NAN);
+        let joints = last_line_field(&o, "joints").unwrap_or_default();
+        let ends = last_line_field(&o, "end_sites").unwrap_or_default();
+        let all_matched = |s: &str| s.split_once('/').is_some_and(|(a, b)| a == b);
+        if !(max <= 1e-3) || !all_matched(&joints) || !all_matched(&ends) {
+            return Err(format!(
+                "{}: oracle max_err_pct={max} joints={joints} end_sites={ends}\n{o}",
+                common::short(f)
+            ));
+        }
+        Ok(format!(
+            "{:<60} validator 0/0  oracle max_err_pct={max:.3e} joints={joints} end_sites={ends}",
+            common::short(f)
+        ))
+    });
+    assert!(
+        failures.is_empty(),
+        "{} failures:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn validator_accepts_gltf_with_bin_and_samples() {
+    let Some(validate) = tool("validate") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let samples = common::samples();
+    let failures = parallel(&samples, |f| {
+        let stem = f.file_stem().unwrap().to_string_lossy().into_owned();
+        let mut msgs = Vec::new();
+        for (name, extra) in [
+            (format!("{stem}.glb"), vec![]),
+            (format!("{stem}.gltf"), vec!["--scale", "0.01"]),
+        ] {
+            let out = dir.path().join(name);
+            let mut args = extra.clone();
+            if stem.contains("zup") {
+                args.extend(["--up", "z"]);
+            }
+            convert(f, &out, &args);
+            let v = run(Command::new(&validate).arg(&out));
+            if last_line_field(&v, "errors").as_deref() != Some("0")
+                || last_line_field(&v, "warnings").as_deref() != Some("0")
+            {
+                return Err(format!("{}: {v}", out.display()));
+            }
+            msgs.push(format!("{} ok", out.file_name().unwrap().to_string_lossy()));
+        }
+        Ok(msgs.join(", "))
+    });
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
