@@ -112,7 +112,8 @@ fn validator_and_oracle_accept_every_corpus_output() {
         let joints = last_line_field(&o, "joints").unwrap_or_default();
         let ends = last_line_field(&o, "end_sites").unwrap_or_default();
         let all_matched = |s: &str| s.split_once('/').is_some_and(|(a, b)| a == b);
-        if !(max <= 1e-3) || !all_matched(&joints) || !all_matched(&ends) {
+        let within = max <= 1e-3; // false for NaN too
+        if !within || !all_matched(&joints) || !all_matched(&ends) {
             return Err(format!(
                 "{}: oracle max_err_pct={max} joints={joints} end_sites={ends}\n{o}",
                 common::short(f)
