@@ -13,7 +13,7 @@ use std::sync::Mutex;
 fn tool(name: &str) -> Option<PathBuf> {
     let dir = common::shared("tools")?;
     if Command::new("node").arg("--version").output().is_err() {
-        eprintln!("skipped: node not found");
+        common::skip("node (Node.js) not found");
         return None;
     }
     Some(dir.join(name))

@@ -1,0 +1,285 @@
+//! The real binary: `convert`, `info`, reports, exit codes, help.
+
+mod common;
+
+use std::path::Path;
+
+use assert_cmd::Command;
+
+fn bin() -> Command {
+    Command::cargo_bin("bvh2gltf").unwrap()
+}
+
+/// A small valid BVH written by the test itself (3 joints, 2 End Sites, 4 frames, cm units).
+const SMALL: &str = "HIERARCHY
+ROOT Hips
+{
+\tOFFSET 0 0 0
+\tCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+\tJOINT Spine
+\t{
+\t\tOFFSET 0 10 0
+\t\tCHANNELS 3 Zrotation Xrotation Yrotation
+\t\tEnd Site
+\t\t{
+\t\t\tOFFSET 0 100 0
+\t\t}
+\t}
+\tJOINT Leg
+\t{
+\t\tOFFSET 10 -5 0
+\t\tCHANNELS 3 Zrotation Xrotation Yrotation
+\t\tEnd Site
+\t\t{
+\t\t\tOFFSET 0 -90 10
+\t\t}
+\t}
+}
+MOTION
+Frames: 4
+Frame Time: 0.1
+0 95 0 0 0 0 0 0 0 0 0 0
+0 95 5 10 0 0 0 0 0 0 0 0
+0 95 10 20 0 0 0 0 0 0 0 0
+0 95 15 30 0 0 0 0 0 0 0 0
+";
+
+fn write_small(dir: &Path) -> std::path::PathBuf {
+    let p = dir.join("small.bvh");
+    std::fs::write(&p, SMALL).unwrap();
+    p
+}
+
+#[test]
+fn convert_reports_json_with_the_documented_fields() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = write_small(dir.path());
+    let out = dir.path().join("nested/dir/small.glb");
+    let a = bin()
+        .arg("convert")
+        .arg(&input)
+        .arg("-o")
+        .arg(&out)
+        .args(["--report", "json"])
+        .assert()
+        .success();
+    let stdout = String::from_utf8(a.get_output().stdout.clone()).unwrap();
+    assert_eq!(
+        stdout.lines().count(),
+        1,
+        "one JSON object on one line: {stdout}"
+    );
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(v["input"], input.display().to_string());
+    assert_eq!(v["output"], out.display().to_string());
+    assert_eq!(v["joints"], 3);
+    assert_eq!(v["end_sites"], 2);
+    assert_eq!(v["frames"], 4);
+    assert_eq!(v["kept_frames"], 4);
+    assert_eq!(v["removed_pct"], 0.0);
+    assert_eq!(v["keys"], "all");
+    assert_eq!(v["format"], "glb");
+    assert_eq!(v["up"], "y");
+    assert_eq!(v["bytes"], std::fs::metadata(&out).unwrap().len());
+    assert!(v["seconds"].as_f64().unwrap() >= 0.0);
+    // rest pose spans y = -95 .. 110 -> height 205 units; without the bones off the root the
+    // body is 190 units: a human in centimetres
+    assert_eq!(v["height"], 205.0);
+    assert_eq!(v["scale"], 0.01);
+    assert!(v["scale_reason"].as_str().unwrap().contains("centimetres"));
+    let s = &v["error"]["sampler"];
+    for k in ["mean_pct", "max_pct", "mean_cm", "max_cm"] {
+        assert!(s[k].as_f64().unwrap() < 1e-4, "{k} = {}", s[k]);
+    }
+    assert!(v["error"]["ik"].is_null());
+    assert_eq!(v["warnings"], serde_json::json!([]));
+}
+
+#[test]
+fn text_report_goes_to_stderr_and_gltf_output_writes_a_bin() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = write_small(dir.path());
+    let out = dir.path().join("small.gltf");
+    let a = bin()
+        .arg("convert")
+        .arg(&input)
+        .arg("-o")
+        .arg(&out)
+        .assert()
+        .success();
+    assert!(a.get_output().stdout.is_empty());
+    let stderr = String::from_utf8(a.get_output().stderr.clone()).unwrap();
+    assert!(stderr.contains("4/4 frames kept"), "{stderr}");
+    assert!(out.is_file());
+    assert!(dir.path().join("small.bin").is_file());
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(json["buffers"][0]["uri"], "small.bin");
+    assert_eq!(
+        json["asset"]["generator"],
+        format!("bvh2gltf {}", env!("CARGO_PKG_VERSION"))
+    );
+    assert_eq!(json["animations"][0]["name"], "small");
+    // Spine's rotation is constant (all zero): no track for it; Hips rotation and translation are animated.
+    let channels = json["animations"][0]["channels"].as_array().unwrap();
+    assert_eq!(channels.len(), 2, "{channels:?}");
+}
+
+#[test]
+fn default_output_is_the_input_with_glb() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = write_small(dir.path());
+    bin().arg("convert").arg(&input).assert().success();
+    assert!(dir.path().join("small.glb").is_file());
+}
+
+#[test]
+fn refuses_to_overwrite_the_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = write_small(dir.path());
+    let a = bin()
+        .arg("convert")
+        .arg(&input)
+        .arg("-o")
+        .arg(&input)
+        .assert()
+        .code(1);
+    let stderr = String::from_utf8(a.get_output().stderr.clone()).unwrap();
+    assert!(stderr.contains("overwrite the input"), "{stderr}");
+    assert_eq!(std::fs::read_to_string(&input).unwrap(), SMALL);
+}
+
+#[test]
+fn errors_are_one_line_with_location_and_exit_1() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.bvh");
+    // drop one value from the third frame line (line 30)
+    let text = SMALL.replace("0 95 10 20 0 0 0 0 0 0 0 0", "0 95 10 20 0 0 0 0 0 0 0");
+    std::fs::write(&bad, text).unwrap();
+    let out = dir.path().join("bad.glb");
+    let a = bin()
+        .arg("convert")
+        .arg(&bad)
+        .arg("-o")
+        .arg(&out)
+        .assert()
+        .code(1);
+    let stderr = String::from_utf8(a.get_output().stderr.clone()).unwrap();
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains(&format!("{}:30:1: expected 12 values", bad.display())),
+        "{stderr}"
+    );
+    assert!(stderr.contains("found 11"), "{stderr}");
+    assert!(!out.exists());
+    // a missing file
+    let a = bin()
+        .arg("convert")
+        .arg(dir.path().join("missing.bvh"))
+        .assert()
+        .code(1);
+    assert!(String::from_utf8_lossy(&a.get_output().stderr).contains("cannot read"));
+}
+
+#[test]
+fn usage_errors_exit_2_and_help_has_examples() {
+    bin().arg("convert").assert().code(2);
+    bin()
+        .args(["convert", "x.bvh", "--keys", "sometimes"])
+        .assert()
+        .code(2);
+    bin()
+        .args(["convert", "x.bvh", "--scale", "-3"])
+        .assert()
+        .code(2);
+    bin()
+        .args(["convert", "x.bvh", "--up", "x"])
+        .assert()
+        .code(2);
+    let a = bin().arg("--help").assert().success();
+    assert!(String::from_utf8_lossy(&a.get_output().stdout).contains("Examples:"));
+    let a = bin().args(["convert", "--help"]).assert().success();
+    let help = String::from_utf8_lossy(&a.get_output().stdout).into_owned();
+    assert!(
+        help.contains("Examples:") && help.contains("--keys") && help.contains("--scale"),
+        "{help}"
+    );
+}
+
+#[test]
+fn info_shows_tree_channels_frames_and_units() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = write_small(dir.path());
+    let a = bin().arg("info").arg(&input).assert().success();
+    let out = String::from_utf8(a.get_output().stdout.clone()).unwrap();
+    assert!(out.contains("4 frames at 10.0000 fps"), "{out}");
+    assert!(out.contains("3 joints + 2 End Sites, 12 channels"), "{out}");
+    assert!(out.contains("scale 0.01 (cm -> m)"), "{out}");
+    assert!(
+        out.contains("\n  Hips [Xposition Yposition Zposition Zrotation Xrotation Yrotation]"),
+        "{out}"
+    );
+    assert!(
+        out.contains("\n    Spine [Zrotation Xrotation Yrotation]"),
+        "{out}"
+    );
+    assert!(out.contains("\n      Spine_end (End Site)"), "{out}");
+    let a = bin()
+        .arg("info")
+        .arg(&input)
+        .arg("--json")
+        .assert()
+        .success();
+    let v: serde_json::Value = serde_json::from_slice(&a.get_output().stdout).unwrap();
+    assert_eq!(v["frames"], 4);
+    assert_eq!(v["skeleton"][1]["name"], "Spine");
+    assert_eq!(v["skeleton"][1]["parent"], "Hips");
+    assert_eq!(v["skeleton"][2]["end_site"], true);
+}
+
+#[test]
+fn z_up_sample_matches_the_y_up_walk() {
+    // samples/zup_walk.bvh is samples/walk.bvh authored Z-up: converted with --up z both must
+    // put every joint at the same place (in metres) at every frame.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples");
+    let (walk, zup) = (root.join("walk.bvh"), root.join("zup_walk.bvh"));
+    if !walk.is_file() || !zup.is_file() {
+        panic!("samples/walk.bvh and samples/zup_walk.bvh are part of the repository");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a.glb"), dir.path().join("b.glb"));
+    bin()
+        .arg("convert")
+        .arg(&walk)
+        .arg("-o")
+        .arg(&a)
+        .assert()
+        .success();
+    bin()
+        .arg("convert")
+        .arg(&zup)
+        .arg("-o")
+        .arg(&b)
+        .args(["--up", "z"])
+        .assert()
+        .success();
+    let (ra, rb) = (
+        bvh2gltf::restore::Rig::load(&a).unwrap(),
+        bvh2gltf::restore::Rig::load(&b).unwrap(),
+    );
+    let (mut s, mut pa, mut pb) = (Vec::new(), Vec::new(), Vec::new());
+    let mut worst = 0.0f64;
+    let mut t = 0.0;
+    while t <= ra.duration() {
+        ra.world_positions(t, &mut s, &mut pa);
+        rb.world_positions(t, &mut s, &mut pb);
+        for (name_idx, p) in pa.iter().enumerate() {
+            let k = rb.node_named(&ra.nodes[name_idx].name).unwrap();
+            worst = worst.max((*p - pb[k]).length());
+        }
+        t += 0.05;
+    }
+    assert!(
+        worst < 1e-4,
+        "Z-up walk differs from Y-up walk by {worst} m"
+    );
+}
