@@ -12,6 +12,7 @@ pub mod cli;
 pub mod convert;
 pub mod error;
 pub mod features;
+pub mod ik;
 pub mod keys;
 pub mod measure;
 pub mod parse;
