@@ -3,6 +3,15 @@
 
 use std::path::{Path, PathBuf};
 
+/// Skips a test with a printed reason, or fails it when `BVH2GLTF_REQUIRE_SHARED` is set (CI
+/// sets it whenever ../shared exists, so a check that cannot run is a failure there, not a skip).
+pub fn skip(reason: &str) {
+    if std::env::var_os("BVH2GLTF_REQUIRE_SHARED").is_some() {
+        panic!("required check cannot run: {reason}");
+    }
+    eprintln!("skipped: {reason}");
+}
+
 /// `../shared/<sub>` beside the repository, or None (after printing why) when it is absent.
 pub fn shared(sub: &str) -> Option<PathBuf> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -12,7 +21,7 @@ pub fn shared(sub: &str) -> Option<PathBuf> {
     if p.is_dir() {
         Some(p)
     } else {
-        eprintln!("skipped: {} not found", p.display());
+        skip(&format!("{} not found", p.display()));
         None
     }
 }
