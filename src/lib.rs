@@ -10,6 +10,7 @@ pub mod animation;
 pub mod bvh;
 pub mod cli;
 pub mod convert;
+pub mod effectors;
 pub mod error;
 pub mod features;
 pub mod ik;
