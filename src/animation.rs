@@ -7,11 +7,14 @@
 //! - a joint's rotation (translation) gets a track only when its rotation (position) channels take
 //!   more than one value over the kept frames; otherwise the constant value becomes the node's
 //!   static transform;
-//! - rotations are normalized and kept in one hemisphere from key to key (neighbour dot >= 0).
+//! - rotations are normalized and kept in one hemisphere from key to key (neighbour dot >= 0);
+//! - optional IK target nodes (see [`build`]) carry the effectors' poses for a runtime IK pass.
 
 use glam::{DMat4, DQuat, DVec3};
 
 use crate::bvh::Bvh;
+use crate::effectors::Effector;
+use crate::keys::root_of;
 use crate::skeleton::{local_transform, Transform};
 use crate::units::Conversion;
 
@@ -128,6 +131,51 @@ pub fn gltf_rest(bvh: &Bvh, conv: &Conversion, j: usize) -> Transform {
     }
 }
 
+/// World transforms (glTF space) of every joint at frame `i`.
+pub fn world_at(bvh: &Bvh, conv: &Conversion, i: usize) -> Vec<Transform> {
+    let mut out: Vec<Transform> = Vec::with_capacity(bvh.joints.len());
+    for j in 0..bvh.joints.len() {
+        let local = gltf_local(bvh, conv, j, i);
+        let w = match bvh.joints[j].parent {
+            Some(p) => out[p].compose(&local),
+            None => local,
+        };
+        out.push(w);
+    }
+    out
+}
+
+/// A rotation track: normalized keys, each in the hemisphere of the one before.
+fn rotation_track(node: usize, qs: impl Iterator<Item = DQuat>) -> Track {
+    let mut values = Vec::new();
+    let mut prev: Option<DQuat> = None;
+    for q in qs {
+        let mut q = q.normalize();
+        if prev.is_some_and(|p| p.dot(q) < 0.0) {
+            q = -q;
+        }
+        prev = Some(q);
+        values.extend_from_slice(&quat32(q));
+    }
+    Track {
+        node,
+        property: Property::Rotation,
+        times: 0,
+        values,
+    }
+}
+
+/// A translation track.
+fn translation_track(node: usize, ts: impl Iterator<Item = DVec3>) -> Track {
+    let values = ts.flat_map(vec32).collect();
+    Track {
+        node,
+        property: Property::Translation,
+        times: 0,
+        values,
+    }
+}
+
 /// True when the listed channel values of joint `j` differ between any two kept frames.
 fn varies(bvh: &Bvh, j: usize, kept: &[usize], position: bool) -> bool {
     let joint = &bvh.joints[j];
@@ -149,7 +197,11 @@ fn varies(bvh: &Bvh, j: usize, kept: &[usize], position: bool) -> bool {
 }
 
 /// Builds the output model for the given kept frames (sorted, unique, within range).
-pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str) -> Model {
+///
+/// With effectors in `ik`, each gets an IK target node (a child of its skeleton's root, named
+/// `<effector>_ik_target`) keyed at the same times with the effector's pose relative to the root,
+/// and the animation's `extras.bvh2gltf.ik` lists effector, chain, target node and solver.
+pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str, ik: &[Effector]) -> Model {
     let n = bvh.joints.len();
     let mut nodes = Vec::with_capacity(n);
     let mut rest_world: Vec<Transform> = Vec::with_capacity(n);
@@ -178,36 +230,58 @@ pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str) -> Model 
             }
         }
         if rot_animated {
-            let mut values = Vec::with_capacity(kept.len() * 4);
-            let mut prev = DQuat::IDENTITY;
-            for (k, &i) in kept.iter().enumerate() {
-                let mut q = gltf_local(bvh, conv, j, i).rotation.normalize();
-                if k > 0 && prev.dot(q) < 0.0 {
-                    q = -q;
-                }
-                prev = q;
-                values.extend_from_slice(&quat32(q));
-            }
-            tracks.push(Track {
-                node: j,
-                property: Property::Rotation,
-                times: 0,
-                values,
-            });
+            let qs = kept.iter().map(|&i| gltf_local(bvh, conv, j, i).rotation);
+            tracks.push(rotation_track(j, qs));
         }
         if pos_animated {
-            let mut values = Vec::with_capacity(kept.len() * 3);
-            for &i in kept {
-                values.extend_from_slice(&vec32(gltf_local(bvh, conv, j, i).translation));
-            }
-            tracks.push(Track {
-                node: j,
-                property: Property::Translation,
-                times: 0,
-                values,
-            });
+            let ts = kept
+                .iter()
+                .map(|&i| gltf_local(bvh, conv, j, i).translation);
+            tracks.push(translation_track(j, ts));
         }
         nodes.push(node);
+    }
+    let mut ik_chains = Vec::new();
+    if !ik.is_empty() && !kept.is_empty() {
+        let worlds: Vec<Vec<Transform>> = kept.iter().map(|&i| world_at(bvh, conv, i)).collect();
+        for e in ik {
+            let root = root_of(bvh, e.joint);
+            let rel: Vec<Transform> = worlds
+                .iter()
+                .map(|w| w[root].inverse().compose(&w[e.joint]))
+                .collect();
+            let node = nodes.len();
+            let base = format!("{}_ik_target", bvh.joints[e.joint].name);
+            let mut target_name = base.clone();
+            let mut k = 2;
+            while nodes.iter().any(|n: &Node| n.name == target_name) {
+                target_name = format!("{base}{k}");
+                k += 1;
+            }
+            nodes.push(Node {
+                name: target_name.clone(),
+                parent: Some(root),
+                translation: vec32(rel[0].translation),
+                rotation: quat32(rel[0].rotation),
+            });
+            tracks.push(rotation_track(node, rel.iter().map(|t| t.rotation)));
+            tracks.push(translation_track(node, rel.iter().map(|t| t.translation)));
+            let names = |js: &[usize]| {
+                js.iter()
+                    .map(|&j| bvh.joints[j].name.clone())
+                    .collect::<Vec<_>>()
+            };
+            ik_chains.push(serde_json::json!({
+                "part": e.part.name(),
+                "effector": bvh.joints[e.joint].name,
+                "effector_node": e.joint,
+                "chain": names(&e.chain),
+                "chain_nodes": e.chain,
+                "target": target_name,
+                "target_node": node,
+                "solver": e.solver,
+            }));
+        }
     }
     if tracks.is_empty() && !kept.is_empty() {
         // Nothing moves: still emit the animation, as a constant root rotation, so the clip exists.
@@ -235,7 +309,8 @@ pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str) -> Model 
         name: name.to_string(),
         time_sets: vec![kept.iter().map(|&i| key_time(i, bvh.frame_time)).collect()],
         tracks,
-        extras: None,
+        extras: (!ik_chains.is_empty())
+            .then(|| serde_json::json!({ "bvh2gltf": { "version": 1, "ik": ik_chains } })),
     });
     Model {
         nodes,

@@ -9,7 +9,8 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 use crate::bvh::Bvh;
 use crate::convert::{self, Report, Settings};
-use crate::keys::KeyMode;
+use crate::features::{Detector, FeatureSettings};
+use crate::keys::{KeyMode, Space};
 use crate::skeleton;
 use crate::units::{auto_scale, ScaleSetting, UpAxis};
 
@@ -37,6 +38,11 @@ pub enum Command {
   bvh2gltf convert walk.bvh -o walk.glb
   bvh2gltf convert walk.bvh -o walk.gltf --keys all --scale 0.01 --report json")]
     Convert(ConvertArgs),
+    /// Measure removed frames and restoration error per threshold and detector (the paper's Tables 1 and 2).
+    #[command(after_help = "Examples:
+  bvh2gltf sweep ../shared/corpus --thresholds 10,20,30,40,50,60,70,80,90
+  bvh2gltf sweep samples --detectors angle --spaces world,root --csv sweep.csv --svg sweep.svg")]
+    Sweep(SweepArgs),
     /// Show a BVH file's skeleton tree, channels, frames, frame rate and detected units.
     #[command(after_help = "Examples:
   bvh2gltf info walk.bvh
@@ -58,12 +64,33 @@ pub enum ReportFormat {
 pub enum KeysArg {
     /// Every BVH frame becomes a key (exact).
     All,
+    /// Only frames where an end-effector's motion direction turns (the paper's feature points).
+    Features,
 }
 
 impl From<KeysArg> for KeyMode {
     fn from(k: KeysArg) -> KeyMode {
         match k {
             KeysArg::All => KeyMode::All,
+            KeysArg::Features => KeyMode::Features,
+        }
+    }
+}
+
+/// Trajectory spaces on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SpaceArg {
+    /// World positions.
+    World,
+    /// Positions relative to the skeleton root (plus the root's own world path).
+    Root,
+}
+
+impl From<SpaceArg> for Space {
+    fn from(s: SpaceArg) -> Space {
+        match s {
+            SpaceArg::World => Space::World,
+            SpaceArg::Root => Space::Root,
         }
     }
 }
@@ -97,6 +124,26 @@ pub struct ConvertArgs {
     /// Which frames become keys.
     #[arg(long, value_enum, default_value = "all")]
     pub keys: KeysArg,
+    /// Feature detector for --keys features: paper (spherical angles, consecutive frames), angle
+    /// (angle between motion vectors, with a speed floor) or angle-since-key (against the
+    /// direction at the last kept frame).
+    #[arg(long, default_value_t = FeatureSettings::default().detector)]
+    pub detector: Detector,
+    /// Direction change, in degrees, that makes a frame a feature (--keys features).
+    #[arg(long, default_value_t = FeatureSettings::default().threshold_deg)]
+    pub threshold: f64,
+    /// Slowest motion the angle detectors look at, as a fraction of the skeleton height per frame.
+    #[arg(long, default_value_t = FeatureSettings::default().speed_floor)]
+    pub speed_floor: f64,
+    /// Where effector trajectories are measured for feature detection.
+    #[arg(long, value_enum, default_value = "world")]
+    pub space: SpaceArg,
+    /// Effector joints, comma-separated (default: detect head, hands and feet by name).
+    #[arg(long, value_delimiter = ',')]
+    pub effectors: Option<Vec<String>>,
+    /// Add an IK target node per effector and describe the IK chains in the animation's extras.
+    #[arg(long)]
+    pub ik_targets: bool,
     /// Output units per BVH unit: 'auto' (cm -> m only when the skeleton is clearly in cm) or a factor.
     #[arg(long, default_value = "auto")]
     pub scale: ScaleSetting,
@@ -109,6 +156,43 @@ pub struct ConvertArgs {
     /// Print the conversion report: 'json' (one object on stdout) or 'text' (one line on stderr).
     #[arg(long, value_enum, default_value = "text")]
     pub report: ReportFormat,
+}
+
+/// Arguments of `sweep`.
+#[derive(Debug, clap::Args)]
+pub struct SweepArgs {
+    /// BVH files or folders (searched recursively for .bvh).
+    #[arg(required = true)]
+    pub paths: Vec<PathBuf>,
+    /// Thresholds in degrees, comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "10,20,30,40,50,60,70,80,90"
+    )]
+    pub thresholds: Vec<f64>,
+    /// Detectors, comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "paper,angle,angle-since-key"
+    )]
+    pub detectors: Vec<Detector>,
+    /// Trajectory spaces, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "world")]
+    pub spaces: Vec<SpaceArg>,
+    /// Output units per BVH unit ('auto' or a factor); only the cm figures depend on it.
+    #[arg(long, default_value = "auto")]
+    pub scale: ScaleSetting,
+    /// Slowest motion the angle detectors look at, as a fraction of the skeleton height per frame.
+    #[arg(long, default_value_t = FeatureSettings::default().speed_floor)]
+    pub speed_floor: f64,
+    /// Write every per-file figure as CSV.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Draw mean error against removed frames as an SVG chart.
+    #[arg(long)]
+    pub svg: Option<PathBuf>,
 }
 
 /// Arguments of `info`.
@@ -136,6 +220,7 @@ pub fn main() -> i32 {
     let result = match cli.command {
         Command::Convert(a) => run_convert(a),
         Command::Info(a) => run_info(a),
+        Command::Sweep(a) => run_sweep(a),
     };
     match result {
         Ok(()) => 0,
@@ -151,8 +236,25 @@ fn run_convert(a: ConvertArgs) -> anyhow::Result<()> {
         .output
         .clone()
         .unwrap_or_else(|| convert::default_output(&a.input));
+    if !(a.threshold.is_finite() && a.threshold >= 0.0) {
+        anyhow::bail!(
+            "--threshold must be a number of degrees >= 0, not {}",
+            a.threshold
+        );
+    }
+    if !(a.speed_floor.is_finite() && a.speed_floor >= 0.0) {
+        anyhow::bail!("--speed-floor must be a number >= 0, not {}", a.speed_floor);
+    }
     let settings = Settings {
         keys: a.keys.into(),
+        detection: FeatureSettings {
+            detector: a.detector,
+            threshold_deg: a.threshold,
+            speed_floor: a.speed_floor,
+        },
+        space: a.space.into(),
+        effectors: a.effectors.clone(),
+        ik_targets: a.ik_targets,
         scale: a.scale,
         up: a.up.into(),
         strict: a.strict,
@@ -168,6 +270,36 @@ fn run_convert(a: ConvertArgs) -> anyhow::Result<()> {
             writeln!(out)?;
         }
         ReportFormat::Text => eprintln!("{}", summary_line(&report)),
+    }
+    Ok(())
+}
+
+fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
+    let files = crate::sweep::collect_inputs(&a.paths);
+    if files.is_empty() {
+        anyhow::bail!("no .bvh files in the given paths");
+    }
+    let mut base = Settings {
+        scale: a.scale,
+        ..Settings::default()
+    };
+    base.detection.speed_floor = a.speed_floor;
+    let spaces: Vec<Space> = a.spaces.iter().map(|&s| s.into()).collect();
+    let (samples, failures) =
+        crate::sweep::run(&files, &base, &a.detectors, &spaces, &a.thresholds);
+    for f in &failures {
+        eprintln!("bvh2gltf: error: {f}");
+    }
+    let rows = crate::sweep::summarize(&samples);
+    print!("{}", crate::sweep::table(&rows));
+    if let Some(p) = &a.csv {
+        crate::write::write_atomic(p, crate::sweep::csv(&samples).as_bytes())?;
+    }
+    if let Some(p) = &a.svg {
+        crate::write::write_atomic(p, crate::sweep::svg(&rows).as_bytes())?;
+    }
+    if !failures.is_empty() {
+        anyhow::bail!("{} file(s) failed", failures.len());
     }
     Ok(())
 }

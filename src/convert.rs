@@ -8,8 +8,10 @@ use std::time::Instant;
 
 use crate::animation::{self, Model};
 use crate::bvh::Bvh;
+use crate::effectors::{self, Effector};
 use crate::error::{Error, Result};
-use crate::keys::{self, KeyMode};
+use crate::features::FeatureSettings;
+use crate::keys::{self, KeyMode, Space};
 use crate::measure::{self, ErrorStats};
 use crate::parse::{parse, ParseOptions};
 use crate::restore::Rig;
@@ -18,16 +20,39 @@ use crate::units::{choose_scale, Conversion, ScaleChoice, ScaleSetting, UpAxis};
 use crate::write::{self, Format};
 
 /// Everything that decides the output of a conversion.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Settings {
     /// How key frames are chosen.
     pub keys: KeyMode,
+    /// Feature detection (detector, threshold, speed floor) for [`KeyMode::Features`].
+    pub detection: FeatureSettings,
+    /// Where effector trajectories are measured for detection.
+    pub space: Space,
+    /// Effector joint names; None detects them (see [`crate::effectors`]).
+    pub effectors: Option<Vec<String>>,
+    /// Write IK target nodes and chain descriptions for a runtime IK pass.
+    pub ik_targets: bool,
     /// Output units per BVH unit, or auto.
     pub scale: ScaleSetting,
     /// The source's up axis.
     pub up: UpAxis,
     /// Reject trailing lines after the declared frames instead of warning.
     pub strict: bool,
+}
+
+impl Default for Settings {
+    fn default() -> Settings {
+        Settings {
+            keys: KeyMode::All,
+            detection: FeatureSettings::default(),
+            space: Space::default(),
+            effectors: None,
+            ik_targets: false,
+            scale: ScaleSetting::Auto,
+            up: UpAxis::Y,
+            strict: false,
+        }
+    }
 }
 
 /// Restoration error figures of a conversion report.
@@ -64,6 +89,16 @@ pub struct Report {
     pub duration: f64,
     /// Key selection mode.
     pub keys: KeyMode,
+    /// Feature detector (used with `keys: features`).
+    pub detector: String,
+    /// Direction-change threshold in degrees (used with `keys: features`).
+    pub threshold_deg: f64,
+    /// Space of the effector trajectories (used with `keys: features`).
+    pub space: Space,
+    /// Effector joints watched by the detector (and given IK targets).
+    pub effectors: Vec<String>,
+    /// Whether the output carries IK targets.
+    pub ik_targets: bool,
     /// Skeleton height in BVH units (largest rest-pose extent).
     pub height: f64,
     /// Output units per BVH unit.
@@ -107,38 +142,61 @@ pub struct Converted {
     pub scale: ScaleChoice,
     /// Skeleton height in BVH units.
     pub height: f64,
+    /// The effectors watched (and given IK targets when asked).
+    pub effectors: Vec<Effector>,
 }
 
-/// Converts a parsed BVH into an output model (no I/O).
-pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Converted {
+/// Converts a parsed BVH into an output model (no I/O); fails only on unknown `--effectors` names.
+pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Converted> {
     let height = skeleton::height(bvh);
     let scale = choose_scale(settings.scale, skeleton::body_size(bvh));
     let conversion = Conversion::new(scale.factor, settings.up);
-    let kept = keys::select(bvh, settings.keys);
-    let model = animation::build(bvh, &conversion, &kept, name);
-    Converted {
+    let effectors = match &settings.effectors {
+        Some(names) => effectors::from_names(bvh, names).map_err(Error::Settings)?,
+        None => effectors::detect(bvh),
+    };
+    let kept = keys::select(
+        bvh,
+        settings.keys,
+        &effectors,
+        settings.space,
+        &settings.detection,
+        height,
+    );
+    let ik: &[Effector] = if settings.ik_targets { &effectors } else { &[] };
+    let model = animation::build(bvh, &conversion, &kept, name, ik);
+    Ok(Converted {
         model,
         kept,
         conversion,
         scale,
         height,
-    }
+        effectors,
+    })
 }
 
-/// Measures the sampler error of encoded GLB bytes against the BVH forward kinematics.
+/// Measures encoded GLB bytes against the BVH forward kinematics: the sampler alone, and with the
+/// IK pass when the file has IK chains.
 pub fn measure_glb(
     bvh: &Bvh,
     glb: &[u8],
     conv: &Conversion,
     height: f64,
     path: &Path,
-) -> Result<ErrorStats> {
+) -> Result<ErrorReport> {
     let rig = Rig::from_slice(glb, path)?;
     let reference = skeleton::world_positions(bvh);
-    measure::compare(bvh, &reference, &rig, conv, height).map_err(|message| Error::Gltf {
+    let err = |message| Error::Gltf {
         path: path.to_path_buf(),
         message,
-    })
+    };
+    let sampler = measure::compare_with(bvh, &reference, &rig, conv, height, false).map_err(err)?;
+    let ik = if rig.ik.is_empty() {
+        None
+    } else {
+        Some(measure::compare_with(bvh, &reference, &rig, conv, height, true).map_err(err)?)
+    };
+    Ok(ErrorReport { sampler, ik })
 }
 
 fn same_file(a: &Path, b: &Path) -> bool {
@@ -171,10 +229,10 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
     }
     let bvh = read_bvh(input, settings.strict)?;
     let name = clip_name(input);
-    let c = convert_bvh(&bvh, &name, settings);
+    let c = convert_bvh(&bvh, &name, settings)?;
     let format = Format::from_path(output);
     let glb = write::glb_bytes(&write::encode(&c.model, None)?)?;
-    let sampler = measure_glb(&bvh, &glb, &c.conversion, c.height, output)?;
+    let error = measure_glb(&bvh, &glb, &c.conversion, c.height, output)?;
     if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|source| Error::Write {
             path: dir.to_path_buf(),
@@ -206,13 +264,22 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
         fps: 1.0 / bvh.frame_time,
         duration: bvh.duration(),
         keys: settings.keys,
+        detector: settings.detection.detector.to_string(),
+        threshold_deg: settings.detection.threshold_deg,
+        space: settings.space,
+        effectors: c
+            .effectors
+            .iter()
+            .map(|e| bvh.joints[e.joint].name.clone())
+            .collect(),
+        ik_targets: settings.ik_targets,
         height: c.height,
         scale: c.conversion.scale,
         scale_reason: c.scale.reason,
         up: settings.up,
         bytes,
         seconds: start.elapsed().as_secs_f64(),
-        error: ErrorReport { sampler, ik: None },
+        error,
         warnings: bvh
             .warnings
             .iter()

@@ -19,6 +19,7 @@ pub mod measure;
 pub mod parse;
 pub mod restore;
 pub mod skeleton;
+pub mod sweep;
 pub mod units;
 pub mod write;
 

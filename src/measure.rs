@@ -104,6 +104,18 @@ pub fn compare(
     conv: &Conversion,
     height: f64,
 ) -> Result<ErrorStats, String> {
+    compare_with(bvh, reference, rig, conv, height, false)
+}
+
+/// Like [`compare`], with the runtime IK pass applied after sampling when `ik` is true.
+pub fn compare_with(
+    bvh: &Bvh,
+    reference: &[Vec<DVec3>],
+    rig: &Rig,
+    conv: &Conversion,
+    height: f64,
+    ik: bool,
+) -> Result<ErrorStats, String> {
     let matched = match_nodes(bvh, rig);
     if let Some(j) = matched.iter().position(|m| m.is_none()) {
         return Err(format!(
@@ -119,7 +131,11 @@ pub fn compare(
         // The frame's time on a float32 timeline (how key times are stored), so a key meant for
         // frame i is hit exactly rather than a few ulp beside it.
         let t = key_time(i, bvh.frame_time) as f64;
-        rig.world_positions(t, &mut scratch, &mut world);
+        if ik {
+            rig.world_positions_ik(t, &mut scratch, &mut world);
+        } else {
+            rig.world_positions(t, &mut scratch, &mut world);
+        }
         for (j, (&want, m)) in frame.iter().zip(&matched).enumerate() {
             let got = conv.point_back(world[m.unwrap_or(0)]);
             acc.add((got - want).length(), i, j);

@@ -50,6 +50,58 @@ pub struct RigNode {
     pub scale: DVec3,
 }
 
+/// How an IK chain is solved at runtime.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum IkSolver {
+    /// Analytic two-bone IK (three joints).
+    TwoBone,
+    /// Cyclic coordinate descent (any length).
+    Ccd,
+}
+
+/// One IK chain from the animation's `extras.bvh2gltf.ik`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct IkChain {
+    /// Node indices of the chain, from its root down to the effector.
+    pub chain: Vec<usize>,
+    /// Node index of the target the effector follows.
+    pub target: usize,
+    /// The solver.
+    pub solver: IkSolver,
+}
+
+/// Reads the IK chains of `extras.bvh2gltf.ik`; entries that do not fit the node list are dropped.
+fn ik_chains(extras: Option<&serde_json::Value>, nodes: usize) -> Vec<IkChain> {
+    let Some(list) = extras
+        .and_then(|e| e.get("bvh2gltf"))
+        .and_then(|b| b.get("ik"))
+        .and_then(|l| l.as_array())
+    else {
+        return Vec::new();
+    };
+    list.iter()
+        .filter_map(|c| {
+            let chain: Vec<usize> = c
+                .get("chain_nodes")?
+                .as_array()?
+                .iter()
+                .map(|v| v.as_u64().map(|x| x as usize))
+                .collect::<Option<_>>()?;
+            let target = c.get("target_node")?.as_u64()? as usize;
+            let solver = match c.get("solver")?.as_str()? {
+                "two_bone" if chain.len() == 3 => IkSolver::TwoBone,
+                _ => IkSolver::Ccd,
+            };
+            let fits = !chain.is_empty() && chain.iter().chain([&target]).all(|&k| k < nodes);
+            fits.then_some(IkChain {
+                chain,
+                target,
+                solver,
+            })
+        })
+        .collect()
+}
+
 /// A loaded skeleton with one animation, ready to sample.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Rig {
@@ -63,6 +115,8 @@ pub struct Rig {
     pub animation: Option<String>,
     /// The animation's `extras` JSON, if any.
     pub extras: Option<serde_json::Value>,
+    /// IK chains described in the extras (empty when the file has no IK targets).
+    pub ik: Vec<IkChain>,
 }
 
 fn gltf_err(path: &Path, message: impl Into<String>) -> Error {
@@ -214,12 +268,14 @@ impl Rig {
                 .as_ref()
                 .and_then(|raw| serde_json::from_str(raw.get()).ok())
         });
+        let ik = ik_chains(extras.as_ref(), nodes.len());
         Ok(Rig {
             nodes,
             order,
             channels,
             animation: anim.and_then(|a| a.name().map(str::to_string)),
             extras,
+            ik,
         })
     }
 
@@ -251,7 +307,88 @@ impl Rig {
         }
     }
 
-    /// World transforms (scale ignored unless non-uniform is absent) and world positions at time `t`.
+    /// Local pose at time `t` after the IK pass: every chain's effector is moved onto its
+    /// interpolated target (position and orientation), head chain first, then the limbs.
+    ///
+    /// Between keys only: where the target's own track sits exactly on a key (or before the
+    /// first / after the last), the sampled pose already is the key pose and is left as it is.
+    /// The pass assumes unit node scales (what this converter writes).
+    pub fn local_pose_ik(&self, t: f64, out: &mut Vec<(Transform, DVec3)>) {
+        self.local_pose(t, out);
+        let mut world = Vec::with_capacity(self.nodes.len());
+        for c in &self.ik {
+            let on_key = self
+                .channels
+                .iter()
+                .find(|ch| ch.node == c.target && ch.target == Target::Translation)
+                .is_none_or(|ch| locate(&ch.times, t, ch.step).1 == 0.0);
+            if on_key {
+                continue;
+            }
+            self.world_transforms(out, &mut world);
+            let parent_world = self.nodes[c.chain[0]]
+                .parent
+                .map_or(Transform::IDENTITY, |p| world[p]);
+            let target = match self.nodes[c.target].parent {
+                Some(p) => world[p].compose(&out[c.target].0),
+                None => out[c.target].0,
+            };
+            let locals: Vec<(DVec3, DQuat)> = c
+                .chain
+                .iter()
+                .map(|&j| (out[j].0.translation, out[j].0.rotation))
+                .collect();
+            let parent = (parent_world.rotation, parent_world.translation);
+            let solution = match (
+                c.solver,
+                <&[(DVec3, DQuat); 3]>::try_from(locals.as_slice()),
+            ) {
+                (IkSolver::TwoBone, Ok(three)) => {
+                    crate::ik::two_bone(parent, three, target.translation, Some(target.rotation))
+                }
+                _ => {
+                    let length: f64 = locals.iter().skip(1).map(|l| l.0.length()).sum();
+                    crate::ik::ccd(
+                        parent,
+                        &locals,
+                        target.translation,
+                        Some(target.rotation),
+                        1e-6 * length.max(f64::MIN_POSITIVE),
+                        CCD_ITERATIONS,
+                    )
+                }
+            };
+            for (&j, q) in c.chain.iter().zip(solution.rotations) {
+                out[j].0.rotation = q;
+            }
+        }
+    }
+
+    /// World transforms of every node for a local pose (scales ignored).
+    pub fn world_transforms(&self, pose: &[(Transform, DVec3)], out: &mut Vec<Transform>) {
+        out.clear();
+        out.resize(self.nodes.len(), Transform::IDENTITY);
+        for &i in &self.order {
+            let local = pose[i].0;
+            out[i] = match self.nodes[i].parent {
+                Some(p) => out[p].compose(&local),
+                None => local,
+            };
+        }
+    }
+
+    /// World positions at time `t` after the IK pass (see [`Rig::local_pose_ik`]).
+    pub fn world_positions_ik(
+        &self,
+        t: f64,
+        scratch: &mut Vec<(Transform, DVec3)>,
+        out: &mut Vec<DVec3>,
+    ) {
+        self.local_pose_ik(t, scratch);
+        self.positions_of(scratch, out);
+    }
+
+    /// World positions of every node at time `t` (LINEAR sampling, no IK).
     pub fn world_positions(
         &self,
         t: f64,
@@ -259,6 +396,11 @@ impl Rig {
         out: &mut Vec<DVec3>,
     ) {
         self.local_pose(t, scratch);
+        self.positions_of(scratch, out);
+    }
+
+    /// World positions of every node for a local pose (node scales included).
+    pub fn positions_of(&self, scratch: &[(Transform, DVec3)], out: &mut Vec<DVec3>) {
         // World as (rotation, translation, uniform-or-not scale) composed with full scale support.
         let mut world: Vec<Option<glam::DMat4>> = vec![None; self.nodes.len()];
         for &i in &self.order {
@@ -278,6 +420,9 @@ impl Rig {
         );
     }
 }
+
+/// CCD sweeps per chain and frame in the runtime IK pass.
+const CCD_ITERATIONS: usize = 16;
 
 /// Key index and interpolation factor for time `t` (clamped to the first/last key).
 fn locate(times: &[f32], t: f64, step: bool) -> (usize, f64) {
