@@ -291,11 +291,14 @@ pub fn csv(samples: &[Sample]) -> String {
     s
 }
 
+/// A labelled line of (removed %, error %, threshold) points.
+type Series = (String, Vec<(f64, f64, f64)>);
+
 /// An SVG chart: mean error % (y) against removed % (x), one line per detector/space and IK mode,
 /// points labelled with their threshold, the paper's Table 1+2 pairs for reference.
 pub fn svg(rows: &[Row]) -> String {
     let (w, h, m) = (760.0, 480.0, 60.0);
-    let mut series: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+    let mut series: Vec<Series> = Vec::new();
     for r in rows {
         let sp = match r.space {
             Space::World => "world",
