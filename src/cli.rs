@@ -17,7 +17,8 @@ use crate::units::{auto_scale, ScaleSetting, UpAxis};
 const EXAMPLES: &str = "\
 Examples:
   bvh2gltf convert samples/walk.bvh -o out/walk.glb
-  bvh2gltf convert mocap.bvh -o mocap.gltf --scale 0.01 --report json
+  bvh2gltf convert mocap.bvh -o mocap.gltf --keys all --scale 0.01 --report json
+  bvh2gltf convert mocap.bvh -o mocap.glb --threshold 40 --detector paper
   bvh2gltf convert zup.bvh -o zup.glb --up z
   bvh2gltf info samples/walk.bvh";
 
@@ -36,6 +37,7 @@ pub enum Command {
     /// Convert one BVH file to .glb (or .gltf + .bin when OUTPUT ends in .gltf).
     #[command(after_help = "Examples:
   bvh2gltf convert walk.bvh -o walk.glb
+  bvh2gltf convert walk.bvh -o walk.glb --threshold 40 --ik-targets
   bvh2gltf convert walk.bvh -o walk.gltf --keys all --scale 0.01 --report json")]
     Convert(ConvertArgs),
     /// Measure removed frames and restoration error per threshold and detector (the paper's Tables 1 and 2).
@@ -121,8 +123,8 @@ pub struct ConvertArgs {
     /// Output file: .glb (binary) or .gltf (JSON + .bin beside it). Default: INPUT with .glb.
     #[arg(short, long)]
     pub output: Option<PathBuf>,
-    /// Which frames become keys.
-    #[arg(long, value_enum, default_value = "all")]
+    /// Which frames become keys: features (the motion's feature points) or all (exact).
+    #[arg(long, value_enum, default_value = "features")]
     pub keys: KeysArg,
     /// Feature detector for --keys features: paper (spherical angles, consecutive frames), angle
     /// (angle between motion vectors, with a speed floor) or angle-since-key (against the
@@ -362,6 +364,12 @@ fn run_info(a: InfoArgs) -> anyhow::Result<()> {
             "height": height,
             "scale_auto": scale.factor,
             "scale_reason": scale.reason,
+            "effectors": crate::effectors::detect(&bvh).iter().map(|e| serde_json::json!({
+                "part": e.part.name(),
+                "joint": bvh.joints[e.joint].name,
+                "chain": e.chain.iter().map(|&j| bvh.joints[j].name.clone()).collect::<Vec<_>>(),
+                "solver": e.solver,
+            })).collect::<Vec<_>>(),
             "skeleton": joints,
             "warnings": bvh.warnings.iter().map(|w| format!("line {}: {}", w.line, w.message)).collect::<Vec<_>>(),
         });
@@ -395,6 +403,29 @@ pub fn info_text(name: &str, bvh: &Bvh, height: f64, scale_reason: &str) -> Stri
         bvh.channels
     ));
     s.push_str(&format!("  height {height:.4} units; {scale_reason}\n"));
+    let effectors = crate::effectors::detect(bvh);
+    if effectors.is_empty() {
+        s.push_str("effectors: none detected (name them with --effectors)\n");
+    } else {
+        s.push_str("effectors:\n");
+        for e in &effectors {
+            let chain: Vec<&str> = e
+                .chain
+                .iter()
+                .map(|&j| bvh.joints[j].name.as_str())
+                .collect();
+            s.push_str(&format!(
+                "  {:<10} {}  (IK chain {}, {})\n",
+                e.part.name(),
+                bvh.joints[e.joint].name,
+                chain.join(" > "),
+                match e.solver {
+                    crate::effectors::Solver::TwoBone => "two-bone",
+                    crate::effectors::Solver::Ccd => "CCD",
+                }
+            ));
+        }
+    }
     s.push_str("skeleton:\n");
     let mut depth = vec![0usize; bvh.joints.len()];
     for (i, j) in bvh.joints.iter().enumerate() {

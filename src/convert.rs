@@ -43,7 +43,7 @@ pub struct Settings {
 impl Default for Settings {
     fn default() -> Settings {
         Settings {
-            keys: KeyMode::All,
+            keys: KeyMode::Features,
             detection: FeatureSettings::default(),
             space: Space::default(),
             effectors: None,

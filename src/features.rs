@@ -136,20 +136,22 @@ pub struct FeatureSettings {
 }
 
 impl Default for FeatureSettings {
-    /// `Angle`, 30 degrees, speed floor 1e-3 of height per frame.
+    /// `AngleSinceKey`, 30 degrees, speed floor 1e-3 of height per frame (measured; see
+    /// docs/FEATURES.md, produced by `bvh2gltf sweep`).
     ///
-    /// * `Angle`: robust to the azimuth wrap and near-vertical motion that break the
-    ///   paper's `phi`, and to rest noise (speed floor), while behaving like the
-    ///   paper on ordinary motion.
-    /// * 30 degrees: the paper's conclusion recommends 30-40 degrees as the
-    ///   size/error trade-off (Table 2: about 2 % error at 30).
-    /// * 1e-3 of height per frame: 1.7 mm/frame for a 1.7 m skeleton, i.e. about
-    ///   5 cm/s at the paper's 30 fps — slower than any deliberate motion of a head,
-    ///   hand or foot, yet about ten times typical mocap jitter (~0.1 mm), so rest
-    ///   noise never reaches it (the rest threshold is half of it).
+    /// * `AngleSinceKey`: on the 47-file corpus at 30 degrees it removes 52 % of frames at a mean
+    ///   error of 0.15 % of height, against 60 % at 0.70 % for `Angle` and 31 % at 0.44 % for
+    ///   `Paper`; at any removal rate it has the lowest error, and it bounds the worst file best
+    ///   (slow curves are caught because the direction is compared with the last kept frame).
+    /// * 30 degrees: the paper recommends 30-40 degrees; at 40 the mean error grows by half
+    ///   (0.21 %) for 5 points more removed, so 30 is the default.
+    /// * 1e-3 of height per frame: 1.7 mm/frame for a 1.7 m skeleton, about 5 cm/s at 30 fps —
+    ///   slower than deliberate motion of a head, hand or foot, yet about ten times typical
+    ///   mocap jitter (~0.1 mm), so rest noise never reaches it (the rest threshold is half of
+    ///   it). Floors from 1e-4 to 3e-3 trade removal for error along the same curve.
     fn default() -> Self {
         FeatureSettings {
-            detector: Detector::Angle,
+            detector: Detector::AngleSinceKey,
             threshold_deg: 30.0,
             speed_floor: 1e-3,
         }
@@ -735,7 +737,7 @@ mod tests {
     #[test]
     fn default_settings() {
         let s = FeatureSettings::default();
-        assert_eq!(s.detector, Detector::Angle);
+        assert_eq!(s.detector, Detector::AngleSinceKey);
         assert_eq!(s.threshold_deg, 30.0);
         assert_eq!(s.speed_floor, 1e-3);
     }

@@ -18,9 +18,9 @@ use crate::skeleton::{self, Transform};
 #[serde(rename_all = "lowercase")]
 pub enum KeyMode {
     /// Every frame is a key: the output reproduces the BVH exactly (up to float32).
-    #[default]
     All,
     /// Only frames where an effector's motion direction changes (plus the first and last).
+    #[default]
     Features,
 }
 

@@ -162,6 +162,17 @@ impl<'a> Parser<'a> {
         if trimmed.is_empty() {
             return Err(self.error(keyword_at, "joint has no name"));
         }
+        // A NUL or other control byte (tabs aside) means binary garbage, not a name.
+        if let Some(k) = trimmed
+            .iter()
+            .position(|&b| (b < 0x20 && b != b'\t') || b == 0x7f)
+        {
+            let lead = raw.len() - raw.trim_ascii_start().len();
+            return Err(self.error(
+                start + lead + k,
+                format!("joint name contains the control byte 0x{:02x}", trimmed[k]),
+            ));
+        }
         match std::str::from_utf8(trimmed) {
             Ok(s) => Ok(s.to_string()),
             Err(_) => Err(self.error(start, "joint name is not valid UTF-8")),

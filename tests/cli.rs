@@ -60,7 +60,7 @@ fn convert_reports_json_with_the_documented_fields() {
         .arg(&input)
         .arg("-o")
         .arg(&out)
-        .args(["--report", "json"])
+        .args(["--report", "json", "--keys", "all"])
         .assert()
         .success();
     let stdout = String::from_utf8(a.get_output().stdout.clone()).unwrap();
@@ -105,6 +105,7 @@ fn text_report_goes_to_stderr_and_gltf_output_writes_a_bin() {
         .arg(&input)
         .arg("-o")
         .arg(&out)
+        .args(["--keys", "all"])
         .assert()
         .success();
     assert!(a.get_output().stdout.is_empty());
@@ -252,6 +253,7 @@ fn z_up_sample_matches_the_y_up_walk() {
         .arg(&walk)
         .arg("-o")
         .arg(&a)
+        .args(["--keys", "all"])
         .assert()
         .success();
     bin()
@@ -259,7 +261,7 @@ fn z_up_sample_matches_the_y_up_walk() {
         .arg(&zup)
         .arg("-o")
         .arg(&b)
-        .args(["--up", "z"])
+        .args(["--up", "z", "--keys", "all"])
         .assert()
         .success();
     let (ra, rb) = (

@@ -7,10 +7,19 @@ mod common;
 use std::path::Path;
 
 use bvh2gltf::convert::{convert_file, read_bvh, Settings};
+use bvh2gltf::keys::KeyMode;
 use bvh2gltf::measure;
 use bvh2gltf::restore::Rig;
 use bvh2gltf::skeleton;
 use bvh2gltf::units::{Conversion, ScaleSetting, UpAxis};
+
+/// Settings for `--keys all`.
+fn exact() -> Settings {
+    Settings {
+        keys: KeyMode::All,
+        ..Settings::default()
+    }
+}
 
 /// The bound the issue sets for float32 storage: 1e-4 % of the skeleton height.
 const EXACT_PCT: f64 = 1e-4;
@@ -76,7 +85,7 @@ fn every_corpus_file_converts_exactly() {
         let out = dir
             .path()
             .join(format!("{}.glb", common::short(f).replace('/', "__")));
-        let e = check_exact(f, &out, &Settings::default());
+        let e = check_exact(f, &out, &exact());
         if e > worst.0 {
             worst = (e, common::short(f));
         }
@@ -103,7 +112,7 @@ fn gltf_with_bin_is_exact_too() {
             "{} x.gltf",
             f.file_stem().unwrap().to_string_lossy()
         ));
-        check_exact(f, &out, &Settings::default());
+        check_exact(f, &out, &exact());
         assert!(out.with_extension("bin").is_file());
     }
 }
@@ -117,7 +126,7 @@ fn fixed_scale_and_z_up_stay_exact() {
     let settings = Settings {
         scale: ScaleSetting::Factor(0.0254),
         up: UpAxis::Z,
-        ..Settings::default()
+        ..exact()
     };
     for f in files.iter().filter(|f| {
         let s = common::short(f);
@@ -138,7 +147,7 @@ fn samples_convert_exactly() {
         let out = dir
             .path()
             .join(format!("{}.glb", f.file_stem().unwrap().to_string_lossy()));
-        check_exact(f, &out, &Settings::default());
+        check_exact(f, &out, &exact());
     }
 }
 
@@ -151,8 +160,8 @@ fn output_is_byte_identical_across_runs() {
     for f in files.iter().step_by(5) {
         let a = dir.path().join("a.glb");
         let b = dir.path().join("b.glb");
-        convert_file(f, &a, &Settings::default()).unwrap();
-        convert_file(f, &b, &Settings::default()).unwrap();
+        convert_file(f, &a, &exact()).unwrap();
+        convert_file(f, &b, &exact()).unwrap();
         assert_eq!(
             std::fs::read(&a).unwrap(),
             std::fs::read(&b).unwrap(),
@@ -174,7 +183,7 @@ fn the_measurement_sees_a_one_degree_error() {
         .unwrap();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("w.glb");
-    let report = convert_file(f, &out, &Settings::default()).unwrap();
+    let report = convert_file(f, &out, &exact()).unwrap();
     let bvh = read_bvh(f, false).unwrap();
     let mut rig = Rig::load(&out).unwrap();
     let c = rig

@@ -94,7 +94,7 @@ fn validator_and_oracle_accept_every_corpus_output() {
         let out = dir
             .path()
             .join(format!("{}.glb", common::short(f).replace('/', "__")));
-        convert(f, &out, &[]);
+        convert(f, &out, &["--keys", "all"]);
         let v = run(Command::new(&validate).arg(&out));
         let errors = last_line_field(&v, "errors");
         let warnings = last_line_field(&v, "warnings");
@@ -151,6 +151,7 @@ fn validator_accepts_gltf_with_bin_and_samples() {
             if stem.contains("zup") {
                 args.extend(["--up", "z"]);
             }
+            args.extend(["--keys", "all"]);
             convert(f, &out, &args);
             let v = run(Command::new(&validate).arg(&out));
             if last_line_field(&v, "errors").as_deref() != Some("0")
@@ -163,4 +164,92 @@ fn validator_accepts_gltf_with_bin_and_samples() {
         Ok(msgs.join(", "))
     });
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+fn json_report(input: &Path, output: &Path, extra: &[&str]) -> serde_json::Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_bvh2gltf"))
+        .arg("convert")
+        .arg(input)
+        .arg("-o")
+        .arg(output)
+        .args(["--report", "json"])
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "convert {}: {}",
+        input.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// `--keys features` at 30 degrees with IK targets: valid output for every corpus file, and the
+/// independent three.js restoration error agrees with our own sampler-only figure within 1 %.
+#[test]
+fn feature_keys_are_valid_and_our_error_matches_three_js() {
+    let (Some(validate), Some(oracle)) = (tool("validate"), tool("oracle")) else {
+        return;
+    };
+    let Some(files) = common::corpus() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let failures = parallel(&files, |f| {
+        let out = dir
+            .path()
+            .join(format!("{}.glb", common::short(f).replace('/', "__")));
+        let r = json_report(
+            f,
+            &out,
+            &["--keys", "features", "--threshold", "30", "--ik-targets"],
+        );
+        let v = run(Command::new(&validate).arg(&out));
+        if last_line_field(&v, "errors").as_deref() != Some("0")
+            || last_line_field(&v, "warnings").as_deref() != Some("0")
+        {
+            return Err(format!("{}: validator: {v}", common::short(f)));
+        }
+        let scale = r["scale"].as_f64().unwrap().to_string();
+        let o = run(Command::new(&oracle)
+            .arg("--bvh")
+            .arg(f)
+            .arg("--gltf")
+            .arg(&out)
+            .arg("--scale")
+            .arg(&scale));
+        let field = |k: &str| {
+            last_line_field(&o, k)
+                .and_then(|s| s.parse::<f64>().ok())
+                .unwrap_or(f64::NAN)
+        };
+        let (three_max, three_mean) = (field("max_err_pct"), field("mean_err_pct"));
+        let ours = &r["error"]["sampler"];
+        let (our_max, our_mean) = (
+            ours["max_pct"].as_f64().unwrap(),
+            ours["mean_pct"].as_f64().unwrap(),
+        );
+        // within 1 % of each other (relative), or both at float32 noise level
+        let agree =
+            |a: f64, b: f64| (a - b).abs() <= 0.01 * a.abs().max(b.abs()) || a.max(b) < 1e-3;
+        if !(agree(our_max, three_max) && agree(our_mean, three_mean)) {
+            return Err(format!(
+                "{}: ours max {our_max} mean {our_mean}, three.js max {three_max} mean {three_mean}",
+                common::short(f)
+            ));
+        }
+        Ok(format!(
+            "{:<60} kept {}/{}  ours max {our_max:.4}% mean {our_mean:.4}%  three.js max {three_max:.4}% mean {three_mean:.4}%",
+            common::short(f),
+            r["kept_frames"],
+            r["frames"]
+        ))
+    });
+    assert!(
+        failures.is_empty(),
+        "{} failures:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
 }

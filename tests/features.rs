@@ -1,0 +1,222 @@
+//! Feature-point keys and the IK pass, end to end through the converter and the runtime.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use bvh2gltf::convert::{convert_file, Settings};
+use bvh2gltf::features::Detector;
+use bvh2gltf::keys::KeyMode;
+use bvh2gltf::restore::{Rig, Target};
+
+/// A minimal humanoid (cm): Hips > Spine > Head, two arms and two legs, named so that the
+/// effector detector finds head, hands and feet. Only the root moves: `root(i)` gives its position.
+fn humanoid(frames: usize, root: impl Fn(usize) -> [f64; 3]) -> String {
+    let mut s = String::from("HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n");
+    s.push_str(" JOINT Spine\n {\n  OFFSET 0 20 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  JOINT Head\n  {\n   OFFSET 0 40 0\n   CHANNELS 3 Zrotation Xrotation Yrotation\n   End Site\n   {\n    OFFSET 0 20 0\n   }\n  }\n");
+    for (side, x) in [("Left", 1.0), ("Right", -1.0)] {
+        let _ = write!(s, "  JOINT {side}Arm\n  {{\n   OFFSET {} 30 0\n   CHANNELS 3 Zrotation Xrotation Yrotation\n   JOINT {side}ForeArm\n   {{\n    OFFSET {} 0 0\n    CHANNELS 3 Zrotation Xrotation Yrotation\n    JOINT {side}Hand\n    {{\n     OFFSET {} 0 0\n     CHANNELS 3 Zrotation Xrotation Yrotation\n     End Site\n     {{\n      OFFSET {} 0 0\n     }}\n    }}\n   }}\n  }}\n", 15.0 * x, 28.0 * x, 25.0 * x, 8.0 * x);
+    }
+    s.push_str(" }\n");
+    for (side, x) in [("Left", 1.0), ("Right", -1.0)] {
+        let _ = write!(s, " JOINT {side}UpLeg\n {{\n  OFFSET {} -5 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  JOINT {side}Leg\n  {{\n   OFFSET 0 -42 0\n   CHANNELS 3 Zrotation Xrotation Yrotation\n   JOINT {side}Foot\n   {{\n    OFFSET 0 -42 0\n    CHANNELS 3 Zrotation Xrotation Yrotation\n    End Site\n    {{\n     OFFSET 0 -5 12\n    }}\n   }}\n  }}\n }}\n", 9.0 * x);
+    }
+    s.push_str("}\nMOTION\n");
+    let _ = write!(s, "Frames: {frames}\nFrame Time: 0.0333333\n");
+    let joints = 1 + 2 + 2 * 3 + 2 * 3;
+    for i in 0..frames {
+        let p = root(i);
+        let _ = write!(s, "{:.6} {:.6} {:.6} 0 0 0", p[0], p[1], p[2]);
+        for _ in 1..joints {
+            s.push_str(" 0 0 0");
+        }
+        s.push('\n');
+    }
+    s
+}
+
+fn features(detector: Detector) -> Settings {
+    let mut s = Settings {
+        keys: KeyMode::Features,
+        ..Settings::default()
+    };
+    s.detection.detector = detector;
+    s
+}
+
+/// Converts BVH text and returns the kept key times of the written file (in frames).
+fn kept_frames(
+    dir: &Path,
+    name: &str,
+    bvh: &str,
+    settings: &Settings,
+) -> (Vec<usize>, bvh2gltf::convert::Report) {
+    let input = dir.join(format!("{name}.bvh"));
+    std::fs::write(&input, bvh).unwrap();
+    let out = dir.join(format!("{name}.glb"));
+    let report = convert_file(&input, &out, settings).unwrap();
+    let rig = Rig::load(&out).unwrap();
+    let times = &rig.channels[0].times;
+    for c in &rig.channels {
+        assert_eq!(&c.times, times, "all tracks share the kept times");
+    }
+    let frames = times
+        .iter()
+        .map(|&t| (t as f64 / 0.0333333).round() as usize)
+        .collect();
+    (frames, report)
+}
+
+#[test]
+fn straight_line_motion_keeps_only_the_ends_and_restores_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let bvh = humanoid(60, |i| [0.0, 95.0, 2.0 * i as f64]);
+    for d in [Detector::Paper, Detector::Angle, Detector::AngleSinceKey] {
+        let (kept, report) = kept_frames(dir.path(), "line", &bvh, &features(d));
+        assert_eq!(kept, vec![0, 59], "{d}");
+        assert_eq!(report.kept_frames, 2);
+        assert!((report.removed_pct - 100.0 * 58.0 / 60.0).abs() < 1e-9);
+        // a straight constant-speed path is what LINEAR restores exactly
+        assert!(
+            report.error.sampler.max_pct < 1e-4,
+            "{d}: {}",
+            report.error.sampler.max_pct
+        );
+    }
+}
+
+#[test]
+fn a_sharp_turn_is_a_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let bvh = humanoid(40, |i| {
+        if i <= 20 {
+            [0.0, 95.0, 2.0 * i as f64]
+        } else {
+            [2.0 * (i - 20) as f64, 95.0, 40.0]
+        }
+    });
+    for d in [Detector::Paper, Detector::Angle, Detector::AngleSinceKey] {
+        let (kept, report) = kept_frames(dir.path(), "turn", &bvh, &features(d));
+        assert_eq!(kept, vec![0, 20, 39], "{d}");
+        assert!(
+            report.error.sampler.max_pct < 1e-4,
+            "{d}: {}",
+            report.error.sampler.max_pct
+        );
+    }
+}
+
+#[test]
+fn resting_noise_marks_no_feature_with_the_angle_detectors() {
+    // +-0.1 mm of jitter on a standing body (cm units): 0.01 cm, from a fixed-seed LCG
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut noise = move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0) * 0.01
+    };
+    let pts: Vec<[f64; 3]> = (0..90)
+        .map(|_| [noise(), 95.0 + noise(), noise()])
+        .collect();
+    let bvh = humanoid(90, |i| pts[i]);
+    let dir = tempfile::tempdir().unwrap();
+    for d in [Detector::Angle, Detector::AngleSinceKey] {
+        let (kept, _) = kept_frames(dir.path(), "rest", &bvh, &features(d));
+        assert_eq!(kept, vec![0, 89], "{d}");
+    }
+    // the paper's detector has no speed floor: noise directions mark features
+    let (kept, _) = kept_frames(dir.path(), "rest", &bvh, &features(Detector::Paper));
+    assert!(
+        kept.len() > 20,
+        "paper detector on noise kept {}",
+        kept.len()
+    );
+}
+
+fn sample_walk() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/walk.bvh")
+}
+
+#[test]
+fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("walk.glb");
+    let mut s = features(Detector::AngleSinceKey);
+    s.ik_targets = true;
+    let report = convert_file(&sample_walk(), &out, &s).unwrap();
+    assert!(report.kept_frames < report.frames && report.error.ik.is_some());
+    let rig = Rig::load(&out).unwrap();
+    assert_eq!(rig.ik.len(), 5, "head, two hands, two feet");
+    let times = rig
+        .channels
+        .iter()
+        .find(|c| c.node == rig.ik[0].target && c.target == Target::Translation)
+        .unwrap()
+        .times
+        .clone();
+    let (mut plain, mut with_ik) = (Vec::new(), Vec::new());
+    for &t in &times {
+        rig.local_pose(t as f64, &mut plain);
+        rig.local_pose_ik(t as f64, &mut with_ik);
+        assert_eq!(plain, with_ik, "IK changed the pose at key time {t}");
+    }
+    // Between keys the two-bone chains put the effector on its interpolated target.
+    let mut world = Vec::new();
+    let mut checked = 0;
+    for w in times.windows(2) {
+        let t = (w[0] as f64 + w[1] as f64) / 2.0;
+        rig.local_pose_ik(t, &mut with_ik);
+        rig.world_transforms(&with_ik, &mut world);
+        for c in rig
+            .ik
+            .iter()
+            .filter(|c| c.solver == bvh2gltf::restore::IkSolver::TwoBone)
+        {
+            let effector = world[*c.chain.last().unwrap()].translation;
+            let parent = rig.nodes[c.target].parent.unwrap();
+            let target = world[parent].compose(&with_ik[c.target].0).translation;
+            let reach: f64 = c.chain[1..]
+                .iter()
+                .map(|&j| with_ik[j].0.translation.length())
+                .sum();
+            let upper = world[c.chain[0]].translation;
+            if (target - upper).length() < 0.999 * reach {
+                checked += 1;
+                assert!(
+                    (effector - target).length() < 1e-4 * reach,
+                    "chain {:?} at t={t}: off by {}",
+                    c.chain,
+                    (effector - target).length()
+                );
+            }
+        }
+    }
+    assert!(
+        checked >= 4 * (times.len() - 1) / 2,
+        "only {checked} reachable checks ran"
+    );
+}
+
+#[test]
+fn features_output_keys_a_subset_of_frames_in_one_shared_accessor() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("walk.gltf");
+    let report = convert_file(&sample_walk(), &out, &features(Detector::AngleSinceKey)).unwrap();
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let samplers = json["animations"][0]["samplers"].as_array().unwrap();
+    let input = &samplers[0]["input"];
+    assert!(
+        samplers.iter().all(|s| &s["input"] == input),
+        "one shared time accessor"
+    );
+    let acc = &json["accessors"][input.as_u64().unwrap() as usize];
+    assert_eq!(acc["count"].as_u64().unwrap() as usize, report.kept_frames);
+    assert_eq!(acc["min"][0].as_f64().unwrap(), 0.0);
+    let last = (report.frames - 1) as f64 * 0.0333333;
+    assert!(
+        (acc["max"][0].as_f64().unwrap() - last).abs() < 1e-5,
+        "last frame is always kept"
+    );
+    assert!(report.removed_pct > 0.0 && report.error.sampler.max_pct > 0.0);
+    assert!(report.error.ik.is_none(), "no IK targets asked for");
+}
