@@ -308,8 +308,12 @@ fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
 
 /// One human-readable line describing a conversion.
 pub fn summary_line(r: &Report) -> String {
+    let ik = match &r.error.ik {
+        Some(e) => format!(", with IK max {} mean {}", pct(e.max_pct), pct(e.mean_pct)),
+        None => String::new(),
+    };
     format!(
-        "{} -> {}: {} joints, {}/{} frames kept ({:.1}% removed), {} bytes, error max {:.3e}% mean {:.3e}% of height; scale {} ({}); {:.3}s",
+        "{} -> {}: {} joints, {}/{} frames kept ({:.1}% removed), {} bytes; error max {} ({:.3} cm) mean {} of height{ik}; scale {} ({}); {:.3}s",
         r.input,
         r.output,
         r.joints,
@@ -317,12 +321,22 @@ pub fn summary_line(r: &Report) -> String {
         r.frames,
         r.removed_pct,
         r.bytes,
-        r.error.sampler.max_pct,
-        r.error.sampler.mean_pct,
+        pct(r.error.sampler.max_pct),
+        r.error.sampler.max_cm,
+        pct(r.error.sampler.mean_pct),
         r.scale,
         r.scale_reason,
         r.seconds
     )
+}
+
+/// A percentage with 3 decimals, or in scientific notation when it is that small.
+fn pct(v: f64) -> String {
+    if v == 0.0 || v >= 1e-3 {
+        format!("{v:.3}%")
+    } else {
+        format!("{v:.1e}%")
+    }
 }
 
 fn run_info(a: InfoArgs) -> anyhow::Result<()> {

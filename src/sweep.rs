@@ -294,8 +294,9 @@ pub fn csv(samples: &[Sample]) -> String {
 /// A labelled line of (removed %, error %, threshold) points.
 type Series = (String, Vec<(f64, f64, f64)>);
 
-/// An SVG chart: mean error % (y) against removed % (x), one line per detector/space and IK mode,
-/// points labelled with their threshold, the paper's Table 1+2 pairs for reference.
+/// An SVG chart: mean error % (y) against removed % (x), one colour per detector and space (dashed
+/// with the IK pass), points carrying their threshold as a tooltip, and the paper's Table 1+2
+/// pairs in black for reference.
 pub fn svg(rows: &[Row]) -> String {
     let (w, h, m) = (760.0, 480.0, 60.0);
     let mut series: Vec<Series> = Vec::new();
@@ -330,8 +331,7 @@ pub fn svg(rows: &[Row]) -> String {
     let x = |v: f64| m + (w - 2.0 * m) * v / 100.0;
     let y = |v: f64| h - m - (h - 2.0 * m) * v / ymax;
     let colors = [
-        "#1f77b4", "#aec7e8", "#d62728", "#ff9896", "#2ca02c", "#98df8a", "#9467bd", "#c5b0d5",
-        "#8c564b", "#000000",
+        "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2",
     ];
     let mut s = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"11\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n");
     let _ = writeln!(s, "<line x1=\"{m}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/><line x1=\"{m}\" y1=\"{m}\" x2=\"{m}\" y2=\"{}\" stroke=\"black\"/>", h - m, w - m, h - m, h - m);
@@ -358,21 +358,27 @@ pub fn svg(rows: &[Row]) -> String {
         h - 15.0
     );
     let _ = writeln!(s, "<text x=\"15\" y=\"{}\" transform=\"rotate(-90 15 {})\" text-anchor=\"middle\">mean error (% of skeleton height)</text>", h / 2.0, h / 2.0);
+    let last = series.len() - 1;
     for (i, (label, pts)) in series.iter().enumerate() {
-        let c = colors[i % colors.len()];
+        // one colour per detector/space; the IK variant is dashed; the paper is black
+        let (c, dash) = if i == last {
+            ("#000000", "6,3")
+        } else {
+            (
+                colors[(i / 2) % colors.len()],
+                if i % 2 == 1 { "4,3" } else { "none" },
+            )
+        };
         let path: Vec<String> = pts
             .iter()
             .map(|p| format!("{:.1},{:.1}", x(p.0), y(p.1)))
             .collect();
-        let _ = writeln!(
-            s,
-            "<polyline fill=\"none\" stroke=\"{c}\" stroke-width=\"1.5\" points=\"{}\"/>",
-            path.join(" ")
-        );
+        let _ = writeln!(s, "<polyline fill=\"none\" stroke=\"{c}\" stroke-width=\"1.5\" stroke-dasharray=\"{dash}\" points=\"{}\"/>", path.join(" "));
         for p in pts {
             let _ = writeln!(s, "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"2.5\" fill=\"{c}\"><title>{label} {}deg: {:.1}% removed, {:.3}% error</title></circle>", x(p.0), y(p.1), p.2, p.0, p.1);
         }
-        let _ = writeln!(s, "<rect x=\"{}\" y=\"{}\" width=\"10\" height=\"10\" fill=\"{c}\"/><text x=\"{}\" y=\"{}\">{label}</text>", m + 10.0, m + 14.0 * i as f64, m + 25.0, m + 9.0 + 14.0 * i as f64);
+        let ly = m + 14.0 * i as f64;
+        let _ = writeln!(s, "<line x1=\"{}\" y1=\"{:.1}\" x2=\"{}\" y2=\"{:.1}\" stroke=\"{c}\" stroke-width=\"2\" stroke-dasharray=\"{dash}\"/><text x=\"{}\" y=\"{:.1}\">{label}</text>", m + 8.0, ly + 5.0, m + 28.0, ly + 5.0, m + 33.0, ly + 9.0);
     }
     s.push_str("</svg>\n");
     s
