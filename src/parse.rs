@@ -27,6 +27,7 @@ pub fn parse(text: &[u8], options: &ParseOptions) -> Result<Bvh, ParseError> {
         pos: 0,
         joints: Vec::new(),
         channels: 0,
+        line_mark: (0, 1),
     };
     if text.starts_with(b"\xEF\xBB\xBF") {
         p.pos = 3;
@@ -52,6 +53,8 @@ struct Parser<'a> {
     pos: usize,
     joints: Vec<Joint>,
     channels: usize,
+    /// A byte offset and its 1-based line, so [`Parser::line_at`] counts on instead of from the start.
+    line_mark: (usize, usize),
 }
 
 fn is_space(b: u8) -> bool {
@@ -74,6 +77,26 @@ fn show(tok: &[u8]) -> String {
 impl<'a> Parser<'a> {
     fn location(&self, pos: usize) -> Location {
         Location::of_offset(self.text, pos)
+    }
+
+    /// The line of `pos` as [`Location::of_offset`] counts it, in time proportional to the distance
+    /// from the previous call (the hierarchy is read forward; a scan from the start per token made
+    /// large hierarchies quadratic).
+    fn line_at(&mut self, pos: usize) -> usize {
+        let (from, mut line) = if pos >= self.line_mark.0 {
+            self.line_mark
+        } else {
+            (0, 1)
+        };
+        for i in from..pos.min(self.text.len()) {
+            match self.text[i] {
+                b'\n' => line += 1,
+                b'\r' if self.text.get(i + 1) != Some(&b'\n') => line += 1,
+                _ => {}
+            }
+        }
+        self.line_mark = (pos, line);
+        line
     }
 
     fn error(&self, pos: usize, message: impl Into<String>) -> ParseError {
@@ -181,15 +204,15 @@ impl<'a> Parser<'a> {
 
     fn hierarchy(&mut self) -> Result<(), ParseError> {
         self.expect_keyword("HIERARCHY")?;
-        // Open joints, innermost last: (joint index, seen a child yet).
-        let mut open: Vec<(usize, bool)> = Vec::new();
+        // Open joints, innermost last: (joint index, seen a child yet, End Sites so far).
+        let mut open: Vec<(usize, bool, usize)> = Vec::new();
         loop {
             let (at, tok) = self.expect_token(if open.is_empty() {
                 "ROOT or MOTION"
             } else {
                 "OFFSET, CHANNELS, JOINT, End Site or }"
             })?;
-            let line = self.location(at).line;
+            let line = self.line_at(at);
             if open.is_empty() {
                 if tok.eq_ignore_ascii_case(b"MOTION") {
                     if self.joints.is_empty() {
@@ -207,10 +230,10 @@ impl<'a> Parser<'a> {
                 }
                 let name = self.joint_name(at)?;
                 self.open_joint(name, None, line, false)?;
-                open.push((self.joints.len() - 1, false));
+                open.push((self.joints.len() - 1, false, 0));
                 continue;
             }
-            let (current, has_child) = *open.last().unwrap_or(&(0, false));
+            let (current, has_child, ends) = *open.last().unwrap_or(&(0, false, 0));
             if tok == b"}" {
                 let j = &self.joints[current];
                 if j.offset.iter().any(|v| v.is_nan()) {
@@ -245,7 +268,7 @@ impl<'a> Parser<'a> {
                     last.1 = true;
                 }
                 self.open_joint(name, Some(current), line, false)?;
-                open.push((self.joints.len() - 1, false));
+                open.push((self.joints.len() - 1, false, 0));
             } else if tok.eq_ignore_ascii_case(b"End") {
                 if self.joints[current].end_site {
                     return Err(self.error(at, "an End Site cannot have children"));
@@ -257,20 +280,16 @@ impl<'a> Parser<'a> {
                 }
                 if let Some(last) = open.last_mut() {
                     last.1 = true;
+                    last.2 += 1;
                 }
                 let parent_name = &self.joints[current].name;
-                let ends = self
-                    .joints
-                    .iter()
-                    .filter(|j| j.end_site && j.parent == Some(current))
-                    .count();
                 let name = if ends == 0 {
                     format!("{parent_name}_end")
                 } else {
                     format!("{parent_name}_end{}", ends + 1)
                 };
                 self.open_joint(name, Some(current), line, true)?;
-                open.push((self.joints.len() - 1, false));
+                open.push((self.joints.len() - 1, false, 0));
             } else if tok.eq_ignore_ascii_case(b"MOTION") {
                 let j = &self.joints[current];
                 return Err(self.error(
@@ -384,8 +403,8 @@ impl<'a> Parser<'a> {
         }
         let frames =
             self.value_after_label(at, &tok[6..], "the frame count after 'Frames:'", |s| {
-                s.parse::<usize>().ok().map(|v| v as f64)
-            })? as usize;
+                s.parse::<usize>().ok()
+            })?;
         let (at, tok) = self.expect_token("Frame Time:")?;
         if !tok.eq_ignore_ascii_case(b"Frame") {
             return Err(self.error(at, format!("expected 'Frame Time:', found '{}'", show(tok))));
@@ -413,13 +432,13 @@ impl<'a> Parser<'a> {
     }
 
     /// Parses the value of `Label: value`, where `rest` is what was glued to the label token.
-    fn value_after_label(
+    fn value_after_label<T>(
         &mut self,
         label_at: usize,
         rest: &[u8],
         what: &str,
-        parse: impl Fn(&str) -> Option<f64>,
-    ) -> Result<f64, ParseError> {
+        parse: impl Fn(&str) -> Option<T>,
+    ) -> Result<T, ParseError> {
         let rest = rest.strip_prefix(b":").unwrap_or(rest);
         let (at, tok) = if rest.is_empty() {
             let (at, tok) = self.expect_token(what)?;

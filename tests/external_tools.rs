@@ -1,6 +1,7 @@
 //! Independent checks with code this project did not write (../shared/tools): the Khronos
 //! glTF-Validator must report 0 errors and 0 warnings on every output, and three.js (BVHLoader vs
-//! GLTFLoader, the `oracle`) must agree with the BVH within 1e-3 % of the skeleton height.
+//! GLTFLoader, the `oracle`) must agree with the BVH within 1e-3 % of the skeleton height for
+//! `--keys all`, and with our own restoration error within 1 % for `--keys features`.
 //!
 //! Skips with a printed reason when ../shared/tools or Node.js is absent.
 
@@ -10,13 +11,22 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Mutex;
 
-fn tool(name: &str) -> Option<PathBuf> {
+/// The validator and the oracle, when they can run here.
+struct Tools {
+    validate: PathBuf,
+    oracle: PathBuf,
+}
+
+fn tools() -> Option<Tools> {
     let dir = common::shared("tools")?;
     if Command::new("node").arg("--version").output().is_err() {
         common::skip("node (Node.js) not found");
         return None;
     }
-    Some(dir.join(name))
+    Some(Tools {
+        validate: dir.join("validate"),
+        oracle: dir.join("oracle"),
+    })
 }
 
 fn run(cmd: &mut Command) -> String {
@@ -38,12 +48,37 @@ fn last_line_field(text: &str, key: &str) -> Option<String> {
         .find_map(|kv| kv.strip_prefix(&format!("{key}=")).map(str::to_string))
 }
 
-fn convert(input: &Path, output: &Path, extra: &[&str]) {
+impl Tools {
+    /// Ok when the Khronos validator reports 0 errors and 0 warnings.
+    fn validate_clean(&self, file: &Path) -> Result<(), String> {
+        let v = run(Command::new(&self.validate).arg(file));
+        let zero = |k: &str| last_line_field(&v, k).as_deref() == Some("0");
+        if zero("errors") && zero("warnings") {
+            Ok(())
+        } else {
+            Err(format!("{}: validator: {v}", file.display()))
+        }
+    }
+
+    /// The oracle's final line for a BVH and its glTF (with `--scale` when given).
+    fn oracle(&self, bvh: &Path, gltf: &Path, scale: Option<f64>) -> String {
+        let mut cmd = Command::new(&self.oracle);
+        cmd.arg("--bvh").arg(bvh).arg("--gltf").arg(gltf);
+        if let Some(s) = scale {
+            cmd.arg("--scale").arg(s.to_string());
+        }
+        run(&mut cmd)
+    }
+}
+
+/// Converts with the real binary and returns its JSON report.
+fn convert(input: &Path, output: &Path, extra: &[&str]) -> serde_json::Value {
     let out = Command::new(env!("CARGO_BIN_EXE_bvh2gltf"))
         .arg("convert")
         .arg(input)
         .arg("-o")
         .arg(output)
+        .args(["--report", "json"])
         .args(extra)
         .output()
         .unwrap();
@@ -53,6 +88,7 @@ fn convert(input: &Path, output: &Path, extra: &[&str]) {
         input.display(),
         String::from_utf8_lossy(&out.stderr)
     );
+    serde_json::from_slice(&out.stdout).unwrap()
 }
 
 /// Runs `check` over `files` on two worker threads; returns the failures.
@@ -81,11 +117,9 @@ fn parallel(
     failures.into_inner().unwrap()
 }
 
-#[test]
-fn validator_and_oracle_accept_every_corpus_output() {
-    let (Some(validate), Some(oracle)) = (tool("validate"), tool("oracle")) else {
-        return;
-    };
+/// Runs `check` on every corpus file with an output path in a temp dir; asserts no failures.
+fn over_corpus(check: impl Fn(&Tools, &Path, &Path) -> Result<String, String> + Sync) {
+    let Some(tools) = tools() else { return };
     let Some(files) = common::corpus() else {
         return;
     };
@@ -94,18 +128,22 @@ fn validator_and_oracle_accept_every_corpus_output() {
         let out = dir
             .path()
             .join(format!("{}.glb", common::short(f).replace('/', "__")));
-        convert(f, &out, &["--keys", "all"]);
-        let v = run(Command::new(&validate).arg(&out));
-        let errors = last_line_field(&v, "errors");
-        let warnings = last_line_field(&v, "warnings");
-        if errors.as_deref() != Some("0") || warnings.as_deref() != Some("0") {
-            return Err(format!("{}: validator: {v}", common::short(f)));
-        }
-        let o = run(Command::new(&oracle)
-            .arg("--bvh")
-            .arg(f)
-            .arg("--gltf")
-            .arg(&out));
+        check(&tools, f, &out)
+    });
+    assert!(
+        failures.is_empty(),
+        "{} failures:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn validator_and_oracle_accept_every_exact_corpus_output() {
+    over_corpus(|tools, f, out| {
+        convert(f, out, &["--keys", "all"]);
+        tools.validate_clean(out)?;
+        let o = tools.oracle(f, out, None);
         let max: f64 = last_line_field(&o, "max_err_pct")
             .and_then(|s| s.parse().ok())
             .unwrap_or(f64::NAN);
@@ -124,101 +162,20 @@ fn validator_and_oracle_accept_every_corpus_output() {
             common::short(f)
         ))
     });
-    assert!(
-        failures.is_empty(),
-        "{} failures:\n{}",
-        failures.len(),
-        failures.join("\n")
-    );
-}
-
-#[test]
-fn validator_accepts_gltf_with_bin_and_samples() {
-    let Some(validate) = tool("validate") else {
-        return;
-    };
-    let dir = tempfile::tempdir().unwrap();
-    let samples = common::samples();
-    let failures = parallel(&samples, |f| {
-        let stem = f.file_stem().unwrap().to_string_lossy().into_owned();
-        let mut msgs = Vec::new();
-        for (name, extra) in [
-            (format!("{stem}.glb"), vec![]),
-            (format!("{stem}.gltf"), vec!["--scale", "0.01"]),
-        ] {
-            let out = dir.path().join(name);
-            let mut args = extra.clone();
-            if stem.contains("zup") {
-                args.extend(["--up", "z"]);
-            }
-            args.extend(["--keys", "all"]);
-            convert(f, &out, &args);
-            let v = run(Command::new(&validate).arg(&out));
-            if last_line_field(&v, "errors").as_deref() != Some("0")
-                || last_line_field(&v, "warnings").as_deref() != Some("0")
-            {
-                return Err(format!("{}: {v}", out.display()));
-            }
-            msgs.push(format!("{} ok", out.file_name().unwrap().to_string_lossy()));
-        }
-        Ok(msgs.join(", "))
-    });
-    assert!(failures.is_empty(), "{}", failures.join("\n"));
-}
-
-fn json_report(input: &Path, output: &Path, extra: &[&str]) -> serde_json::Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_bvh2gltf"))
-        .arg("convert")
-        .arg(input)
-        .arg("-o")
-        .arg(output)
-        .args(["--report", "json"])
-        .args(extra)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "convert {}: {}",
-        input.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
 }
 
 /// `--keys features` at 30 degrees with IK targets: valid output for every corpus file, and the
 /// independent three.js restoration error agrees with our own sampler-only figure within 1 %.
 #[test]
 fn feature_keys_are_valid_and_our_error_matches_three_js() {
-    let (Some(validate), Some(oracle)) = (tool("validate"), tool("oracle")) else {
-        return;
-    };
-    let Some(files) = common::corpus() else {
-        return;
-    };
-    let dir = tempfile::tempdir().unwrap();
-    let failures = parallel(&files, |f| {
-        let out = dir
-            .path()
-            .join(format!("{}.glb", common::short(f).replace('/', "__")));
-        let r = json_report(
+    over_corpus(|tools, f, out| {
+        let r = convert(
             f,
-            &out,
+            out,
             &["--keys", "features", "--threshold", "30", "--ik-targets"],
         );
-        let v = run(Command::new(&validate).arg(&out));
-        if last_line_field(&v, "errors").as_deref() != Some("0")
-            || last_line_field(&v, "warnings").as_deref() != Some("0")
-        {
-            return Err(format!("{}: validator: {v}", common::short(f)));
-        }
-        let scale = r["scale"].as_f64().unwrap().to_string();
-        let o = run(Command::new(&oracle)
-            .arg("--bvh")
-            .arg(f)
-            .arg("--gltf")
-            .arg(&out)
-            .arg("--scale")
-            .arg(&scale));
+        tools.validate_clean(out)?;
+        let o = tools.oracle(f, out, r["scale"].as_f64());
         let field = |k: &str| {
             last_line_field(&o, k)
                 .and_then(|s| s.parse::<f64>().ok())
@@ -246,10 +203,26 @@ fn feature_keys_are_valid_and_our_error_matches_three_js() {
             r["frames"]
         ))
     });
-    assert!(
-        failures.is_empty(),
-        "{} failures:\n{}",
-        failures.len(),
-        failures.join("\n")
-    );
+}
+
+#[test]
+fn validator_accepts_gltf_with_bin_and_samples() {
+    let Some(tools) = tools() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let failures = parallel(&common::samples(), |f| {
+        let stem = f.file_stem().unwrap().to_string_lossy().into_owned();
+        let up = if stem.contains("zup") { "z" } else { "y" };
+        let mut done = Vec::new();
+        for (name, keys) in [
+            (format!("{stem}.glb"), "all"),
+            (format!("{stem}.gltf"), "features"),
+        ] {
+            let out = dir.path().join(name);
+            convert(f, &out, &["--keys", keys, "--up", up, "--ik-targets"]);
+            tools.validate_clean(&out)?;
+            done.push(format!("{} ok", out.file_name().unwrap().to_string_lossy()));
+        }
+        Ok(done.join(", "))
+    });
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
