@@ -25,34 +25,6 @@ fn read_edge(rel: &str) -> Option<(PathBuf, Vec<u8>)> {
     Some((path, text))
 }
 
-/// Byte ranges `(start, end)` of the lines (terminators excluded). LF, CRLF and lone CR each end a
-/// line; whatever follows the last terminator is one more (possibly empty) line.
-fn line_ranges(text: &[u8]) -> Vec<(usize, usize)> {
-    let mut out = Vec::new();
-    let (mut start, mut i) = (0, 0);
-    while i < text.len() {
-        match text[i] {
-            b'\n' => {
-                out.push((start, i));
-                i += 1;
-                start = i;
-            }
-            b'\r' => {
-                out.push((start, i));
-                i += if text.get(i + 1) == Some(&b'\n') {
-                    2
-                } else {
-                    1
-                };
-                start = i;
-            }
-            _ => i += 1,
-        }
-    }
-    out.push((start, text.len()));
-    out
-}
-
 /// What the test itself reads from a file's text, independently of the parser.
 struct Layout {
     /// The lines as strings (terminators excluded).
@@ -65,7 +37,7 @@ struct Layout {
 
 impl Layout {
     fn of(text: &[u8]) -> Layout {
-        let lines: Vec<String> = line_ranges(text)
+        let lines: Vec<String> = common::line_ranges(text)
             .into_iter()
             .map(|(s, e)| String::from_utf8_lossy(&text[s..e]).into_owned())
             .collect();

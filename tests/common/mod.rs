@@ -63,3 +63,31 @@ pub fn short(p: &Path) -> String {
         None => name,
     }
 }
+
+/// Byte ranges `(start, end)` of the lines (terminators excluded). LF, CRLF and lone CR each end a
+/// line; whatever follows the last terminator is one more (possibly empty) line.
+pub fn line_ranges(text: &[u8]) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let (mut start, mut i) = (0, 0);
+    while i < text.len() {
+        match text[i] {
+            b'\n' => {
+                out.push((start, i));
+                i += 1;
+                start = i;
+            }
+            b'\r' => {
+                out.push((start, i));
+                i += if text.get(i + 1) == Some(&b'\n') {
+                    2
+                } else {
+                    1
+                };
+                start = i;
+            }
+            _ => i += 1,
+        }
+    }
+    out.push((start, text.len()));
+    out
+}
