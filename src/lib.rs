@@ -2,9 +2,11 @@
 //!
 //! The modules follow the pipeline:
 //! [`parse`] (BVH text) -> [`bvh`] (data model) -> [`skeleton`] (forward kinematics) ->
-//! [`units`] (scale, up axis) -> [`keys`] (key selection, [`features`]) -> [`animation`] (scene model) ->
-//! [`write`] (glTF bytes) -> [`restore`] (runtime sampling, [`ik`]) -> [`measure`] (error vs the BVH).
-//! [`convert`] runs one file through all of it; the binary's [`cli`] sits on top.
+//! [`units`] (scale, up axis) -> [`effectors`] (head, hands, feet) -> [`keys`] (key selection, [`features`]) -> [`animation`] (scene model) ->
+//! [`write`](mod@write) (glTF bytes) -> [`restore`] (runtime sampling, [`ik`]) -> [`measure`] (error vs the BVH).
+//! [`convert`] runs one file through all of it; [`sweep`] runs many at many settings; the binary's [`cli`] sits on top.
+
+#![warn(missing_docs)]
 
 pub mod animation;
 pub mod bvh;
