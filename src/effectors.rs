@@ -12,6 +12,7 @@
 //!
 //! When several joints qualify for one slot, the one nearest the root wins (then file order).
 //! End Sites are never effectors. A skeleton may lack some (a legs-only clip has only feet).
+//! A skeleton where no name matches falls back to its topology: every leaf joint is watched.
 //! The IK chain of a hand or foot is the effector with its parent and grandparent (shoulder-elbow-
 //! wrist, hip-knee-ankle): an analytic two-bone problem. The head's chain runs from the head up the
 //! spine (at most 6 joints), never into a root or a joint that also carries the feet (the hips),
@@ -162,8 +163,9 @@ fn is_ancestor(bvh: &Bvh, a: usize, mut j: usize) -> bool {
     false
 }
 
-/// The IK chain for an effector joint: two-bone for limbs; for the head (or a custom effector),
-/// CCD up the spine, stopping below any joint that also carries the legs (`stop_above`).
+/// The IK chain for an effector joint: two-bone on (grandparent, parent, effector) for limbs and
+/// custom effectors (CCD when the chain is shorter); for the head, CCD up the spine, stopping
+/// below any joint that also carries the legs (`stop_above`).
 pub fn chain_for(
     bvh: &Bvh,
     joint: usize,
@@ -171,11 +173,7 @@ pub fn chain_for(
     stop_above: &[usize],
 ) -> (Vec<usize>, Solver) {
     let mut chain = vec![joint];
-    let limit = if part == Part::Head || part == Part::Custom {
-        6
-    } else {
-        3
-    };
+    let limit = if part == Part::Head { 6 } else { 3 };
     let mut j = joint;
     while chain.len() < limit {
         match bvh.joints[j].parent {
@@ -200,7 +198,34 @@ pub fn chain_for(
 }
 
 /// Detects the effectors of a skeleton by name (see the module docs), in part order.
+///
+/// When no joint has an effector name, falls back to the topology: every leaf joint (a joint
+/// whose only children are End Sites, or that has none) becomes a [`Part::Custom`] effector, so
+/// feature detection still watches the ends of every limb.
 pub fn detect(bvh: &Bvh) -> Vec<Effector> {
+    let by_name = detect_by_name(bvh);
+    if !by_name.is_empty() {
+        return by_name;
+    }
+    let leaves: Vec<usize> = (0..bvh.joints.len())
+        .filter(|&j| !bvh.joints[j].end_site && bvh.joints[j].parent.is_some())
+        .filter(|&j| bvh.children(j).all(|c| bvh.joints[c].end_site))
+        .collect();
+    leaves
+        .into_iter()
+        .map(|joint| {
+            let (chain, solver) = chain_for(bvh, joint, Part::Custom, &[]);
+            Effector {
+                part: Part::Custom,
+                joint,
+                chain,
+                solver,
+            }
+        })
+        .collect()
+}
+
+fn detect_by_name(bvh: &Bvh) -> Vec<Effector> {
     let mut best: Vec<(Part, usize, usize)> = Vec::new(); // (part, depth, joint)
     for (j, joint) in bvh.joints.iter().enumerate() {
         if joint.end_site {
@@ -269,6 +294,20 @@ pub fn from_names(bvh: &Bvh, names: &[String]) -> Result<Vec<Effector>, String> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn unnamed_skeletons_fall_back_to_their_leaves() {
+        let text = "HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n JOINT b\n {\n  OFFSET 0 1 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  JOINT c\n  {\n   OFFSET 0 1 0\n   CHANNELS 3 Zrotation Xrotation Yrotation\n   End Site\n   {\n    OFFSET 0 1 0\n   }\n  }\n }\n JOINT d\n {\n  OFFSET 1 0 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n0 0 0 0 0 0 0 0 0 0 0 0\n";
+        let bvh = crate::parse::parse(text.as_bytes(), &Default::default()).unwrap();
+        let e = detect(&bvh);
+        let names: Vec<&str> = e
+            .iter()
+            .map(|e| bvh.joints[e.joint].name.as_str())
+            .collect();
+        assert_eq!(names, ["c", "d"]);
+        assert!(e.iter().all(|e| e.part == Part::Custom));
+        assert_eq!(e[0].chain, vec![1, 2]); // b > c: the root is never part of a chain
+    }
 
     #[test]
     fn names_from_every_corpus_convention() {
