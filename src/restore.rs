@@ -137,7 +137,19 @@ impl Rig {
     }
 
     /// Loads from bytes; `path` names the file in errors and anchors relative buffer URIs.
+    ///
+    /// Damaged files give an error, never a panic: the `gltf` crate's reader can panic on some
+    /// invalid values its validation lets through, so that is caught and reported too.
     pub fn from_slice(bytes: &[u8], path: &Path) -> Result<Rig> {
+        std::panic::catch_unwind(|| Rig::read(bytes, path)).unwrap_or_else(|_| {
+            Err(gltf_err(
+                path,
+                "malformed glTF: the reader failed on invalid data",
+            ))
+        })
+    }
+
+    fn read(bytes: &[u8], path: &Path) -> Result<Rig> {
         let gltf = gltf::Gltf::from_slice(bytes).map_err(|e| gltf_err(path, e.to_string()))?;
         let doc = &gltf.document;
         let mut buffers: Vec<Vec<u8>> = Vec::new();
@@ -207,19 +219,71 @@ impl Rig {
         let anim = doc.animations().next();
         if let Some(a) = &anim {
             for ch in a.channels() {
-                let target = match ch.target().property() {
-                    gltf::animation::Property::Translation => Target::Translation,
-                    gltf::animation::Property::Rotation => Target::Rotation,
-                    gltf::animation::Property::Scale => Target::Scale,
-                    gltf::animation::Property::MorphTargetWeights => continue,
-                };
-                let step = match ch.sampler().interpolation() {
-                    gltf::animation::Interpolation::Linear => false,
-                    gltf::animation::Interpolation::Step => true,
-                    gltf::animation::Interpolation::CubicSpline => {
-                        return Err(gltf_err(path, "CUBICSPLINE samplers are not supported"))
+                // Read the enums from the JSON layer: the accessor methods panic on invalid values.
+                use gltf::json::validation::Checked;
+                let root = doc.as_json();
+                let (a_json, c_json) = (&root.animations[a.index()], ch.index());
+                let c_json = &a_json.channels[c_json];
+                let s_json = &a_json.samplers[c_json.sampler.value()];
+                let target = match c_json.target.path {
+                    Checked::Valid(gltf::animation::Property::Translation) => Target::Translation,
+                    Checked::Valid(gltf::animation::Property::Rotation) => Target::Rotation,
+                    Checked::Valid(gltf::animation::Property::Scale) => Target::Scale,
+                    Checked::Valid(gltf::animation::Property::MorphTargetWeights) => continue,
+                    Checked::Invalid => {
+                        return Err(gltf_err(
+                            path,
+                            "animation channel with an unknown target path",
+                        ))
                     }
                 };
+                let step = match s_json.interpolation {
+                    Checked::Valid(gltf::animation::Interpolation::Linear) => false,
+                    Checked::Valid(gltf::animation::Interpolation::Step) => true,
+                    Checked::Valid(gltf::animation::Interpolation::CubicSpline) => {
+                        return Err(gltf_err(path, "CUBICSPLINE samplers are not supported"))
+                    }
+                    Checked::Invalid => {
+                        return Err(gltf_err(
+                            path,
+                            "animation sampler with an unknown interpolation",
+                        ))
+                    }
+                };
+                // The accessor types the spec allows for this target (the reader assumes them).
+                use gltf::json::accessor::{
+                    ComponentType as C, GenericComponentType as G, Type as T,
+                };
+                let (want_type, float_only) = match target {
+                    Target::Rotation => (T::Vec4, false),
+                    Target::Translation | Target::Scale => (T::Vec3, true),
+                };
+                for (acc, want, float) in [
+                    (s_json.input, T::Scalar, true),
+                    (s_json.output, want_type, float_only),
+                ] {
+                    let j = &root.accessors[acc.value()];
+                    let ok = match (&j.component_type, &j.type_) {
+                        (Checked::Valid(G(c)), Checked::Valid(t)) => {
+                            *t == want && (*c == C::F32 || (!float && *c != C::U32))
+                        }
+                        _ => false,
+                    };
+                    if !ok {
+                        return Err(gltf_err(
+                            path,
+                            format!(
+                                "accessor {} has the wrong type for an animation {}",
+                                acc.value(),
+                                if acc == s_json.input {
+                                    "input"
+                                } else {
+                                    "output"
+                                }
+                            ),
+                        ));
+                    }
+                }
                 let reader = ch.reader(|b| buffers.get(b.index()).map(|v| v.as_slice()));
                 let times: Vec<f32> = reader
                     .read_inputs()
