@@ -20,7 +20,9 @@ Examples:
   bvh2gltf convert mocap.bvh -o mocap.gltf --keys all --scale 0.01 --report json
   bvh2gltf convert mocap.bvh -o mocap.glb --threshold 40 --detector paper
   bvh2gltf convert zup.bvh -o zup.glb --up z
-  bvh2gltf info samples/walk.bvh";
+  bvh2gltf info samples/walk.bvh
+  bvh2gltf build                       # pipeline.toml: samples/ -> out/
+  bvh2gltf check --junit out/check.xml";
 
 /// Convert motion-capture BVH files into glTF 2.0 skeleton animations.
 #[derive(Debug, Parser)]
@@ -50,6 +52,30 @@ pub enum Command {
   bvh2gltf info walk.bvh
   bvh2gltf info walk.bvh --json")]
     Info(InfoArgs),
+    /// Convert every input of pipeline.toml whose output is out of date, in parallel.
+    #[command(after_help = "Examples:
+  bvh2gltf build
+  bvh2gltf build --config assets/pipeline.toml --jobs 4
+  bvh2gltf build --force --verbose
+
+Exit codes: 0 every input converted or up to date; 1 an input failed (all others are still
+built, and the summary lists every failure); 2 usage or configuration error.")]
+    Build(BuildArgs),
+    /// Build, then re-convert inputs as they are created, changed, renamed or deleted (Ctrl-C stops).
+    #[command(after_help = "Examples:
+  bvh2gltf watch
+  bvh2gltf watch --config assets/pipeline.toml --settle-ms 500
+
+Exit codes: 0 stopped by Ctrl-C (or SIGTERM); 1 the watcher failed; 2 usage or configuration error.")]
+    Watch(WatchArgs),
+    /// CI gate: every output exists, is up to date, is valid glTF and is within the budgets of pipeline.toml.
+    #[command(after_help = "Examples:
+  bvh2gltf check
+  bvh2gltf check --junit out/check.xml --json out/check.json
+  bvh2gltf check --json - --quiet
+
+Exit codes: 0 every asset passed; 1 an asset failed a check; 2 usage or configuration error.")]
+    Check(CheckArgs),
 }
 
 /// Report formats for `convert`.
@@ -210,6 +236,214 @@ pub struct InfoArgs {
     pub strict: bool,
 }
 
+/// Options every pipeline command takes.
+#[derive(Debug, clap::Args)]
+pub struct PipelineArgs {
+    /// The pipeline configuration [default: pipeline.toml here; built-in defaults when it is absent].
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Worker threads [default: one per core].
+    #[arg(long, short = 'j', value_name = "N", value_parser = clap::value_parser!(u16).range(1..))]
+    pub jobs: Option<u16>,
+    /// Print only failures, warnings and the summary.
+    #[arg(long, short, conflicts_with = "verbose")]
+    pub quiet: bool,
+    /// Print every file, up to date or not, with its full report (and no progress bar).
+    #[arg(long, short)]
+    pub verbose: bool,
+}
+
+impl PipelineArgs {
+    fn log(&self) -> crate::pipeline::log::Log {
+        use crate::pipeline::log::{Log, Verbosity};
+        use std::io::IsTerminal;
+        let v = if self.quiet {
+            Verbosity::Quiet
+        } else if self.verbose {
+            Verbosity::Verbose
+        } else {
+            Verbosity::Normal
+        };
+        Log::new(v, std::io::stderr().is_terminal())
+    }
+
+    fn jobs(&self) -> Option<usize> {
+        self.jobs.map(usize::from)
+    }
+
+    /// Loads the configuration, saying once when the built-in defaults are used.
+    fn config(
+        &self,
+        log: &crate::pipeline::log::Log,
+    ) -> Result<crate::pipeline::config::Config, i32> {
+        let c = crate::pipeline::config::Config::load(self.config.as_deref())
+            .map_err(pipeline_error)?;
+        if let Some(n) = c.defaults_notice() {
+            log.always(&format!("bvh2gltf: {n}"));
+        }
+        Ok(c)
+    }
+}
+
+/// Arguments of `build`.
+#[derive(Debug, clap::Args)]
+pub struct BuildArgs {
+    /// Configuration, jobs, verbosity.
+    #[command(flatten)]
+    pub common: PipelineArgs,
+    /// Convert every input, even when its output is up to date.
+    #[arg(long)]
+    pub force: bool,
+    /// Keep (and list) outputs whose input is gone instead of removing them.
+    #[arg(long)]
+    pub keep_stale: bool,
+}
+
+/// Arguments of `watch`.
+#[derive(Debug, clap::Args)]
+pub struct WatchArgs {
+    /// Configuration, jobs, verbosity.
+    #[command(flatten)]
+    pub common: PipelineArgs,
+    /// Milliseconds a changed file must stay unchanged (size and modification time) before it is converted.
+    #[arg(long, value_name = "MS", default_value_t = 300)]
+    pub settle_ms: u64,
+}
+
+/// Arguments of `check`.
+#[derive(Debug, clap::Args)]
+pub struct CheckArgs {
+    /// Configuration, jobs, verbosity.
+    #[command(flatten)]
+    pub common: PipelineArgs,
+    /// Write every figure and verdict as JSON to FILE ('-' for stdout, which then holds only the JSON).
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Write a JUnit XML report (one testcase per asset) to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub junit: Option<PathBuf>,
+}
+
+/// Prints a pipeline error; returns its exit code (2 for configuration errors, 1 otherwise).
+fn pipeline_error(e: crate::pipeline::PipelineError) -> i32 {
+    eprintln!("bvh2gltf: error: {e}");
+    if e.is_usage() {
+        2
+    } else {
+        1
+    }
+}
+
+fn run_build(a: BuildArgs) -> i32 {
+    let log = a.common.log();
+    let config = match a.common.config(&log) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    let opts = crate::pipeline::build::BuildOptions {
+        jobs: a.common.jobs(),
+        force: a.force,
+        keep_stale: a.keep_stale,
+    };
+    match crate::pipeline::build::build(&config, &opts, &log) {
+        Ok(summary) => {
+            for line in summary.lines() {
+                log.always(&line);
+            }
+            i32::from(!summary.ok())
+        }
+        Err(e) => pipeline_error(e),
+    }
+}
+
+/// Set by Ctrl-C (or SIGTERM) while `watch` runs.
+static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+fn run_watch(a: WatchArgs) -> i32 {
+    use std::sync::atomic::Ordering;
+    let log = a.common.log();
+    let config = match a.common.config(&log) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    // The first Ctrl-C stops after the conversion under way; a second one exits at once (outputs
+    // are written by rename, so even that leaves no partial file).
+    if let Err(e) = ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+    }) {
+        eprintln!("bvh2gltf: warning: cannot handle Ctrl-C: {e}");
+    }
+    let opts = crate::pipeline::watch::WatchOptions {
+        jobs: a.common.jobs(),
+        settle: std::time::Duration::from_millis(a.settle_ms),
+    };
+    match crate::pipeline::watch::watch(&config, &opts, &log, &STOP) {
+        Ok(()) => 0,
+        Err(e) => pipeline_error(e),
+    }
+}
+
+fn run_check(a: CheckArgs) -> i32 {
+    let log = a.common.log();
+    let config = match a.common.config(&log) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    let report = match crate::pipeline::check::check(&config, a.common.jobs()) {
+        Ok(r) => r,
+        Err(e) => return pipeline_error(e),
+    };
+    match write_check(&a, &report) {
+        Ok(()) => i32::from(!report.ok()),
+        Err(e) => {
+            eprintln!("bvh2gltf: error: {e:#}");
+            1
+        }
+    }
+}
+
+/// Prints a check report and writes its JSON and JUnit files.
+fn write_check(a: &CheckArgs, r: &crate::pipeline::check::CheckReport) -> anyhow::Result<()> {
+    let json_to_stdout = a.json.as_deref() == Some(std::path::Path::new("-"));
+    let mut text = String::new();
+    for asset in &r.assets {
+        if !(a.common.quiet && asset.pass) {
+            text.push_str(&asset.line());
+            text.push('\n');
+        }
+        if a.common.verbose {
+            text.push_str(&format!("     {}\n", asset.figures()));
+        }
+    }
+    for s in &r.stale {
+        eprintln!(
+            "bvh2gltf: warning: stale output {s}: its input is gone (`bvh2gltf build` removes it)"
+        );
+    }
+    text.push_str(&r.summary());
+    text.push('\n');
+    if json_to_stdout {
+        eprint!("{text}");
+    } else {
+        print!("{text}");
+    }
+    if let Some(p) = &a.json {
+        let mut j = serde_json::to_vec_pretty(r)?;
+        j.push(b'\n');
+        if json_to_stdout {
+            std::io::stdout().lock().write_all(&j)?;
+        } else {
+            crate::write::write_atomic(p, &j)?;
+        }
+    }
+    if let Some(p) = &a.junit {
+        crate::write::write_atomic(p, crate::pipeline::junit::junit(r).as_bytes())?;
+    }
+    Ok(())
+}
+
 /// Runs the command line; returns the process exit code.
 pub fn main() -> i32 {
     let cli = match Cli::try_parse() {
@@ -223,6 +457,9 @@ pub fn main() -> i32 {
         Command::Convert(a) => run_convert(a),
         Command::Info(a) => run_info(a),
         Command::Sweep(a) => run_sweep(a),
+        Command::Build(a) => return run_build(a),
+        Command::Watch(a) => return run_watch(a),
+        Command::Check(a) => return run_check(a),
     };
     match result {
         Ok(()) => 0,

@@ -5,6 +5,7 @@
 //! [`units`] (scale, up axis) -> [`effectors`] (head, hands, feet) -> [`keys`] (key selection, [`features`]) -> [`animation`] (scene model) ->
 //! [`write`](mod@write) (glTF bytes) -> [`restore`] (runtime sampling, [`ik`]) -> [`measure`] (error vs the BVH).
 //! [`convert`] runs one file through all of it; [`sweep`] runs many at many settings; the binary's [`cli`] sits on top.
+//! [`pipeline`] runs folder trees for game builds and CI (`pipeline.toml`, `build`, `watch`, `check`).
 
 #![warn(missing_docs)]
 
@@ -19,6 +20,7 @@ pub mod ik;
 pub mod keys;
 pub mod measure;
 pub mod parse;
+pub mod pipeline;
 pub mod restore;
 pub mod skeleton;
 pub mod sweep;

@@ -1,0 +1,291 @@
+//! `watch`: an initial build, then re-conversion as input files are created, changed, renamed or
+//! deleted, until Ctrl-C.
+//!
+//! Events come from `notify` through `notify-debouncer-full` (which pairs the two halves of a
+//! rename). A created or changed input is converted only once it has settled: its size and
+//! modification time unchanged for the settle time (300 ms by default), so a file that an editor
+//! is still writing is not read half-way. If it still fails (say the writer paused longer than
+//! that), the error is printed once for those bytes, and the file is retried when it changes
+//! again. A deleted input's output is removed; a rename is a removal plus a new input (the
+//! animation is named after the file, so the new name is converted again). A new folder is
+//! searched for inputs. Nothing here ever ends the loop but the stop flag.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Mutex};
+use std::time::{Duration, Instant, SystemTime};
+
+use notify_debouncer_full::notify::event::{ModifyKind, RenameMode};
+use notify_debouncer_full::notify::{EventKind, RecursiveMode};
+use notify_debouncer_full::{new_debouncer, DebounceEventResult, DebouncedEvent};
+
+use super::build::{build_with, BuildOptions, Builder, Failure};
+use super::config::Config;
+use super::inputs::{self, Input};
+use super::log::Log;
+use super::{PipelineError, Result};
+
+/// Options of `watch`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WatchOptions {
+    /// Worker threads (None: one per core).
+    pub jobs: Option<usize>,
+    /// How long a file must stay unchanged (size and modification time) before it is converted.
+    pub settle: Duration,
+}
+
+impl Default for WatchOptions {
+    fn default() -> WatchOptions {
+        WatchOptions {
+            jobs: None,
+            settle: Duration::from_millis(300),
+        }
+    }
+}
+
+/// How often the loop wakes to look at settling files and the stop flag.
+const TICK: Duration = Duration::from_millis(50);
+
+/// Debounce time of the event stream.
+const DEBOUNCE: Duration = Duration::from_millis(100);
+
+/// An input root as the watcher sees it: resolved, so event paths can be mapped back.
+struct WatchedRoot {
+    index: usize,
+    real: PathBuf,
+}
+
+/// A file waiting to settle.
+struct Settling {
+    root: usize,
+    rel: String,
+    seen: (u64, Option<SystemTime>),
+    since: Instant,
+}
+
+/// The watcher's state between events.
+struct State<'a> {
+    config: &'a Config,
+    log: &'a Log,
+    roots: Vec<WatchedRoot>,
+    real_output: Option<PathBuf>,
+    settling: BTreeMap<PathBuf, Settling>,
+    /// The bytes (hash) whose failure was last printed, per input.
+    reported: Mutex<HashMap<String, Option<String>>>,
+}
+
+impl State<'_> {
+    /// Which root and relative path an event path is in, unless it is to be ignored.
+    fn locate(&self, path: &Path) -> Option<(usize, String)> {
+        if self
+            .real_output
+            .as_deref()
+            .is_some_and(|o| path.starts_with(o))
+        {
+            return None;
+        }
+        let root = self.roots.iter().find(|r| path.starts_with(&r.real))?;
+        let rel = path.strip_prefix(&root.real).ok()?;
+        if rel.iter().any(inputs::hidden) {
+            return None;
+        }
+        // Below a symbolic link to a folder: `build` does not follow those, so neither does watch.
+        let mut dir = root.real.clone();
+        let parents = rel.parent().into_iter().flat_map(Path::iter);
+        for part in parents {
+            dir.push(part);
+            if std::fs::symlink_metadata(&dir).is_ok_and(|m| m.file_type().is_symlink()) {
+                return None;
+            }
+        }
+        Some((root.index, inputs::rel_string(rel).ok()?))
+    }
+
+    /// Takes in one changed path; returns true when something may have been removed.
+    fn touch(&mut self, path: &Path) -> bool {
+        let Some((root, rel)) = self.locate(path) else {
+            return false;
+        };
+        match std::fs::metadata(path) {
+            Err(_) => {
+                self.settling.remove(path);
+                true
+            }
+            Ok(m) if m.is_dir() => {
+                // A folder created or moved in: everything below it is new.
+                for e in walkdir::WalkDir::new(path)
+                    .into_iter()
+                    .filter_entry(|e| e.depth() == 0 || !inputs::hidden(e.file_name()))
+                    .filter_map(|e| e.ok())
+                    .filter(|e| e.path().is_file())
+                {
+                    self.touch(e.path());
+                }
+                true
+            }
+            Ok(m) => {
+                if self.config.is_input(&rel) {
+                    let seen = (m.len(), m.modified().ok());
+                    let s = self.settling.entry(path.to_path_buf()).or_insert(Settling {
+                        root,
+                        rel,
+                        seen,
+                        since: Instant::now(),
+                    });
+                    if s.seen != seen {
+                        s.seen = seen;
+                        s.since = Instant::now();
+                    }
+                }
+                false
+            }
+        }
+    }
+
+    /// The files that have not changed for the settle time (taken out of the settling set).
+    fn settled(&mut self, settle: Duration) -> Vec<Input> {
+        let mut ready = Vec::new();
+        let now = Instant::now();
+        self.settling.retain(|path, s| {
+            let Ok(m) = std::fs::metadata(path) else {
+                return false;
+            };
+            let seen = (m.len(), m.modified().ok());
+            if seen != s.seen {
+                s.seen = seen;
+                s.since = now;
+                return true;
+            }
+            if now.duration_since(s.since) >= settle {
+                ready.push(inputs::input_at(self.config, s.root, &s.rel));
+                return false;
+            }
+            true
+        });
+        ready
+    }
+
+    /// Takes in a batch of events (printing renames); returns true when something may have been removed.
+    fn take(&mut self, events: &[DebouncedEvent]) -> bool {
+        let mut maybe_removed = false;
+        for ev in events {
+            // Reads (ours included: hashing and converting open the files) change nothing.
+            if matches!(ev.kind, EventKind::Access(_)) {
+                continue;
+            }
+            self.log
+                .detail(&format!("event {:?} {:?}", ev.kind, ev.paths));
+            if let (EventKind::Modify(ModifyKind::Name(RenameMode::Both)), [from, to]) =
+                (ev.kind, ev.paths.as_slice())
+            {
+                let name = |p: &Path| {
+                    self.locate(p)
+                        .map(|(root, rel)| inputs::input_at(self.config, root, &rel).name)
+                };
+                if let (Some(a), Some(b)) = (name(from), name(to)) {
+                    self.log.info(&format!("renamed {a} -> {b}"));
+                }
+            }
+            for p in &ev.paths {
+                maybe_removed |= self.touch(p);
+            }
+        }
+        maybe_removed
+    }
+
+    /// Prints a failure unless the same bytes already failed and were reported.
+    fn report(&self, f: &Failure) {
+        let Ok(mut seen) = self.reported.lock() else {
+            return;
+        };
+        if seen.get(&f.input) != Some(&f.input_sha256) || f.input_sha256.is_none() {
+            seen.insert(f.input.clone(), f.input_sha256.clone());
+            self.log
+                .always(&format!("FAILED {}: {}", f.input, f.message));
+        }
+    }
+}
+
+/// Builds, then watches the input roots until `stop` is set.
+pub fn watch(config: &Config, opts: &WatchOptions, log: &Log, stop: &AtomicBool) -> Result<()> {
+    let builder = Builder::new(config, log, opts.jobs)?.stop_on(stop);
+    let summary = build_with(&builder, &BuildOptions::default())?;
+    for line in summary.lines() {
+        log.always(&line);
+    }
+
+    let (tx, rx) = mpsc::channel::<DebounceEventResult>();
+    let mut debouncer =
+        new_debouncer(DEBOUNCE, None, tx).map_err(|e| PipelineError::Watch(e.to_string()))?;
+    let mut roots = Vec::new();
+    for (index, r) in config.roots.iter().enumerate() {
+        let real = r.path.canonicalize().map_err(|e| PipelineError::Io {
+            path: r.path.clone(),
+            message: e.to_string(),
+        })?;
+        debouncer
+            .watch(&real, RecursiveMode::Recursive)
+            .map_err(|e| PipelineError::Watch(format!("{}: {e}", r.path.display())))?;
+        roots.push(WatchedRoot { index, real });
+    }
+    let mut state = State {
+        config,
+        log,
+        roots,
+        real_output: config.output_root.canonicalize().ok(),
+        settling: BTreeMap::new(),
+        reported: Mutex::new(HashMap::new()),
+    };
+    for f in &summary.outcome.failures {
+        if let Ok(mut seen) = state.reported.lock() {
+            seen.insert(f.input.clone(), f.input_sha256.clone());
+        }
+    }
+    let names: Vec<&str> = config.roots.iter().map(|r| r.written.as_str()).collect();
+    log.always(&format!(
+        "watching {} -> {} (Ctrl-C stops)",
+        names.join(", "),
+        config.output_written
+    ));
+
+    while !stop.load(Ordering::Relaxed) {
+        let mut maybe_removed = false;
+        match rx.recv_timeout(TICK) {
+            Ok(Ok(events)) => maybe_removed = state.take(&events),
+            Ok(Err(errors)) => {
+                for e in errors {
+                    log.always(&format!("bvh2gltf: warning: file watcher: {e}"));
+                }
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                return Err(PipelineError::Watch("the event stream ended".into()));
+            }
+        }
+        let mut changed = false;
+        if maybe_removed {
+            let base = &config.base_dir;
+            let stale = builder.remove_outputs(&|_, e| !base.join(&e.input).is_file(), false);
+            changed |= !stale.is_empty();
+        }
+        let ready = state.settled(opts.settle);
+        if !ready.is_empty() && !stop.load(Ordering::Relaxed) {
+            let outcome = builder.update(&ready, false, false, &|f| state.report(f));
+            if let Ok(mut seen) = state.reported.lock() {
+                for c in &outcome.converted {
+                    seen.remove(&c.input);
+                }
+            }
+            changed |= !outcome.converted.is_empty();
+        }
+        if changed {
+            if let Err(e) = builder.save() {
+                log.always(&format!("bvh2gltf: warning: {e}"));
+            }
+        }
+    }
+    builder.save()?;
+    log.always("stopped watching");
+    Ok(())
+}

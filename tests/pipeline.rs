@@ -1,0 +1,663 @@
+//! The asset pipeline through the real binary: `build` (incremental, parallel, atomic, contained
+//! in its output root), `check` (freshness, structure, budgets, JUnit and JSON), and the
+//! configuration's errors and defaults.
+
+mod common;
+#[path = "common/project.rs"]
+mod project;
+
+use std::path::Path;
+use std::process::Stdio;
+use std::time::Duration;
+
+use project::{loads, sample, text, Project};
+
+/// A tree with nested folders: `in/walk.bvh`, `in/a/wave.bvh`, `in/a/b/jump.bvh`.
+fn tree() -> Project {
+    let p = Project::new();
+    p.sample("walk", "in/walk.bvh");
+    p.sample("wave", "in/a/wave.bvh");
+    p.sample("jump", "in/a/b/jump.bvh");
+    p
+}
+
+/// A sample cut in the middle of its motion: declares more frames than it has.
+fn broken() -> Vec<u8> {
+    let w = sample("walk");
+    w[..w.len() * 2 / 3].to_vec()
+}
+
+fn assert_code(o: &std::process::Output, code: i32) {
+    let (out, err) = text(o);
+    assert_eq!(
+        o.status.code(),
+        Some(code),
+        "stdout:\n{out}\nstderr:\n{err}"
+    );
+}
+
+/// The input names a build's log says it converted.
+fn built(stderr: &str) -> Vec<String> {
+    let mut v: Vec<String> = stderr
+        .lines()
+        .filter_map(|l| l.strip_prefix("built "))
+        .filter_map(|l| l.split(" -> ").next())
+        .filter(|l| !l.contains(','))
+        .map(str::to_string)
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn build_converts_a_nested_tree_and_reports_the_broken_file() {
+    let p = tree();
+    p.write("in/a/broken.bvh", &broken());
+    let o = p.run(&["build"]);
+    assert_code(&o, 1);
+    let (_, err) = text(&o);
+    assert_eq!(
+        built(&err),
+        ["in/a/b/jump.bvh", "in/a/wave.bvh", "in/walk.bvh"],
+        "{err}"
+    );
+    assert!(err.contains("FAILED in/a/broken.bvh"), "{err}");
+    // The summary lists the failure with its error, file and line.
+    let summary = err.split("1 failed:").nth(1).expect("failure list");
+    assert!(summary.contains("in/a/broken.bvh: "), "{err}");
+    assert!(summary.contains("broken.bvh:"), "{err}");
+    assert!(
+        err.contains("built 3, up to date 0, failed 1 of 4 inputs"),
+        "{err}"
+    );
+    assert_eq!(p.outputs("glb"), ["a/b/jump.glb", "a/wave.glb", "walk.glb"]);
+    for f in p.outputs("glb") {
+        assert!(loads(&p.path(&format!("out/{f}"))), "{f}");
+    }
+    // Still broken: tried again, still reported, the others untouched.
+    let o = p.run(&["build"]);
+    assert_code(&o, 1);
+    let (_, err) = text(&o);
+    assert!(built(&err).is_empty(), "{err}");
+    assert!(
+        err.contains("built 0, up to date 3, failed 1 of 4 inputs"),
+        "{err}"
+    );
+}
+
+#[test]
+fn second_build_converts_nothing_and_says_so() {
+    let p = tree();
+    assert_code(&p.run(&["build"]), 0);
+    let before: Vec<_> = p
+        .outputs("glb")
+        .iter()
+        .map(|f| {
+            (
+                std::fs::read(p.path(&format!("out/{f}"))).unwrap(),
+                p.mtime(&format!("out/{f}")),
+            )
+        })
+        .collect();
+    let o = p.run(&["build"]);
+    assert_code(&o, 0);
+    let (_, err) = text(&o);
+    assert!(built(&err).is_empty(), "{err}");
+    assert!(
+        err.contains("nothing to do: 3 of 3 outputs up to date"),
+        "{err}"
+    );
+    let after: Vec<_> = p
+        .outputs("glb")
+        .iter()
+        .map(|f| {
+            (
+                std::fs::read(p.path(&format!("out/{f}"))).unwrap(),
+                p.mtime(&format!("out/{f}")),
+            )
+        })
+        .collect();
+    assert_eq!(before, after);
+    // --verbose says why each file was left alone.
+    let (_, err) = text(&p.run(&["build", "--verbose"]));
+    assert_eq!(err.matches("up to date in/").count(), 3, "{err}");
+    // --force converts everything again.
+    let (_, err) = text(&p.run(&["build", "--force", "--jobs", "1"]));
+    assert_eq!(built(&err).len(), 3, "{err}");
+}
+
+#[test]
+fn editing_one_input_rebuilds_only_that_one() {
+    let p = tree();
+    assert_code(&p.run(&["build"]), 0);
+    p.sample("walk", "in/a/wave.bvh");
+    let o = p.run(&["build"]);
+    assert_code(&o, 0);
+    let (_, err) = text(&o);
+    assert_eq!(built(&err), ["in/a/wave.bvh"], "{err}");
+    assert!(err.contains("(input changed)"), "{err}");
+    assert!(err.contains("built 1, up to date 2"), "{err}");
+    // The output follows the new content (walk is 90 frames at 30 fps).
+    let d = project::duration(&p.path("out/a/wave.glb")).unwrap();
+    assert!((d - 89.0 / 30.0).abs() < 1e-3, "{d}");
+    // A damaged or deleted output is rebuilt too.
+    std::fs::write(p.path("out/walk.glb"), b"glTF").unwrap();
+    std::fs::remove_file(p.path("out/a/b/jump.glb")).unwrap();
+    let (_, err) = text(&p.run(&["build"]));
+    assert_eq!(built(&err), ["in/a/b/jump.bvh", "in/walk.bvh"], "{err}");
+    assert!(
+        err.contains("was modified") && err.contains("is missing"),
+        "{err}"
+    );
+}
+
+#[test]
+fn changing_settings_rebuilds_the_files_they_apply_to() {
+    let p = tree();
+    assert_code(&p.run(&["build"]), 0);
+    // A rule for one folder: only the files below it.
+    p.config(&format!(
+        "{}\n[[rule]]\nglob = \"a/b/**\"\nkeys = \"all\"\n",
+        project::CONFIG
+    ));
+    let o = p.run(&["build"]);
+    assert_code(&o, 0);
+    let (_, err) = text(&o);
+    assert_eq!(built(&err), ["in/a/b/jump.bvh"], "{err}");
+    assert!(err.contains("settings changed"), "{err}");
+    let rig = bvh2gltf::restore::Rig::load(&p.path("out/a/b/jump.glb")).unwrap();
+    assert_eq!(
+        rig.channels[0].times.len(),
+        60,
+        "keys = all keeps every frame"
+    );
+    // A [convert] setting: everything.
+    p.config(&format!(
+        "{}\n[convert]\nthreshold = 45\n\n[[rule]]\nglob = \"a/b/**\"\nkeys = \"all\"\n",
+        project::CONFIG
+    ));
+    let (_, err) = text(&p.run(&["build"]));
+    assert_eq!(built(&err).len(), 3, "{err}");
+    // The output format: .gltf + .bin replace the .glb files, which are removed as stale.
+    p.config(&project::CONFIG.replace("root = \"out\"", "root = \"out\"\nformat = \"gltf\""));
+    let o = p.run(&["build"]);
+    assert_code(&o, 0);
+    assert!(p.outputs("glb").is_empty(), "{}", text(&o).1);
+    assert_eq!(
+        p.outputs("gltf"),
+        ["a/b/jump.gltf", "a/wave.gltf", "walk.gltf"]
+    );
+    assert_eq!(p.outputs("bin").len(), 3);
+    for f in p.outputs("gltf") {
+        assert!(loads(&p.path(&format!("out/{f}"))), "{f}");
+    }
+    assert_code(&p.run(&["check"]), 0);
+}
+
+/// Fills `in/` with `copies` copies of the corpus when ../shared/corpus is present, else with
+/// `40 * copies` of the project's samples; returns the number of inputs.
+fn big_tree(p: &Project, copies: usize) -> usize {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/corpus");
+    let corpus = dir.is_dir().then(|| common::bvh_files(&dir));
+    let mut n = 0;
+    match corpus {
+        Some(files) => {
+            for k in 0..copies {
+                for f in &files {
+                    let bytes = std::fs::read(f).unwrap();
+                    p.write(&format!("in/copy{k}/{}", common::short(f)), &bytes);
+                    n += 1;
+                }
+            }
+        }
+        None => {
+            for k in 0..copies * 10 {
+                for name in ["walk", "wave", "jump", "mixed_channels"] {
+                    p.sample(name, &format!("in/d{}/e{}/{name}_{k}.bvh", k % 7, k % 3));
+                    n += 1;
+                }
+            }
+        }
+    }
+    n
+}
+
+#[test]
+fn an_interrupted_build_leaves_no_truncated_output_and_the_next_build_repairs_it() {
+    let p = Project::new();
+    let total = big_tree(&p, 4);
+    let mut child = std::process::Command::new(project::bin())
+        .args(["build", "--jobs", "1", "--quiet"])
+        .current_dir(p.root())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it (SIGKILL: no cleanup at all) as soon as the first output is there.
+    let first = project::wait_for(Duration::from_secs(60), || !p.outputs("glb").is_empty());
+    assert!(first, "no output appeared");
+    let running = child.try_wait().unwrap().is_none();
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let partial = p.outputs("glb");
+    assert!(
+        running && partial.len() < total,
+        "the build finished ({} of {total} outputs) before it could be interrupted",
+        partial.len()
+    );
+    eprintln!(
+        "killed the build after {} of {total} outputs",
+        partial.len()
+    );
+    for f in &partial {
+        assert!(loads(&p.path(&format!("out/{f}"))), "truncated output {f}");
+    }
+    // The next build converts what is missing and nothing else, and removes the temporary files.
+    let o = p.run(&["build"]);
+    assert_code(&o, 0);
+    let (_, err) = text(&o);
+    assert!(
+        built(&err).len() <= total && built(&err).len() >= total - partial.len(),
+        "{err}"
+    );
+    let all = p.outputs("glb");
+    assert_eq!(all.len(), total);
+    for f in &all {
+        assert!(loads(&p.path(&format!("out/{f}"))), "{f}");
+    }
+    assert!(p.outputs("tmp").is_empty(), "{:?}", p.outputs("tmp"));
+    let o = p.run(&["check", "--quiet"]);
+    assert_code(&o, 0);
+}
+
+#[test]
+fn outputs_cannot_escape_the_output_root() {
+    let p = tree();
+    std::fs::create_dir_all(p.path("out")).unwrap();
+    std::fs::create_dir_all(p.path("elsewhere")).unwrap();
+    #[cfg(unix)]
+    {
+        // out/a is a symbolic link to a folder outside: in/a/* must not be written through it.
+        std::os::unix::fs::symlink(p.path("elsewhere"), p.path("out/a")).unwrap();
+        let o = p.run(&["build"]);
+        assert_code(&o, 1);
+        let (_, err) = text(&o);
+        assert!(err.contains("would leave the output root"), "{err}");
+        assert_eq!(std::fs::read_dir(p.path("elsewhere")).unwrap().count(), 0);
+        assert!(loads(&p.path("out/walk.glb")));
+        std::fs::remove_file(p.path("out/a")).unwrap();
+    }
+    assert_code(&p.run(&["build"]), 0);
+    // A tampered manifest cannot make stale-output removal delete files outside.
+    p.write("victim.glb", b"keep me");
+    p.write("elsewhere/victim.glb", b"keep me");
+    let manifest = p.path("out/.bvh2gltf-manifest.json");
+    let mut m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&manifest).unwrap()).unwrap();
+    let template = m["entries"]["walk.glb"].clone();
+    for bad in ["../victim.glb", "a/../../victim.glb", "/tmp/victim.glb"] {
+        let mut e = template.clone();
+        e["input"] = serde_json::json!("in/gone.bvh");
+        e["files"] = serde_json::json!({ bad: "0" });
+        m["entries"][bad] = e;
+    }
+    std::fs::write(&manifest, serde_json::to_vec(&m).unwrap()).unwrap();
+    let o = p.run(&["build"]);
+    let (_, err) = text(&o);
+    assert!(err.contains("not a plain relative path"), "{err}");
+    assert_eq!(std::fs::read(p.path("victim.glb")).unwrap(), b"keep me");
+    assert_eq!(
+        std::fs::read(p.path("elsewhere/victim.glb")).unwrap(),
+        b"keep me"
+    );
+}
+
+#[test]
+fn stale_outputs_are_removed_or_kept_with_keep_stale() {
+    let p = tree();
+    assert_code(&p.run(&["build"]), 0);
+    std::fs::remove_file(p.path("in/a/b/jump.bvh")).unwrap();
+    let o = p.run(&["build", "--keep-stale"]);
+    assert_code(&o, 0);
+    let (_, err) = text(&o);
+    assert!(
+        err.contains(
+            "stale out/a/b/jump.glb (its input in/a/b/jump.bvh is gone; kept by --keep-stale)"
+        ),
+        "{err}"
+    );
+    assert!(p.path("out/a/b/jump.glb").is_file());
+    // check warns about it but does not fail.
+    let o = p.run(&["check"]);
+    assert_code(&o, 0);
+    assert!(
+        text(&o).1.contains("stale output out/a/b/jump.glb"),
+        "{:?}",
+        text(&o)
+    );
+    let o = p.run(&["build"]);
+    assert_code(&o, 0);
+    let (_, err) = text(&o);
+    assert!(
+        err.contains("removed out/a/b/jump.glb (its input in/a/b/jump.bvh is gone)"),
+        "{err}"
+    );
+    assert!(
+        !p.path("out/a/b").exists(),
+        "the emptied folder is removed too"
+    );
+    assert_eq!(p.outputs("glb"), ["a/wave.glb", "walk.glb"]);
+    // Files the pipeline did not write are never touched.
+    p.write("out/readme.txt", b"mine");
+    let _ = p.run(&["build"]);
+    assert!(p.path("out/readme.txt").is_file());
+}
+
+#[test]
+fn config_errors_exit_2_naming_the_key_and_line() {
+    let p = tree();
+    let cases = [
+        (
+            format!(
+                "{}\n[convert]\nkeys = \"all\"\nthreshhold = 30\n",
+                project::CONFIG
+            ),
+            "pipeline.toml:9:",
+            "[convert] threshhold: unknown key `threshhold`",
+        ),
+        (
+            format!("{}\n[convert]\nthreshold = -1\n", project::CONFIG),
+            "pipeline.toml:8:",
+            "[convert] threshold: must be a number >= 0",
+        ),
+        (
+            format!("{}\n[convert]\ntolerance = 0.5\n", project::CONFIG),
+            "pipeline.toml:8:",
+            "reserved for the bounded keys mode",
+        ),
+        (
+            format!("{}\n[check]\nmax_error_pct = \"small\"\n", project::CONFIG),
+            "pipeline.toml:8:",
+            "[check] max_error_pct",
+        ),
+        (
+            format!(
+                "{}\n[[rule]]\nglob = \"a/**\"\nup = \"x\"\n",
+                project::CONFIG
+            ),
+            "pipeline.toml:9:",
+            "[[rule]] up: unknown variant `x`",
+        ),
+    ];
+    for (config, at, what) in &cases {
+        p.config(config);
+        for cmd in ["build", "check", "watch"] {
+            let o = p.run(&[cmd]);
+            assert_code(&o, 2);
+            let (_, err) = text(&o);
+            assert!(err.contains(at) && err.contains(what), "{cmd}: {err}");
+        }
+    }
+    assert!(
+        !p.path("out").exists(),
+        "nothing is built from a bad configuration"
+    );
+    // A --config that does not exist is an error too (not the defaults).
+    let o = p.run(&["build", "--config", "nope.toml"]);
+    assert_code(&o, 2);
+    assert!(text(&o).1.contains("nope.toml"));
+    // Usage errors.
+    assert_code(&p.run(&["build", "--jobs", "0"]), 2);
+    assert_code(&p.run(&["build", "--quiet", "--verbose"]), 2);
+}
+
+#[test]
+fn a_missing_config_means_the_defaults_said_once() {
+    let p = tree();
+    std::fs::remove_file(p.path("pipeline.toml")).unwrap();
+    let o = p.run(&["build"]);
+    assert_code(&o, 0);
+    let (_, err) = text(&o);
+    assert_eq!(err.matches("built-in defaults").count(), 1, "{err}");
+    assert!(err.contains("no pipeline.toml here"), "{err}");
+    // Every *.bvh below the current folder, mirrored into out/.
+    assert_eq!(
+        p.outputs("glb"),
+        ["in/a/b/jump.glb", "in/a/wave.glb", "in/walk.glb"]
+    );
+    let o = p.run(&["check"]);
+    assert_code(&o, 0);
+    assert_eq!(text(&o).1.matches("built-in defaults").count(), 1);
+}
+
+#[test]
+fn check_passes_on_a_fresh_build_with_junit_and_json() {
+    let p = tree();
+    p.config(&format!(
+        "{}\n[check]\nmax_error_pct = 10\nmax_error_cm = 20\nmin_removed_pct = 40\nmax_bytes_per_second = 12000\n",
+        project::CONFIG
+    ));
+    let o = p.run(&["check"]);
+    assert_code(&o, 1);
+    assert!(text(&o).0.contains("not built yet"), "{:?}", text(&o));
+    assert_code(&p.run(&["build"]), 0);
+    let o = p.run(&[
+        "check",
+        "--junit",
+        "out/check.xml",
+        "--json",
+        "out/check.json",
+    ]);
+    assert_code(&o, 0);
+    let (out, _) = text(&o);
+    assert_eq!(
+        out.matches("\nok   ").count() + usize::from(out.starts_with("ok   ")),
+        3,
+        "{out}"
+    );
+    assert!(
+        out.contains("check: 3 passed, 0 failed of 3 assets"),
+        "{out}"
+    );
+
+    let xml = std::fs::read_to_string(p.path("out/check.xml")).unwrap();
+    let doc = roxmltree::Document::parse(&xml).expect("JUnit parses as XML");
+    let root = doc.root_element();
+    assert_eq!(root.tag_name().name(), "testsuites");
+    assert_eq!(root.attribute("tests"), Some("3"));
+    assert_eq!(root.attribute("failures"), Some("0"));
+    let suites: Vec<_> = root
+        .children()
+        .filter(|n| n.has_tag_name("testsuite"))
+        .collect();
+    assert_eq!(suites.len(), 1);
+    let cases: Vec<_> = suites[0]
+        .children()
+        .filter(|n| n.has_tag_name("testcase"))
+        .collect();
+    assert_eq!(cases.len(), 3, "one testcase per asset");
+    let names: Vec<(&str, &str)> = cases
+        .iter()
+        .map(|c| {
+            (
+                c.attribute("classname").unwrap(),
+                c.attribute("name").unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        names,
+        [
+            ("in.a.b", "jump.bvh"),
+            ("in.a", "wave.bvh"),
+            ("in", "walk.bvh")
+        ]
+    );
+    assert!(cases.iter().all(|c| c.attribute("time").is_some()));
+    assert!(!xml.contains("<failure"));
+
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(p.path("out/check.json")).unwrap()).unwrap();
+    assert_eq!(json["passed"], 3);
+    assert_eq!(json["failed"], 0);
+    assert_eq!(json["budgets"]["min_removed_pct"], 40.0);
+    let assets = json["assets"].as_array().unwrap();
+    assert_eq!(assets.len(), 3);
+    for a in assets {
+        assert_eq!(a["pass"], true);
+        assert_eq!(a["reasons"], serde_json::json!([]));
+        // Every figure of the conversion report, and the re-measured ones.
+        for key in [
+            "input",
+            "output",
+            "format",
+            "joints",
+            "end_sites",
+            "frames",
+            "kept_frames",
+            "removed_pct",
+            "fps",
+            "duration",
+            "keys",
+            "detector",
+            "threshold_deg",
+            "space",
+            "effectors",
+            "ik_targets",
+            "height",
+            "scale",
+            "scale_reason",
+            "up",
+            "bytes",
+            "seconds",
+            "error",
+            "warnings",
+        ] {
+            assert!(a["report"].get(key).is_some(), "report.{key} in {a}");
+        }
+        let m = &a["measured"];
+        for key in [
+            "frames",
+            "kept_frames",
+            "removed_pct",
+            "duration",
+            "bytes",
+            "bytes_per_second",
+        ] {
+            assert!(m[key].is_number(), "measured.{key} in {a}");
+        }
+        // Measured on the file: the same figures the build recorded.
+        assert_eq!(m["kept_frames"], a["report"]["kept_frames"]);
+        assert_eq!(m["bytes"], a["report"]["bytes"]);
+        assert_eq!(m["error"]["sampler"], a["report"]["error"]["sampler"]);
+    }
+    // --json - puts only the JSON on stdout.
+    let o = p.run(&["check", "--json", "-"]);
+    assert_code(&o, 0);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("stdout is JSON");
+    assert_eq!(v["assets"].as_array().unwrap().len(), 3);
+}
+
+#[test]
+fn check_fails_clearly_after_an_input_changes() {
+    let p = tree();
+    assert_code(&p.run(&["build"]), 0);
+    p.sample("wave", "in/walk.bvh");
+    let o = p.run(&["check", "--junit", "check.xml"]);
+    assert_code(&o, 1);
+    let (out, _) = text(&o);
+    assert!(
+        out.contains(
+            "FAIL in/walk.bvh -> out/walk.glb: out of date: input changed; run `bvh2gltf build`"
+        ),
+        "{out}"
+    );
+    assert!(
+        out.contains("check: 2 passed, 1 failed of 3 assets"),
+        "{out}"
+    );
+    let xml = std::fs::read_to_string(p.path("check.xml")).unwrap();
+    let doc = roxmltree::Document::parse(&xml).unwrap();
+    let failures: Vec<_> = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("failure"))
+        .collect();
+    assert_eq!(failures.len(), 1);
+    assert!(failures[0]
+        .attribute("message")
+        .unwrap()
+        .contains("out of date"));
+    assert_eq!(
+        failures[0].parent().unwrap().attribute("name"),
+        Some("walk.bvh")
+    );
+    // A damaged output: modified, and not valid glTF.
+    assert_code(&p.run(&["build"]), 0);
+    let glb = std::fs::read(p.path("out/a/wave.glb")).unwrap();
+    std::fs::write(p.path("out/a/wave.glb"), &glb[..glb.len() / 2]).unwrap();
+    let o = p.run(&["check"]);
+    assert_code(&o, 1);
+    let (out, _) = text(&o);
+    assert!(
+        out.contains("output a/wave.glb was modified") && out.contains("invalid output"),
+        "{out}"
+    );
+}
+
+#[test]
+fn check_fails_clearly_when_a_budget_is_tightened() {
+    let p = tree();
+    assert_code(&p.run(&["build"]), 0);
+    assert_code(&p.run(&["check"]), 0);
+    let budgets = [
+        ("max_error_pct = 0.001", "exceeds max_error_pct = 0.001"),
+        ("max_error_cm = 0.01", "exceeds max_error_cm = 0.01"),
+        ("min_removed_pct = 99", "is below min_removed_pct = 99"),
+        (
+            "max_bytes_per_second = 100",
+            "exceeds max_bytes_per_second = 100",
+        ),
+    ];
+    for (budget, message) in budgets {
+        p.config(&format!("{}\n[check]\n{budget}\n", project::CONFIG));
+        // Budgets are not conversion settings: the outputs stay up to date.
+        let (_, err) = text(&p.run(&["build"]));
+        assert!(err.contains("nothing to do"), "{err}");
+        let o = p.run(&["check", "--json", "check.json"]);
+        assert_code(&o, 1);
+        let (out, _) = text(&o);
+        assert_eq!(out.matches(message).count(), 3, "{budget}: {out}");
+        let json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(p.path("check.json")).unwrap()).unwrap();
+        assert_eq!(json["failed"], 3);
+        assert!(json["assets"][0]["reasons"][0]
+            .as_str()
+            .unwrap()
+            .contains(message));
+        assert_eq!(json["assets"][0]["pass"], false);
+    }
+}
+
+#[test]
+fn the_repository_pipeline_builds_the_samples() {
+    // pipeline.toml at the repository root is the working example; build it into a temp copy.
+    let p = Project::new();
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let config = std::fs::read_to_string(repo.join("pipeline.toml")).unwrap();
+    p.config(&config);
+    for s in common::samples() {
+        let name = s.file_name().unwrap().to_string_lossy().into_owned();
+        p.write(&format!("samples/{name}"), &std::fs::read(&s).unwrap());
+    }
+    let o = p.run(&["build"]);
+    assert_code(&o, 0);
+    assert_eq!(p.outputs("glb").len(), common::samples().len());
+    let o = p.run(&["check"]);
+    assert_code(&o, 0);
+    // The rule for Z-up files applies to zup_walk only.
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(p.path("out/.bvh2gltf-manifest.json")).unwrap())
+            .unwrap();
+    assert_eq!(m["entries"]["zup_walk.glb"]["report"]["up"], "z");
+    assert_eq!(m["entries"]["walk.glb"]["report"]["up"], "y");
+}

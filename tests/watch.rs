@@ -1,0 +1,190 @@
+//! `watch` through the real binary: outputs follow created, changed (including half-written),
+//! renamed and deleted inputs within seconds, a bad file never stops it, Ctrl-C stops it cleanly.
+#![cfg(unix)]
+
+mod common;
+#[path = "common/project.rs"]
+mod project;
+
+use std::io::Write;
+use std::process::{Child, Stdio};
+use std::time::Duration;
+
+use project::{duration, loads, sample, Project};
+
+/// How long an output may take to follow its input.
+const FOLLOW: Duration = Duration::from_secs(10);
+
+/// A running `watch`, its log in a file, killed if the test fails half-way.
+struct Watcher {
+    child: Option<Child>,
+    log: std::path::PathBuf,
+}
+
+impl Watcher {
+    fn start(p: &Project) -> Watcher {
+        let log = p.path("watch.log");
+        let child = std::process::Command::new(project::bin())
+            .args(["watch", "--settle-ms", "200", "--jobs", "2"])
+            .current_dir(p.root())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&log).unwrap())
+            .spawn()
+            .unwrap();
+        let w = Watcher {
+            child: Some(child),
+            log,
+        };
+        assert!(
+            project::wait_for(FOLLOW, || w.log().contains("watching in -> out")),
+            "watch did not start:\n{}",
+            w.log()
+        );
+        w
+    }
+
+    fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    fn alive(&mut self) -> bool {
+        self.child
+            .as_mut()
+            .is_some_and(|c| c.try_wait().ok().flatten().is_none())
+    }
+
+    fn follows(&self, what: &str, f: impl FnMut() -> bool) {
+        assert!(project::wait_for(FOLLOW, f), "{what}; log:\n{}", self.log());
+    }
+}
+
+impl Drop for Watcher {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn near(d: Option<f64>, frames: usize) -> bool {
+    d.is_some_and(|d| (d - (frames - 1) as f64 / 30.0).abs() < 1e-3)
+}
+
+#[test]
+fn outputs_follow_the_inputs_and_ctrl_c_stops_cleanly() {
+    let p = Project::new();
+    p.sample("walk", "in/walk.bvh");
+    let mut w = Watcher::start(&p);
+    // The initial build.
+    assert!(loads(&p.path("out/walk.glb")), "{}", w.log());
+
+    // Create, in a new folder.
+    p.sample("wave", "in/sub/wave.bvh");
+    w.follows("a new file is converted", || {
+        loads(&p.path("out/sub/wave.glb"))
+    });
+
+    // Modify: walk (90 frames) becomes jump (60 frames).
+    p.sample("jump", "in/walk.bvh");
+    w.follows("a changed file is converted again", || {
+        near(duration(&p.path("out/walk.glb")), 60)
+    });
+
+    // A file written in two halves with a pause: no output until it is whole, and then the whole.
+    let whole = sample("wave");
+    let (first, second) = whole.split_at(whole.len() / 2);
+    let mut f = std::fs::File::create(p.path("in/half.bvh")).unwrap();
+    f.write_all(first).unwrap();
+    f.flush().unwrap();
+    let early = project::wait_for(Duration::from_millis(800), || {
+        p.path("out/half.glb").exists()
+    });
+    assert!(
+        !early,
+        "a half-written file produced an output; log:\n{}",
+        w.log()
+    );
+    f.write_all(second).unwrap();
+    f.flush().unwrap();
+    drop(f);
+    w.follows("the completed file is converted", || {
+        near(duration(&p.path("out/half.glb")), 90)
+    });
+    let half_failures = w.log().matches("FAILED in/half.bvh").count();
+    assert!(half_failures <= 1, "reported more than once:\n{}", w.log());
+
+    // A bad file: reported once, the watcher keeps going.
+    p.write(
+        "in/bad.bvh",
+        b"HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 zero\n}\n",
+    );
+    w.follows("the bad file is reported", || {
+        w.log().contains("FAILED in/bad.bvh")
+    });
+    assert!(w.log().contains("bad.bvh:4:"), "{}", w.log());
+    p.write(
+        "in/bad.bvh",
+        b"HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 zero\n}\n",
+    );
+    p.sample("walk", "in/after_bad.bvh");
+    w.follows("files after the bad one are still converted", || {
+        loads(&p.path("out/after_bad.glb"))
+    });
+    assert_eq!(
+        w.log().matches("FAILED in/bad.bvh").count(),
+        1,
+        "the same bytes are reported once:\n{}",
+        w.log()
+    );
+    assert!(!p.path("out/bad.glb").exists());
+    assert!(w.alive(), "watch exited on a bad file:\n{}", w.log());
+
+    // Rename: the output follows the new name.
+    std::fs::rename(p.path("in/sub/wave.bvh"), p.path("in/sub/wave2.bvh")).unwrap();
+    w.follows("a renamed file moves its output", || {
+        loads(&p.path("out/sub/wave2.glb")) && !p.path("out/sub/wave.glb").exists()
+    });
+
+    // Delete.
+    std::fs::remove_file(p.path("in/walk.bvh")).unwrap();
+    w.follows("a deleted file removes its output", || {
+        !p.path("out/walk.glb").exists()
+    });
+    assert!(w.alive(), "{}", w.log());
+
+    // Ctrl-C (SIGINT): exits 0, says so, leaves a manifest of exactly what is there.
+    let mut child = w.child.take().unwrap();
+    let pid = child.id().to_string();
+    let sent = std::process::Command::new("kill")
+        .args(["-INT", &pid])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let mut status = None;
+    assert!(
+        project::wait_for(FOLLOW, || {
+            status = child.try_wait().unwrap();
+            status.is_some()
+        }),
+        "watch did not stop on SIGINT"
+    );
+    assert_eq!(status.unwrap().code(), Some(0), "{}", w.log());
+    assert!(w.log().contains("stopped watching"), "{}", w.log());
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(p.path("out/.bvh2gltf-manifest.json")).unwrap())
+            .unwrap();
+    let keys: Vec<&String> = m["entries"].as_object().unwrap().keys().collect();
+    assert_eq!(keys, ["after_bad.glb", "half.glb", "sub/wave2.glb"]);
+    assert_eq!(
+        p.outputs("glb"),
+        ["after_bad.glb", "half.glb", "sub/wave2.glb"]
+    );
+    // And everything it built is up to date for `check` (bad.bvh still fails, as it should).
+    let o = p.run(&["check"]);
+    let (out, _) = project::text(&o);
+    assert!(
+        out.contains("check: 3 passed, 1 failed of 4 assets"),
+        "{out}"
+    );
+}
