@@ -212,9 +212,18 @@ pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str, ik: &[Eff
             Some(p) => rest_world[p].compose(&rest),
             None => rest,
         });
-        let first = kept.first().map(|&i| gltf_local(bvh, conv, j, i));
         let rot_animated = joint.has_rotation() && varies(bvh, j, kept, false);
         let pos_animated = joint.has_position() && varies(bvh, j, kept, true);
+        // The local transform at every kept frame, computed once (all of them only if animated).
+        let locals: Vec<Transform> = if rot_animated || pos_animated {
+            kept.iter().map(|&i| gltf_local(bvh, conv, j, i)).collect()
+        } else {
+            kept.first()
+                .map(|&i| gltf_local(bvh, conv, j, i))
+                .into_iter()
+                .collect()
+        };
+        let first = locals.first().copied();
         let mut node = Node {
             name: joint.name.clone(),
             parent: joint.parent,
@@ -230,14 +239,10 @@ pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str, ik: &[Eff
             }
         }
         if rot_animated {
-            let qs = kept.iter().map(|&i| gltf_local(bvh, conv, j, i).rotation);
-            tracks.push(rotation_track(j, qs));
+            tracks.push(rotation_track(j, locals.iter().map(|t| t.rotation)));
         }
         if pos_animated {
-            let ts = kept
-                .iter()
-                .map(|&i| gltf_local(bvh, conv, j, i).translation);
-            tracks.push(translation_track(j, ts));
+            tracks.push(translation_track(j, locals.iter().map(|t| t.translation)));
         }
         nodes.push(node);
     }

@@ -465,23 +465,25 @@ impl Rig {
 
     /// World positions of every node for a local pose (node scales included).
     pub fn positions_of(&self, scratch: &[(Transform, DVec3)], out: &mut Vec<DVec3>) {
-        // World as (rotation, translation, uniform-or-not scale) composed with full scale support.
-        let mut world: Vec<Option<glam::DMat4>> = vec![None; self.nodes.len()];
+        out.clear();
+        if scratch.iter().all(|(_, s)| *s == DVec3::ONE) {
+            // No scale anywhere (what this converter writes): rigid transforms suffice.
+            let mut world = Vec::with_capacity(self.nodes.len());
+            self.world_transforms(scratch, &mut world);
+            out.extend(world.iter().map(|w| w.translation));
+            return;
+        }
+        let mut world = vec![glam::DMat4::IDENTITY; self.nodes.len()];
         for &i in &self.order {
             let (tr, s) = scratch[i];
             let local =
                 glam::DMat4::from_scale_rotation_translation(s, tr.rotation, tr.translation);
-            world[i] = Some(match self.nodes[i].parent.and_then(|p| world[p]) {
-                Some(pw) => pw * local,
+            world[i] = match self.nodes[i].parent {
+                Some(p) => world[p] * local,
                 None => local,
-            });
+            };
         }
-        out.clear();
-        out.extend(
-            world
-                .iter()
-                .map(|m| m.map_or(DVec3::ZERO, |m| m.w_axis.truncate())),
-        );
+        out.extend(world.iter().map(|m| m.w_axis.truncate()));
     }
 }
 
