@@ -117,6 +117,15 @@ pub struct Report {
     pub warnings: Vec<String>,
 }
 
+/// Share of frames removed, in % (the paper's Table 1 measure); 0 for an empty clip.
+pub fn removed_pct(frames: usize, kept: usize) -> f64 {
+    if frames > 0 {
+        100.0 * frames.saturating_sub(kept) as f64 / frames as f64
+    } else {
+        0.0
+    }
+}
+
 /// Reads and parses a BVH file; parse errors carry the path, line and column.
 pub fn read_bvh(path: &Path, strict: bool) -> Result<Bvh> {
     let text = std::fs::read(path).map_err(|source| Error::Read {
@@ -256,11 +265,7 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
         end_sites: bvh.joints.len() - bvh.joint_count(),
         frames,
         kept_frames: kept,
-        removed_pct: if frames > 0 {
-            100.0 * (frames - kept) as f64 / frames as f64
-        } else {
-            0.0
-        },
+        removed_pct: removed_pct(frames, kept),
         fps: 1.0 / bvh.frame_time,
         duration: bvh.duration(),
         keys: settings.keys,

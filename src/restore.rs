@@ -152,36 +152,7 @@ impl Rig {
     fn read(bytes: &[u8], path: &Path) -> Result<Rig> {
         let gltf = gltf::Gltf::from_slice(bytes).map_err(|e| gltf_err(path, e.to_string()))?;
         let doc = &gltf.document;
-        let mut buffers: Vec<Vec<u8>> = Vec::new();
-        for b in doc.buffers() {
-            let data = match b.source() {
-                gltf::buffer::Source::Bin => gltf.blob.clone().ok_or_else(|| {
-                    gltf_err(path, "buffer refers to a GLB BIN chunk that is missing")
-                })?,
-                gltf::buffer::Source::Uri(uri) => {
-                    if uri.starts_with("data:") {
-                        return Err(gltf_err(path, "data: URIs are not supported"));
-                    }
-                    let file = path
-                        .parent()
-                        .unwrap_or(Path::new("."))
-                        .join(percent_decode(uri));
-                    std::fs::read(&file).map_err(|source| Error::Read { path: file, source })?
-                }
-            };
-            if data.len() < b.length() {
-                return Err(gltf_err(
-                    path,
-                    format!(
-                        "buffer {} holds {} bytes, {} declared",
-                        b.index(),
-                        data.len(),
-                        b.length()
-                    ),
-                ));
-            }
-            buffers.push(data);
-        }
+        let buffers = load_buffers(&gltf, path).map_err(|m| gltf_err(path, m))?;
         let mut nodes: Vec<RigNode> = doc
             .nodes()
             .map(|n| {
@@ -552,6 +523,57 @@ pub fn slerp_quat(a: DQuat, b: DQuat, u: f64) -> DQuat {
     (a * wa + b * wb).normalize()
 }
 
+/// The bytes of every buffer of a loaded glTF: the GLB BIN chunk, or a file beside `path` named
+/// by a plain relative URI (no `..`, no absolute path, no `data:`: a runtime must not read
+/// arbitrary files because a downloaded asset names them).
+pub fn load_buffers(gltf: &gltf::Gltf, path: &Path) -> Result<Vec<Vec<u8>>, String> {
+    let mut out = Vec::new();
+    for b in gltf.document.buffers() {
+        let data = match b.source() {
+            gltf::buffer::Source::Bin => gltf.blob.clone().ok_or_else(|| {
+                format!("buffer {} uses a GLB BIN chunk that is missing", b.index())
+            })?,
+            gltf::buffer::Source::Uri(uri) => {
+                let rel = percent_decode(uri)
+                    .filter(|u| is_plain_relative(u))
+                    .ok_or_else(|| {
+                        format!(
+                            "buffer {}: uri `{uri}` is not a file beside the glTF",
+                            b.index()
+                        )
+                    })?;
+                let file = path.parent().unwrap_or(Path::new(".")).join(rel);
+                std::fs::read(&file).map_err(|e| {
+                    format!("buffer {}: cannot read {}: {e}", b.index(), file.display())
+                })?
+            }
+        };
+        if data.len() < b.length() {
+            return Err(format!(
+                "buffer {} holds {} bytes, {} declared",
+                b.index(),
+                data.len(),
+                b.length()
+            ));
+        }
+        out.push(data);
+    }
+    Ok(out)
+}
+
+/// True for `a/b.bin`-style paths: every `/`-separated part a plain name (no `.`, `..`, root,
+/// drive or backslash).
+pub fn is_plain_relative(p: &str) -> bool {
+    !p.is_empty()
+        && p.split('/').all(|part| {
+            let mut c = Path::new(part).components();
+            matches!(
+                (c.next(), c.next()),
+                (Some(std::path::Component::Normal(_)), None)
+            ) && !part.contains('\\')
+        })
+}
+
 fn topological_order(nodes: &[RigNode]) -> Option<Vec<usize>> {
     let mut order = Vec::with_capacity(nodes.len());
     let mut children: Vec<Vec<usize>> = vec![Vec::new(); nodes.len()];
@@ -571,23 +593,24 @@ fn topological_order(nodes: &[RigNode]) -> Option<Vec<usize>> {
     (order.len() == nodes.len()).then_some(order)
 }
 
-fn percent_decode(s: &str) -> String {
+/// Decodes the `%XX` escapes of a URI; None for a broken escape or bytes that are not UTF-8.
+pub fn percent_decode(s: &str) -> Option<String> {
     let hex = |c: u8| (c as char).to_digit(16).map(|d| d as u8);
     let b = s.as_bytes();
     let mut out = Vec::with_capacity(b.len());
     let mut i = 0;
     while i < b.len() {
-        if b[i] == b'%' && i + 2 < b.len() {
-            if let (Some(h), Some(l)) = (hex(b[i + 1]), hex(b[i + 2])) {
-                out.push(h * 16 + l);
-                i += 3;
-                continue;
-            }
+        if b[i] == b'%' {
+            let h = b.get(i + 1).copied().and_then(hex)?;
+            let l = b.get(i + 2).copied().and_then(hex)?;
+            out.push(h * 16 + l);
+            i += 3;
+        } else {
+            out.push(b[i]);
+            i += 1;
         }
-        out.push(b[i]);
-        i += 1;
     }
-    String::from_utf8_lossy(&out).into_owned()
+    String::from_utf8(out).ok()
 }
 
 #[cfg(test)]
@@ -616,9 +639,28 @@ mod tests {
 
     #[test]
     fn percent_decoding_of_uris() {
-        assert_eq!(percent_decode("a%20b.bin"), "a b.bin");
-        assert_eq!(percent_decode("plain.bin"), "plain.bin");
-        assert_eq!(percent_decode("bad%2"), "bad%2");
-        assert_eq!(percent_decode("%é%zz"), "%é%zz");
+        assert_eq!(percent_decode("a%20b.bin").as_deref(), Some("a b.bin"));
+        assert_eq!(percent_decode("plain.bin").as_deref(), Some("plain.bin"));
+        assert_eq!(percent_decode("bad%2"), None);
+        assert_eq!(percent_decode("%é%zz"), None);
+        assert_eq!(percent_decode("%C3%A9.bin").as_deref(), Some("é.bin"));
+    }
+
+    #[test]
+    fn buffer_uris_must_stay_beside_the_file() {
+        for ok in ["a.bin", "sub/a.bin", "a b.bin"] {
+            assert!(is_plain_relative(ok), "{ok}");
+        }
+        for bad in [
+            "",
+            "/etc/passwd",
+            "../a.bin",
+            "sub/../../a.bin",
+            "./a.bin",
+            "a\\..\\b",
+            "sub//a.bin",
+        ] {
+            assert!(!is_plain_relative(bad), "{bad}");
+        }
     }
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 
-use crate::convert::{clip_name, convert_bvh, measure_glb, read_bvh, Settings};
+use crate::convert::{clip_name, convert_bvh, measure_glb, read_bvh, removed_pct, Settings};
 use crate::error::Result;
 use crate::features::Detector;
 use crate::keys::{KeyMode, Space};
@@ -115,11 +115,7 @@ fn run_one(
         threshold_deg: threshold,
         frames: bvh.frames,
         kept_frames: c.kept.len(),
-        removed_pct: if bvh.frames > 0 {
-            100.0 * (bvh.frames - c.kept.len()) as f64 / bvh.frames as f64
-        } else {
-            0.0
-        },
+        removed_pct: removed_pct(bvh.frames, c.kept.len()),
         sampler_mean_pct: e.sampler.mean_pct,
         sampler_max_pct: e.sampler.max_pct,
         ik_mean_pct: ik.mean_pct,
