@@ -157,6 +157,18 @@ impl Bvh {
             .map(|(i, _)| i)
     }
 
+    /// The children of every joint, in file order (one pass; prefer it to calling
+    /// [`Bvh::children`] for each joint).
+    pub fn child_lists(&self) -> Vec<Vec<usize>> {
+        let mut out = vec![Vec::new(); self.joints.len()];
+        for (i, j) in self.joints.iter().enumerate() {
+            if let Some(p) = j.parent {
+                out[p].push(i);
+            }
+        }
+        out
+    }
+
     /// Duration in seconds from the first to the last frame.
     pub fn duration(&self) -> f64 {
         self.frames.saturating_sub(1) as f64 * self.frame_time

@@ -158,10 +158,10 @@ pub struct ConvertArgs {
     #[arg(long, default_value_t = FeatureSettings::default().detector)]
     pub detector: Detector,
     /// Direction change, in degrees, that makes a frame a feature (--keys features).
-    #[arg(long, default_value_t = FeatureSettings::default().threshold_deg)]
+    #[arg(long, default_value_t = FeatureSettings::default().threshold_deg, value_parser = non_negative, allow_hyphen_values = true)]
     pub threshold: f64,
     /// Slowest motion the angle detectors look at, as a fraction of the skeleton height per frame.
-    #[arg(long, default_value_t = FeatureSettings::default().speed_floor)]
+    #[arg(long, default_value_t = FeatureSettings::default().speed_floor, value_parser = non_negative, allow_hyphen_values = true)]
     pub speed_floor: f64,
     /// Where effector trajectories are measured for feature detection.
     #[arg(long, value_enum, default_value = "world")]
@@ -196,7 +196,9 @@ pub struct SweepArgs {
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "10,20,30,40,50,60,70,80,90"
+        default_value = "10,20,30,40,50,60,70,80,90",
+        value_parser = non_negative,
+        allow_hyphen_values = true
     )]
     pub thresholds: Vec<f64>,
     /// Detectors, comma-separated.
@@ -213,7 +215,7 @@ pub struct SweepArgs {
     #[arg(long, default_value = "auto")]
     pub scale: ScaleSetting,
     /// Slowest motion the angle detectors look at, as a fraction of the skeleton height per frame.
-    #[arg(long, default_value_t = FeatureSettings::default().speed_floor)]
+    #[arg(long, default_value_t = FeatureSettings::default().speed_floor, value_parser = non_negative, allow_hyphen_values = true)]
     pub speed_floor: f64,
     /// Write every per-file figure as CSV.
     #[arg(long)]
@@ -398,7 +400,7 @@ fn run_check(a: CheckArgs) -> i32 {
     match write_check(&a, &report) {
         Ok(()) => i32::from(!report.ok()),
         Err(e) => {
-            eprintln!("bvh2gltf: error: {e:#}");
+            eprintln!("bvh2gltf: error: {e}");
             1
         }
     }
@@ -464,9 +466,27 @@ pub fn main() -> i32 {
     match result {
         Ok(()) => 0,
         Err(e) => {
-            eprintln!("bvh2gltf: error: {e:#}");
-            1
+            // A closed pipe (`bvh2gltf info x.bvh | head`) is not an error of ours.
+            if e.downcast_ref::<std::io::Error>()
+                .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            {
+                return 0;
+            }
+            // The library's errors carry their causes in their own message: print it once.
+            eprintln!("bvh2gltf: error: {e}");
+            match e.downcast_ref::<crate::Error>() {
+                Some(crate::Error::Usage(_)) => 2,
+                _ => 1,
+            }
         }
+    }
+}
+
+/// Parses a finite number >= 0 (thresholds, speed floors).
+fn non_negative(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("expected a number >= 0, not '{s}'")),
     }
 }
 
@@ -475,15 +495,6 @@ fn run_convert(a: ConvertArgs) -> anyhow::Result<()> {
         .output
         .clone()
         .unwrap_or_else(|| convert::default_output(&a.input));
-    if !(a.threshold.is_finite() && a.threshold >= 0.0) {
-        anyhow::bail!(
-            "--threshold must be a number of degrees >= 0, not {}",
-            a.threshold
-        );
-    }
-    if !(a.speed_floor.is_finite() && a.speed_floor >= 0.0) {
-        anyhow::bail!("--speed-floor must be a number >= 0, not {}", a.speed_floor);
-    }
     let settings = Settings {
         keys: a.keys.into(),
         detection: FeatureSettings {

@@ -161,7 +161,7 @@ pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Convert
     let scale = choose_scale(settings.scale, skeleton::body_size(bvh));
     let conversion = Conversion::new(scale.factor, settings.up);
     let effectors = match &settings.effectors {
-        Some(names) => effectors::from_names(bvh, names).map_err(Error::Settings)?,
+        Some(names) => effectors::from_names(bvh, names).map_err(Error::Usage)?,
         None => effectors::detect(bvh),
     };
     let kept = keys::select(
@@ -231,7 +231,7 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
     if same_file(input, output)
         || (Format::from_path(output) == Format::Gltf && same_file(input, &write::bin_path(output)))
     {
-        return Err(Error::Settings(format!(
+        return Err(Error::Usage(format!(
             "output {} would overwrite the input",
             output.display()
         )));

@@ -207,9 +207,10 @@ pub fn detect(bvh: &Bvh) -> Vec<Effector> {
     if !by_name.is_empty() {
         return by_name;
     }
+    let children = bvh.child_lists();
     let leaves: Vec<usize> = (0..bvh.joints.len())
         .filter(|&j| !bvh.joints[j].end_site && bvh.joints[j].parent.is_some())
-        .filter(|&j| bvh.children(j).all(|c| bvh.joints[c].end_site))
+        .filter(|&j| children[j].iter().all(|&c| bvh.joints[c].end_site))
         .collect();
     leaves
         .into_iter()

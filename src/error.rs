@@ -102,6 +102,10 @@ pub enum Error {
     /// Settings that cannot be used together or are out of range.
     #[error("invalid settings: {0}")]
     Settings(String),
+    /// A request that does not fit the input: an unknown effector name, an output that would
+    /// overwrite the input (the command line reports these as usage errors, exit code 2).
+    #[error("{0}")]
+    Usage(String),
 }
 
 /// Shorthand for results of this crate.

@@ -80,18 +80,15 @@ impl ErrorAccumulator {
 
 /// For each BVH joint, the glTF node of the same name (first unused one; names may repeat).
 pub fn match_nodes(bvh: &Bvh, rig: &Rig) -> Vec<Option<usize>> {
-    let mut used = vec![false; rig.nodes.len()];
+    // Node indices by name, in order; each BVH joint takes the next unused one of its name.
+    let mut by_name: std::collections::HashMap<&str, std::collections::VecDeque<usize>> =
+        std::collections::HashMap::new();
+    for (k, n) in rig.nodes.iter().enumerate() {
+        by_name.entry(n.name.as_str()).or_default().push_back(k);
+    }
     bvh.joints
         .iter()
-        .map(|j| {
-            let k = rig
-                .nodes
-                .iter()
-                .enumerate()
-                .position(|(k, n)| !used[k] && n.name == j.name)?;
-            used[k] = true;
-            Some(k)
-        })
+        .map(|j| by_name.get_mut(j.name.as_str()).and_then(|q| q.pop_front()))
         .collect()
 }
 

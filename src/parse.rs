@@ -33,6 +33,7 @@ pub fn parse(text: &[u8], options: &ParseOptions) -> Result<Bvh, ParseError> {
         p.pos = 3;
     }
     p.hierarchy()?;
+    name_end_sites(&mut p.joints);
     let (frames, frame_time) = p.motion_header()?;
     let (motion, warnings) = p.frames(frames, options)?;
     Ok(Bvh {
@@ -43,6 +44,41 @@ pub fn parse(text: &[u8], options: &ParseOptions) -> Result<Bvh, ParseError> {
         motion,
         warnings,
     })
+}
+
+/// Names every End Site `<parent>_end` (`<parent>_end2`, ... for a parent's later ones), skipping
+/// any name a joint or an earlier End Site already has, so node names stay unique.
+fn name_end_sites(joints: &mut [Joint]) {
+    let mut used: std::collections::HashSet<String> = joints
+        .iter()
+        .filter(|j| !j.end_site)
+        .map(|j| j.name.clone())
+        .collect();
+    let mut next: std::collections::HashMap<usize, usize> = std::collections::HashMap::new();
+    for i in 0..joints.len() {
+        let Some(parent) = joints[i].parent.filter(|_| joints[i].end_site) else {
+            continue;
+        };
+        let k = next.entry(parent).or_insert(1);
+        let name = loop {
+            let candidate = if *k == 1 {
+                format!("{}_end", joints[parent].name)
+            } else {
+                format!("{}_end{}", joints[parent].name, *k)
+            };
+            *k += 1;
+            if !used.contains(&candidate) {
+                break candidate;
+            }
+        };
+        used.insert(name.clone());
+        joints[i].name = name;
+    }
+}
+
+/// True for a value glTF's 32-bit floats can hold.
+fn fits_f32(v: f64) -> bool {
+    v.is_finite() && v.abs() <= f32::MAX as f64
 }
 
 /// Deepest joint nesting accepted (real skeletons stay far below; the limit keeps hostile input cheap).
@@ -148,10 +184,13 @@ impl<'a> Parser<'a> {
     fn number(&mut self, what: &str) -> Result<f64, ParseError> {
         let (at, tok) = self.expect_token(what)?;
         match fast_float2::parse::<f64, _>(tok) {
-            Ok(v) if v.is_finite() => Ok(v),
+            Ok(v) if fits_f32(v) => Ok(v),
             Ok(_) => Err(self.error(
                 at,
-                format!("{what} is not a finite number: '{}'", show(tok)),
+                format!(
+                    "{what} is not a finite 32-bit float (glTF's range is +-3.4e38): '{}'",
+                    show(tok)
+                ),
             )),
             Err(_) => Err(self.error(at, format!("expected {what}, found '{}'", show(tok)))),
         }
@@ -204,8 +243,8 @@ impl<'a> Parser<'a> {
 
     fn hierarchy(&mut self) -> Result<(), ParseError> {
         self.expect_keyword("HIERARCHY")?;
-        // Open joints, innermost last: (joint index, seen a child yet, End Sites so far).
-        let mut open: Vec<(usize, bool, usize)> = Vec::new();
+        // Open joints, innermost last: (joint index, seen a child yet).
+        let mut open: Vec<(usize, bool)> = Vec::new();
         loop {
             let (at, tok) = self.expect_token(if open.is_empty() {
                 "ROOT or MOTION"
@@ -230,10 +269,10 @@ impl<'a> Parser<'a> {
                 }
                 let name = self.joint_name(at)?;
                 self.open_joint(name, None, line, false)?;
-                open.push((self.joints.len() - 1, false, 0));
+                open.push((self.joints.len() - 1, false));
                 continue;
             }
-            let (current, has_child, ends) = *open.last().unwrap_or(&(0, false, 0));
+            let (current, has_child) = *open.last().unwrap_or(&(0, false));
             if tok == b"}" {
                 let j = &self.joints[current];
                 if j.offset.iter().any(|v| v.is_nan()) {
@@ -268,7 +307,7 @@ impl<'a> Parser<'a> {
                     last.1 = true;
                 }
                 self.open_joint(name, Some(current), line, false)?;
-                open.push((self.joints.len() - 1, false, 0));
+                open.push((self.joints.len() - 1, false));
             } else if tok.eq_ignore_ascii_case(b"End") {
                 if self.joints[current].end_site {
                     return Err(self.error(at, "an End Site cannot have children"));
@@ -280,16 +319,11 @@ impl<'a> Parser<'a> {
                 }
                 if let Some(last) = open.last_mut() {
                     last.1 = true;
-                    last.2 += 1;
                 }
-                let parent_name = &self.joints[current].name;
-                let name = if ends == 0 {
-                    format!("{parent_name}_end")
-                } else {
-                    format!("{parent_name}_end{}", ends + 1)
-                };
+                // provisional (for messages); made unique once the hierarchy is complete
+                let name = format!("{}_end", self.joints[current].name);
                 self.open_joint(name, Some(current), line, true)?;
-                open.push((self.joints.len() - 1, false, 0));
+                open.push((self.joints.len() - 1, false));
             } else if tok.eq_ignore_ascii_case(b"MOTION") {
                 let j = &self.joints[current];
                 return Err(self.error(
@@ -405,6 +439,9 @@ impl<'a> Parser<'a> {
             self.value_after_label(at, &tok[6..], "the frame count after 'Frames:'", |s| {
                 s.parse::<usize>().ok()
             })?;
+        if frames == 0 {
+            return Err(self.error(at, "Frames: 0: the clip has no frames to animate"));
+        }
         let (at, tok) = self.expect_token("Frame Time:")?;
         if !tok.eq_ignore_ascii_case(b"Frame") {
             return Err(self.error(at, format!("expected 'Frame Time:', found '{}'", show(tok))));
@@ -618,11 +655,11 @@ fn parse_values(line: &[u8], n: usize, out: &mut Vec<f64>) -> Result<Values, (us
                 if used > 0
                     && (used == rest.len() || matches!(rest[used], b' ' | b'\t' | 0x0b | 0x0c)) =>
             {
-                if !v.is_finite() {
+                if !fits_f32(v) {
                     return Err((
                         i,
                         format!(
-                            "value {} is not a finite number: '{}'",
+                            "value {} is not a finite 32-bit float (glTF's range is +-3.4e38): '{}'",
                             count + 1,
                             show(&rest[..used])
                         ),
@@ -675,5 +712,50 @@ fn next_line_start(text: &[u8], end: usize) -> usize {
         Some(b'\r') if text.get(end + 1) == Some(&b'\n') => end + 2,
         Some(b'\r') | Some(b'\n') => end + 1,
         _ => end,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SMALL: &str = "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n JOINT Spine_end\n {\n  OFFSET 0 1 0\n  CHANNELS 1 Zrotation\n  End Site\n  {\n   OFFSET 0 1 0\n  }\n }\n End Site\n {\n  OFFSET 1 0 0\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n0 0 0 5\n";
+
+    #[test]
+    fn end_site_names_never_repeat_a_joint_name() {
+        let text = SMALL.replace("JOINT Spine_end", "JOINT Hips_end");
+        let bvh = parse(text.as_bytes(), &ParseOptions::default()).unwrap();
+        let names: Vec<&str> = bvh.joints.iter().map(|j| j.name.as_str()).collect();
+        assert_eq!(names, ["Hips", "Hips_end", "Hips_end_end", "Hips_end2"]);
+    }
+
+    #[test]
+    fn values_beyond_float32_are_located_errors() {
+        let text = SMALL.replace("0 0 0 5\n", "0 0 1e39 5\n");
+        let e = parse(text.as_bytes(), &ParseOptions::default()).unwrap_err();
+        assert_eq!(
+            e.location,
+            Location {
+                line: 23,
+                column: 5
+            }
+        );
+        assert!(e.message.contains("32-bit"), "{}", e.message);
+        let text = SMALL.replace("OFFSET 1 0 0", "OFFSET 1 -4e38 0");
+        let e = parse(text.as_bytes(), &ParseOptions::default()).unwrap_err();
+        assert_eq!(e.location.line, 17);
+        // the largest float32 itself is fine
+        let text = SMALL.replace("0 0 0 5\n", "0 0 3.4e38 5\n");
+        assert!(parse(text.as_bytes(), &ParseOptions::default()).is_ok());
+    }
+
+    #[test]
+    fn a_clip_without_frames_is_an_error() {
+        let text = SMALL
+            .replace("Frames: 1", "Frames: 0")
+            .replace("0 0 0 5\n", "");
+        let e = parse(text.as_bytes(), &ParseOptions::default()).unwrap_err();
+        assert_eq!(e.location.line, 21);
+        assert!(e.message.contains("no frames"), "{}", e.message);
     }
 }

@@ -104,6 +104,12 @@ fn view(
 
 /// Encodes a model as a glTF document with one binary buffer (`uri` None for GLB).
 pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
+    if !all_finite(model) {
+        return Err(Error::Settings(
+            "a transform does not fit a 32-bit float after unit scaling (is --scale too large?)"
+                .to_string(),
+        ));
+    }
     let mut root = json::Root {
         asset: json::Asset {
             generator: Some(generator()),
@@ -118,14 +124,13 @@ pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
     let mut bin = Vec::new();
 
     // Nodes
-    for (i, n) in model.nodes.iter().enumerate() {
-        let children: Vec<json::Index<json::Node>> = model
-            .nodes
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| c.parent == Some(i))
-            .map(|(k, _)| json::Index::new(k as u32))
-            .collect();
+    let mut child_lists: Vec<Vec<json::Index<json::Node>>> = vec![Vec::new(); model.nodes.len()];
+    for (k, n) in model.nodes.iter().enumerate() {
+        if let Some(p) = n.parent {
+            child_lists[p].push(json::Index::new(k as u32));
+        }
+    }
+    for (n, children) in model.nodes.iter().zip(child_lists) {
         let identity_r = n.rotation == [0.0, 0.0, 0.0, 1.0];
         let zero_t = n.translation == [0.0; 3];
         root.push(json::Node {
@@ -278,6 +283,20 @@ pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
         .to_vec()
         .map_err(|e| Error::Settings(format!("cannot serialize glTF JSON: {e}")))?;
     Ok(Encoded { json, bin })
+}
+
+/// True when every number the model would write is a finite 32-bit float.
+fn all_finite(model: &Model) -> bool {
+    let nodes = model
+        .nodes
+        .iter()
+        .flat_map(|n| n.translation.iter().chain(&n.rotation));
+    let ibm = model.inverse_bind.iter().flatten();
+    let tracks = model
+        .clip
+        .iter()
+        .flat_map(|c| c.tracks.iter().flat_map(|t| &t.values));
+    nodes.chain(ibm).chain(tracks).all(|v| v.is_finite())
 }
 
 /// GLB container bytes for an encoded document.

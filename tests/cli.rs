@@ -143,7 +143,7 @@ fn refuses_to_overwrite_the_input() {
         .arg("-o")
         .arg(&input)
         .assert()
-        .code(1);
+        .code(2);
     let stderr = String::from_utf8(a.get_output().stderr.clone()).unwrap();
     assert!(stderr.contains("overwrite the input"), "{stderr}");
     assert_eq!(std::fs::read_to_string(&input).unwrap(), SMALL);
@@ -165,12 +165,13 @@ fn errors_are_one_line_with_location_and_exit_1() {
         .assert()
         .code(1);
     let stderr = String::from_utf8(a.get_output().stderr.clone()).unwrap();
-    assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    assert!(
-        stderr.contains(&format!("{}:30:1: expected 12 values", bad.display())),
-        "{stderr}"
+    assert_eq!(
+        stderr,
+        format!(
+            "bvh2gltf: error: {}:30:1: expected 12 values (the sum of all CHANNELS), found 11\n",
+            bad.display()
+        )
     );
-    assert!(stderr.contains("found 11"), "{stderr}");
     assert!(!out.exists());
     // a missing file
     let a = bin()
@@ -178,7 +179,17 @@ fn errors_are_one_line_with_location_and_exit_1() {
         .arg(dir.path().join("missing.bvh"))
         .assert()
         .code(1);
-    assert!(String::from_utf8_lossy(&a.get_output().stderr).contains("cannot read"));
+    let stderr = String::from_utf8_lossy(&a.get_output().stderr).into_owned();
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.starts_with("bvh2gltf: error: cannot read "),
+        "{stderr}"
+    );
+    assert_eq!(
+        stderr.matches("No such file").count(),
+        1,
+        "cause printed once: {stderr}"
+    );
 }
 
 #[test]
@@ -196,6 +207,26 @@ fn usage_errors_exit_2_and_help_has_examples() {
         .args(["convert", "x.bvh", "--up", "x"])
         .assert()
         .code(2);
+    for bad in ["--threshold=-1", "--threshold=nan", "--speed-floor=-0.5"] {
+        bin().args(["convert", "x.bvh", bad]).assert().code(2);
+    }
+    bin()
+        .args(["sweep", "x.bvh", "--thresholds=10,-5"])
+        .assert()
+        .code(2);
+    // usage errors found after reading the input are exit 2 too
+    let dir = tempfile::tempdir().unwrap();
+    let input = write_small(dir.path());
+    let a = bin()
+        .arg("convert")
+        .arg(&input)
+        .args(["--effectors", "Nope"])
+        .assert()
+        .code(2);
+    assert_eq!(
+        String::from_utf8_lossy(&a.get_output().stderr),
+        "bvh2gltf: error: no joint named 'Nope' for --effectors\n"
+    );
     let a = bin().arg("--help").assert().success();
     assert!(String::from_utf8_lossy(&a.get_output().stdout).contains("Examples:"));
     let a = bin().args(["convert", "--help"]).assert().success();

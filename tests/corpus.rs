@@ -157,17 +157,31 @@ fn output_is_byte_identical_across_runs() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
+    let features_ik = Settings {
+        ik_targets: true,
+        ..Settings::default()
+    };
     for f in files.iter().step_by(5) {
-        let a = dir.path().join("a.glb");
-        let b = dir.path().join("b.glb");
-        convert_file(f, &a, &exact()).unwrap();
-        convert_file(f, &b, &exact()).unwrap();
-        assert_eq!(
-            std::fs::read(&a).unwrap(),
-            std::fs::read(&b).unwrap(),
-            "{}",
-            f.display()
-        );
+        for (settings, ext) in [(exact(), "glb"), (features_ik.clone(), "gltf")] {
+            // same file name in two folders, so a .gltf names the same .bin in both
+            let out = |run: &str| {
+                let d = dir.path().join(run);
+                std::fs::create_dir_all(&d).unwrap();
+                d.join(format!("x.{ext}"))
+            };
+            let (a, b) = (out("a"), out("b"));
+            convert_file(f, &a, &settings).unwrap();
+            convert_file(f, &b, &settings).unwrap();
+            let same = |x: &Path, y: &Path| std::fs::read(x).unwrap() == std::fs::read(y).unwrap();
+            assert!(same(&a, &b), "{} ({ext}) differs between runs", f.display());
+            if ext == "gltf" {
+                assert!(
+                    same(&a.with_extension("bin"), &b.with_extension("bin")),
+                    "{} .bin differs",
+                    f.display()
+                );
+            }
+        }
     }
 }
 

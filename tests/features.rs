@@ -155,13 +155,52 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
         .times
         .clone();
     let (mut plain, mut with_ik) = (Vec::new(), Vec::new());
+    let mut world = Vec::new();
     for &t in &times {
         rig.local_pose(t as f64, &mut plain);
         rig.local_pose_ik(t as f64, &mut with_ik);
         assert_eq!(plain, with_ik, "IK changed the pose at key time {t}");
+        // Not only because the pass skips key times: there the targets sit on their effectors
+        // (to float32 precision), so a solver run there would have nothing to correct either.
+        rig.world_transforms(&plain, &mut world);
+        for c in &rig.ik {
+            let effector = world[*c.chain.last().unwrap()];
+            let target = world[rig.nodes[c.target].parent.unwrap()].compose(&plain[c.target].0);
+            let off = (effector.translation - target.translation).length();
+            assert!(
+                off < 1e-5,
+                "target {} is {off} m off its effector at key {t}",
+                c.target
+            );
+            assert!(effector.rotation.dot(target.rotation).abs() > 1.0 - 1e-9);
+            let sol = match c.solver {
+                bvh2gltf::restore::IkSolver::TwoBone => {
+                    let locals: Vec<_> = c
+                        .chain
+                        .iter()
+                        .map(|&j| (plain[j].0.translation, plain[j].0.rotation))
+                        .collect();
+                    let parent = world[rig.nodes[c.chain[0]].parent.unwrap()];
+                    let three: &[_; 3] = locals.as_slice().try_into().unwrap();
+                    bvh2gltf::ik::two_bone(
+                        (parent.rotation, parent.translation),
+                        three,
+                        target.translation,
+                        Some(target.rotation),
+                    )
+                }
+                bvh2gltf::restore::IkSolver::Ccd => continue,
+            };
+            for (&j, q) in c.chain.iter().zip(&sol.rotations) {
+                let turn = plain[j].0.rotation.angle_between(*q);
+                assert!(
+                    turn < 1e-4,
+                    "solver would turn node {j} by {turn} rad at key {t}"
+                );
+            }
+        }
     }
     // Between keys the two-bone chains put the effector on its interpolated target.
-    let mut world = Vec::new();
     let mut checked = 0;
     for w in times.windows(2) {
         let t = (w[0] as f64 + w[1] as f64) / 2.0;
