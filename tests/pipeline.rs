@@ -222,10 +222,71 @@ fn big_tree(p: &Project, copies: usize) -> usize {
     n
 }
 
-#[test]
-fn an_interrupted_build_leaves_no_truncated_output_and_the_next_build_repairs_it() {
-    let p = Project::new();
-    let total = big_tree(&p, 4);
+/// Fills `in/` for the interrupted builds: 24 copies of each CMU file of ../shared/corpus (2.1
+/// and 3.4 MB, the largest there; outputs of 0.4 and 1.9 MB) when it is present, else 1600 of the
+/// project's samples (enough for a build to last past its first manifest save, a second in);
+/// returns the number of inputs.
+fn large_tree(p: &Project) -> usize {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/corpus/cmu-cgspeed-via-assimp");
+    let files = if dir.is_dir() {
+        common::bvh_files(&dir)
+    } else {
+        Vec::new()
+    };
+    if files.is_empty() {
+        eprintln!(
+            "{} not found: interrupting builds of the samples",
+            dir.display()
+        );
+        return big_tree(p, 40);
+    }
+    let mut n = 0;
+    for f in &files {
+        let bytes = std::fs::read(f).unwrap();
+        let name = f.file_name().unwrap().to_string_lossy().into_owned();
+        for k in 0..24 {
+            p.write(&format!("in/copy{:02}/{name}", k), &bytes);
+            n += 1;
+        }
+    }
+    n
+}
+
+/// When an interrupted build is killed.
+#[derive(Clone, Copy, Debug)]
+enum Kill {
+    /// This long after it started.
+    After(Duration),
+    /// As soon as this many `.glb` files more than at its start are there.
+    Outputs(usize),
+    /// As soon as the manifest lists more outputs than at its start (right after a save).
+    ManifestGrows,
+    /// As soon as a temporary file is there: in the middle of writing an output.
+    MidWrite,
+}
+
+/// Output names the manifest lists, with their recorded hashes (none when there is no manifest).
+fn recorded(p: &Project) -> std::collections::BTreeMap<String, String> {
+    let Ok(bytes) = std::fs::read(p.path("out/.bvh2gltf-manifest.json")) else {
+        return Default::default();
+    };
+    // Written atomically: whenever it is there, it is whole.
+    let m: serde_json::Value = serde_json::from_slice(&bytes).expect("the manifest is whole JSON");
+    let mut out = std::collections::BTreeMap::new();
+    for e in m["entries"].as_object().unwrap().values() {
+        for (f, h) in e["files"].as_object().unwrap() {
+            out.insert(f.clone(), h.as_str().unwrap().to_string());
+        }
+    }
+    out
+}
+
+/// Runs `build --jobs 1` and kills it (SIGKILL: no cleanup at all) at `when`; returns how many
+/// outputs there were at its start and after the kill. Panics if the build ended first.
+fn build_killed(p: &Project, when: Kill) -> (usize, usize) {
+    let before = p.outputs("glb").len();
+    let listed = recorded(p).len();
+    let start = std::time::Instant::now();
     let mut child = std::process::Command::new(project::bin())
         .args(["build", "--jobs", "1", "--quiet"])
         .current_dir(p.root())
@@ -233,41 +294,91 @@ fn an_interrupted_build_leaves_no_truncated_output_and_the_next_build_repairs_it
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    // Kill it (SIGKILL: no cleanup at all) as soon as the first output is there.
-    let first = project::wait_for(Duration::from_secs(60), || !p.outputs("glb").is_empty());
-    assert!(first, "no output appeared");
-    let running = child.try_wait().unwrap().is_none();
+    // Polled without sleeping, so the kill lands within a fraction of a millisecond of the
+    // moment: a writer that created its output before filling it would be caught half-way.
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("the build ended ({status}) before it could be killed at {when:?}");
+        }
+        let now = match when {
+            Kill::After(d) => start.elapsed() >= d,
+            Kill::Outputs(n) => p.outputs("glb").len() >= before + n,
+            Kill::ManifestGrows => {
+                std::fs::metadata(p.path("out/.bvh2gltf-manifest.json")).is_ok()
+                    && recorded(p).len() > listed
+            }
+            Kill::MidWrite => !p.outputs("tmp").is_empty(),
+        };
+        if now {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "{when:?} never came"
+        );
+        std::thread::yield_now();
+    }
     child.kill().unwrap();
     child.wait().unwrap();
-    let partial = p.outputs("glb");
-    assert!(
-        running && partial.len() < total,
-        "the build finished ({} of {total} outputs) before it could be interrupted",
-        partial.len()
-    );
-    eprintln!(
-        "killed the build after {} of {total} outputs",
-        partial.len()
-    );
-    for f in &partial {
-        assert!(loads(&p.path(&format!("out/{f}"))), "truncated output {f}");
+    (before, p.outputs("glb").len())
+}
+
+#[test]
+fn interrupted_builds_leave_only_whole_outputs_and_the_next_build_repairs_them() {
+    let p = Project::new();
+    let total = large_tree(&p);
+    let moments = [
+        Kill::After(Duration::from_millis(150)),
+        Kill::Outputs(1),
+        Kill::Outputs(3),
+        Kill::Outputs(8),
+        Kill::ManifestGrows,
+        Kill::MidWrite,
+    ];
+    for when in moments {
+        let (before, after) = build_killed(&p, when);
+        let temps = p.outputs("tmp").len();
+        eprintln!(
+            "killed at {when:?}: {before} -> {after} of {total} outputs, {temps} temporary files"
+        );
+        assert!(after < total, "{when:?}: the build was not interrupted");
+        if let Kill::MidWrite = when {
+            assert!(temps > 0, "the kill came after the write");
+        }
+        let listed = recorded(&p);
+        for f in p.outputs("glb") {
+            let path = p.path(&format!("out/{f}"));
+            assert!(loads(&path), "{when:?}: truncated or damaged output {f}");
+            if let Some(hash) = listed.get(&f) {
+                let bytes = std::fs::read(&path).unwrap();
+                assert_eq!(
+                    &bvh2gltf::pipeline::manifest::sha256(&bytes),
+                    hash,
+                    "{when:?}: {f} is not what the manifest recorded"
+                );
+            }
+        }
+        // The manifest lists only files that are there.
+        for f in listed.keys() {
+            assert!(p.path(&format!("out/{f}")).is_file(), "{when:?}: {f}");
+        }
     }
-    // The next build converts what is missing and nothing else, and removes the temporary files.
+    let listed = recorded(&p).len();
+    assert!(listed > 0, "no kill came after a manifest save");
+    // The next build converts what the manifest does not list, and nothing else; it removes the
+    // temporary files.
     let o = p.run(&["build"]);
     assert_code(&o, 0);
     let (_, err) = text(&o);
-    assert!(
-        built(&err).len() <= total && built(&err).len() >= total - partial.len(),
-        "{err}"
-    );
+    assert_eq!(built(&err).len(), total - listed, "{err}");
     let all = p.outputs("glb");
     assert_eq!(all.len(), total);
     for f in &all {
         assert!(loads(&p.path(&format!("out/{f}"))), "{f}");
     }
     assert!(p.outputs("tmp").is_empty(), "{:?}", p.outputs("tmp"));
-    let o = p.run(&["check", "--quiet"]);
-    assert_code(&o, 0);
+    assert_eq!(recorded(&p).len(), total);
+    assert_code(&p.run(&["check", "--quiet"]), 0);
 }
 
 #[test]
@@ -351,6 +462,184 @@ fn stale_outputs_are_removed_or_kept_with_keep_stale() {
     p.write("out/readme.txt", b"mine");
     let _ = p.run(&["build"]);
     assert!(p.path("out/readme.txt").is_file());
+}
+
+#[test]
+fn inputs_that_clash_keep_the_output_they_had() {
+    let p = Project::new();
+    p.sample("walk", "in/walk.bvh");
+    p.sample("wave", "in/other.bvh");
+    assert_code(&p.run(&["build"]), 0);
+    let before = std::fs::read(p.path("out/walk.glb")).unwrap();
+    // A second input for the same output: both fail, and the output stays (its input exists).
+    p.sample("jump", "in/walk.BVH");
+    let o = p.run(&["build"]);
+    assert_code(&o, 1);
+    let (_, err) = text(&o);
+    for name in ["in/walk.bvh", "in/walk.BVH"] {
+        assert!(
+            err.contains(&format!(
+                "FAILED {name}: 2 inputs would write the same output `walk.glb`"
+            )),
+            "{err}"
+        );
+    }
+    assert!(!err.contains("removed"), "{err}");
+    assert!(
+        err.contains("built 0, up to date 1, failed 2 of 3 inputs"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(p.path("out/walk.glb")).unwrap(), before);
+    // check fails both, and does not call the output stale either.
+    let o = p.run(&["check", "--json", "check.json"]);
+    assert_code(&o, 1);
+    assert!(!text(&o).1.contains("stale"), "{:?}", text(&o));
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(p.path("check.json")).unwrap()).unwrap();
+    assert_eq!(json["stale"], serde_json::json!([]));
+    assert_eq!(json["failed"], 2);
+    // With the second one gone, the first one's output is up to date again.
+    std::fs::remove_file(p.path("in/walk.BVH")).unwrap();
+    let o = p.run(&["build"]);
+    assert_code(&o, 0);
+    assert!(
+        text(&o)
+            .1
+            .contains("nothing to do: 2 of 2 outputs up to date"),
+        "{:?}",
+        text(&o)
+    );
+    assert_code(&p.run(&["check"]), 0);
+}
+
+#[test]
+fn a_build_where_nothing_converts_sums_zero_seconds() {
+    let p = Project::new();
+    p.write("in/broken.bvh", &broken());
+    let o = p.run(&["build"]);
+    assert_code(&o, 1);
+    let (_, err) = text(&o);
+    assert!(
+        err.contains("built 0, up to date 0, failed 1 of 1 inputs"),
+        "{err}"
+    );
+    assert!(err.contains("(sum of per-file times 0.00 s,"), "{err}");
+    assert!(!err.contains("-0.00"), "{err}");
+}
+
+#[test]
+fn only_temporary_files_of_the_pipelines_outputs_are_removed() {
+    let p = tree();
+    assert_code(&p.run(&["build"]), 0);
+    // What a killed run leaves: `.NAME.PID.tmp` beside its outputs and its manifest. The process
+    // id cannot be running (Linux's pid_max is at most 2^22).
+    let dead = u32::MAX;
+    let ours = [
+        ".walk.glb",
+        "a/.wave.glb",
+        "a/b/.jump.glb",
+        "..bvh2gltf-manifest.json",
+    ];
+    // Files of the same form that this pipeline does not write.
+    let theirs = [
+        ".notes.txt",
+        "a/.walk.glb",
+        "a/.wave.gltf",
+        "elsewhere/.walk.glb",
+        "a/b/c/.jump.glb",
+    ];
+    for f in ours.iter().chain(&theirs) {
+        p.write(&format!("out/{f}.{dead}.tmp"), b"partial");
+    }
+    let o = p.run(&["build", "--verbose"]);
+    assert_code(&o, 0);
+    let (_, err) = text(&o);
+    for f in ours {
+        assert!(
+            !p.path(&format!("out/{f}.{dead}.tmp")).exists(),
+            "{f}: {err}"
+        );
+    }
+    assert_eq!(
+        err.matches("(left by an interrupted run)").count(),
+        ours.len(),
+        "{err}"
+    );
+    for f in theirs {
+        assert!(
+            p.path(&format!("out/{f}.{dead}.tmp")).is_file(),
+            "{f}: {err}"
+        );
+    }
+}
+
+#[test]
+fn an_output_root_that_is_or_holds_an_input_root_is_a_config_error() {
+    let p = tree();
+    // What a build over the whole project folder would have found and deleted.
+    p.write(&format!("target/.x.glb.{}.tmp", u32::MAX), b"not ours");
+    let cases = [
+        (
+            "[input]\nroots = [\"in\"]\n\n[output]\nroot = \".\"\n",
+            "pipeline.toml:5:",
+            "[output] root: `.` contains the input root `in`",
+        ),
+        (
+            "[input]\nroots = [\"in\"]\n\n[output]\nroot = \"in\"\n",
+            "pipeline.toml:5:",
+            "[output] root: `in` is the input root `in`",
+        ),
+        (
+            "[output]\nroot = \"./\"\n",
+            "pipeline.toml:2:",
+            "[output] root: `./` is the input root `.`",
+        ),
+        (
+            "[input]\nroots = [\"in/a\"]\n\n[output]\nroot = \"in/x/..\"\n",
+            "pipeline.toml:5:",
+            "[output] root: `in/x/..` contains the input root `in/a`",
+        ),
+        // The default output root `out`, holding the input root: the line of the root.
+        (
+            "[input]\nroots = [\"out/in\"]\n",
+            "pipeline.toml:2:",
+            "[output] root: `out` (the default) contains the input root `out/in`",
+        ),
+    ];
+    std::fs::create_dir_all(p.path("out/in")).unwrap();
+    for (config, at, what) in cases {
+        p.config(config);
+        for cmd in ["build", "check", "watch"] {
+            let o = p.run(&[cmd]);
+            assert_code(&o, 2);
+            let (_, err) = text(&o);
+            assert!(err.contains(at) && err.contains(what), "{cmd}: {err}");
+        }
+    }
+    assert!(p.path(&format!("target/.x.glb.{}.tmp", u32::MAX)).is_file());
+    assert_eq!(
+        std::fs::read_dir(p.path("out")).unwrap().count(),
+        1,
+        "only out/in"
+    );
+    // One inside an input root is fine: the search skips it, so outputs are never inputs.
+    p.config("[input]\nroots = [\"in\"]\ninclude = [\"*\"]\n\n[output]\nroot = \"in/out\"\n");
+    let o = p.run(&["build"]);
+    assert_code(&o, 0);
+    assert!(
+        text(&o).1.contains("failed 0 of 3 inputs"),
+        "{:?}",
+        text(&o)
+    );
+    assert!(loads(&p.path("in/out/a/wave.glb")));
+    let o = p.run(&["build"]);
+    assert!(
+        text(&o)
+            .1
+            .contains("nothing to do: 3 of 3 outputs up to date"),
+        "{:?}",
+        text(&o)
+    );
 }
 
 #[test]

@@ -188,3 +188,58 @@ fn outputs_follow_the_inputs_and_ctrl_c_stops_cleanly() {
         "{out}"
     );
 }
+
+#[test]
+fn an_input_never_overwrites_the_output_of_another_that_exists() {
+    let p = Project::new();
+    p.sample("walk", "in/walk.bvh");
+    let mut w = Watcher::start(&p);
+    let walk = std::fs::read(p.path("out/walk.glb")).unwrap();
+
+    // A second input for the same output: refused and reported, the output left alone.
+    p.sample("jump", "in/walk.BVH");
+    w.follows("the clash is reported", || {
+        w.log().contains(
+            "FAILED in/walk.BVH: 2 inputs would write the same output `walk.glb` (in/walk.BVH, in/walk.bvh)",
+        )
+    });
+    // Changed again, then another file as a marker that the watcher went on past it.
+    p.sample("wave", "in/walk.BVH");
+    std::thread::sleep(Duration::from_millis(600));
+    p.sample("wave", "in/marker.bvh");
+    w.follows("later files are converted", || {
+        loads(&p.path("out/marker.glb"))
+    });
+    assert_eq!(
+        std::fs::read(p.path("out/walk.glb")).unwrap(),
+        walk,
+        "overwritten; log:\n{}",
+        w.log()
+    );
+    assert_eq!(
+        w.log().matches("FAILED in/walk.BVH").count(),
+        1,
+        "reported once:\n{}",
+        w.log()
+    );
+    assert!(!w.log().contains("built in/walk.BVH"), "{}", w.log());
+
+    // The first one gone: its output goes, and the held-back one is converted (wave: 90 frames).
+    std::fs::remove_file(p.path("in/walk.bvh")).unwrap();
+    w.follows("the held-back input is converted", || {
+        w.log().contains("built in/walk.BVH -> out/walk.glb")
+            && near(duration(&p.path("out/walk.glb")), 90)
+    });
+    assert!(w.alive(), "{}", w.log());
+    drop(w);
+
+    // What watch left is what build would make: nothing to do, nothing stale, check passes.
+    let o = p.run(&["build"]);
+    let (_, err) = project::text(&o);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("nothing to do: 2 of 2 outputs up to date"),
+        "{err}"
+    );
+    assert_eq!(p.run(&["check"]).status.code(), Some(0));
+}

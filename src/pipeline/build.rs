@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 use rayon::prelude::*;
 
 use super::config::Config;
-use super::inputs::{self, Input};
+use super::inputs::{self, Input, Plan};
 use super::log::Log;
 use super::manifest::{self, Entry, Manifest};
 use super::paths;
@@ -108,11 +108,11 @@ impl Summary {
 
     /// Sum of the per-file conversion times in seconds.
     pub fn cpu_seconds(&self) -> f64 {
+        // Folded from +0.0: an empty f64 `sum()` is -0.0, which prints as "-0.00".
         self.outcome
             .converted
             .iter()
-            .map(|c| c.report.seconds)
-            .sum()
+            .fold(0.0, |sum, c| sum + c.report.seconds)
     }
 
     /// The closing lines: counts and times, then every failure with its error.
@@ -166,7 +166,6 @@ pub struct Builder<'a> {
     jobs: usize,
     manifest: Mutex<Manifest>,
     last_save: Mutex<Instant>,
-    temps_removed: usize,
     stop: Option<&'a AtomicBool>,
 }
 
@@ -178,8 +177,7 @@ type Decision = std::result::Result<(String, u64, Option<String>), String>;
 const SAVE_EVERY: Duration = Duration::from_secs(1);
 
 impl<'a> Builder<'a> {
-    /// Creates the output root, reads its manifest and removes temporary files that an
-    /// interrupted run left there.
+    /// Creates the output root and reads its manifest.
     pub fn new(config: &'a Config, log: &'a Log, jobs: Option<usize>) -> Result<Builder<'a>> {
         let root = &config.output_root;
         std::fs::create_dir_all(root).map_err(|e| PipelineError::Io {
@@ -196,13 +194,6 @@ impl<'a> Builder<'a> {
                 path: root.clone(),
                 message: format!("cannot start {jobs} worker threads: {e}"),
             })?;
-        let temps = paths::remove_leftover_temps(root);
-        for t in &temps {
-            log.detail(&format!(
-                "removed {} (left by an interrupted run)",
-                t.display()
-            ));
-        }
         let (manifest, warning) = Manifest::load(root);
         if let Some(w) = warning {
             log.always(&format!("bvh2gltf: warning: {w}"));
@@ -214,7 +205,6 @@ impl<'a> Builder<'a> {
             jobs,
             manifest: Mutex::new(manifest),
             last_save: Mutex::new(Instant::now()),
-            temps_removed: temps.len(),
             stop: None,
         })
     }
@@ -468,6 +458,28 @@ impl<'a> Builder<'a> {
         out
     }
 
+    /// Removes the temporary files that an interrupted run (killed before its rename) left
+    /// beside the outputs of this pipeline: those the manifest lists, those `plan` would write,
+    /// and the manifest itself. Files of other tools, and of running processes, are left alone.
+    pub fn remove_leftover_temps(&self, plan: &Plan) -> usize {
+        let format = self.config.format;
+        let mut outputs: BTreeSet<String> = BTreeSet::from([manifest::FILE_NAME.to_string()]);
+        for e in self.manifest().entries.values() {
+            outputs.extend(e.files.keys().cloned());
+        }
+        for inp in plan.inputs.iter().chain(&plan.clashing) {
+            outputs.extend(inp.output_files(format));
+        }
+        let removed = paths::remove_leftover_temps(&self.config.output_root, &outputs);
+        for t in &removed {
+            self.log.detail(&format!(
+                "removed {} (left by an interrupted run)",
+                t.display()
+            ));
+        }
+        removed.len()
+    }
+
     /// Writes the manifest now.
     pub fn save(&self) -> Result<()> {
         let m = self.manifest();
@@ -513,6 +525,7 @@ pub fn build_with(builder: &Builder, opts: &BuildOptions) -> Result<Summary> {
     let (config, log) = (builder.config, builder.log);
     let start = Instant::now();
     let plan = inputs::discover(config);
+    let temps_removed = builder.remove_leftover_temps(&plan);
     let report_failure = |f: &Failure| log.always(&format!("FAILED {}: {}", f.input, f.message));
     let mut outcome = builder.update(&plan.inputs, opts.force, true, &report_failure);
     for (input, message) in &plan.problems {
@@ -525,15 +538,44 @@ pub fn build_with(builder: &Builder, opts: &BuildOptions) -> Result<Summary> {
         outcome.failures.push(f);
     }
     outcome.failures.sort_by(|a, b| a.input.cmp(&b.input));
-    let planned: BTreeSet<&str> = plan.inputs.iter().map(|i| i.output.as_str()).collect();
-    let stale = builder.remove_outputs(&|key, _| !planned.contains(key), opts.keep_stale);
+    // Stale: no input of the plan claims the output. The outputs of inputs that exist but have
+    // a problem (two inputs writing one output, a folder that cannot be read) are kept.
+    let stale = builder.remove_outputs(&|key, e| !plan.claims(key, &e.input), opts.keep_stale);
     builder.save()?;
     Ok(Summary {
         inputs: plan.inputs.len() + plan.problems.len(),
         outcome,
         stale,
-        temps_removed: builder.temps_removed,
+        temps_removed,
         wall_seconds: start.elapsed().as_secs_f64(),
         jobs: builder.jobs(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_summary_without_conversions_sums_zero_seconds() {
+        let s = Summary {
+            inputs: 1,
+            outcome: Outcome {
+                failures: vec![Failure {
+                    input: "in/x.bvh".into(),
+                    message: "bad".into(),
+                    input_sha256: None,
+                }],
+                ..Outcome::default()
+            },
+            jobs: 1,
+            ..Summary::default()
+        };
+        assert!(s.cpu_seconds() == 0.0 && s.cpu_seconds().is_sign_positive());
+        assert!(
+            s.lines()[0].contains("(sum of per-file times 0.00 s, 1 job)"),
+            "{}",
+            s.lines()[0]
+        );
+    }
 }

@@ -18,7 +18,7 @@ use super::inputs::{self, Input};
 use super::manifest::{self, Manifest};
 use super::validate;
 use super::{paths, PipelineError, Result};
-use crate::convert::{measure_glb, ErrorReport};
+use crate::convert::{measure_glb, removed_pct, ErrorReport};
 use crate::parse::{parse, ParseOptions};
 use crate::skeleton;
 use crate::units::{choose_scale, Conversion};
@@ -183,13 +183,12 @@ pub fn check(config: &Config, jobs: Option<usize>) -> Result<CheckReport> {
         });
     }
     assets.sort_by(|a, b| a.input.cmp(&b.input));
-    let planned: std::collections::BTreeSet<&str> =
-        plan.inputs.iter().map(|i| i.output.as_str()).collect();
+    // As `build` decides: outputs of inputs that exist but have a problem are not stale.
     let stale = manifest
         .entries
-        .keys()
-        .filter(|k| !planned.contains(k.as_str()))
-        .map(|k| config.output_name(k))
+        .iter()
+        .filter(|(k, e)| !plan.claims(k, &e.input))
+        .map(|(k, _)| config.output_name(k))
         .collect();
     let failed = assets.iter().filter(|a| !a.pass).count();
     Ok(CheckReport {
@@ -334,11 +333,7 @@ fn inspect(
     Some(Measured {
         frames,
         kept_frames: kept,
-        removed_pct: if frames > 0 {
-            100.0 * (frames - kept) as f64 / frames as f64
-        } else {
-            0.0
-        },
+        removed_pct: removed_pct(frames, kept),
         duration,
         bytes,
         bytes_per_second: if length > 0.0 {

@@ -11,7 +11,7 @@
 //! note saying it is reserved).
 
 use std::fmt;
-use std::path::{Path, PathBuf};
+use std::path::{Component, Path, PathBuf};
 
 use globset::{GlobBuilder, GlobMatcher, GlobSet, GlobSetBuilder};
 use serde::de::{self, Deserializer, SeqAccess, Visitor};
@@ -146,7 +146,8 @@ impl<'de> Deserialize<'de> for DetectorValue {
     }
 }
 
-/// `"auto"` or a positive number.
+/// `"auto"` or a positive number, parsed by [`ScaleSetting`]'s `FromStr` (as `--scale` is), so
+/// the file and the command line accept the same values with the same message.
 #[derive(Clone, Copy, Debug)]
 struct ScaleValue(ScaleSetting);
 
@@ -159,28 +160,17 @@ impl<'de> Deserialize<'de> for ScaleValue {
                 f.write_str("\"auto\" or a positive number")
             }
             fn visit_str<E: de::Error>(self, s: &str) -> std::result::Result<ScaleValue, E> {
-                if s.eq_ignore_ascii_case("auto") {
-                    Ok(ScaleValue(ScaleSetting::Auto))
-                } else {
-                    Err(E::custom(format!(
-                        "scale must be \"auto\" or a positive number, not \"{s}\""
-                    )))
-                }
+                s.parse().map(ScaleValue).map_err(E::custom)
             }
             fn visit_f64<E: de::Error>(self, x: f64) -> std::result::Result<ScaleValue, E> {
-                if x.is_finite() && x > 0.0 {
-                    Ok(ScaleValue(ScaleSetting::Factor(x)))
-                } else {
-                    Err(E::custom(format!(
-                        "scale must be \"auto\" or a positive number, not {x}"
-                    )))
-                }
+                // An f64's text parses back to the same value.
+                self.visit_str(&x.to_string())
             }
             fn visit_i64<E: de::Error>(self, x: i64) -> std::result::Result<ScaleValue, E> {
-                self.visit_f64(x as f64)
+                self.visit_str(&x.to_string())
             }
             fn visit_u64<E: de::Error>(self, x: u64) -> std::result::Result<ScaleValue, E> {
-                self.visit_f64(x as f64)
+                self.visit_str(&x.to_string())
             }
         }
         d.deserialize_any(V)
@@ -334,6 +324,34 @@ pub fn resolve(base: &Path, p: &str) -> PathBuf {
     }
 }
 
+/// A path made absolute with links resolved, also when it does not exist (yet): its longest
+/// existing ancestor canonicalized, then the rest of it (`.` and `..` applied by name).
+fn real_path(p: &Path) -> Option<PathBuf> {
+    let abs = if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        std::env::current_dir().ok()?.join(p)
+    };
+    let mut rest = Vec::new();
+    let mut at = abs.as_path();
+    loop {
+        if let Ok(mut real) = at.canonicalize() {
+            for c in rest.iter().rev() {
+                match c {
+                    Component::ParentDir => {
+                        real.pop();
+                    }
+                    Component::Normal(n) => real.push(n),
+                    _ => {}
+                }
+            }
+            return Some(real);
+        }
+        rest.push(at.components().next_back()?);
+        at = at.parent()?;
+    }
+}
+
 /// True when one folder contains the other (or they are the same), after resolving links.
 fn overlap(a: &Path, b: &Path) -> bool {
     match (a.canonicalize(), b.canonicalize()) {
@@ -373,6 +391,8 @@ impl Config {
             .filter(|p| !p.as_os_str().is_empty())
             .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
 
+        // Where each root is written (None for the default root).
+        let mut root_spans: Vec<Option<usize>> = Vec::new();
         let roots = match raw.input.roots {
             Some(list) => {
                 if list.get_ref().is_empty() {
@@ -404,6 +424,7 @@ impl Config {
                             ),
                         ));
                     }
+                    root_spans.push(Some(r.span().start));
                     roots.push(Root {
                         written,
                         path: resolved,
@@ -411,10 +432,13 @@ impl Config {
                 }
                 roots
             }
-            None => vec![Root {
-                written: ".".into(),
-                path: base_dir.clone(),
-            }],
+            None => {
+                root_spans.push(None);
+                vec![Root {
+                    written: ".".into(),
+                    path: base_dir.clone(),
+                }]
+            }
         };
         let patterns = |list: Option<Vec<Spanned<String>>>, default: &[&str], key: &str| {
             let list = list.unwrap_or_else(|| {
@@ -439,17 +463,47 @@ impl Config {
         let include = patterns(raw.input.include, &["*.bvh"], "include")?;
         let exclude = patterns(raw.input.exclude, &[], "exclude")?;
 
-        let (output_written, output_root) = match raw.output.root {
+        let (output_written, output_root, output_at) = match raw.output.root {
             Some(r) => {
                 if r.get_ref().trim().is_empty() {
                     return Err(err(r.span().start, "[output] root is empty".into()));
                 }
+                let at = r.span().start;
                 let w = r.into_inner();
                 let p = resolve(&base_dir, &w);
-                (w, p)
+                (w, p, Some(at))
             }
-            None => ("out".to_string(), resolve(&base_dir, "out")),
+            None => ("out".to_string(), resolve(&base_dir, "out"), None),
         };
+        // An output root that is an input root, or holds one, would mix outputs with inputs and
+        // make `build` look through the whole tree; one inside an input root is skipped there.
+        if let Some(out) = real_path(&output_root) {
+            for (r, at) in roots.iter().zip(&root_spans) {
+                let Ok(real) = r.path.canonicalize() else {
+                    continue;
+                };
+                let how = if real == out {
+                    "is"
+                } else if real.starts_with(&out) {
+                    "contains"
+                } else {
+                    continue;
+                };
+                let shown = if output_at.is_some() {
+                    format!("`{output_written}`")
+                } else {
+                    format!("`{output_written}` (the default)")
+                };
+                return Err(err(
+                    output_at.or(*at).unwrap_or(0),
+                    format!(
+                        "[output] root: {shown} {how} the input root `{}`; put outputs in a folder \
+                         that is not an input root and does not contain one",
+                        r.written
+                    ),
+                ));
+            }
+        }
 
         if let Some(g) = &raw.convert.glob {
             return Err(err(
@@ -703,12 +757,68 @@ mod tests {
                 "[input] roots",
             ),
             ("[input]\nroots = [\".\", \"src\"]\n", 2, "overlap"),
+            (
+                "[output]\nroot = \".\"\n",
+                2,
+                "[output] root: `.` is the input root `.`",
+            ),
+            (
+                "[input]\nroots = [\"src\"]\n[output]\nroot = \".\"\n",
+                4,
+                "[output] root: `.` contains the input root `src`",
+            ),
+            (
+                "[input]\nroots = [\"src/pipeline\"]\n[output]\nroot = \"src/x/..\"\n",
+                4,
+                "[output] root: `src/x/..` contains the input root `src/pipeline`",
+            ),
+            (
+                "[input]\nroots = [\"src/pipeline\"]\n[output]\nroot = \"src/pipeline\"\n",
+                4,
+                "is the input root",
+            ),
+            (
+                "[input]\nroots = [\"src\"]\n[output]\nroot = \"..\"\n",
+                4,
+                "contains the input root",
+            ),
+            ("[convert]\nscale = \"-2\"\n", 2, "[convert] scale"),
+            ("[convert]\nscale = nan\n", 2, "[convert] scale"),
+            ("[convert]\nscale = -inf\n", 2, "[convert] scale"),
         ];
         for (text, want_line, want) in cases {
             let (line, m) = error_of(text);
             assert_eq!(line, want_line, "{text}: {m}");
             assert!(m.contains(want), "{text}: {m}");
         }
+    }
+
+    #[test]
+    fn an_output_root_inside_an_input_root_is_allowed() {
+        // Discovery skips it (see `inputs`).
+        let c = parse("[output]\nroot = \"src/pipeline/not-there/out\"\n").unwrap();
+        assert_eq!(c.output_written, "src/pipeline/not-there/out");
+        let c = parse("[input]\nroots = [\"src\"]\n[output]\nroot = \"src/out\"\n").unwrap();
+        assert_eq!(c.roots[0].written, "src");
+    }
+
+    #[test]
+    fn scale_takes_what_the_command_line_takes() {
+        for (text, want) in [
+            ("scale = \"auto\"", ScaleSetting::Auto),
+            ("scale = \"AUTO\"", ScaleSetting::Auto),
+            ("scale = 0.01", ScaleSetting::Factor(0.01)),
+            ("scale = 2", ScaleSetting::Factor(2.0)),
+            ("scale = 1e-7", ScaleSetting::Factor(1e-7)),
+        ] {
+            let c = parse(&format!("[convert]\n{text}\n")).unwrap();
+            assert_eq!(c.convert.scale, want, "{text}");
+        }
+        let (_, m) = error_of("[convert]\nscale = 0\n");
+        assert!(
+            m.contains("scale must be 'auto' or a positive number, not '0'"),
+            "{m}"
+        );
     }
 
     #[test]

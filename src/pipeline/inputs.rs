@@ -9,7 +9,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use super::config::{settings_text, Config};
+use super::config::{settings_text, Config, Root};
 use crate::convert::Settings;
 use crate::write::Format;
 
@@ -46,6 +46,51 @@ pub struct Plan {
     pub inputs: Vec<Input>,
     /// `(input name, message)` for files that were found but cannot be converted.
     pub problems: Vec<(String, String)>,
+    /// Inputs that exist but are not converted because another input writes the same output
+    /// (each also in `problems`).
+    pub clashing: Vec<Input>,
+    /// Names (relative to the configuration's folder, `/`-separated; `""` for all) of files and
+    /// folders that could not be read: the inputs below them are unknown (each also in `problems`).
+    pub unreadable: Vec<String>,
+}
+
+impl Plan {
+    /// True when an output (relative to the output root) built from `input` still belongs to an
+    /// input that exists: one to convert, one that clashes with another, or one below a folder
+    /// that could not be read. Such an output is not stale and is never removed.
+    pub fn claims(&self, output: &str, input: &str) -> bool {
+        self.inputs
+            .iter()
+            .chain(&self.clashing)
+            .any(|i| i.output == output)
+            || self.unreadable.iter().any(|u| within(input, u))
+    }
+
+    /// The problem of an input by its name, if it has one.
+    pub fn problem(&self, name: &str) -> Option<&str> {
+        self.problems
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, m)| m.as_str())
+    }
+
+    /// True when the input `name` exists (found by this plan, to convert or held back by a
+    /// clash) and writes `output`.
+    pub fn writes(&self, name: &str, output: &str) -> bool {
+        self.inputs
+            .iter()
+            .chain(&self.clashing)
+            .any(|i| i.name == name && i.output == output)
+    }
+}
+
+/// True when the `/`-separated `name` is `place` or lies below it (`""` holds everything).
+fn within(name: &str, place: &str) -> bool {
+    place.is_empty()
+        || name == place
+        || name
+            .strip_prefix(place)
+            .is_some_and(|rest| rest.starts_with('/'))
 }
 
 /// The main output of an input relative to its root: the same path with the format's extension.
@@ -82,17 +127,23 @@ pub fn output_files(output: &str, format: Format) -> Vec<String> {
     }
 }
 
+/// The name of `rel` below a root as inputs are named: relative to the configuration's folder
+/// (`""` for the root itself when the root is the configuration's folder).
+fn name_in(root: &Root, rel: &str) -> String {
+    let written = root.written.trim_end_matches('/');
+    match (written == "." || written.is_empty(), rel.is_empty()) {
+        (true, _) => rel.to_string(),
+        (false, true) => written.to_string(),
+        (false, false) => format!("{written}/{rel}"),
+    }
+}
+
 /// The input at `rel` below root `root` (whether or not the file exists).
 pub fn input_at(config: &Config, root: usize, rel: &str) -> Input {
     let r = &config.roots[root];
     let settings = config.settings_for(rel);
     let settings_text = settings_text(&settings, config.format);
-    let written = r.written.trim_end_matches('/');
-    let name = if written == "." || written.is_empty() {
-        rel.to_string()
-    } else {
-        format!("{written}/{rel}")
-    };
+    let name = name_in(r, rel);
     Input {
         path: if r.path == Path::new(".") {
             PathBuf::from(rel)
@@ -154,6 +205,13 @@ pub fn discover(config: &Config) -> Plan {
                     let at = e
                         .path()
                         .map_or_else(|| root.written.clone(), |p| p.display().to_string());
+                    // What is below an unreadable folder is unknown: its outputs are kept.
+                    let place = match e.path().map(|p| p.strip_prefix(&root.path)) {
+                        Some(Ok(rel)) if rel.as_os_str().is_empty() => Some(name_in(root, "")),
+                        Some(Ok(rel)) => rel_string(rel).ok().map(|r| name_in(root, &r)),
+                        _ => Some(name_in(root, "")),
+                    };
+                    plan.unreadable.extend(place);
                     plan.problems.push((at, format!("cannot read: {e}")));
                     continue;
                 }
@@ -199,11 +257,13 @@ pub fn discover(config: &Config) -> Plan {
             }
         }
     }
-    let mut k = 0;
-    plan.inputs.retain(|_| {
-        k += 1;
-        !clash[k - 1]
-    });
+    for (inp, clashes) in std::mem::take(&mut plan.inputs).into_iter().zip(clash) {
+        if clashes {
+            plan.clashing.push(inp);
+        } else {
+            plan.inputs.push(inp);
+        }
+    }
     plan.problems.sort();
     plan
 }
@@ -211,6 +271,61 @@ pub fn discover(config: &Config) -> Plan {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn config(text: &str, dir: &Path) -> Config {
+        Config::parse(text, &dir.join("pipeline.toml")).unwrap()
+    }
+
+    #[test]
+    fn outputs_of_inputs_with_problems_are_claimed() {
+        let t = tempfile::tempdir().unwrap();
+        for f in ["walk.bvh", "walk.BVH", "a/wave.bvh"] {
+            let p = t.path().join("in").join(f);
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            std::fs::write(p, b"").unwrap();
+        }
+        let c = config("[input]\nroots = [\"in\"]\n", t.path());
+        let mut plan = discover(&c);
+        let names = |v: &[Input]| v.iter().map(|i| i.name.clone()).collect::<Vec<_>>();
+        assert_eq!(names(&plan.inputs), ["in/a/wave.bvh"]);
+        assert_eq!(names(&plan.clashing), ["in/walk.BVH", "in/walk.bvh"]);
+        assert_eq!(plan.problems.len(), 2);
+        // Whichever of the two built it, `walk.glb` still has an input.
+        assert!(plan.claims("walk.glb", "in/walk.bvh"));
+        assert!(plan.claims("walk.glb", "in/walk.BVH"));
+        assert!(plan.claims("a/wave.glb", "in/a/wave.bvh"));
+        assert!(!plan.claims("gone.glb", "in/gone.bvh"));
+        assert!(plan.writes("in/walk.bvh", "walk.glb"));
+        assert!(!plan.writes("in/walk.bvh", "other.glb"));
+        assert!(plan.problem("in/walk.BVH").unwrap().contains("same output"));
+        // Below a folder that could not be read, everything is claimed.
+        plan.unreadable.push("in/b".into());
+        assert!(plan.claims("b/x.glb", "in/b/x.bvh"));
+        assert!(plan.claims("b/c/x.glb", "in/b/c/x.bvh"));
+        assert!(!plan.claims("bb/x.glb", "in/bb/x.bvh"));
+        plan.unreadable.push(String::new());
+        assert!(plan.claims("gone.glb", "in/gone.bvh"));
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn an_unreadable_folder_is_a_problem_that_claims_what_is_below_it() {
+        use std::os::unix::fs::PermissionsExt;
+        let t = tempfile::tempdir().unwrap();
+        let locked = t.path().join("in/locked");
+        std::fs::create_dir_all(&locked).unwrap();
+        std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(0o000)).unwrap();
+        let readable = std::fs::read_dir(&locked).is_ok();
+        let plan = discover(&config("[input]\nroots = [\"in\"]\n", t.path()));
+        std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(0o755)).unwrap();
+        if readable {
+            eprintln!("skipped: permissions do not stop this user (root?) from reading");
+            return;
+        }
+        assert_eq!(plan.unreadable, ["in/locked"]);
+        assert!(plan.claims("locked/x.glb", "in/locked/x.bvh"));
+        assert!(!plan.claims("x.glb", "in/x.bvh"));
+    }
 
     #[test]
     fn outputs_mirror_the_input_path() {

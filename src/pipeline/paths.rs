@@ -6,26 +6,23 @@
 //! to a place inside the resolved output root. The same checks guard removals, so a tampered
 //! manifest cannot delete files elsewhere.
 
-use std::path::{Component, Path, PathBuf};
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
 
-/// Splits a relative output path into plain names, refusing anything that could point elsewhere.
+use crate::restore::is_plain_relative;
+
+/// Splits a relative output path into plain names, refusing anything that could point elsewhere
+/// (the rule of [`crate::restore::is_plain_relative`], which the runtime applies to buffer URIs).
 pub fn components(rel: &str) -> Result<Vec<&str>, String> {
     if rel.is_empty() {
         return Err("empty output path".into());
     }
-    let mut out = Vec::new();
-    for part in rel.split('/') {
-        let mut c = Path::new(part).components();
-        match (c.next(), c.next()) {
-            (Some(Component::Normal(_)), None) if !part.contains('\\') => out.push(part),
-            _ => {
-                return Err(format!(
-                    "output path `{rel}` is not a plain relative path (`{part}`)"
-                ))
-            }
-        }
+    match rel.split('/').find(|part| !is_plain_relative(part)) {
+        Some(part) => Err(format!(
+            "output path `{rel}` is not a plain relative path (`{part}`)"
+        )),
+        None => Ok(rel.split('/').collect()),
     }
-    Ok(out)
 }
 
 /// Resolves `root/rel` for writing: creates missing folders below the root, and refuses symbolic
@@ -104,12 +101,13 @@ pub fn remove_empty_parents(root: &Path, rel: &str) {
     }
 }
 
-/// Parses a temporary file name of [`crate::write::write_atomic`]: `.<name>.<pid>.tmp`.
-fn temp_owner(file_name: &str) -> Option<u32> {
+/// Parses a temporary file name of [`crate::write::write_atomic`], `.<name>.<pid>.tmp`, into the
+/// final file name and the process id.
+fn temp_owner(file_name: &str) -> Option<(&str, u32)> {
     let inner = file_name.strip_prefix('.')?.strip_suffix(".tmp")?;
     let (name, pid) = inner.rsplit_once('.')?;
     (!name.is_empty()).then_some(())?;
-    pid.parse().ok()
+    Some((name, pid.parse().ok()?))
 }
 
 /// True when the process that owns a temporary file is certainly gone.
@@ -128,19 +126,42 @@ fn owner_gone(pid: u32, path: &Path) -> bool {
         .is_some_and(|age| age.as_secs() > 3600)
 }
 
-/// Deletes temporary files that an interrupted run (killed before its rename) left below the
-/// output root; returns what was removed. Files of running processes are left alone.
-pub fn remove_leftover_temps(root: &Path) -> Vec<PathBuf> {
+/// Deletes the temporary files that an interrupted run (killed before its rename) left for the
+/// given outputs (`/`-separated paths relative to the output root): `.NAME.PID.tmp` in the folder
+/// of an output named NAME, whose process is gone. Nothing else is looked at: no other folder,
+/// no other name, no folder that [`existing`] refuses. Returns what was removed.
+pub fn remove_leftover_temps(root: &Path, outputs: &BTreeSet<String>) -> Vec<PathBuf> {
+    // Output file names by folder, so each folder is listed once.
+    let mut by_dir: BTreeMap<PathBuf, BTreeSet<String>> = BTreeMap::new();
+    for rel in outputs {
+        let Ok(path) = existing(root, rel) else {
+            continue;
+        };
+        if let (Some(dir), Some(name)) = (path.parent(), path.file_name()) {
+            by_dir
+                .entry(dir.to_path_buf())
+                .or_default()
+                .insert(name.to_string_lossy().into_owned());
+        }
+    }
     let mut removed = Vec::new();
-    for e in walkdir::WalkDir::new(root)
-        .into_iter()
-        .filter_map(|e| e.ok())
-        .filter(|e| e.file_type().is_file())
-    {
-        let name = e.file_name().to_string_lossy();
-        if let Some(pid) = temp_owner(&name) {
-            if owner_gone(pid, e.path()) && std::fs::remove_file(e.path()).is_ok() {
-                removed.push(e.into_path());
+    for (dir, names) in by_dir {
+        let Ok(list) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for e in list.filter_map(|e| e.ok()) {
+            let file_name = e.file_name();
+            let Some((name, pid)) = file_name.to_str().and_then(temp_owner) else {
+                continue;
+            };
+            let path = e.path();
+            let is_file = std::fs::symlink_metadata(&path).is_ok_and(|m| m.is_file());
+            if is_file
+                && names.contains(name)
+                && owner_gone(pid, &path)
+                && std::fs::remove_file(&path).is_ok()
+            {
+                removed.push(path);
             }
         }
     }
@@ -189,10 +210,60 @@ mod tests {
 
     #[test]
     fn temp_names_are_recognized() {
-        assert_eq!(temp_owner(".walk.glb.1234.tmp"), Some(1234));
-        assert_eq!(temp_owner(".bvh2gltf-manifest.json.77.tmp"), Some(77));
+        assert_eq!(temp_owner(".walk.glb.1234.tmp"), Some(("walk.glb", 1234)));
+        assert_eq!(
+            temp_owner("..bvh2gltf-manifest.json.77.tmp"),
+            Some((".bvh2gltf-manifest.json", 77))
+        );
         assert_eq!(temp_owner("walk.glb"), None);
         assert_eq!(temp_owner("..5.tmp"), None);
         assert_eq!(temp_owner(".walk.glb.x.tmp"), None);
+    }
+
+    #[test]
+    #[cfg(target_os = "linux")] // elsewhere only hour-old temporary files count as leftovers
+    fn only_temps_of_listed_outputs_are_removed() {
+        let t = tempfile::tempdir().unwrap();
+        let root = t.path();
+        // A process id that cannot be running (Linux's pid_max is at most 2^22).
+        let dead = u32::MAX;
+        let ours = [".walk.glb", "a/.wave.bin", "..bvh2gltf-manifest.json"];
+        let theirs = [
+            ".notes.txt",      // another tool's, in a folder of outputs
+            "a/.wave.glb",     // not an output (the outputs there are wave.gltf and wave.bin)
+            "a/.walk.glb",     // the name of an output, in another output's folder
+            "other/.walk.glb", // a folder without outputs
+            "a/b/.jump.glb",   // below a folder of outputs
+        ];
+        for f in ours.iter().chain(&theirs) {
+            let p = root.join(format!("{f}.{dead}.tmp"));
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            std::fs::write(&p, b"partial").unwrap();
+        }
+        // A live owner (this process) keeps its file.
+        let live = root.join(format!(".walk.glb.{}.tmp", std::process::id()));
+        std::fs::write(&live, b"writing").unwrap();
+        let outputs: BTreeSet<String> = [
+            "walk.glb",
+            "a/wave.gltf",
+            "a/wave.bin",
+            "gone/x.glb",
+            ".bvh2gltf-manifest.json",
+        ]
+        .into_iter()
+        .map(String::from)
+        .collect();
+        let mut removed = remove_leftover_temps(root, &outputs);
+        removed.sort();
+        let mut want: Vec<PathBuf> = ours
+            .iter()
+            .map(|f| root.join(format!("{f}.{dead}.tmp")))
+            .collect();
+        want.sort();
+        assert_eq!(removed, want);
+        for f in theirs {
+            assert!(root.join(format!("{f}.{dead}.tmp")).is_file(), "{f}");
+        }
+        assert!(live.is_file());
     }
 }

@@ -13,6 +13,7 @@ use gltf::animation::util::ReadOutputs;
 use gltf::animation::{Interpolation, Property};
 
 use crate::bvh::Bvh;
+use crate::restore::load_buffers;
 
 /// How far a rotation's length may be from 1.
 pub const UNIT_TOLERANCE: f32 = 1e-3;
@@ -28,69 +29,6 @@ pub struct Structure {
     pub nodes: usize,
     /// Animation channels.
     pub channels: usize,
-}
-
-/// Decodes `%XX` escapes of a relative URI.
-fn percent_decode(s: &str) -> Option<String> {
-    let b = s.as_bytes();
-    let mut out = Vec::with_capacity(b.len());
-    let mut i = 0;
-    while i < b.len() {
-        if b[i] == b'%' {
-            let hex = s.get(i + 1..i + 3)?;
-            out.push(u8::from_str_radix(hex, 16).ok()?);
-            i += 3;
-        } else {
-            out.push(b[i]);
-            i += 1;
-        }
-    }
-    String::from_utf8(out).ok()
-}
-
-/// The bytes of every buffer: the GLB BIN chunk, or a file beside `path` (plain relative names only).
-fn buffers(doc: &gltf::Gltf, path: &Path, problems: &mut Vec<String>) -> Vec<Vec<u8>> {
-    let mut out = Vec::new();
-    for b in doc.buffers() {
-        let data = match b.source() {
-            gltf::buffer::Source::Bin => doc.blob.clone().unwrap_or_else(|| {
-                problems.push(format!("buffer {} uses a missing GLB BIN chunk", b.index()));
-                Vec::new()
-            }),
-            gltf::buffer::Source::Uri(uri) => {
-                match percent_decode(uri).filter(|u| super::paths::components(u).is_ok()) {
-                    Some(rel) => {
-                        let file = path.parent().unwrap_or(Path::new(".")).join(rel);
-                        std::fs::read(&file).unwrap_or_else(|e| {
-                            problems.push(format!(
-                                "buffer {}: cannot read {}: {e}",
-                                b.index(),
-                                file.display()
-                            ));
-                            Vec::new()
-                        })
-                    }
-                    None => {
-                        problems.push(format!(
-                            "buffer {}: uri `{uri}` is not a file beside the glTF",
-                            b.index()
-                        ));
-                        Vec::new()
-                    }
-                }
-            }
-        };
-        if data.len() < b.length() {
-            problems.push(format!(
-                "buffer {} holds {} bytes, {} declared",
-                b.index(),
-                data.len(),
-                b.length()
-            ));
-        }
-        out.push(data);
-    }
-    out
 }
 
 /// Checks what the `gltf` crate's validation leaves out and its API would panic on: animation
@@ -332,7 +270,12 @@ fn skeleton(doc: &gltf::Document, bvh: &Bvh, problems: &mut Vec<String>) {
 pub fn validate(path: &Path, bytes: &[u8], bvh: &Bvh) -> Result<Structure, Vec<String>> {
     let doc = gltf::Gltf::from_slice(bytes).map_err(|e| vec![format!("not valid glTF: {e}")])?;
     let mut problems = Vec::new();
-    let data = buffers(&doc, path, &mut problems);
+    // The runtime's loader: the same URI rule (plain relative names beside the file, strict
+    // percent-decoding) and the same size check as what an engine will read.
+    let data = load_buffers(&doc, path).unwrap_or_else(|m| {
+        problems.push(m);
+        Vec::new()
+    });
     channel_targets(&doc.document, &mut problems);
     bounds(&doc.document, &mut problems);
     if !problems.is_empty() {

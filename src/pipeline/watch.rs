@@ -9,8 +9,13 @@
 //! again. A deleted input's output is removed; a rename is a removal plus a new input (the
 //! animation is named after the file, so the new name is converted again). A new folder is
 //! searched for inputs. Nothing here ever ends the loop but the stop flag.
+//!
+//! Before settled files are converted, the input roots are searched again ([`inputs::discover`])
+//! and an input whose output another existing input also writes (`walk.bvh` and `walk.BVH`) is
+//! not converted, exactly as `build` refuses it: it is reported once, and looked at again when
+//! something is removed (the other input may be gone then).
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Mutex};
@@ -22,8 +27,9 @@ use notify_debouncer_full::{new_debouncer, DebounceEventResult, DebouncedEvent};
 
 use super::build::{build_with, BuildOptions, Builder, Failure};
 use super::config::Config;
-use super::inputs::{self, Input};
+use super::inputs::{self, Input, Plan};
 use super::log::Log;
+use super::manifest::Manifest;
 use super::{PipelineError, Result};
 
 /// Options of `watch`.
@@ -71,8 +77,34 @@ struct State<'a> {
     roots: Vec<WatchedRoot>,
     real_output: Option<PathBuf>,
     settling: BTreeMap<PathBuf, Settling>,
-    /// The bytes (hash) whose failure was last printed, per input.
-    reported: Mutex<HashMap<String, Option<String>>>,
+    /// Inputs not converted because another input writes the same output, by event path.
+    blocked: BTreeSet<PathBuf>,
+    /// What the failure last printed for each input was about: the hash of the bytes that
+    /// failed, or (when there is none) the message.
+    reported: Mutex<HashMap<String, String>>,
+}
+
+/// What a failure is about, to print it once: the bytes that failed, or else its message.
+fn fingerprint(f: &Failure) -> String {
+    f.input_sha256
+        .clone()
+        .unwrap_or_else(|| format!("message: {}", f.message))
+}
+
+/// Why `inp` must not be converted, as `build` would refuse it: another existing input writes
+/// the same output (a clash [`inputs::discover`] found), or the manifest has the output as built
+/// from another input that still exists and still writes it.
+fn clash(config: &Config, plan: &Plan, manifest: &Manifest, inp: &Input) -> Option<String> {
+    if let Some(m) = plan.problem(&inp.name) {
+        return Some(m.to_string());
+    }
+    let owner = &manifest.entries.get(&inp.output)?.input;
+    (owner != &inp.name && plan.writes(owner, &inp.output)).then(|| {
+        format!(
+            "{} is the output of {owner}, which still exists; rename one or exclude it",
+            config.output_name(&inp.output)
+        )
+    })
 }
 
 impl State<'_> {
@@ -194,15 +226,62 @@ impl State<'_> {
         maybe_removed
     }
 
-    /// Prints a failure unless the same bytes already failed and were reported.
+    /// Prints a failure unless the same bytes (or, without bytes, the same message) already
+    /// failed and were reported.
     fn report(&self, f: &Failure) {
         let Ok(mut seen) = self.reported.lock() else {
             return;
         };
-        if seen.get(&f.input) != Some(&f.input_sha256) || f.input_sha256.is_none() {
-            seen.insert(f.input.clone(), f.input_sha256.clone());
+        let print = fingerprint(f);
+        if seen.get(&f.input) != Some(&print) {
+            seen.insert(f.input.clone(), print);
             self.log
                 .always(&format!("FAILED {}: {}", f.input, f.message));
+        }
+    }
+
+    /// The path events name an input by (below the resolved root).
+    fn event_path(&self, inp: &Input) -> Option<PathBuf> {
+        self.roots
+            .iter()
+            .find(|r| r.index == inp.root)
+            .map(|r| r.real.join(&inp.rel))
+    }
+
+    /// Holds back (and reports) the settled inputs that another input's output clashes with;
+    /// returns the others.
+    fn refuse_clashes(&mut self, ready: Vec<Input>, manifest: &Manifest) -> Vec<Input> {
+        let plan = inputs::discover(self.config);
+        let mut ok = Vec::with_capacity(ready.len());
+        for inp in ready {
+            let at = self.event_path(&inp);
+            match clash(self.config, &plan, manifest, &inp) {
+                Some(message) => {
+                    self.report(&Failure {
+                        input: inp.name.clone(),
+                        message,
+                        input_sha256: None,
+                    });
+                    self.blocked.extend(at);
+                }
+                None => {
+                    if let Some(p) = at {
+                        self.blocked.remove(&p);
+                    }
+                    ok.push(inp);
+                }
+            }
+        }
+        ok
+    }
+
+    /// Puts the held-back inputs that still exist back to settle (something was removed: the
+    /// input they clashed with may be gone).
+    fn retry_blocked(&mut self) {
+        for p in std::mem::take(&mut self.blocked) {
+            if p.is_file() {
+                self.touch(&p);
+            }
         }
     }
 }
@@ -235,11 +314,18 @@ pub fn watch(config: &Config, opts: &WatchOptions, log: &Log, stop: &AtomicBool)
         roots,
         real_output: config.output_root.canonicalize().ok(),
         settling: BTreeMap::new(),
+        blocked: BTreeSet::new(),
         reported: Mutex::new(HashMap::new()),
     };
-    for f in &summary.outcome.failures {
-        if let Ok(mut seen) = state.reported.lock() {
-            seen.insert(f.input.clone(), f.input_sha256.clone());
+    if let Ok(mut seen) = state.reported.lock() {
+        for f in &summary.outcome.failures {
+            seen.insert(f.input.clone(), fingerprint(f));
+        }
+    }
+    // The initial build refused these; they are looked at again when something is removed.
+    for inp in inputs::discover(config).clashing {
+        if let Some(p) = state.event_path(&inp) {
+            state.blocked.insert(p);
         }
     }
     let names: Vec<&str> = config.roots.iter().map(|r| r.written.as_str()).collect();
@@ -268,9 +354,11 @@ pub fn watch(config: &Config, opts: &WatchOptions, log: &Log, stop: &AtomicBool)
             let base = &config.base_dir;
             let stale = builder.remove_outputs(&|_, e| !base.join(&e.input).is_file(), false);
             changed |= !stale.is_empty();
+            state.retry_blocked();
         }
         let ready = state.settled(opts.settle);
         if !ready.is_empty() && !stop.load(Ordering::Relaxed) {
+            let ready = state.refuse_clashes(ready, &builder.manifest());
             let outcome = builder.update(&ready, false, false, &|f| state.report(f));
             if let Ok(mut seen) = state.reported.lock() {
                 for c in &outcome.converted {
