@@ -321,11 +321,13 @@ pub fn bin_path(gltf_path: &Path) -> PathBuf {
 
 /// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = write_temp(path, bytes)?;
+    commit(&tmp, path)
+}
+
+/// Writes `bytes` to `.NAME.PID.tmp` beside `path` and flushes it to disk; returns that path.
+fn write_temp(path: &Path, bytes: &[u8]) -> Result<PathBuf> {
     use std::io::Write;
-    let err = |source| Error::Write {
-        path: path.to_path_buf(),
-        source,
-    };
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
@@ -338,16 +340,36 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
+        f.sync_all()
     })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+    match result {
+        Ok(()) => Ok(tmp),
+        Err(source) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(Error::Write {
+                path: path.to_path_buf(),
+                source,
+            })
+        }
     }
-    result.map_err(err)
+}
+
+/// Renames a finished temporary file over `path` (removing the temporary file on failure).
+fn commit(tmp: &Path, path: &Path) -> Result<()> {
+    std::fs::rename(tmp, path).map_err(|source| {
+        let _ = std::fs::remove_file(tmp);
+        Error::Write {
+            path: path.to_path_buf(),
+            source,
+        }
+    })
 }
 
 /// Encodes and writes a model to `path` (GLB, or `.gltf` + `.bin` by the extension); returns bytes written.
+///
+/// For `.gltf` both files are written completely to temporary names before either replaces
+/// anything, so a failed write (a full disk) leaves the old pair as it was; only the two renames
+/// themselves are not one step.
 pub fn write_model(model: &Model, path: &Path) -> Result<u64> {
     match Format::from_path(path) {
         Format::Glb => {
@@ -362,11 +384,19 @@ pub fn write_model(model: &Model, path: &Path) -> Result<u64> {
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_else(|| "buffer.bin".to_string());
             let enc = encode(model, Some(&percent_encode(&uri)))?;
-            write_atomic(&bin, &enc.bin)?;
-            if let Err(e) = write_atomic(path, &enc.json) {
-                let _ = std::fs::remove_file(&bin);
+            let tmp_bin = write_temp(&bin, &enc.bin)?;
+            let tmp_json = match write_temp(path, &enc.json) {
+                Ok(t) => t,
+                Err(e) => {
+                    let _ = std::fs::remove_file(&tmp_bin);
+                    return Err(e);
+                }
+            };
+            if let Err(e) = commit(&tmp_bin, &bin) {
+                let _ = std::fs::remove_file(&tmp_json);
                 return Err(e);
             }
+            commit(&tmp_json, path)?;
             Ok((enc.json.len() + enc.bin.len()) as u64)
         }
     }
