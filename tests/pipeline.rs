@@ -89,16 +89,17 @@ fn build_converts_a_nested_tree_and_reports_the_broken_file() {
 fn second_build_converts_nothing_and_says_so() {
     let p = tree();
     assert_code(&p.run(&["build"]), 0);
-    let before: Vec<_> = p
-        .outputs("glb")
-        .iter()
-        .map(|f| {
-            (
-                std::fs::read(p.path(&format!("out/{f}"))).unwrap(),
-                p.mtime(&format!("out/{f}")),
-            )
-        })
-        .collect();
+    // every output's bytes and modification time
+    let snapshot = || -> Vec<_> {
+        p.outputs("glb")
+            .iter()
+            .map(|f| {
+                let rel = format!("out/{f}");
+                (std::fs::read(p.path(&rel)).unwrap(), p.mtime(&rel))
+            })
+            .collect()
+    };
+    let before = snapshot();
     let o = p.run(&["build"]);
     assert_code(&o, 0);
     let (_, err) = text(&o);
@@ -107,16 +108,7 @@ fn second_build_converts_nothing_and_says_so() {
         err.contains("nothing to do: 3 of 3 outputs up to date"),
         "{err}"
     );
-    let after: Vec<_> = p
-        .outputs("glb")
-        .iter()
-        .map(|f| {
-            (
-                std::fs::read(p.path(&format!("out/{f}"))).unwrap(),
-                p.mtime(&format!("out/{f}")),
-            )
-        })
-        .collect();
+    let after = snapshot();
     assert_eq!(before, after);
     // --verbose says why each file was left alone.
     let (_, err) = text(&p.run(&["build", "--verbose"]));
