@@ -5,10 +5,10 @@
 
 use std::path::Path;
 
-use bvh2gltf::convert::{convert_bvh, measure_glb, Settings};
-use bvh2gltf::keys::KeyMode;
-use bvh2gltf::parse::{parse, ParseOptions};
-use bvh2gltf::write;
+use bvh2gltf_bvh::{parse, ParseOptions};
+use bvh2gltf_convert::convert::{convert_bvh, measure_glb, Settings};
+use bvh2gltf_convert::keys::KeyMode;
+use bvh2gltf_convert::write;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 
 const FRAMES: usize = 20_000;

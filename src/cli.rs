@@ -7,12 +7,12 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
-use crate::bvh::Bvh;
-use crate::convert::{self, Report, Settings};
-use crate::features::{Detector, FeatureSettings};
-use crate::keys::{KeyMode, Space};
-use crate::skeleton;
-use crate::units::{auto_scale, ScaleSetting, UpAxis};
+use bvh2gltf_bvh::fk as skeleton;
+use bvh2gltf_bvh::Bvh;
+use bvh2gltf_convert::convert::{self, Settings};
+use bvh2gltf_convert::features::{Detector, FeatureSettings};
+use bvh2gltf_convert::keys::{KeyMode, Space};
+use bvh2gltf_convert::units::{auto_scale, ScaleSetting, UpAxis};
 
 const EXAMPLES: &str = "\
 Examples:
@@ -256,8 +256,8 @@ pub struct PipelineArgs {
 }
 
 impl PipelineArgs {
-    fn log(&self) -> crate::pipeline::log::Log {
-        use crate::pipeline::log::{Log, Verbosity};
+    fn log(&self) -> bvh2gltf_pipeline::log::Log {
+        use bvh2gltf_pipeline::log::{Log, Verbosity};
         use std::io::IsTerminal;
         let v = if self.quiet {
             Verbosity::Quiet
@@ -276,9 +276,9 @@ impl PipelineArgs {
     /// Loads the configuration, saying once when the built-in defaults are used.
     fn config(
         &self,
-        log: &crate::pipeline::log::Log,
-    ) -> Result<crate::pipeline::config::Config, i32> {
-        let c = crate::pipeline::config::Config::load(self.config.as_deref())
+        log: &bvh2gltf_pipeline::log::Log,
+    ) -> Result<bvh2gltf_pipeline::config::Config, i32> {
+        let c = bvh2gltf_pipeline::config::Config::load(self.config.as_deref())
             .map_err(pipeline_error)?;
         if let Some(n) = c.defaults_notice() {
             log.always(&format!("bvh2gltf: {n}"));
@@ -327,7 +327,7 @@ pub struct CheckArgs {
 }
 
 /// Prints a pipeline error; returns its exit code (2 for configuration errors, 1 otherwise).
-fn pipeline_error(e: crate::pipeline::PipelineError) -> i32 {
+fn pipeline_error(e: bvh2gltf_pipeline::PipelineError) -> i32 {
     eprintln!("bvh2gltf: error: {e}");
     if e.is_usage() {
         2
@@ -342,12 +342,12 @@ fn run_build(a: BuildArgs) -> i32 {
         Ok(c) => c,
         Err(code) => return code,
     };
-    let opts = crate::pipeline::build::BuildOptions {
+    let opts = bvh2gltf_pipeline::build::BuildOptions {
         jobs: a.common.jobs(),
         force: a.force,
         keep_stale: a.keep_stale,
     };
-    match crate::pipeline::build::build(&config, &opts, &log) {
+    match bvh2gltf_pipeline::build::build(&config, &opts, &log) {
         Ok(summary) => {
             for line in summary.lines() {
                 log.always(&line);
@@ -377,11 +377,11 @@ fn run_watch(a: WatchArgs) -> i32 {
     }) {
         eprintln!("bvh2gltf: warning: cannot handle Ctrl-C: {e}");
     }
-    let opts = crate::pipeline::watch::WatchOptions {
+    let opts = bvh2gltf_pipeline::watch::WatchOptions {
         jobs: a.common.jobs(),
         settle: std::time::Duration::from_millis(a.settle_ms),
     };
-    match crate::pipeline::watch::watch(&config, &opts, &log, &STOP) {
+    match bvh2gltf_pipeline::watch::watch(&config, &opts, &log, &STOP) {
         Ok(()) => 0,
         Err(e) => pipeline_error(e),
     }
@@ -393,7 +393,7 @@ fn run_check(a: CheckArgs) -> i32 {
         Ok(c) => c,
         Err(code) => return code,
     };
-    let report = match crate::pipeline::check::check(&config, a.common.jobs()) {
+    let report = match bvh2gltf_pipeline::check::check(&config, a.common.jobs()) {
         Ok(r) => r,
         Err(e) => return pipeline_error(e),
     };
@@ -407,7 +407,7 @@ fn run_check(a: CheckArgs) -> i32 {
 }
 
 /// Prints a check report and writes its JSON and JUnit files.
-fn write_check(a: &CheckArgs, r: &crate::pipeline::check::CheckReport) -> anyhow::Result<()> {
+fn write_check(a: &CheckArgs, r: &bvh2gltf_pipeline::check::CheckReport) -> anyhow::Result<()> {
     let json_to_stdout = a.json.as_deref() == Some(std::path::Path::new("-"));
     let mut text = String::new();
     for asset in &r.assets {
@@ -437,11 +437,11 @@ fn write_check(a: &CheckArgs, r: &crate::pipeline::check::CheckReport) -> anyhow
         if json_to_stdout {
             std::io::stdout().lock().write_all(&j)?;
         } else {
-            crate::write::write_atomic(p, &j)?;
+            bvh2gltf_convert::write::write_atomic(p, &j)?;
         }
     }
     if let Some(p) = &a.junit {
-        crate::write::write_atomic(p, crate::pipeline::junit::junit(r).as_bytes())?;
+        bvh2gltf_convert::write::write_atomic(p, bvh2gltf_pipeline::junit::junit(r).as_bytes())?;
     }
     Ok(())
 }
@@ -474,8 +474,8 @@ pub fn main() -> i32 {
             }
             // The library's errors carry their causes in their own message: print it once.
             eprintln!("bvh2gltf: error: {e}");
-            match e.downcast_ref::<crate::Error>() {
-                Some(crate::Error::Usage(_)) => 2,
+            match e.downcast_ref::<bvh2gltf_convert::Error>() {
+                Some(bvh2gltf_convert::Error::Usage(_)) => 2,
                 _ => 1,
             }
         }
@@ -519,13 +519,13 @@ fn run_convert(a: ConvertArgs) -> anyhow::Result<()> {
             serde_json::to_writer(&mut out, &report)?;
             writeln!(out)?;
         }
-        ReportFormat::Text => eprintln!("{}", summary_line(&report)),
+        ReportFormat::Text => eprintln!("{}", report.summary_line()),
     }
     Ok(())
 }
 
 fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
-    let files = crate::sweep::collect_inputs(&a.paths);
+    let files = bvh2gltf_pipeline::sweep::collect_inputs(&a.paths);
     if files.is_empty() {
         anyhow::bail!("no .bvh files in the given paths");
     }
@@ -536,55 +536,25 @@ fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
     base.detection.speed_floor = a.speed_floor;
     let spaces: Vec<Space> = a.spaces.iter().map(|&s| s.into()).collect();
     let (samples, failures) =
-        crate::sweep::run(&files, &base, &a.detectors, &spaces, &a.thresholds);
+        bvh2gltf_pipeline::sweep::run(&files, &base, &a.detectors, &spaces, &a.thresholds);
     for f in &failures {
         eprintln!("bvh2gltf: error: {f}");
     }
-    let rows = crate::sweep::summarize(&samples);
-    print!("{}", crate::sweep::table(&rows));
+    let rows = bvh2gltf_pipeline::sweep::summarize(&samples);
+    print!("{}", bvh2gltf_pipeline::sweep::table(&rows));
     if let Some(p) = &a.csv {
-        crate::write::write_atomic(p, crate::sweep::csv(&samples).as_bytes())?;
+        bvh2gltf_convert::write::write_atomic(
+            p,
+            bvh2gltf_pipeline::sweep::csv(&samples).as_bytes(),
+        )?;
     }
     if let Some(p) = &a.svg {
-        crate::write::write_atomic(p, crate::sweep::svg(&rows).as_bytes())?;
+        bvh2gltf_convert::write::write_atomic(p, bvh2gltf_pipeline::sweep::svg(&rows).as_bytes())?;
     }
     if !failures.is_empty() {
         anyhow::bail!("{} file(s) failed", failures.len());
     }
     Ok(())
-}
-
-/// One human-readable line describing a conversion.
-pub fn summary_line(r: &Report) -> String {
-    let ik = match &r.error.ik {
-        Some(e) => format!(", with IK max {} mean {}", pct(e.max_pct), pct(e.mean_pct)),
-        None => String::new(),
-    };
-    format!(
-        "{} -> {}: {} joints, {}/{} frames kept ({:.1}% removed), {} bytes; error max {} ({:.3} cm) mean {} of height{ik}; scale {} ({}); {:.3}s",
-        r.input,
-        r.output,
-        r.joints,
-        r.kept_frames,
-        r.frames,
-        r.removed_pct,
-        r.bytes,
-        pct(r.error.sampler.max_pct),
-        r.error.sampler.max_cm,
-        pct(r.error.sampler.mean_pct),
-        r.scale,
-        r.scale_reason,
-        r.seconds
-    )
-}
-
-/// A percentage with 3 decimals, or in scientific notation when it is that small.
-fn pct(v: f64) -> String {
-    if v == 0.0 || v >= 1e-3 {
-        format!("{v:.3}%")
-    } else {
-        format!("{v:.1e}%")
-    }
 }
 
 fn run_info(a: InfoArgs) -> anyhow::Result<()> {
@@ -626,7 +596,7 @@ fn run_info(a: InfoArgs) -> anyhow::Result<()> {
             "height": height,
             "scale_auto": scale.factor,
             "scale_reason": scale.reason,
-            "effectors": crate::effectors::detect(&bvh).iter().map(|e| serde_json::json!({
+            "effectors": bvh2gltf_convert::effectors::detect(&bvh).iter().map(|e| serde_json::json!({
                 "part": e.part.name(),
                 "joint": bvh.joints[e.joint].name,
                 "chain": e.chain.iter().map(|&j| bvh.joints[j].name.clone()).collect::<Vec<_>>(),
@@ -665,7 +635,7 @@ pub fn info_text(name: &str, bvh: &Bvh, height: f64, scale_reason: &str) -> Stri
         bvh.channels
     ));
     s.push_str(&format!("  height {height:.4} units; {scale_reason}\n"));
-    let effectors = crate::effectors::detect(bvh);
+    let effectors = bvh2gltf_convert::effectors::detect(bvh);
     if effectors.is_empty() {
         s.push_str("effectors: none detected (name them with --effectors)\n");
     } else {
@@ -682,8 +652,8 @@ pub fn info_text(name: &str, bvh: &Bvh, height: f64, scale_reason: &str) -> Stri
                 bvh.joints[e.joint].name,
                 chain.join(" > "),
                 match e.solver {
-                    crate::effectors::Solver::TwoBone => "two-bone",
-                    crate::effectors::Solver::Ccd => "CCD",
+                    bvh2gltf_convert::effectors::Solver::TwoBone => "two-bone",
+                    bvh2gltf_convert::effectors::Solver::Ccd => "CCD",
                 }
             ));
         }

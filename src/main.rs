@@ -1,5 +1,7 @@
-//! The `bvh2gltf` command: a thin shell over the library's [`bvh2gltf::cli`].
+//! The `bvh2gltf` command: argument parsing and terminal output over the bvh2gltf crates.
+
+mod cli;
 
 fn main() {
-    std::process::exit(bvh2gltf::cli::main());
+    std::process::exit(cli::main());
 }

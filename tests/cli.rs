@@ -296,8 +296,8 @@ fn z_up_sample_matches_the_y_up_walk() {
         .assert()
         .success();
     let (ra, rb) = (
-        bvh2gltf::restore::Rig::load(&a).unwrap(),
-        bvh2gltf::restore::Rig::load(&b).unwrap(),
+        bvh2gltf_runtime::Rig::load(&a).unwrap(),
+        bvh2gltf_runtime::Rig::load(&b).unwrap(),
     );
     let (mut s, mut pa, mut pb) = (Vec::new(), Vec::new(), Vec::new());
     let mut worst = 0.0f64;

@@ -6,12 +6,12 @@ mod common;
 
 use std::path::Path;
 
-use bvh2gltf::convert::{convert_file, read_bvh, Settings};
-use bvh2gltf::keys::KeyMode;
-use bvh2gltf::measure;
-use bvh2gltf::restore::Rig;
-use bvh2gltf::skeleton;
-use bvh2gltf::units::{Conversion, ScaleSetting, UpAxis};
+use bvh2gltf_bvh::fk as skeleton;
+use bvh2gltf_convert::convert::{convert_file, read_bvh, Settings};
+use bvh2gltf_convert::keys::KeyMode;
+use bvh2gltf_convert::measure;
+use bvh2gltf_convert::units::{Conversion, ScaleSetting, UpAxis};
+use bvh2gltf_runtime::Rig;
 
 /// Settings for `--keys all`.
 fn exact() -> Settings {
@@ -203,7 +203,7 @@ fn the_measurement_sees_a_one_degree_error() {
     let c = rig
         .channels
         .iter_mut()
-        .find(|c| c.target == bvh2gltf::restore::Target::Rotation && c.node == 1)
+        .find(|c| c.target == bvh2gltf_runtime::Target::Rotation && c.node == 1)
         .unwrap();
     let q =
         glam::Quat::from_slice(&c.values[40..44]) * glam::Quat::from_rotation_x(1f32.to_radians());

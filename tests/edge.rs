@@ -8,10 +8,10 @@
 use std::path::PathBuf;
 
 use assert_cmd::Command;
-use bvh2gltf::bvh::{Bvh, Channel};
-use bvh2gltf::error::ParseError;
-use bvh2gltf::parse::{parse, ParseOptions};
-use bvh2gltf::skeleton;
+use bvh2gltf_bvh::fk as skeleton;
+use bvh2gltf_bvh::ParseError;
+use bvh2gltf_bvh::{parse, ParseOptions};
+use bvh2gltf_bvh::{Bvh, Channel};
 
 mod common;
 

@@ -3,10 +3,10 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use bvh2gltf::convert::{convert_file, Settings};
-use bvh2gltf::features::Detector;
-use bvh2gltf::keys::KeyMode;
-use bvh2gltf::restore::{Rig, Target};
+use bvh2gltf_convert::convert::{convert_file, Settings};
+use bvh2gltf_convert::features::Detector;
+use bvh2gltf_convert::keys::KeyMode;
+use bvh2gltf_runtime::{Rig, Target};
 
 /// A minimal humanoid (cm): Hips > Spine > Head, two arms and two legs, named so that the
 /// effector detector finds head, hands and feet. Only the root moves: `root(i)` gives its position.
@@ -49,7 +49,7 @@ fn kept_frames(
     name: &str,
     bvh: &str,
     settings: &Settings,
-) -> (Vec<usize>, bvh2gltf::convert::Report) {
+) -> (Vec<usize>, bvh2gltf_convert::convert::Report) {
     let input = dir.join(format!("{name}.bvh"));
     std::fs::write(&input, bvh).unwrap();
     let out = dir.join(format!("{name}.glb"));
@@ -174,7 +174,7 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
             );
             assert!(effector.rotation.dot(target.rotation).abs() > 1.0 - 1e-9);
             let sol = match c.solver {
-                bvh2gltf::restore::IkSolver::TwoBone => {
+                bvh2gltf_runtime::Solver::TwoBone => {
                     let locals: Vec<_> = c
                         .chain
                         .iter()
@@ -182,14 +182,14 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
                         .collect();
                     let parent = world[rig.nodes[c.chain[0]].parent.unwrap()];
                     let three: &[_; 3] = locals.as_slice().try_into().unwrap();
-                    bvh2gltf::ik::two_bone(
+                    bvh2gltf_runtime::ik::two_bone(
                         (parent.rotation, parent.translation),
                         three,
                         target.translation,
                         Some(target.rotation),
                     )
                 }
-                bvh2gltf::restore::IkSolver::Ccd => continue,
+                bvh2gltf_runtime::Solver::Ccd => continue,
             };
             for (&j, q) in c.chain.iter().zip(&sol.rotations) {
                 let turn = plain[j].0.rotation.angle_between(*q);
@@ -209,7 +209,7 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
         for c in rig
             .ik
             .iter()
-            .filter(|c| c.solver == bvh2gltf::restore::IkSolver::TwoBone)
+            .filter(|c| c.solver == bvh2gltf_runtime::Solver::TwoBone)
         {
             let effector = world[*c.chain.last().unwrap()].translation;
             let parent = rig.nodes[c.target].parent.unwrap();

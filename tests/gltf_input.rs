@@ -2,8 +2,8 @@
 
 use std::path::Path;
 
-use bvh2gltf::convert::{convert_file, Settings};
-use bvh2gltf::restore::Rig;
+use bvh2gltf_convert::convert::{convert_file, Settings};
+use bvh2gltf_runtime::Rig;
 
 struct Lcg(u64);
 

@@ -7,9 +7,9 @@
 use std::path::Path;
 
 use assert_cmd::Command;
-use bvh2gltf::bvh::Bvh;
-use bvh2gltf::error::ParseError;
-use bvh2gltf::parse::{parse, ParseOptions};
+use bvh2gltf_bvh::Bvh;
+use bvh2gltf_bvh::ParseError;
+use bvh2gltf_bvh::{parse, ParseOptions};
 
 mod common;
 

@@ -157,7 +157,7 @@ fn changing_settings_rebuilds_the_files_they_apply_to() {
     let (_, err) = text(&o);
     assert_eq!(built(&err), ["in/a/b/jump.bvh"], "{err}");
     assert!(err.contains("settings changed"), "{err}");
-    let rig = bvh2gltf::restore::Rig::load(&p.path("out/a/b/jump.glb")).unwrap();
+    let rig = bvh2gltf_runtime::Rig::load(&p.path("out/a/b/jump.glb")).unwrap();
     assert_eq!(
         rig.channels[0].times.len(),
         60,
@@ -344,7 +344,7 @@ fn interrupted_builds_leave_only_whole_outputs_and_the_next_build_repairs_them()
             if let Some(hash) = listed.get(&f) {
                 let bytes = std::fs::read(&path).unwrap();
                 assert_eq!(
-                    &bvh2gltf::pipeline::manifest::sha256(&bytes),
+                    &bvh2gltf_pipeline::manifest::sha256(&bytes),
                     hash,
                     "{when:?}: {f} is not what the manifest recorded"
                 );

@@ -126,12 +126,10 @@ pub fn wait_for(limit: Duration, mut f: impl FnMut() -> bool) -> bool {
 
 /// True when the glTF at `path` loads with the runtime (the `gltf` crate) and has an animation.
 pub fn loads(path: &Path) -> bool {
-    bvh2gltf::restore::Rig::load(path).is_ok_and(|r| !r.channels.is_empty())
+    bvh2gltf_runtime::Rig::load(path).is_ok_and(|r| !r.channels.is_empty())
 }
 
 /// The animation length of an output, in seconds (None when it does not load).
 pub fn duration(path: &Path) -> Option<f64> {
-    bvh2gltf::restore::Rig::load(path)
-        .ok()
-        .map(|r| r.duration())
+    bvh2gltf_runtime::Rig::load(path).ok().map(|r| r.duration())
 }

@@ -1,0 +1,186 @@
+//! Forward kinematics of a [`Bvh`] in f64: local and world transforms of every joint and End Site.
+//!
+//! This is the reference every error figure of the project is measured against: it reads the BVH
+//! channel values directly and shares no code with the glTF writer or sampler.
+
+use glam::{DQuat, DVec3};
+
+pub use bvh2gltf_core::Transform;
+
+use crate::model::{Bvh, Channel};
+
+/// Rotation of the given channels' values in channel order (intrinsic: `R = R1 * R2 * R3`).
+pub fn rotation_of(channels: &[Channel], values: &[f64]) -> DQuat {
+    let mut q = DQuat::IDENTITY;
+    for (c, &v) in channels.iter().zip(values) {
+        let a = v.to_radians();
+        q *= match c {
+            Channel::Xrotation => DQuat::from_rotation_x(a),
+            Channel::Yrotation => DQuat::from_rotation_y(a),
+            Channel::Zrotation => DQuat::from_rotation_z(a),
+            _ => continue,
+        };
+    }
+    q
+}
+
+/// Local translation of joint `j` in a frame: the position channels if it has any, else its OFFSET.
+pub fn local_translation(bvh: &Bvh, j: usize, frame: &[f64]) -> DVec3 {
+    let joint = &bvh.joints[j];
+    if !joint.has_position() {
+        return DVec3::from(joint.offset);
+    }
+    let mut t = DVec3::ZERO;
+    let values = &frame[joint.first_channel..joint.first_channel + joint.channels.len()];
+    for (c, &v) in joint.channels.iter().zip(values) {
+        if c.is_position() {
+            t[c.axis()] = v;
+        }
+    }
+    t
+}
+
+/// Local transform of joint `j` in a frame (channel values of that frame).
+pub fn local_transform(bvh: &Bvh, j: usize, frame: &[f64]) -> Transform {
+    let joint = &bvh.joints[j];
+    let values = &frame[joint.first_channel..joint.first_channel + joint.channels.len()];
+    Transform {
+        rotation: rotation_of(&joint.channels, values),
+        translation: local_translation(bvh, j, frame),
+    }
+}
+
+/// World transforms of every joint in one frame, written into `out` (resized to the joint count).
+pub fn world_transforms(bvh: &Bvh, frame: &[f64], out: &mut Vec<Transform>) {
+    out.clear();
+    for j in 0..bvh.joints.len() {
+        let local = local_transform(bvh, j, frame);
+        let world = match bvh.joints[j].parent {
+            Some(p) => out[p].compose(&local),
+            None => local,
+        };
+        out.push(world);
+    }
+}
+
+/// World positions of every joint at every frame: `result[frame][joint]`.
+pub fn world_positions(bvh: &Bvh) -> Vec<Vec<DVec3>> {
+    let mut scratch = Vec::with_capacity(bvh.joints.len());
+    (0..bvh.frames)
+        .map(|i| {
+            world_transforms(bvh, bvh.frame(i), &mut scratch);
+            scratch.iter().map(|t| t.translation).collect()
+        })
+        .collect()
+}
+
+/// World positions of the rest pose (OFFSETs, no rotation) of every joint.
+pub fn rest_positions(bvh: &Bvh) -> Vec<DVec3> {
+    let mut out: Vec<DVec3> = Vec::with_capacity(bvh.joints.len());
+    for j in &bvh.joints {
+        let o = DVec3::from(j.offset);
+        let p = match j.parent {
+            Some(p) => out[p] + o,
+            None => o,
+        };
+        out.push(p);
+    }
+    out
+}
+
+/// Largest extent (max - min along x, y or z) of a point set.
+pub fn extent(points: impl IntoIterator<Item = DVec3>) -> f64 {
+    let mut lo = DVec3::splat(f64::INFINITY);
+    let mut hi = DVec3::splat(f64::NEG_INFINITY);
+    let mut any = false;
+    for p in points {
+        lo = lo.min(p);
+        hi = hi.max(p);
+        any = true;
+    }
+    if any {
+        (hi - lo).max_element()
+    } else {
+        0.0
+    }
+}
+
+/// Size of the body for guessing units: the rest-pose height with the bones that hang directly
+/// off a ROOT collapsed to the root.
+///
+/// Some exports put a capture-space placement on those bones (Bandai Namco files carry a hips
+/// OFFSET of -452 units below a `joint_Root`), which is not body size; elsewhere they are short.
+pub fn body_size(bvh: &Bvh) -> f64 {
+    let mut out: Vec<DVec3> = Vec::with_capacity(bvh.joints.len());
+    for j in &bvh.joints {
+        let p = match j.parent {
+            None => DVec3::ZERO,
+            Some(p) if bvh.joints[p].parent.is_none() => out[p],
+            Some(p) => out[p] + DVec3::from(j.offset),
+        };
+        out.push(p);
+    }
+    extent(out)
+}
+
+/// Skeleton height in BVH units: the largest extent of the rest pose (joints and End Sites).
+///
+/// When the rest pose is degenerate (all OFFSETs zero), the extent of the animated positions.
+pub fn height(bvh: &Bvh) -> f64 {
+    let h = extent(rest_positions(bvh));
+    if h > 0.0 {
+        return h;
+    }
+    let mut scratch = Vec::new();
+    let mut lo_hi = Vec::new();
+    for i in 0..bvh.frames {
+        world_transforms(bvh, bvh.frame(i), &mut scratch);
+        lo_hi.extend(scratch.iter().map(|t| t.translation));
+    }
+    extent(lo_hi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::parse::{parse, ParseOptions};
+
+    const TWO: &str = "HIERARCHY\nROOT A\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n JOINT B\n {\n  OFFSET 0 1 0\n  CHANNELS 3 Xrotation Yrotation Zrotation\n  End Site\n  {\n   OFFSET 0 1 0\n  }\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.5\n1 2 3 0 0 0 0 0 0\n0 0 0 90 0 0 0 0 90\n";
+
+    #[test]
+    fn rotations_compose_in_channel_order() {
+        // Z then X intrinsic: R = Rz(90) * Rx(90). Applied to +Y: Rx(90) takes +Y to +Z, Rz keeps +Z.
+        let q = rotation_of(
+            &[Channel::Zrotation, Channel::Xrotation, Channel::Yrotation],
+            &[90.0, 90.0, 0.0],
+        );
+        let v = q * DVec3::Y;
+        assert!((v - DVec3::Z).length() < 1e-12, "{v}");
+        // The other order gives a different answer: Rx(90) * Rz(90) takes +Y to -X then keeps -X.
+        let q = rotation_of(&[Channel::Xrotation, Channel::Zrotation], &[90.0, 90.0]);
+        let v = q * DVec3::Y;
+        assert!((v + DVec3::X).length() < 1e-12, "{v}");
+    }
+
+    #[test]
+    fn world_positions_follow_the_hierarchy() {
+        let bvh = parse(TWO.as_bytes(), &ParseOptions::default()).unwrap();
+        let w = world_positions(&bvh);
+        // frame 0: root at (1,2,3) (position channels replace the zero OFFSET), no rotation
+        assert!((w[0][0] - DVec3::new(1.0, 2.0, 3.0)).length() < 1e-12);
+        assert!((w[0][1] - DVec3::new(1.0, 3.0, 3.0)).length() < 1e-12);
+        assert!((w[0][2] - DVec3::new(1.0, 4.0, 3.0)).length() < 1e-12);
+        // frame 1: root Rz(90) turns B's +Y offset to -X; B's own Rz(90) turns its End Site to -X... then root turns it to -Y
+        assert!(
+            (w[1][1] - DVec3::new(-1.0, 0.0, 0.0)).length() < 1e-12,
+            "{}",
+            w[1][1]
+        );
+        assert!(
+            (w[1][2] - DVec3::new(-1.0, -1.0, 0.0)).length() < 1e-12,
+            "{}",
+            w[1][2]
+        );
+        assert_eq!(height(&bvh), 2.0);
+    }
+}

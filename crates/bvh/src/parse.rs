@@ -1,0 +1,761 @@
+//! BVH text -> [`Bvh`]: the hierarchy by a small tokenizer, the motion table by a per-line fast path.
+//!
+//! Accepted beyond the strict format: CRLF, LF or lone-CR line endings, tabs or spaces, a UTF-8 BOM,
+//! `{` glued to a joint name, names with inner spaces, keywords in any letter case, numbers with
+//! exponents, blank lines between frames, and several ROOTs.
+//!
+//! Rules for what follows the declared frames (see the README, "Odd inputs"):
+//! the `Frames:` count is authoritative. Fewer frame lines than declared is an error (the file is
+//! truncated). Non-empty lines after the declared frames (an extra frame line, QAvimator's keyframe
+//! index trailer) are ignored with a warning by default, and are an error with
+//! [`ParseOptions::strict`].
+
+use crate::error::{Location, ParseError};
+use crate::model::{Bvh, Channel, Joint, Warning};
+
+/// How tolerant the reader is.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ParseOptions {
+    /// Treat lines after the declared frames as an error instead of a warning.
+    pub strict: bool,
+}
+
+/// Parses BVH text.
+pub fn parse(text: &[u8], options: &ParseOptions) -> Result<Bvh, ParseError> {
+    let mut p = Parser {
+        text,
+        pos: 0,
+        joints: Vec::new(),
+        channels: 0,
+        line_mark: (0, 1),
+    };
+    if text.starts_with(b"\xEF\xBB\xBF") {
+        p.pos = 3;
+    }
+    p.hierarchy()?;
+    name_end_sites(&mut p.joints);
+    let (frames, frame_time) = p.motion_header()?;
+    let (motion, warnings) = p.frames(frames, options)?;
+    Ok(Bvh {
+        joints: p.joints,
+        frame_time,
+        frames,
+        channels: p.channels,
+        motion,
+        warnings,
+    })
+}
+
+/// Names every End Site `<parent>_end` (`<parent>_end2`, ... for a parent's later ones), skipping
+/// any name a joint or an earlier End Site already has, so node names stay unique.
+fn name_end_sites(joints: &mut [Joint]) {
+    let mut used: std::collections::HashSet<String> = joints
+        .iter()
+        .filter(|j| !j.end_site)
+        .map(|j| j.name.clone())
+        .collect();
+    let mut next: std::collections::HashMap<usize, usize> = std::collections::HashMap::new();
+    for i in 0..joints.len() {
+        let Some(parent) = joints[i].parent.filter(|_| joints[i].end_site) else {
+            continue;
+        };
+        let k = next.entry(parent).or_insert(1);
+        let name = loop {
+            let candidate = if *k == 1 {
+                format!("{}_end", joints[parent].name)
+            } else {
+                format!("{}_end{}", joints[parent].name, *k)
+            };
+            *k += 1;
+            if !used.contains(&candidate) {
+                break candidate;
+            }
+        };
+        used.insert(name.clone());
+        joints[i].name = name;
+    }
+}
+
+/// True for a value glTF's 32-bit floats can hold.
+fn fits_f32(v: f64) -> bool {
+    v.is_finite() && v.abs() <= f32::MAX as f64
+}
+
+/// Deepest joint nesting accepted (real skeletons stay far below; the limit keeps hostile input cheap).
+const MAX_DEPTH: usize = 1000;
+
+struct Parser<'a> {
+    text: &'a [u8],
+    pos: usize,
+    joints: Vec<Joint>,
+    channels: usize,
+    /// A byte offset and its 1-based line, so [`Parser::line_at`] counts on instead of from the start.
+    line_mark: (usize, usize),
+}
+
+fn is_space(b: u8) -> bool {
+    matches!(b, b' ' | b'\t' | b'\r' | b'\n' | 0x0b | 0x0c)
+}
+
+fn is_brace(b: u8) -> bool {
+    b == b'{' || b == b'}'
+}
+
+fn show(tok: &[u8]) -> String {
+    let s = String::from_utf8_lossy(tok);
+    if s.chars().count() > 40 {
+        format!("{}...", s.chars().take(40).collect::<String>())
+    } else {
+        s.into_owned()
+    }
+}
+
+impl<'a> Parser<'a> {
+    fn location(&self, pos: usize) -> Location {
+        Location::of_offset(self.text, pos)
+    }
+
+    /// The line of `pos` as [`Location::of_offset`] counts it, in time proportional to the distance
+    /// from the previous call (the hierarchy is read forward; a scan from the start per token made
+    /// large hierarchies quadratic).
+    fn line_at(&mut self, pos: usize) -> usize {
+        let (from, mut line) = if pos >= self.line_mark.0 {
+            self.line_mark
+        } else {
+            (0, 1)
+        };
+        for i in from..pos.min(self.text.len()) {
+            match self.text[i] {
+                b'\n' => line += 1,
+                b'\r' if self.text.get(i + 1) != Some(&b'\n') => line += 1,
+                _ => {}
+            }
+        }
+        self.line_mark = (pos, line);
+        line
+    }
+
+    fn error(&self, pos: usize, message: impl Into<String>) -> ParseError {
+        ParseError {
+            location: self.location(pos),
+            message: message.into(),
+        }
+    }
+
+    fn skip_space(&mut self) {
+        while self.pos < self.text.len() && is_space(self.text[self.pos]) {
+            self.pos += 1;
+        }
+    }
+
+    /// Next token (a run of non-space bytes; `{` and `}` are tokens of their own) and its offset.
+    fn token(&mut self) -> Option<(usize, &'a [u8])> {
+        self.skip_space();
+        let start = self.pos;
+        let text = self.text;
+        if start >= text.len() {
+            return None;
+        }
+        if is_brace(text[start]) {
+            self.pos += 1;
+        } else {
+            while self.pos < text.len() && !is_space(text[self.pos]) && !is_brace(text[self.pos]) {
+                self.pos += 1;
+            }
+        }
+        Some((start, &text[start..self.pos]))
+    }
+
+    fn expect_token(&mut self, what: &str) -> Result<(usize, &'a [u8]), ParseError> {
+        let end = self.text.len();
+        self.token()
+            .ok_or_else(|| self.error(end, format!("unexpected end of file, expected {what}")))
+    }
+
+    fn expect_keyword(&mut self, keyword: &str) -> Result<usize, ParseError> {
+        let (at, tok) = self.expect_token(keyword)?;
+        if tok.eq_ignore_ascii_case(keyword.as_bytes()) {
+            Ok(at)
+        } else {
+            Err(self.error(at, format!("expected {keyword}, found '{}'", show(tok))))
+        }
+    }
+
+    fn number(&mut self, what: &str) -> Result<f64, ParseError> {
+        let (at, tok) = self.expect_token(what)?;
+        match fast_float2::parse::<f64, _>(tok) {
+            Ok(v) if fits_f32(v) => Ok(v),
+            Ok(_) => Err(self.error(
+                at,
+                format!(
+                    "{what} is not a finite 32-bit float (glTF's range is +-3.4e38): '{}'",
+                    show(tok)
+                ),
+            )),
+            Err(_) => Err(self.error(at, format!("expected {what}, found '{}'", show(tok)))),
+        }
+    }
+
+    fn count(&mut self, what: &str) -> Result<usize, ParseError> {
+        let (at, tok) = self.expect_token(what)?;
+        std::str::from_utf8(tok)
+            .ok()
+            .and_then(|s| s.parse::<usize>().ok())
+            .ok_or_else(|| {
+                self.error(
+                    at,
+                    format!("expected {what} (a whole number), found '{}'", show(tok)),
+                )
+            })
+    }
+
+    /// The joint name after ROOT/JOINT: the rest of the line up to `{`, trimmed.
+    fn joint_name(&mut self, keyword_at: usize) -> Result<String, ParseError> {
+        let text = self.text;
+        while self.pos < text.len() && matches!(text[self.pos], b' ' | b'\t') {
+            self.pos += 1;
+        }
+        let start = self.pos;
+        while self.pos < text.len() && !matches!(text[self.pos], b'\r' | b'\n' | b'{' | b'}') {
+            self.pos += 1;
+        }
+        let raw = &text[start..self.pos];
+        let trimmed = raw.trim_ascii();
+        if trimmed.is_empty() {
+            return Err(self.error(keyword_at, "joint has no name"));
+        }
+        // A NUL or other control byte (tabs aside) means binary garbage, not a name.
+        if let Some(k) = trimmed
+            .iter()
+            .position(|&b| (b < 0x20 && b != b'\t') || b == 0x7f)
+        {
+            let lead = raw.len() - raw.trim_ascii_start().len();
+            return Err(self.error(
+                start + lead + k,
+                format!("joint name contains the control byte 0x{:02x}", trimmed[k]),
+            ));
+        }
+        match std::str::from_utf8(trimmed) {
+            Ok(s) => Ok(s.to_string()),
+            Err(_) => Err(self.error(start, "joint name is not valid UTF-8")),
+        }
+    }
+
+    fn hierarchy(&mut self) -> Result<(), ParseError> {
+        self.expect_keyword("HIERARCHY")?;
+        // Open joints, innermost last: (joint index, seen a child yet).
+        let mut open: Vec<(usize, bool)> = Vec::new();
+        loop {
+            let (at, tok) = self.expect_token(if open.is_empty() {
+                "ROOT or MOTION"
+            } else {
+                "OFFSET, CHANNELS, JOINT, End Site or }"
+            })?;
+            let line = self.line_at(at);
+            if open.is_empty() {
+                if tok.eq_ignore_ascii_case(b"MOTION") {
+                    if self.joints.is_empty() {
+                        return Err(
+                            self.error(at, "MOTION before any ROOT: the file has no skeleton")
+                        );
+                    }
+                    return Ok(());
+                }
+                if !tok.eq_ignore_ascii_case(b"ROOT") {
+                    return Err(self.error(
+                        at,
+                        format!("expected ROOT or MOTION, found '{}'", show(tok)),
+                    ));
+                }
+                let name = self.joint_name(at)?;
+                self.open_joint(name, None, line, false)?;
+                open.push((self.joints.len() - 1, false));
+                continue;
+            }
+            let (current, has_child) = *open.last().unwrap_or(&(0, false));
+            if tok == b"}" {
+                let j = &self.joints[current];
+                if j.offset.iter().any(|v| v.is_nan()) {
+                    return Err(self.error(at, format!("'{}' has no OFFSET", j.name)));
+                }
+                open.pop();
+            } else if tok.eq_ignore_ascii_case(b"OFFSET") {
+                if !self.joints[current].offset[0].is_nan() {
+                    return Err(self.error(
+                        at,
+                        format!("second OFFSET in '{}'", self.joints[current].name),
+                    ));
+                }
+                let mut o = [0.0; 3];
+                for (v, axis) in o.iter_mut().zip(["OFFSET x", "OFFSET y", "OFFSET z"]) {
+                    *v = self.number(axis)?;
+                }
+                self.joints[current].offset = o;
+            } else if tok.eq_ignore_ascii_case(b"CHANNELS") {
+                self.channels_of(current, at, has_child)?;
+            } else if tok.eq_ignore_ascii_case(b"JOINT") {
+                if self.joints[current].end_site {
+                    return Err(self.error(at, "an End Site cannot have child joints"));
+                }
+                if open.len() >= MAX_DEPTH {
+                    return Err(
+                        self.error(at, format!("joints nested deeper than {MAX_DEPTH} levels"))
+                    );
+                }
+                let name = self.joint_name(at)?;
+                if let Some(last) = open.last_mut() {
+                    last.1 = true;
+                }
+                self.open_joint(name, Some(current), line, false)?;
+                open.push((self.joints.len() - 1, false));
+            } else if tok.eq_ignore_ascii_case(b"End") {
+                if self.joints[current].end_site {
+                    return Err(self.error(at, "an End Site cannot have children"));
+                }
+                let save = self.pos;
+                match self.token() {
+                    Some((_, t)) if t.eq_ignore_ascii_case(b"Site") => {}
+                    _ => self.pos = save,
+                }
+                if let Some(last) = open.last_mut() {
+                    last.1 = true;
+                }
+                // provisional (for messages); made unique once the hierarchy is complete
+                let name = format!("{}_end", self.joints[current].name);
+                self.open_joint(name, Some(current), line, true)?;
+                open.push((self.joints.len() - 1, false));
+            } else if tok.eq_ignore_ascii_case(b"MOTION") {
+                let j = &self.joints[current];
+                return Err(self.error(
+                    at,
+                    format!(
+                        "MOTION inside '{}' (opened on line {}): a '}}' is missing",
+                        j.name, j.line
+                    ),
+                ));
+            } else {
+                return Err(self.error(
+                    at,
+                    format!(
+                        "expected OFFSET, CHANNELS, JOINT, End Site or }} in '{}', found '{}'",
+                        self.joints[current].name,
+                        show(tok)
+                    ),
+                ));
+            }
+        }
+    }
+
+    fn open_joint(
+        &mut self,
+        name: String,
+        parent: Option<usize>,
+        line: usize,
+        end_site: bool,
+    ) -> Result<(), ParseError> {
+        let (at, tok) = self.expect_token("{")?;
+        if tok != b"{" {
+            return Err(self.error(
+                at,
+                format!("expected '{{' after '{name}', found '{}'", show(tok)),
+            ));
+        }
+        self.joints.push(Joint {
+            name,
+            parent,
+            offset: [f64::NAN; 3],
+            channels: Vec::new(),
+            first_channel: self.channels,
+            end_site,
+            line,
+        });
+        Ok(())
+    }
+
+    fn channels_of(
+        &mut self,
+        current: usize,
+        at: usize,
+        has_child: bool,
+    ) -> Result<(), ParseError> {
+        let name = self.joints[current].name.clone();
+        if self.joints[current].end_site {
+            return Err(self.error(at, "an End Site cannot have CHANNELS"));
+        }
+        if !self.joints[current].channels.is_empty() {
+            return Err(self.error(at, format!("second CHANNELS in '{name}'")));
+        }
+        if has_child {
+            return Err(self.error(
+                at,
+                format!("CHANNELS of '{name}' must come before its child joints"),
+            ));
+        }
+        self.skip_space();
+        let n_at = self.pos;
+        let n = self.count("the number of channels")?;
+        if n > 6 {
+            return Err(self.error(
+                n_at,
+                format!("CHANNELS {n}: a joint has at most 6 channels"),
+            ));
+        }
+        let mut list = Vec::with_capacity(n);
+        for k in 0..n {
+            let (c_at, tok) = self.expect_token("a channel name")?;
+            match Channel::from_name(tok) {
+                Some(c) => list.push(c),
+                None => {
+                    return Err(self.error(
+                        c_at,
+                        format!(
+                            "expected channel {} of {n} (Xposition ... Zrotation), found '{}'",
+                            k + 1,
+                            show(tok)
+                        ),
+                    ))
+                }
+            }
+        }
+        // Channels are numbered in file order; joints are opened in file order and CHANNELS
+        // precedes children, so this joint's channels start where the count stands now.
+        self.joints[current].first_channel = self.channels;
+        self.channels += n;
+        self.joints[current].channels = list;
+        Ok(())
+    }
+
+    /// Reads `Frames: N` and `Frame Time: T` (colon optional or glued, any letter case).
+    fn motion_header(&mut self) -> Result<(usize, f64), ParseError> {
+        let (at, tok) = self.expect_token("Frames:")?;
+        let lower = tok.to_ascii_lowercase();
+        if !lower.starts_with(b"frames") {
+            return Err(self.error(
+                at,
+                format!("expected 'Frames:' after MOTION, found '{}'", show(tok)),
+            ));
+        }
+        let frames =
+            self.value_after_label(at, &tok[6..], "the frame count after 'Frames:'", |s| {
+                s.parse::<usize>().ok()
+            })?;
+        if frames == 0 {
+            return Err(self.error(at, "Frames: 0: the clip has no frames to animate"));
+        }
+        let (at, tok) = self.expect_token("Frame Time:")?;
+        if !tok.eq_ignore_ascii_case(b"Frame") {
+            return Err(self.error(at, format!("expected 'Frame Time:', found '{}'", show(tok))));
+        }
+        let (at, tok) = self.expect_token("Time:")?;
+        if tok.len() < 4 || !tok[..4].eq_ignore_ascii_case(b"time") {
+            return Err(self.error(
+                at,
+                format!("expected 'Frame Time:', found 'Frame {}'", show(tok)),
+            ));
+        }
+        let frame_time = self.value_after_label(
+            at,
+            &tok[4..],
+            "seconds per frame after 'Frame Time:'",
+            |s| fast_float2::parse::<f64, _>(s).ok(),
+        )?;
+        if !(frame_time.is_finite() && frame_time > 0.0) {
+            return Err(self.error(
+                at,
+                format!("Frame Time must be a positive number of seconds, found {frame_time}"),
+            ));
+        }
+        Ok((frames, frame_time))
+    }
+
+    /// Parses the value of `Label: value`, where `rest` is what was glued to the label token.
+    fn value_after_label<T>(
+        &mut self,
+        label_at: usize,
+        rest: &[u8],
+        what: &str,
+        parse: impl Fn(&str) -> Option<T>,
+    ) -> Result<T, ParseError> {
+        let rest = rest.strip_prefix(b":").unwrap_or(rest);
+        let (at, tok) = if rest.is_empty() {
+            let (at, tok) = self.expect_token(what)?;
+            if tok == b":" {
+                self.expect_token(what)?
+            } else {
+                (at, tok)
+            }
+        } else {
+            (label_at, rest)
+        };
+        std::str::from_utf8(tok)
+            .ok()
+            .and_then(parse)
+            .ok_or_else(|| self.error(at, format!("expected {what}, found '{}'", show(tok))))
+    }
+
+    /// Reads the frame lines: exactly `frames` lines of `channels` numbers, then classifies any trailer.
+    fn frames(
+        &mut self,
+        frames: usize,
+        options: &ParseOptions,
+    ) -> Result<(Vec<f64>, Vec<Warning>), ParseError> {
+        let text = self.text;
+        let n = self.channels;
+        // The rest of the Frame Time line must be empty.
+        while self.pos < text.len() && matches!(text[self.pos], b' ' | b'\t') {
+            self.pos += 1;
+        }
+        if self.pos < text.len() && !matches!(text[self.pos], b'\r' | b'\n') {
+            return Err(self.error(
+                self.pos,
+                "unexpected text after the Frame Time value; frames start on the next line",
+            ));
+        }
+        let mut line = self.location(self.pos).line;
+        let mut pos = next_line_start(text, self.pos);
+        if pos > self.pos {
+            line += 1;
+        }
+        // Never trust the header for the allocation: a hostile `Frames:` must not exhaust memory.
+        let budget = (text.len() - pos) / 2 + 1;
+        let cap = frames.saturating_mul(n).min(budget);
+        let mut motion = Vec::with_capacity(cap);
+        let mut read = 0;
+        while read < frames {
+            if pos >= text.len() {
+                let what = if n == 0 {
+                    "frame lines".to_string()
+                } else {
+                    format!("frame lines of {n} values")
+                };
+                return Err(ParseError {
+                    location: self.location(text.len()),
+                    message: format!(
+                        "expected {frames} {what} (Frames: {frames}), found {read}: the file may be truncated"
+                    ),
+                });
+            }
+            let end = line_end(text, pos);
+            let got =
+                parse_values(&text[pos..end], n, &mut motion).map_err(|(col, msg)| ParseError {
+                    location: Location {
+                        line,
+                        column: col + 1,
+                    },
+                    message: msg,
+                })?;
+            match got {
+                Values::Blank => {}
+                Values::Frame => read += 1,
+                Values::Count(c) => {
+                    return Err(ParseError {
+                        location: Location { line, column: 1 },
+                        message: format!(
+                            "expected {n} values (the sum of all CHANNELS), found {c}"
+                        ),
+                    })
+                }
+            }
+            pos = next_line_start(text, end);
+            line += 1;
+        }
+        let warnings = self.trailer(pos, line, frames, options)?;
+        Ok((motion, warnings))
+    }
+
+    /// Looks at what follows the declared frames and turns it into warnings (or an error when strict).
+    fn trailer(
+        &self,
+        mut pos: usize,
+        mut line: usize,
+        frames: usize,
+        options: &ParseOptions,
+    ) -> Result<Vec<Warning>, ParseError> {
+        let text = self.text;
+        let n = self.channels;
+        let (mut frame_like, mut other, mut first_line) = (0usize, 0usize, 0usize);
+        let mut scratch = Vec::new();
+        while pos < text.len() {
+            let end = line_end(text, pos);
+            scratch.clear();
+            let kind = parse_values(&text[pos..end], n, &mut scratch);
+            match kind {
+                Ok(Values::Blank) => {}
+                Ok(Values::Frame) => frame_like += 1,
+                _ => other += 1,
+            }
+            if first_line == 0 && !matches!(kind, Ok(Values::Blank)) {
+                first_line = line;
+            }
+            pos = next_line_start(text, end);
+            line += 1;
+        }
+        if frame_like + other == 0 {
+            return Ok(Vec::new());
+        }
+        let mut parts = Vec::new();
+        if frame_like > 0 {
+            parts.push(format!(
+                "{frame_like} more frame line{} than declared",
+                if frame_like == 1 { "" } else { "s" }
+            ));
+        }
+        if other > 0 {
+            parts.push(format!(
+                "{other} line{} that {} not frames (e.g. a QAvimator keyframe index)",
+                if other == 1 { "" } else { "s" },
+                if other == 1 { "is" } else { "are" }
+            ));
+        }
+        let message = format!(
+            "{} after the {frames} frames of 'Frames: {frames}'",
+            parts.join(" and ")
+        );
+        if options.strict {
+            return Err(ParseError {
+                location: Location {
+                    line: first_line,
+                    column: 1,
+                },
+                message: format!("{message} (strict mode; without it these lines are ignored)"),
+            });
+        }
+        Ok(vec![Warning {
+            line: first_line,
+            message: format!("{message}: ignored"),
+        }])
+    }
+}
+
+/// What one motion line held.
+enum Values {
+    /// Only white space.
+    Blank,
+    /// Exactly the expected number of values (appended to the output).
+    Frame,
+    /// A different number of values.
+    Count(usize),
+}
+
+/// Parses the numbers of one line into `out`; on a bad token returns (byte column, message).
+fn parse_values(line: &[u8], n: usize, out: &mut Vec<f64>) -> Result<Values, (usize, String)> {
+    let mut i = 0;
+    let mut count = 0;
+    let start_len = out.len();
+    loop {
+        while i < line.len() && matches!(line[i], b' ' | b'\t' | 0x0b | 0x0c) {
+            i += 1;
+        }
+        if i >= line.len() {
+            break;
+        }
+        let rest = &line[i..];
+        match fast_float2::parse_partial::<f64, _>(rest) {
+            Ok((v, used))
+                if used > 0
+                    && (used == rest.len() || matches!(rest[used], b' ' | b'\t' | 0x0b | 0x0c)) =>
+            {
+                if !fits_f32(v) {
+                    return Err((
+                        i,
+                        format!(
+                            "value {} is not a finite 32-bit float (glTF's range is +-3.4e38): '{}'",
+                            count + 1,
+                            show(&rest[..used])
+                        ),
+                    ));
+                }
+                count += 1;
+                if count <= n {
+                    out.push(v);
+                }
+                i += used;
+            }
+            _ => {
+                let end = rest
+                    .iter()
+                    .position(|&b| matches!(b, b' ' | b'\t'))
+                    .unwrap_or(rest.len());
+                return Err((
+                    i,
+                    format!(
+                        "value {} is not a number: '{}'",
+                        count + 1,
+                        show(&rest[..end])
+                    ),
+                ));
+            }
+        }
+    }
+    if count == 0 && n > 0 {
+        return Ok(Values::Blank);
+    }
+    if count == n {
+        Ok(Values::Frame)
+    } else {
+        out.truncate(start_len);
+        Ok(Values::Count(count))
+    }
+}
+
+/// Offset of the first line-ending byte at or after `pos` (or the end of the text).
+fn line_end(text: &[u8], pos: usize) -> usize {
+    text[pos..]
+        .iter()
+        .position(|&b| b == b'\n' || b == b'\r')
+        .map_or(text.len(), |k| pos + k)
+}
+
+/// Offset just after the line ending that starts at `end` (CRLF counts as one).
+fn next_line_start(text: &[u8], end: usize) -> usize {
+    match text.get(end) {
+        Some(b'\r') if text.get(end + 1) == Some(&b'\n') => end + 2,
+        Some(b'\r') | Some(b'\n') => end + 1,
+        _ => end,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SMALL: &str = "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n JOINT Spine_end\n {\n  OFFSET 0 1 0\n  CHANNELS 1 Zrotation\n  End Site\n  {\n   OFFSET 0 1 0\n  }\n }\n End Site\n {\n  OFFSET 1 0 0\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n0 0 0 5\n";
+
+    #[test]
+    fn end_site_names_never_repeat_a_joint_name() {
+        let text = SMALL.replace("JOINT Spine_end", "JOINT Hips_end");
+        let bvh = parse(text.as_bytes(), &ParseOptions::default()).unwrap();
+        let names: Vec<&str> = bvh.joints.iter().map(|j| j.name.as_str()).collect();
+        assert_eq!(names, ["Hips", "Hips_end", "Hips_end_end", "Hips_end2"]);
+    }
+
+    #[test]
+    fn values_beyond_float32_are_located_errors() {
+        let text = SMALL.replace("0 0 0 5\n", "0 0 1e39 5\n");
+        let e = parse(text.as_bytes(), &ParseOptions::default()).unwrap_err();
+        assert_eq!(
+            e.location,
+            Location {
+                line: 23,
+                column: 5
+            }
+        );
+        assert!(e.message.contains("32-bit"), "{}", e.message);
+        let text = SMALL.replace("OFFSET 1 0 0", "OFFSET 1 -4e38 0");
+        let e = parse(text.as_bytes(), &ParseOptions::default()).unwrap_err();
+        assert_eq!(e.location.line, 17);
+        // the largest float32 itself is fine
+        let text = SMALL.replace("0 0 0 5\n", "0 0 3.4e38 5\n");
+        assert!(parse(text.as_bytes(), &ParseOptions::default()).is_ok());
+    }
+
+    #[test]
+    fn a_clip_without_frames_is_an_error() {
+        let text = SMALL
+            .replace("Frames: 1", "Frames: 0")
+            .replace("0 0 0 5\n", "");
+        let e = parse(text.as_bytes(), &ParseOptions::default()).unwrap_err();
+        assert_eq!(e.location.line, 21);
+        assert!(e.message.contains("no frames"), "{}", e.message);
+    }
+}

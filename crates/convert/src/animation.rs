@@ -1,0 +1,326 @@
+//! BVH + unit conversion + kept frames -> a plain glTF-shaped scene model (nodes, skin, tracks).
+//!
+//! The model is what the writer serializes; it is also what tests and reports inspect. Rules:
+//! - one node per joint, named as in the BVH; End Sites are child nodes named `<parent>_end`;
+//! - rest pose = OFFSETs with no rotation (root: plus the axis change); inverse bind matrices are
+//!   the inverses of the rest-pose world transforms, and the skin lists every joint (End Sites too);
+//! - a joint's rotation (translation) gets a track only when its rotation (position) channels take
+//!   more than one value over the kept frames; otherwise the constant value becomes the node's
+//!   static transform;
+//! - rotations are normalized and kept in one hemisphere from key to key (neighbour dot >= 0);
+//! - optional IK target nodes (see [`build`]) carry the effectors' poses for a runtime IK pass.
+
+use glam::{DMat4, DQuat, DVec3};
+
+use crate::effectors::Effector;
+use crate::units::Conversion;
+use bvh2gltf_bvh::fk::{local_transform, Transform};
+use bvh2gltf_bvh::Bvh;
+use bvh2gltf_core::tree;
+use bvh2gltf_runtime::extras::{AnimationExtras, IkChainExtra};
+
+/// Which node property a track animates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Property {
+    /// `translation`, VEC3.
+    Translation,
+    /// `rotation`, VEC4 quaternion (x, y, z, w).
+    Rotation,
+}
+
+impl Property {
+    /// Number of components per key.
+    pub fn width(self) -> usize {
+        match self {
+            Property::Translation => 3,
+            Property::Rotation => 4,
+        }
+    }
+}
+
+/// One node of the output scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Node {
+    /// Node name (the BVH joint name, or `<parent>_end` for an End Site).
+    pub name: String,
+    /// Parent node index.
+    pub parent: Option<usize>,
+    /// Static local translation.
+    pub translation: [f32; 3],
+    /// Static local rotation (x, y, z, w).
+    pub rotation: [f32; 4],
+}
+
+/// One animation channel with its LINEAR sampler.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Track {
+    /// Target node index.
+    pub node: usize,
+    /// Target property.
+    pub property: Property,
+    /// Index into [`Clip::time_sets`] of this track's key times.
+    pub times: usize,
+    /// Key values, `property.width()` floats per key.
+    pub values: Vec<f32>,
+}
+
+/// The animation: shared key-time sets and the tracks that use them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Clip {
+    /// Animation name (the input file's stem).
+    pub name: String,
+    /// Distinct sets of key times in seconds, each strictly increasing.
+    pub time_sets: Vec<Vec<f32>>,
+    /// Tracks in node order, rotation before translation.
+    pub tracks: Vec<Track>,
+    /// Optional `extras` JSON of the animation.
+    pub extras: Option<serde_json::Value>,
+}
+
+/// The whole output scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Model {
+    /// Nodes, parents before children.
+    pub nodes: Vec<Node>,
+    /// Nodes that are skin joints, in skin order.
+    pub joints: Vec<usize>,
+    /// Inverse bind matrix per skin joint, column-major.
+    pub inverse_bind: Vec<[f32; 16]>,
+    /// The animation, if there are frames.
+    pub clip: Option<Clip>,
+}
+
+/// The glTF key time of BVH frame `frame`: `frame * frame_time` rounded to float32, as stored.
+pub fn key_time(frame: usize, frame_time: f64) -> f32 {
+    (frame as f64 * frame_time) as f32
+}
+
+pub use bvh2gltf_runtime::strictly_increasing;
+
+fn quat32(q: DQuat) -> [f32; 4] {
+    let q = q.normalize();
+    [q.x as f32, q.y as f32, q.z as f32, q.w as f32]
+}
+
+fn vec32(v: DVec3) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+/// Local transform of joint `j` at frame `i` in glTF space.
+pub fn gltf_local(bvh: &Bvh, conv: &Conversion, j: usize, i: usize) -> Transform {
+    let t = local_transform(bvh, j, bvh.frame(i));
+    if bvh.joints[j].parent.is_none() {
+        conv.root(&t)
+    } else {
+        conv.child(&t)
+    }
+}
+
+/// Rest-pose local transform of joint `j` in glTF space (OFFSET, no rotation).
+pub fn gltf_rest(bvh: &Bvh, conv: &Conversion, j: usize) -> Transform {
+    let t = Transform {
+        rotation: DQuat::IDENTITY,
+        translation: DVec3::from(bvh.joints[j].offset),
+    };
+    if bvh.joints[j].parent.is_none() {
+        conv.root(&t)
+    } else {
+        conv.child(&t)
+    }
+}
+
+/// World transforms (glTF space) of every joint at frame `i`.
+pub fn world_at(bvh: &Bvh, conv: &Conversion, i: usize) -> Vec<Transform> {
+    let mut out: Vec<Transform> = Vec::with_capacity(bvh.joints.len());
+    for j in 0..bvh.joints.len() {
+        let local = gltf_local(bvh, conv, j, i);
+        let w = match bvh.joints[j].parent {
+            Some(p) => out[p].compose(&local),
+            None => local,
+        };
+        out.push(w);
+    }
+    out
+}
+
+/// A rotation track: normalized keys, each in the hemisphere of the one before.
+fn rotation_track(node: usize, qs: impl Iterator<Item = DQuat>) -> Track {
+    let mut values = Vec::new();
+    let mut prev: Option<DQuat> = None;
+    for q in qs {
+        let mut q = q.normalize();
+        if prev.is_some_and(|p| p.dot(q) < 0.0) {
+            q = -q;
+        }
+        prev = Some(q);
+        values.extend_from_slice(&quat32(q));
+    }
+    Track {
+        node,
+        property: Property::Rotation,
+        times: 0,
+        values,
+    }
+}
+
+/// A translation track.
+fn translation_track(node: usize, ts: impl Iterator<Item = DVec3>) -> Track {
+    let values = ts.flat_map(vec32).collect();
+    Track {
+        node,
+        property: Property::Translation,
+        times: 0,
+        values,
+    }
+}
+
+/// True when the listed channel values of joint `j` differ between any two kept frames.
+fn varies(bvh: &Bvh, j: usize, kept: &[usize], position: bool) -> bool {
+    let joint = &bvh.joints[j];
+    let Some(&first) = kept.first() else {
+        return false;
+    };
+    let cols: Vec<usize> = joint
+        .channels
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.is_position() == position)
+        .map(|(k, _)| joint.first_channel + k)
+        .collect();
+    let f0 = bvh.frame(first);
+    kept.iter().any(|&i| {
+        let f = bvh.frame(i);
+        cols.iter().any(|&c| f[c].to_bits() != f0[c].to_bits())
+    })
+}
+
+/// Builds the output model for the given kept frames (sorted, unique, within range).
+///
+/// With effectors in `ik`, each gets an IK target node (a child of its skeleton's root, named
+/// `<effector>_ik_target`) keyed at the same times with the effector's pose relative to the root,
+/// and the animation's `extras.bvh2gltf.ik` lists effector, chain, target node and solver.
+pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str, ik: &[Effector]) -> Model {
+    let n = bvh.joints.len();
+    let mut nodes = Vec::with_capacity(n);
+    let mut rest_world: Vec<Transform> = Vec::with_capacity(n);
+    let mut tracks = Vec::new();
+    for (j, joint) in bvh.joints.iter().enumerate() {
+        let rest = gltf_rest(bvh, conv, j);
+        rest_world.push(match joint.parent {
+            Some(p) => rest_world[p].compose(&rest),
+            None => rest,
+        });
+        let rot_animated = joint.has_rotation() && varies(bvh, j, kept, false);
+        let pos_animated = joint.has_position() && varies(bvh, j, kept, true);
+        // The local transform at every kept frame, computed once (all of them only if animated).
+        let locals: Vec<Transform> = if rot_animated || pos_animated {
+            kept.iter().map(|&i| gltf_local(bvh, conv, j, i)).collect()
+        } else {
+            kept.first()
+                .map(|&i| gltf_local(bvh, conv, j, i))
+                .into_iter()
+                .collect()
+        };
+        let first = locals.first().copied();
+        let mut node = Node {
+            name: joint.name.clone(),
+            parent: joint.parent,
+            translation: vec32(rest.translation),
+            rotation: quat32(rest.rotation),
+        };
+        if let Some(f) = first {
+            if joint.has_rotation() && !rot_animated {
+                node.rotation = quat32(f.rotation);
+            }
+            if joint.has_position() && !pos_animated {
+                node.translation = vec32(f.translation);
+            }
+        }
+        if rot_animated {
+            tracks.push(rotation_track(j, locals.iter().map(|t| t.rotation)));
+        }
+        if pos_animated {
+            tracks.push(translation_track(j, locals.iter().map(|t| t.translation)));
+        }
+        nodes.push(node);
+    }
+    let mut ik_chains = Vec::new();
+    if !ik.is_empty() && !kept.is_empty() {
+        let worlds: Vec<Vec<Transform>> = kept.iter().map(|&i| world_at(bvh, conv, i)).collect();
+        let parents = bvh.parents();
+        for e in ik {
+            let root = tree::root_of(&parents, e.joint);
+            let rel: Vec<Transform> = worlds
+                .iter()
+                .map(|w| w[root].inverse().compose(&w[e.joint]))
+                .collect();
+            let node = nodes.len();
+            let base = format!("{}_ik_target", bvh.joints[e.joint].name);
+            let mut target_name = base.clone();
+            let mut k = 2;
+            while nodes.iter().any(|n: &Node| n.name == target_name) {
+                target_name = format!("{base}{k}");
+                k += 1;
+            }
+            nodes.push(Node {
+                name: target_name.clone(),
+                parent: Some(root),
+                translation: vec32(rel[0].translation),
+                rotation: quat32(rel[0].rotation),
+            });
+            tracks.push(rotation_track(node, rel.iter().map(|t| t.rotation)));
+            tracks.push(translation_track(node, rel.iter().map(|t| t.translation)));
+            let names = |js: &[usize]| {
+                js.iter()
+                    .map(|&j| bvh.joints[j].name.clone())
+                    .collect::<Vec<_>>()
+            };
+            ik_chains.push(IkChainExtra::new(
+                e.part.name(),
+                &bvh.joints[e.joint].name,
+                e.joint,
+                names(&e.chain),
+                e.chain.clone(),
+                &target_name,
+                node,
+                e.solver,
+            ));
+        }
+    }
+    if tracks.is_empty() && !kept.is_empty() {
+        // Nothing moves: still emit the animation, as a constant root rotation, so the clip exists.
+        if let Some(root) = bvh.roots().next() {
+            let q = nodes[root].rotation;
+            let values = kept.iter().flat_map(|_| q).collect();
+            tracks.push(Track {
+                node: root,
+                property: Property::Rotation,
+                times: 0,
+                values,
+            });
+        }
+    }
+    let joints: Vec<usize> = (0..n).collect();
+    let inverse_bind = joints
+        .iter()
+        .map(|&j| {
+            let inv = rest_world[j].inverse();
+            let m = DMat4::from_rotation_translation(inv.rotation.normalize(), inv.translation);
+            m.to_cols_array().map(|x| x as f32)
+        })
+        .collect();
+    let clip = (!kept.is_empty()).then(|| Clip {
+        name: name.to_string(),
+        time_sets: vec![kept.iter().map(|&i| key_time(i, bvh.frame_time)).collect()],
+        tracks,
+        extras: (!ik_chains.is_empty())
+            .then(|| serde_json::to_value(AnimationExtras::new(ik_chains)))
+            .and_then(Result::ok),
+    });
+    Model {
+        nodes,
+        joints,
+        inverse_bind,
+        clip,
+    }
+}

@@ -1,0 +1,106 @@
+//! Key selection: which BVH frames become glTF keyframes.
+//!
+//! `all` keeps every frame (exact). `features` keeps the frames where an end-effector's motion
+//! direction turns (the paper's method, see [`crate::features`]): whole frames are kept, every
+//! joint is keyed at the same times, and the runtime's LINEAR sampler restores the rest.
+
+use glam::DVec3;
+
+use crate::effectors::Effector;
+use crate::features::{self, FeatureSettings};
+use bvh2gltf_bvh::fk::{self as skeleton, Transform};
+use bvh2gltf_bvh::Bvh;
+use bvh2gltf_core::tree;
+
+/// How key frames are chosen.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum KeyMode {
+    /// Every frame is a key: the output reproduces the BVH exactly (up to float32).
+    All,
+    /// Only frames where an effector's motion direction changes (plus the first and last).
+    #[default]
+    Features,
+}
+
+impl KeyMode {
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            KeyMode::All => "all",
+            KeyMode::Features => "features",
+        }
+    }
+}
+
+/// The frame in which effector trajectories are measured for feature detection.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum Space {
+    /// World positions: body motion and travel together.
+    #[default]
+    World,
+    /// Positions relative to the skeleton root (the root's own world path is watched as well,
+    /// because in its own frame it never moves).
+    Root,
+}
+
+/// Effector trajectories (BVH units) in the chosen space: one per effector, plus the root's world
+/// path in [`Space::Root`].
+pub fn trajectories(bvh: &Bvh, effectors: &[Effector], space: Space) -> Vec<Vec<DVec3>> {
+    let mut out: Vec<Vec<DVec3>> = vec![Vec::with_capacity(bvh.frames); effectors.len()];
+    let mut root_path = Vec::with_capacity(bvh.frames);
+    let mut world: Vec<Transform> = Vec::with_capacity(bvh.joints.len());
+    let parents = bvh.parents();
+    let roots: Vec<usize> = effectors
+        .iter()
+        .map(|e| tree::root_of(&parents, e.joint))
+        .collect();
+    for i in 0..bvh.frames {
+        skeleton::world_transforms(bvh, bvh.frame(i), &mut world);
+        for ((traj, e), &root) in out.iter_mut().zip(effectors).zip(&roots) {
+            let p = world[e.joint].translation;
+            traj.push(match space {
+                Space::World => p,
+                Space::Root => world[root].inverse().apply(p),
+            });
+        }
+        if let Some(r) = bvh.roots().next() {
+            root_path.push(world[r].translation);
+        }
+    }
+    if space == Space::Root && !root_path.is_empty() {
+        out.push(root_path);
+    }
+    out
+}
+
+/// The kept frames (sorted, unique) for a mode.
+pub fn select(
+    bvh: &Bvh,
+    mode: KeyMode,
+    effectors: &[Effector],
+    space: Space,
+    detection: &FeatureSettings,
+    height: f64,
+) -> Vec<usize> {
+    match mode {
+        KeyMode::All => (0..bvh.frames).collect(),
+        KeyMode::Features => {
+            let traj = trajectories(bvh, effectors, space);
+            if traj.is_empty() {
+                // No effector to watch: nothing marks a feature; keep the ends.
+                return match bvh.frames {
+                    0 => vec![],
+                    1 => vec![0],
+                    n => vec![0, n - 1],
+                };
+            }
+            features::detect(&traj, height, detection).frames
+        }
+    }
+}

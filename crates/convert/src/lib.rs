@@ -1,0 +1,21 @@
+//! BVH to glTF 2.0 conversion, stage by stage:
+//! [`units`] (scale, up axis) -> [`effectors`] (head, hands, feet) -> [`keys`] (which frames are
+//! kept: all, or the paper's [`features`]) -> [`animation`] (the glTF-shaped scene model) ->
+//! [`write`](mod@write) (glTF bytes) -> [`measure`] (the played-back file against the BVH forward
+//! kinematics). [`convert`](mod@convert) runs one file through all of it.
+//!
+//! Parsing and forward kinematics live in `bvh2gltf-bvh`; sampling and IK in `bvh2gltf-runtime`.
+
+#![warn(missing_docs)]
+
+pub mod animation;
+pub mod convert;
+pub mod effectors;
+pub mod error;
+pub mod features;
+pub mod keys;
+pub mod measure;
+pub mod units;
+pub mod write;
+
+pub use error::{Error, Result};

@@ -1,0 +1,417 @@
+//! [`Model`] -> glTF 2.0 bytes (gltf-json), and atomic writing of `.glb` or `.gltf` + `.bin`.
+//!
+//! Buffer layout: inverse bind matrices, then every key-time set, then every track's values, each
+//! accessor 4-byte aligned in its own region (three buffer views, no stride). Key-time accessors
+//! carry min/max as the spec requires. Output is deterministic: no timestamps, no map ordering.
+
+use std::path::{Path, PathBuf};
+
+use gltf_json as json;
+use json::validation::{Checked::Valid, USize64};
+
+use crate::animation::{Model, Property};
+use crate::error::{Error, Result};
+use bvh2gltf_runtime::strictly_increasing;
+
+/// The generator string written to `asset.generator`.
+pub fn generator() -> String {
+    format!("bvh2gltf {}", env!("CARGO_PKG_VERSION"))
+}
+
+/// A serialized glTF: the JSON document and its binary buffer.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Encoded {
+    /// The JSON text of the document.
+    pub json: Vec<u8>,
+    /// The single binary buffer.
+    pub bin: Vec<u8>,
+}
+
+/// The file form of the output.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    /// Binary `.glb`.
+    Glb,
+    /// `.gltf` JSON plus a `.bin` beside it.
+    Gltf,
+}
+
+impl Format {
+    /// The format an output path asks for: `.gltf` means JSON + `.bin`, anything else GLB.
+    pub fn from_path(path: &Path) -> Format {
+        match path.extension().and_then(|e| e.to_str()) {
+            Some(e) if e.eq_ignore_ascii_case("gltf") => Format::Gltf,
+            _ => Format::Glb,
+        }
+    }
+}
+
+fn accessor(
+    view: json::Index<json::buffer::View>,
+    offset: usize,
+    count: usize,
+    type_: json::accessor::Type,
+    minmax: Option<(serde_json::Value, serde_json::Value)>,
+) -> json::Accessor {
+    let (min, max) = match minmax {
+        Some((a, b)) => (Some(a), Some(b)),
+        None => (None, None),
+    };
+    json::Accessor {
+        buffer_view: Some(view),
+        byte_offset: Some(USize64::from(offset)),
+        count: USize64::from(count),
+        component_type: Valid(json::accessor::GenericComponentType(
+            json::accessor::ComponentType::F32,
+        )),
+        extensions: None,
+        extras: Default::default(),
+        type_: Valid(type_),
+        min,
+        max,
+        name: None,
+        normalized: false,
+        sparse: None,
+    }
+}
+
+fn push_f32(bin: &mut Vec<u8>, values: &[f32]) -> usize {
+    let at = bin.len();
+    bin.reserve(values.len() * 4);
+    for v in values {
+        bin.extend_from_slice(&v.to_le_bytes());
+    }
+    at
+}
+
+fn view(
+    root: &mut json::Root,
+    start: usize,
+    end: usize,
+    name: &str,
+) -> json::Index<json::buffer::View> {
+    root.push(json::buffer::View {
+        buffer: json::Index::new(0),
+        byte_length: USize64::from(end - start),
+        byte_offset: Some(USize64::from(start)),
+        byte_stride: None,
+        name: Some(name.to_string()),
+        target: None,
+        extensions: None,
+        extras: Default::default(),
+    })
+}
+
+/// Encodes a model as a glTF document with one binary buffer (`uri` None for GLB).
+pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
+    if !all_finite(model) {
+        return Err(Error::Settings(
+            "a transform does not fit a 32-bit float after unit scaling (is --scale too large?)"
+                .to_string(),
+        ));
+    }
+    let mut root = json::Root {
+        asset: json::Asset {
+            generator: Some(generator()),
+            version: "2.0".to_string(),
+            copyright: None,
+            extensions: None,
+            extras: Default::default(),
+            min_version: None,
+        },
+        ..Default::default()
+    };
+    let mut bin = Vec::new();
+
+    // Nodes
+    let mut child_lists: Vec<Vec<json::Index<json::Node>>> = vec![Vec::new(); model.nodes.len()];
+    for (k, n) in model.nodes.iter().enumerate() {
+        if let Some(p) = n.parent {
+            child_lists[p].push(json::Index::new(k as u32));
+        }
+    }
+    for (n, children) in model.nodes.iter().zip(child_lists) {
+        let identity_r = n.rotation == [0.0, 0.0, 0.0, 1.0];
+        let zero_t = n.translation == [0.0; 3];
+        root.push(json::Node {
+            name: Some(n.name.clone()),
+            children: (!children.is_empty()).then_some(children),
+            translation: (!zero_t).then_some(n.translation),
+            rotation: (!identity_r).then_some(json::scene::UnitQuaternion(n.rotation)),
+            ..Default::default()
+        });
+    }
+    let roots: Vec<json::Index<json::Node>> = model
+        .nodes
+        .iter()
+        .enumerate()
+        .filter(|(_, n)| n.parent.is_none())
+        .map(|(k, _)| json::Index::new(k as u32))
+        .collect();
+
+    // Skin
+    let ibm_view = {
+        let flat: Vec<f32> = model.inverse_bind.iter().flatten().copied().collect();
+        let at = push_f32(&mut bin, &flat);
+        view(&mut root, at, bin.len(), "inverseBindMatrices")
+    };
+    let ibm = root.push(accessor(
+        ibm_view,
+        0,
+        model.inverse_bind.len(),
+        json::accessor::Type::Mat4,
+        None,
+    ));
+    root.push(json::Skin {
+        extensions: None,
+        extras: Default::default(),
+        inverse_bind_matrices: Some(ibm),
+        joints: model
+            .joints
+            .iter()
+            .map(|&j| json::Index::new(j as u32))
+            .collect(),
+        name: Some("skeleton".to_string()),
+        skeleton: (roots.len() == 1).then(|| roots[0]),
+    });
+
+    // Animation
+    if let Some(clip) = &model.clip {
+        let start = bin.len();
+        let mut time_accessors = Vec::with_capacity(clip.time_sets.len());
+        let mut time_ranges = Vec::new();
+        for times in &clip.time_sets {
+            if !strictly_increasing(times) {
+                return Err(Error::Settings(
+                    "key times are not strictly increasing in 32-bit floats (Frame Time too small for the clip length?)"
+                        .to_string(),
+                ));
+            }
+            let at = push_f32(&mut bin, times);
+            time_ranges.push((at - start, times.len(), times[0], times[times.len() - 1]));
+        }
+        let tv = view(&mut root, start, bin.len(), "keyTimes");
+        for (off, count, lo, hi) in time_ranges {
+            time_accessors.push(root.push(accessor(
+                tv,
+                off,
+                count,
+                json::accessor::Type::Scalar,
+                Some((serde_json::json!([lo]), serde_json::json!([hi]))),
+            )));
+        }
+        let start = bin.len();
+        let mut outs = Vec::with_capacity(clip.tracks.len());
+        for t in &clip.tracks {
+            let at = push_f32(&mut bin, &t.values);
+            outs.push(at - start);
+        }
+        let ov = view(&mut root, start, bin.len(), "keyValues");
+        let mut channels = Vec::new();
+        let mut samplers = Vec::new();
+        for (t, off) in clip.tracks.iter().zip(outs) {
+            let (type_, path) = match t.property {
+                Property::Rotation => (
+                    json::accessor::Type::Vec4,
+                    json::animation::Property::Rotation,
+                ),
+                Property::Translation => (
+                    json::accessor::Type::Vec3,
+                    json::animation::Property::Translation,
+                ),
+            };
+            let out = root.push(accessor(
+                ov,
+                off,
+                t.values.len() / t.property.width(),
+                type_,
+                None,
+            ));
+            samplers.push(json::animation::Sampler {
+                extensions: None,
+                extras: Default::default(),
+                input: time_accessors[t.times],
+                interpolation: Valid(json::animation::Interpolation::Linear),
+                output: out,
+            });
+            channels.push(json::animation::Channel {
+                sampler: json::Index::new(samplers.len() as u32 - 1),
+                target: json::animation::Target {
+                    extensions: None,
+                    extras: Default::default(),
+                    node: json::Index::new(t.node as u32),
+                    path: Valid(path),
+                },
+                extensions: None,
+                extras: Default::default(),
+            });
+        }
+        let extras = match &clip.extras {
+            Some(v) => Some(
+                serde_json::value::to_raw_value(v)
+                    .map_err(|e| Error::Encode(format!("animation extras: {e}")))?,
+            ),
+            None => None,
+        };
+        root.push(json::Animation {
+            extensions: None,
+            extras,
+            channels,
+            name: Some(clip.name.clone()),
+            samplers,
+        });
+    }
+
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    root.push(json::Buffer {
+        byte_length: USize64::from(bin.len()),
+        name: None,
+        uri: buffer_uri.map(str::to_string),
+        extensions: None,
+        extras: Default::default(),
+    });
+    let scene = root.push(json::Scene {
+        extensions: None,
+        extras: Default::default(),
+        name: None,
+        nodes: roots,
+    });
+    root.scene = Some(scene);
+    let json = root
+        .to_vec()
+        .map_err(|e| Error::Encode(format!("JSON: {e}")))?;
+    Ok(Encoded { json, bin })
+}
+
+/// True when every number the model would write is a finite 32-bit float.
+fn all_finite(model: &Model) -> bool {
+    let nodes = model
+        .nodes
+        .iter()
+        .flat_map(|n| n.translation.iter().chain(&n.rotation));
+    let ibm = model.inverse_bind.iter().flatten();
+    let tracks = model
+        .clip
+        .iter()
+        .flat_map(|c| c.tracks.iter().flat_map(|t| &t.values));
+    nodes.chain(ibm).chain(tracks).all(|v| v.is_finite())
+}
+
+/// GLB container bytes for an encoded document.
+pub fn glb_bytes(enc: &Encoded) -> Result<Vec<u8>> {
+    let glb = gltf::binary::Glb {
+        header: gltf::binary::Header {
+            magic: *b"glTF",
+            version: 2,
+            length: 0, // computed by the writer
+        },
+        json: std::borrow::Cow::Borrowed(&enc.json),
+        bin: (!enc.bin.is_empty()).then_some(std::borrow::Cow::Borrowed(&enc.bin)),
+    };
+    glb.to_vec()
+        .map_err(|e| Error::Encode(format!("GLB container: {e}")))
+}
+
+/// The `.bin` path that belongs to a `.gltf` output.
+pub fn bin_path(gltf_path: &Path) -> PathBuf {
+    gltf_path.with_extension("bin")
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = write_temp(path, bytes)?;
+    commit(&tmp, path)
+}
+
+/// Writes `bytes` to `.NAME.PID.tmp` beside `path` and flushes it to disk; returns that path.
+fn write_temp(path: &Path, bytes: &[u8]) -> Result<PathBuf> {
+    use std::io::Write;
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let file_name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = dir.join(format!(".{file_name}.{}.tmp", std::process::id()));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()
+    })();
+    match result {
+        Ok(()) => Ok(tmp),
+        Err(source) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(Error::Write {
+                path: path.to_path_buf(),
+                source,
+            })
+        }
+    }
+}
+
+/// Renames a finished temporary file over `path` (removing the temporary file on failure).
+fn commit(tmp: &Path, path: &Path) -> Result<()> {
+    std::fs::rename(tmp, path).map_err(|source| {
+        let _ = std::fs::remove_file(tmp);
+        Error::Write {
+            path: path.to_path_buf(),
+            source,
+        }
+    })
+}
+
+/// Encodes and writes a model to `path` (GLB, or `.gltf` + `.bin` by the extension); returns bytes written.
+///
+/// For `.gltf` both files are written completely to temporary names before either replaces
+/// anything, so a failed write (a full disk) leaves the old pair as it was; only the two renames
+/// themselves are not one step.
+pub fn write_model(model: &Model, path: &Path) -> Result<u64> {
+    match Format::from_path(path) {
+        Format::Glb => {
+            let bytes = glb_bytes(&encode(model, None)?)?;
+            write_atomic(path, &bytes)?;
+            Ok(bytes.len() as u64)
+        }
+        Format::Gltf => {
+            let bin = bin_path(path);
+            let uri = bin
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "buffer.bin".to_string());
+            let enc = encode(model, Some(&percent_encode(&uri)))?;
+            let tmp_bin = write_temp(&bin, &enc.bin)?;
+            let tmp_json = match write_temp(path, &enc.json) {
+                Ok(t) => t,
+                Err(e) => {
+                    let _ = std::fs::remove_file(&tmp_bin);
+                    return Err(e);
+                }
+            };
+            if let Err(e) = commit(&tmp_bin, &bin) {
+                let _ = std::fs::remove_file(&tmp_json);
+                return Err(e);
+            }
+            commit(&tmp_json, path)?;
+            Ok((enc.json.len() + enc.bin.len()) as u64)
+        }
+    }
+}
+
+/// Percent-encodes the characters a relative URI cannot hold as they are.
+fn percent_encode(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for b in s.bytes() {
+        if b.is_ascii_alphanumeric() || b"-._~".contains(&b) {
+            out.push(b as char);
+        } else {
+            out.push_str(&format!("%{b:02X}"));
+        }
+    }
+    out
+}

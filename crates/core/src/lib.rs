@@ -1,0 +1,10 @@
+//! Shared ground of the bvh2gltf crates: the rigid [`Transform`] every stage speaks, and the
+//! joint-tree helpers of [`tree`].
+
+#![warn(missing_docs)]
+
+pub mod paths;
+pub mod transform;
+pub mod tree;
+
+pub use transform::Transform;

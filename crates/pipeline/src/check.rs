@@ -1,0 +1,391 @@
+//! `check`: the CI gate. For every input: its output exists and is up to date (manifest: input
+//! hash, settings hash, tool version, output hashes); the output is structurally valid
+//! ([`super::validate`]); and the figures re-measured from the source, on the output file's own
+//! bytes, are within the `[check]` budgets.
+//!
+//! The restoration error is measured as `convert` measures it ([`bvh2gltf_convert::convert::measure_glb`]):
+//! the written file is played back by the runtime and compared with the BVH forward kinematics at
+//! every frame; the removed share counts the key times in the file; bytes per second divide the
+//! output size by the clip length (first to last frame; one frame time for a one-frame clip).
+
+use std::path::Path;
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use super::config::{Budgets, Config};
+use super::inputs::{self, Input};
+use super::manifest::{self, Manifest};
+use super::validate;
+use super::{paths, PipelineError, Result};
+use bvh2gltf_bvh::fk as skeleton;
+use bvh2gltf_bvh::{parse, ParseOptions};
+use bvh2gltf_convert::convert::{measure_glb, removed_pct, ErrorReport};
+use bvh2gltf_convert::units::{choose_scale, Conversion};
+
+/// Figures re-measured from an input and its output file.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Measured {
+    /// BVH frames.
+    pub frames: usize,
+    /// Key times in the output.
+    pub kept_frames: usize,
+    /// `100 * (frames - kept_frames) / frames`.
+    pub removed_pct: f64,
+    /// Clip length in seconds (first to last frame).
+    pub duration: f64,
+    /// Output size (all files).
+    pub bytes: u64,
+    /// `bytes` per second of animation.
+    pub bytes_per_second: f64,
+    /// Skeleton height in BVH units.
+    pub height: f64,
+    /// Output units per BVH unit.
+    pub scale: f64,
+    /// Restoration error of the output file against the BVH.
+    pub error: ErrorReport,
+}
+
+/// The verdict on one asset.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Asset {
+    /// The input, relative to the configuration's folder.
+    pub input: String,
+    /// The output, relative to the configuration's folder.
+    pub output: String,
+    /// True when every check passed.
+    pub pass: bool,
+    /// Why it failed, one reason per check (empty when it passed).
+    pub reasons: Vec<String>,
+    /// Seconds spent checking it.
+    pub seconds: f64,
+    /// The figures measured now (None when the output could not be measured).
+    pub measured: Option<Measured>,
+    /// The conversion report recorded by `build` (None when there is no manifest entry).
+    pub report: Option<serde_json::Value>,
+}
+
+impl Asset {
+    /// One line for the text output.
+    pub fn line(&self) -> String {
+        let head = format!("{} -> {}", self.input, self.output);
+        match (&self.measured, self.pass) {
+            (Some(m), true) => format!(
+                "ok   {head}: error max {:.3}% of height ({:.2} cm), {}/{} frames kept ({:.1}% removed), {:.0} bytes/s",
+                m.error.sampler.max_pct,
+                m.error.sampler.max_cm,
+                m.kept_frames,
+                m.frames,
+                m.removed_pct,
+                m.bytes_per_second
+            ),
+            (_, true) => format!("ok   {head}"),
+            (_, false) => format!("FAIL {head}: {}", self.reasons.join("; ")),
+        }
+    }
+}
+
+impl Asset {
+    /// Every measured figure in one line (JUnit `<system-out>`, `check --verbose`).
+    pub fn figures(&self) -> String {
+        match &self.measured {
+            Some(m) => format!(
+                "output {}: {}/{} frames kept ({:.2}% removed), {} bytes ({:.0} bytes/s over {:.3} s), error max {:.4}% of height ({:.3} cm, frame {}, {}), mean {:.4}%",
+                self.output,
+                m.kept_frames,
+                m.frames,
+                m.removed_pct,
+                m.bytes,
+                m.bytes_per_second,
+                m.duration,
+                m.error.sampler.max_pct,
+                m.error.sampler.max_cm,
+                m.error.sampler.max_frame,
+                m.error.sampler.max_joint,
+                m.error.sampler.mean_pct
+            ),
+            None => format!("output {}: not measured", self.output),
+        }
+    }
+}
+
+/// The result of `check`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct CheckReport {
+    /// `bvh2gltf <version>`.
+    pub tool: String,
+    /// The configuration file (or "built-in defaults").
+    pub config: String,
+    /// The output root as written.
+    pub output_root: String,
+    /// The budgets applied.
+    pub budgets: Budgets,
+    /// Assets that passed.
+    pub passed: usize,
+    /// Assets that failed.
+    pub failed: usize,
+    /// Wall time in seconds.
+    pub seconds: f64,
+    /// One verdict per input, sorted.
+    pub assets: Vec<Asset>,
+    /// Outputs in the manifest whose input is gone, relative to the configuration's folder (not
+    /// failures; `build` removes them).
+    pub stale: Vec<String>,
+}
+
+impl CheckReport {
+    /// True when every asset passed.
+    pub fn ok(&self) -> bool {
+        self.failed == 0
+    }
+
+    /// The closing line.
+    pub fn summary(&self) -> String {
+        format!(
+            "check: {} passed, {} failed of {} assets in {:.2} s",
+            self.passed,
+            self.failed,
+            self.assets.len(),
+            self.seconds
+        )
+    }
+}
+
+/// Checks every input of the configuration with `jobs` worker threads (None: one per core).
+pub fn check(config: &Config, jobs: Option<usize>) -> Result<CheckReport> {
+    let start = Instant::now();
+    let (manifest, warning) = Manifest::load(&config.output_root);
+    let plan = inputs::discover(config);
+    let mut builder = rayon::ThreadPoolBuilder::new();
+    if let Some(j) = jobs.filter(|&j| j > 0) {
+        builder = builder.num_threads(j);
+    }
+    let pool = builder.build().map_err(|e| PipelineError::Io {
+        path: config.output_root.clone(),
+        message: format!("cannot start worker threads: {e}"),
+    })?;
+    let mut assets: Vec<Asset> = pool.install(|| {
+        plan.inputs
+            .par_iter()
+            .with_max_len(1)
+            .map(|inp| check_one(config, &manifest, warning.as_deref(), inp))
+            .collect()
+    });
+    for (input, message) in &plan.problems {
+        assets.push(Asset {
+            input: input.clone(),
+            output: String::new(),
+            pass: false,
+            reasons: vec![message.clone()],
+            seconds: 0.0,
+            measured: None,
+            report: None,
+        });
+    }
+    assets.sort_by(|a, b| a.input.cmp(&b.input));
+    // As `build` decides: outputs of inputs that exist but have a problem are not stale.
+    let stale = manifest
+        .entries
+        .iter()
+        .filter(|(k, e)| !plan.claims(k, &e.input))
+        .map(|(k, _)| config.output_name(k))
+        .collect();
+    let failed = assets.iter().filter(|a| !a.pass).count();
+    Ok(CheckReport {
+        tool: bvh2gltf_convert::write::generator(),
+        config: config.describe(),
+        output_root: config.output_written.clone(),
+        budgets: config.budgets.clone(),
+        passed: assets.len() - failed,
+        failed,
+        seconds: start.elapsed().as_secs_f64(),
+        assets,
+        stale,
+    })
+}
+
+/// Checks one input against its output.
+fn check_one(config: &Config, manifest: &Manifest, warning: Option<&str>, inp: &Input) -> Asset {
+    let start = Instant::now();
+    let entry = manifest.entries.get(&inp.output);
+    let mut reasons = Vec::new();
+    let (measured, report) = match inspect(config, entry, warning, inp, &mut reasons) {
+        Some(m) => {
+            budgets(&config.budgets, &m, &mut reasons);
+            (Some(m), entry.map(|e| e.report.clone()))
+        }
+        None => (None, entry.map(|e| e.report.clone())),
+    };
+    Asset {
+        input: inp.name.clone(),
+        output: config.output_name(&inp.output),
+        pass: reasons.is_empty(),
+        reasons,
+        seconds: start.elapsed().as_secs_f64(),
+        measured,
+        report,
+    }
+}
+
+/// Freshness, structure and measurement; returns the figures when the output could be measured.
+fn inspect(
+    config: &Config,
+    entry: Option<&manifest::Entry>,
+    warning: Option<&str>,
+    inp: &Input,
+    reasons: &mut Vec<String>,
+) -> Option<Measured> {
+    let root = &config.output_root;
+    let source = match std::fs::read(&inp.path) {
+        Ok(b) => b,
+        Err(e) => {
+            reasons.push(format!("cannot read {}: {e}", inp.path.display()));
+            return None;
+        }
+    };
+    let sha = manifest::sha256(&source);
+    // An output made from other bytes or settings says nothing about this input: stop there.
+    if let Some(why) = manifest::source_staleness(entry, inp, &sha) {
+        let why = match (entry, warning) {
+            (None, Some(w)) => format!("{why} ({w})"),
+            _ => why,
+        };
+        reasons.push(format!("out of date: {why}; run `bvh2gltf build`"));
+        return None;
+    }
+    // A damaged output is still examined, to say what is wrong with it.
+    if let Some(why) = entry.and_then(|e| manifest::output_staleness(e, inp, config.format, root)) {
+        reasons.push(format!("out of date: {why}; run `bvh2gltf build`"));
+    }
+    let bvh = match parse(
+        &source,
+        &ParseOptions {
+            strict: inp.settings.strict,
+        },
+    ) {
+        Ok(b) => b,
+        Err(e) => {
+            reasons.push(format!(
+                "{}:{}:{}: {}",
+                inp.name, e.location.line, e.location.column, e.message
+            ));
+            return None;
+        }
+    };
+    let files = inp.output_files(config.format);
+    let mut bytes = 0u64;
+    for f in &files {
+        match paths::existing(root, f).and_then(|p| {
+            std::fs::metadata(&p).map_err(|e| format!("no output {}: {e}", p.display()))
+        }) {
+            Ok(m) => bytes += m.len(),
+            Err(m) => {
+                reasons.push(m);
+                return None;
+            }
+        }
+    }
+    let out = match paths::existing(root, &inp.output) {
+        Ok(p) => p,
+        Err(m) => {
+            reasons.push(m);
+            return None;
+        }
+    };
+    let data = match std::fs::read(&out) {
+        Ok(d) => d,
+        Err(e) => {
+            reasons.push(format!("cannot read {}: {e}", out.display()));
+            return None;
+        }
+    };
+    let structure = match validate::validate(&out, &data, &bvh) {
+        Ok(s) => s,
+        Err(problems) => {
+            reasons.extend(problems.into_iter().map(|p| format!("invalid output: {p}")));
+            return None;
+        }
+    };
+    let height = skeleton::height(&bvh);
+    let scale = choose_scale(inp.settings.scale, skeleton::body_size(&bvh)).factor;
+    let conv = Conversion::new(scale, inp.settings.up);
+    let error = match measure_glb(&bvh, &data, &conv, height, Path::new(&out)) {
+        Ok(e) => e,
+        Err(e) => {
+            reasons.push(format!("cannot measure the output: {e}"));
+            return None;
+        }
+    };
+    let frames = bvh.frames;
+    if structure.keys > frames {
+        reasons.push(format!(
+            "invalid output: {} key times for {frames} frames",
+            structure.keys
+        ));
+    }
+    let kept = structure.keys.min(frames);
+    let duration = bvh.duration();
+    let length = if duration > 0.0 {
+        duration
+    } else {
+        bvh.frame_time
+    };
+    Some(Measured {
+        frames,
+        kept_frames: kept,
+        removed_pct: removed_pct(frames, kept),
+        duration,
+        bytes,
+        bytes_per_second: if length > 0.0 {
+            bytes as f64 / length
+        } else {
+            0.0
+        },
+        height,
+        scale,
+        error,
+    })
+}
+
+/// `x <= max`, false when either is NaN (a NaN figure never passes a budget).
+fn at_most(x: f64, max: f64) -> bool {
+    x <= max
+}
+
+/// Adds a reason for every budget the figures exceed.
+fn budgets(b: &Budgets, m: &Measured, reasons: &mut Vec<String>) {
+    let e = &m.error.sampler;
+    let at = format!("at frame {}, {}", e.max_frame, e.max_joint);
+    if let Some(max) = b.max_error_pct {
+        if !at_most(e.max_pct, max) {
+            reasons.push(format!(
+                "error max {:.4}% of height ({at}) exceeds max_error_pct = {max}",
+                e.max_pct
+            ));
+        }
+    }
+    if let Some(max) = b.max_error_cm {
+        if !at_most(e.max_cm, max) {
+            reasons.push(format!(
+                "error max {:.3} cm ({at}) exceeds max_error_cm = {max}",
+                e.max_cm
+            ));
+        }
+    }
+    if let Some(min) = b.min_removed_pct {
+        if !at_most(min, m.removed_pct) {
+            reasons.push(format!(
+                "{:.1}% of frames removed ({}/{} kept) is below min_removed_pct = {min}",
+                m.removed_pct, m.kept_frames, m.frames
+            ));
+        }
+    }
+    if let Some(max) = b.max_bytes_per_second {
+        if !at_most(m.bytes_per_second, max) {
+            reasons.push(format!(
+                "{:.0} bytes per second ({} bytes over {:.3} s) exceeds max_bytes_per_second = {max}",
+                m.bytes_per_second, m.bytes, m.duration
+            ));
+        }
+    }
+}

@@ -1,0 +1,859 @@
+//! `pipeline.toml`: the schema, loading with `file:line:column` errors that name the key, and the
+//! effective conversion settings of an input (built-in defaults <- `[convert]` <- every matching
+//! `[[rule]]`, in file order).
+//!
+//! Every table rejects unknown keys. Paths in the file are relative to the file's folder. A
+//! missing default file (`pipeline.toml` in the current folder) means built-in defaults; a missing
+//! file named with `--config` is an error.
+//!
+//! The bounded keys mode will add a `tolerance` key to `Layer` and a variant to
+//! [`bvh2gltf_convert::keys::KeyMode`]; until it exists, `tolerance` is rejected like any unknown key (with a
+//! note saying it is reserved).
+
+use std::fmt;
+use std::path::{Component, Path, PathBuf};
+
+use globset::{GlobBuilder, GlobMatcher, GlobSet, GlobSetBuilder};
+use serde::de::{self, Deserializer, SeqAccess, Visitor};
+use serde::Deserialize;
+use toml::Spanned;
+
+use super::{PipelineError, Result};
+use bvh2gltf_convert::convert::Settings;
+use bvh2gltf_convert::error::Location;
+use bvh2gltf_convert::features::Detector;
+use bvh2gltf_convert::keys::{KeyMode, Space};
+use bvh2gltf_convert::units::{ScaleSetting, UpAxis};
+use bvh2gltf_convert::write::Format;
+
+/// The configuration file read when `--config` is not given.
+pub const DEFAULT_PATH: &str = "pipeline.toml";
+
+/// The whole file as written (every key optional).
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawConfig {
+    #[serde(default)]
+    input: RawInput,
+    #[serde(default)]
+    output: RawOutput,
+    #[serde(default)]
+    convert: Layer,
+    #[serde(default, rename = "rule")]
+    rules: Vec<Spanned<Layer>>,
+    #[serde(default)]
+    check: Budgets,
+}
+
+/// `[input]`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawInput {
+    roots: Option<Spanned<Vec<Spanned<String>>>>,
+    include: Option<Vec<Spanned<String>>>,
+    exclude: Option<Vec<Spanned<String>>>,
+}
+
+/// `[output]`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawOutput {
+    root: Option<Spanned<String>>,
+    format: Option<Format>,
+}
+
+/// Conversion settings as written in `[convert]` or a `[[rule]]`; absent keys leave the setting as it is.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Layer {
+    glob: Option<Spanned<String>>,
+    keys: Option<KeyMode>,
+    detector: Option<DetectorValue>,
+    #[serde(default, deserialize_with = "non_negative")]
+    threshold: Option<f64>,
+    #[serde(default, deserialize_with = "non_negative")]
+    speed_floor: Option<f64>,
+    space: Option<Space>,
+    scale: Option<ScaleValue>,
+    up: Option<UpAxis>,
+    effectors: Option<EffectorsValue>,
+    ik_targets: Option<bool>,
+    strict: Option<bool>,
+}
+
+impl Layer {
+    /// Applies the keys this layer sets.
+    fn apply(&self, s: &mut Settings) {
+        if let Some(k) = self.keys {
+            s.keys = k;
+        }
+        if let Some(d) = &self.detector {
+            s.detection.detector = d.0;
+        }
+        if let Some(t) = self.threshold {
+            s.detection.threshold_deg = t;
+        }
+        if let Some(f) = self.speed_floor {
+            s.detection.speed_floor = f;
+        }
+        if let Some(sp) = self.space {
+            s.space = sp;
+        }
+        if let Some(sc) = &self.scale {
+            s.scale = sc.0;
+        }
+        if let Some(u) = self.up {
+            s.up = u;
+        }
+        if let Some(e) = &self.effectors {
+            s.effectors = e.0.clone();
+        }
+        if let Some(ik) = self.ik_targets {
+            s.ik_targets = ik;
+        }
+        if let Some(st) = self.strict {
+            s.strict = st;
+        }
+    }
+}
+
+/// `[check]`: the budgets `bvh2gltf check` enforces; an absent budget is not checked.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Budgets {
+    /// Largest allowed restoration error (LINEAR sampler) in % of the skeleton height.
+    #[serde(default, deserialize_with = "non_negative")]
+    pub max_error_pct: Option<f64>,
+    /// Largest allowed restoration error in centimetres of the output.
+    #[serde(default, deserialize_with = "non_negative")]
+    pub max_error_cm: Option<f64>,
+    /// Smallest allowed share of removed frames, in %.
+    #[serde(default, deserialize_with = "percent")]
+    pub min_removed_pct: Option<f64>,
+    /// Largest allowed output size per second of animation.
+    #[serde(default, deserialize_with = "non_negative")]
+    pub max_bytes_per_second: Option<f64>,
+}
+
+/// A detector name, parsed with [`Detector`]'s `FromStr`.
+#[derive(Clone, Copy, Debug)]
+struct DetectorValue(Detector);
+
+impl<'de> Deserialize<'de> for DetectorValue {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map(DetectorValue).map_err(de::Error::custom)
+    }
+}
+
+/// `"auto"` or a positive number, parsed by [`ScaleSetting`]'s `FromStr` (as `--scale` is), so
+/// the file and the command line accept the same values with the same message.
+#[derive(Clone, Copy, Debug)]
+struct ScaleValue(ScaleSetting);
+
+impl<'de> Deserialize<'de> for ScaleValue {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct V;
+        impl Visitor<'_> for V {
+            type Value = ScaleValue;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("\"auto\" or a positive number")
+            }
+            fn visit_str<E: de::Error>(self, s: &str) -> std::result::Result<ScaleValue, E> {
+                s.parse().map(ScaleValue).map_err(E::custom)
+            }
+            fn visit_f64<E: de::Error>(self, x: f64) -> std::result::Result<ScaleValue, E> {
+                // An f64's text parses back to the same value.
+                self.visit_str(&x.to_string())
+            }
+            fn visit_i64<E: de::Error>(self, x: i64) -> std::result::Result<ScaleValue, E> {
+                self.visit_str(&x.to_string())
+            }
+            fn visit_u64<E: de::Error>(self, x: u64) -> std::result::Result<ScaleValue, E> {
+                self.visit_str(&x.to_string())
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// `"auto"` (detect by name) or a non-empty list of joint names.
+#[derive(Clone, Debug)]
+struct EffectorsValue(Option<Vec<String>>);
+
+impl<'de> Deserialize<'de> for EffectorsValue {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = EffectorsValue;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("\"auto\" or a list of joint names")
+            }
+            fn visit_str<E: de::Error>(self, s: &str) -> std::result::Result<EffectorsValue, E> {
+                if s.eq_ignore_ascii_case("auto") {
+                    Ok(EffectorsValue(None))
+                } else {
+                    Err(E::custom(format!(
+                        "effectors must be \"auto\" or a list of joint names, not \"{s}\""
+                    )))
+                }
+            }
+            fn visit_seq<A: SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> std::result::Result<EffectorsValue, A::Error> {
+                let mut names = Vec::new();
+                while let Some(n) = seq.next_element::<String>()? {
+                    names.push(n);
+                }
+                if names.is_empty() {
+                    return Err(de::Error::custom(
+                        "effectors is an empty list: name joints, or write \"auto\" to detect them",
+                    ));
+                }
+                Ok(EffectorsValue(Some(names)))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+fn non_negative<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<Option<f64>, D::Error> {
+    let x = f64::deserialize(d)?;
+    if x.is_finite() && x >= 0.0 {
+        Ok(Some(x))
+    } else {
+        Err(de::Error::custom(format!("must be a number >= 0, not {x}")))
+    }
+}
+
+fn percent<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<Option<f64>, D::Error> {
+    let x = f64::deserialize(d)?;
+    if (0.0..=100.0).contains(&x) {
+        Ok(Some(x))
+    } else {
+        Err(de::Error::custom(format!(
+            "must be a percentage from 0 to 100, not {x}"
+        )))
+    }
+}
+
+/// An input root: as written in the file, and resolved against the file's folder.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Root {
+    /// The root as written (`"samples"`).
+    pub written: String,
+    /// The root resolved against the configuration's folder.
+    pub path: PathBuf,
+}
+
+/// A list of globs matched against `/`-separated paths relative to an input root.
+#[derive(Clone, Debug)]
+pub struct Patterns {
+    /// The globs as written.
+    pub globs: Vec<String>,
+    set: GlobSet,
+}
+
+impl Patterns {
+    /// True when any glob matches the relative path.
+    pub fn matches(&self, rel: &str) -> bool {
+        self.set.is_match(rel)
+    }
+}
+
+/// A `[[rule]]`: a glob and the settings it overrides.
+#[derive(Clone, Debug)]
+pub struct Rule {
+    /// The glob as written.
+    pub glob: String,
+    /// Line of the rule in the file.
+    pub line: usize,
+    matcher: GlobMatcher,
+    layer: Layer,
+}
+
+/// A loaded, validated configuration with its paths resolved.
+#[derive(Clone, Debug)]
+pub struct Config {
+    /// The file read, or None for built-in defaults.
+    pub file: Option<PathBuf>,
+    /// The folder relative paths are resolved against.
+    pub base_dir: PathBuf,
+    /// Input roots, searched recursively.
+    pub roots: Vec<Root>,
+    /// Files (relative to their root) that are inputs.
+    pub include: Patterns,
+    /// Files (relative to their root) that are not, even when included.
+    pub exclude: Patterns,
+    /// The output root as written.
+    pub output_written: String,
+    /// The output root resolved; the input tree is mirrored below it.
+    pub output_root: PathBuf,
+    /// Output form of every file.
+    pub format: Format,
+    /// Settings from the built-in defaults and `[convert]`.
+    pub convert: Settings,
+    /// Per-path overrides, in file order.
+    pub rules: Vec<Rule>,
+    /// `[check]` budgets.
+    pub budgets: Budgets,
+}
+
+/// Builds one glob matcher; a glob without `/` matches a file name at any depth (as in `.gitignore`).
+fn glob_matcher(pattern: &str) -> std::result::Result<GlobMatcher, String> {
+    let full = if pattern.contains('/') {
+        pattern.trim_start_matches("./").to_string()
+    } else {
+        format!("**/{pattern}")
+    };
+    GlobBuilder::new(&full)
+        .literal_separator(true)
+        .case_insensitive(true)
+        .build()
+        .map(|g| g.compile_matcher())
+        .map_err(|e| format!("bad glob `{pattern}`: {}", e.kind()))
+}
+
+/// `base/p`, without a leading `./` when `base` is the current folder (paths appear in messages).
+pub fn resolve(base: &Path, p: &str) -> PathBuf {
+    if base == Path::new(".") {
+        PathBuf::from(p)
+    } else {
+        base.join(p)
+    }
+}
+
+/// A path made absolute with links resolved, also when it does not exist (yet): its longest
+/// existing ancestor canonicalized, then the rest of it (`.` and `..` applied by name).
+fn real_path(p: &Path) -> Option<PathBuf> {
+    let abs = if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        std::env::current_dir().ok()?.join(p)
+    };
+    let mut rest = Vec::new();
+    let mut at = abs.as_path();
+    loop {
+        if let Ok(mut real) = at.canonicalize() {
+            for c in rest.iter().rev() {
+                match c {
+                    Component::ParentDir => {
+                        real.pop();
+                    }
+                    Component::Normal(n) => real.push(n),
+                    _ => {}
+                }
+            }
+            return Some(real);
+        }
+        rest.push(at.components().next_back()?);
+        at = at.parent()?;
+    }
+}
+
+/// True when one folder contains the other (or they are the same), after resolving links.
+fn overlap(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a.starts_with(&b) || b.starts_with(&a),
+        _ => false,
+    }
+}
+
+impl Config {
+    /// Loads `explicit`, or `pipeline.toml` in the current folder, or the built-in defaults when that is absent.
+    pub fn load(explicit: Option<&Path>) -> Result<Config> {
+        let path = explicit.unwrap_or(Path::new(DEFAULT_PATH));
+        match std::fs::read_to_string(path) {
+            Ok(text) => Config::parse(&text, path),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound && explicit.is_none() => {
+                Config::parse("", Path::new(DEFAULT_PATH)).map(|mut c| {
+                    c.file = None;
+                    c
+                })
+            }
+            Err(source) => Err(PipelineError::ConfigRead {
+                path: path.to_path_buf(),
+                source,
+            }),
+        }
+    }
+
+    /// Parses configuration text; `path` names the file in errors and anchors relative paths.
+    pub fn parse(text: &str, path: &Path) -> Result<Config> {
+        let raw: RawConfig = toml::from_str(text).map_err(|e| {
+            let at = e.span().map_or(0, |s| s.start);
+            config_error(path, text, at, &toml_message(e.message()))
+        })?;
+        let err = |at: usize, message: String| config_error(path, text, at, &message);
+        let base_dir = path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+
+        // Where each root is written (None for the default root).
+        let mut root_spans: Vec<Option<usize>> = Vec::new();
+        let roots = match raw.input.roots {
+            Some(list) => {
+                if list.get_ref().is_empty() {
+                    return Err(err(
+                        list.span().start,
+                        "[input] roots is empty: list at least one folder".into(),
+                    ));
+                }
+                let mut roots = Vec::new();
+                for r in list.into_inner() {
+                    let written = r.get_ref().clone();
+                    let resolved = resolve(&base_dir, &written);
+                    if !resolved.is_dir() {
+                        return Err(err(
+                            r.span().start,
+                            format!(
+                                "[input] roots: `{written}` is not a folder ({} does not exist or is not a directory)",
+                                resolved.display()
+                            ),
+                        ));
+                    }
+                    if let Some(other) = roots.iter().find(|o: &&Root| overlap(&o.path, &resolved))
+                    {
+                        return Err(err(
+                            r.span().start,
+                            format!(
+                                "[input] roots: `{written}` and `{}` overlap; list folders that do not contain each other",
+                                other.written
+                            ),
+                        ));
+                    }
+                    root_spans.push(Some(r.span().start));
+                    roots.push(Root {
+                        written,
+                        path: resolved,
+                    });
+                }
+                roots
+            }
+            None => {
+                root_spans.push(None);
+                vec![Root {
+                    written: ".".into(),
+                    path: base_dir.clone(),
+                }]
+            }
+        };
+        let patterns = |list: Option<Vec<Spanned<String>>>, default: &[&str], key: &str| {
+            let list = list.unwrap_or_else(|| {
+                default
+                    .iter()
+                    .map(|s| Spanned::new(0..0, s.to_string()))
+                    .collect()
+            });
+            let mut b = GlobSetBuilder::new();
+            let mut globs = Vec::new();
+            for g in &list {
+                let m = glob_matcher(g.get_ref())
+                    .map_err(|m| err(g.span().start, format!("[input] {key}: {m}")))?;
+                b.add(m.glob().clone());
+                globs.push(g.get_ref().clone());
+            }
+            let set = b
+                .build()
+                .map_err(|e| err(0, format!("[input] {key}: {e}")))?;
+            Ok::<_, PipelineError>(Patterns { globs, set })
+        };
+        let include = patterns(raw.input.include, &["*.bvh"], "include")?;
+        let exclude = patterns(raw.input.exclude, &[], "exclude")?;
+
+        let (output_written, output_root, output_at) = match raw.output.root {
+            Some(r) => {
+                if r.get_ref().trim().is_empty() {
+                    return Err(err(r.span().start, "[output] root is empty".into()));
+                }
+                let at = r.span().start;
+                let w = r.into_inner();
+                let p = resolve(&base_dir, &w);
+                (w, p, Some(at))
+            }
+            None => ("out".to_string(), resolve(&base_dir, "out"), None),
+        };
+        // An output root that is an input root, or holds one, would mix outputs with inputs and
+        // make `build` look through the whole tree; one inside an input root is skipped there.
+        if let Some(out) = real_path(&output_root) {
+            for (r, at) in roots.iter().zip(&root_spans) {
+                let Ok(real) = r.path.canonicalize() else {
+                    continue;
+                };
+                let how = if real == out {
+                    "is"
+                } else if real.starts_with(&out) {
+                    "contains"
+                } else {
+                    continue;
+                };
+                let shown = if output_at.is_some() {
+                    format!("`{output_written}`")
+                } else {
+                    format!("`{output_written}` (the default)")
+                };
+                return Err(err(
+                    output_at.or(*at).unwrap_or(0),
+                    format!(
+                        "[output] root: {shown} {how} the input root `{}`; put outputs in a folder \
+                         that is not an input root and does not contain one",
+                        r.written
+                    ),
+                ));
+            }
+        }
+
+        if let Some(g) = &raw.convert.glob {
+            return Err(err(
+                g.span().start,
+                "[convert] glob: `glob` belongs in a [[rule]], not in [convert]".into(),
+            ));
+        }
+        let mut convert = Settings::default();
+        raw.convert.apply(&mut convert);
+
+        let mut rules = Vec::new();
+        for r in raw.rules {
+            let start = r.span().start;
+            let layer = r.into_inner();
+            let Some(glob) = &layer.glob else {
+                return Err(err(
+                    start,
+                    "[[rule]] has no `glob`: say which inputs it applies to".into(),
+                ));
+            };
+            let matcher = glob_matcher(glob.get_ref())
+                .map_err(|m| err(glob.span().start, format!("[[rule]] glob: {m}")))?;
+            rules.push(Rule {
+                glob: glob.get_ref().clone(),
+                line: Location::of_offset(text.as_bytes(), start).line,
+                matcher,
+                layer: layer.clone(),
+            });
+        }
+
+        Ok(Config {
+            file: Some(path.to_path_buf()),
+            base_dir,
+            roots,
+            include,
+            exclude,
+            output_written,
+            output_root,
+            format: raw.output.format.unwrap_or(Format::Glb),
+            convert,
+            rules,
+            budgets: raw.check,
+        })
+    }
+
+    /// The line said once when no configuration file was found.
+    pub fn defaults_notice(&self) -> Option<String> {
+        self.file.is_none().then(|| {
+            format!(
+                "no {DEFAULT_PATH} here: using built-in defaults (every *.bvh below `.` -> `{}`, {})",
+                self.output_written,
+                settings_text(&self.convert, self.format)
+            )
+        })
+    }
+
+    /// The effective settings of an input, by its `/`-separated path relative to its root.
+    pub fn settings_for(&self, rel: &str) -> Settings {
+        let mut s = self.convert.clone();
+        for r in &self.rules {
+            if r.matcher.is_match(rel) {
+                r.layer.apply(&mut s);
+            }
+        }
+        s
+    }
+
+    /// True when a path relative to an input root is an input (included and not excluded).
+    pub fn is_input(&self, rel: &str) -> bool {
+        self.include.matches(rel) && !self.exclude.matches(rel)
+    }
+
+    /// An output as shown and reported: its path relative to the configuration's folder.
+    pub fn output_name(&self, rel: &str) -> String {
+        let w = self.output_written.trim_end_matches('/');
+        if w == "." || w.is_empty() {
+            rel.to_string()
+        } else {
+            format!("{w}/{rel}")
+        }
+    }
+
+    /// Where relative paths of the file point, for messages.
+    pub fn describe(&self) -> String {
+        match &self.file {
+            Some(f) => f.display().to_string(),
+            None => "built-in defaults".to_string(),
+        }
+    }
+}
+
+/// The canonical text of everything that decides an output: compared (as a hash) to decide
+/// whether an output must be rebuilt, and shown in the manifest.
+///
+/// Every field is destructured, so a new setting cannot be forgotten here.
+pub fn settings_text(s: &Settings, format: Format) -> String {
+    let Settings {
+        keys,
+        detection,
+        space,
+        effectors,
+        ik_targets,
+        scale,
+        up,
+        strict,
+    } = s;
+    let bvh2gltf_convert::features::FeatureSettings {
+        detector,
+        threshold_deg,
+        speed_floor,
+    } = detection;
+    let space = match space {
+        Space::World => "world",
+        Space::Root => "root",
+    };
+    let up = match up {
+        UpAxis::Y => "y",
+        UpAxis::Z => "z",
+    };
+    let effectors = match effectors {
+        None => "auto".to_string(),
+        Some(list) => format!("{list:?}"),
+    };
+    let format = match format {
+        Format::Glb => "glb",
+        Format::Gltf => "gltf",
+    };
+    format!(
+        "keys={} detector={detector} threshold={threshold_deg} speed_floor={speed_floor} space={space} \
+         scale={scale} up={up} effectors={effectors} ik_targets={ik_targets} strict={strict} format={format}",
+        keys.name()
+    )
+}
+
+/// Rewords serde's messages for a configuration file (keys, not fields; reserved names).
+fn toml_message(m: &str) -> String {
+    let mut s = m
+        .trim()
+        .replace('\n', "; ")
+        .replace("unknown field", "unknown key")
+        .replace("expected f64", "expected a number");
+    if s.contains("unknown key `tolerance`") {
+        s.push_str(
+            " (`tolerance` is reserved for the bounded keys mode, which is not available yet)",
+        );
+    }
+    s
+}
+
+/// A configuration error at byte `at`, with the key written there (`[convert] threshold: ...`).
+fn config_error(path: &Path, text: &str, at: usize, message: &str) -> PipelineError {
+    let loc = Location::of_offset(text.as_bytes(), at);
+    let message = match key_at(text, at) {
+        Some(key) if !message.starts_with('[') => format!("{key}: {message}"),
+        _ => message.to_string(),
+    };
+    PipelineError::Config {
+        path: path.to_path_buf(),
+        line: loc.line,
+        column: loc.column,
+        message,
+    }
+}
+
+/// The table header and key of the line holding byte `at` (`[convert] threshold`), if any.
+fn key_at(text: &str, at: usize) -> Option<String> {
+    let at = at.min(text.len());
+    let line_start = text[..at].rfind('\n').map_or(0, |i| i + 1);
+    let line_end = text[at..].find('\n').map_or(text.len(), |i| at + i);
+    let line = text[line_start..line_end].trim();
+    if line.is_empty() {
+        return None;
+    }
+    if line.starts_with('[') {
+        return Some(line.to_string());
+    }
+    let key = line.split('=').next()?.trim();
+    let header = text[..line_start]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('['))
+        .map(|h| h.split('#').next().unwrap_or(h).trim().to_string());
+    Some(match header {
+        Some(h) => format!("{h} {key}"),
+        None => key.to_string(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Config> {
+        Config::parse(text, Path::new("pipeline.toml"))
+    }
+
+    fn error_of(text: &str) -> (usize, String) {
+        match parse(text) {
+            Err(PipelineError::Config { line, message, .. }) => (line, message),
+            other => panic!("expected a config error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn empty_file_is_the_defaults() {
+        let c = parse("").unwrap();
+        assert_eq!(c.convert, Settings::default());
+        assert_eq!(c.format, Format::Glb);
+        assert_eq!(c.output_written, "out");
+        assert!(c.is_input("walk.bvh") && c.is_input("a/b/WALK.BVH"));
+        assert!(!c.is_input("walk.glb"));
+    }
+
+    #[test]
+    fn unknown_keys_name_the_key_and_line() {
+        let (line, m) = error_of("[convert]\nkeys = \"all\"\nthreshhold = 3\n");
+        assert_eq!(line, 3);
+        assert!(
+            m.contains("[convert] threshhold") && m.contains("unknown key"),
+            "{m}"
+        );
+        let (line, m) = error_of("[input]\nroots = [\".\"]\n[outptu]\nroot = \"x\"\n");
+        assert_eq!(line, 3, "{m}");
+        assert!(m.contains("outptu"), "{m}");
+        let (_, m) = error_of("[convert]\ntolerance = 0.5\n");
+        assert!(m.contains("reserved for the bounded keys mode"), "{m}");
+    }
+
+    #[test]
+    fn bad_values_name_the_key_and_line() {
+        let cases = [
+            ("[convert]\n\nthreshold = -3\n", 3, "[convert] threshold"),
+            ("[convert]\nscale = \"big\"\n", 2, "[convert] scale"),
+            ("[convert]\nscale = 0\n", 2, "[convert] scale"),
+            ("[convert]\nup = \"x\"\n", 2, "[convert] up"),
+            ("[convert]\ndetector = \"nope\"\n", 2, "[convert] detector"),
+            ("[convert]\neffectors = []\n", 2, "[convert] effectors"),
+            ("[output]\nformat = \"fbx\"\n", 2, "[output] format"),
+            (
+                "[check]\nmin_removed_pct = 140\n",
+                2,
+                "[check] min_removed_pct",
+            ),
+            ("[[rule]]\nglob = \"a/[\"\n", 2, "[[rule]] glob"),
+            ("[[rule]]\nup = \"z\"\n", 1, "[[rule]] has no `glob`"),
+            ("[convert]\nglob = \"*\"\n", 2, "[convert] glob"),
+            (
+                "[input]\nroots = [\"does/not/exist\"]\n",
+                2,
+                "[input] roots",
+            ),
+            ("[input]\nroots = [\".\", \"src\"]\n", 2, "overlap"),
+            (
+                "[output]\nroot = \".\"\n",
+                2,
+                "[output] root: `.` is the input root `.`",
+            ),
+            (
+                "[input]\nroots = [\"src\"]\n[output]\nroot = \".\"\n",
+                4,
+                "[output] root: `.` contains the input root `src`",
+            ),
+            (
+                "[input]\nroots = [\"src/pipeline\"]\n[output]\nroot = \"src/x/..\"\n",
+                4,
+                "[output] root: `src/x/..` contains the input root `src/pipeline`",
+            ),
+            (
+                "[input]\nroots = [\"src/pipeline\"]\n[output]\nroot = \"src/pipeline\"\n",
+                4,
+                "is the input root",
+            ),
+            (
+                "[input]\nroots = [\"src\"]\n[output]\nroot = \"..\"\n",
+                4,
+                "contains the input root",
+            ),
+            ("[convert]\nscale = \"-2\"\n", 2, "[convert] scale"),
+            ("[convert]\nscale = nan\n", 2, "[convert] scale"),
+            ("[convert]\nscale = -inf\n", 2, "[convert] scale"),
+        ];
+        for (text, want_line, want) in cases {
+            let (line, m) = error_of(text);
+            assert_eq!(line, want_line, "{text}: {m}");
+            assert!(m.contains(want), "{text}: {m}");
+        }
+    }
+
+    #[test]
+    fn an_output_root_inside_an_input_root_is_allowed() {
+        // Discovery skips it (see `inputs`).
+        let c = parse("[output]\nroot = \"src/pipeline/not-there/out\"\n").unwrap();
+        assert_eq!(c.output_written, "src/pipeline/not-there/out");
+        let c = parse("[input]\nroots = [\"src\"]\n[output]\nroot = \"src/out\"\n").unwrap();
+        assert_eq!(c.roots[0].written, "src");
+    }
+
+    #[test]
+    fn scale_takes_what_the_command_line_takes() {
+        for (text, want) in [
+            ("scale = \"auto\"", ScaleSetting::Auto),
+            ("scale = \"AUTO\"", ScaleSetting::Auto),
+            ("scale = 0.01", ScaleSetting::Factor(0.01)),
+            ("scale = 2", ScaleSetting::Factor(2.0)),
+            ("scale = 1e-7", ScaleSetting::Factor(1e-7)),
+        ] {
+            let c = parse(&format!("[convert]\n{text}\n")).unwrap();
+            assert_eq!(c.convert.scale, want, "{text}");
+        }
+        let (_, m) = error_of("[convert]\nscale = 0\n");
+        assert!(
+            m.contains("scale must be 'auto' or a positive number, not '0'"),
+            "{m}"
+        );
+    }
+
+    #[test]
+    fn rules_apply_in_order_over_convert() {
+        let c = parse(
+            "[convert]\nkeys = \"all\"\nthreshold = 40\n\
+             [[rule]]\nglob = \"zup/**\"\nup = \"z\"\nkeys = \"features\"\n\
+             [[rule]]\nglob = \"*_fast.bvh\"\nthreshold = 20\nscale = 0.01\neffectors = [\"Head\"]\n",
+        )
+        .unwrap();
+        let plain = c.settings_for("walk.bvh");
+        assert_eq!(plain.keys, KeyMode::All);
+        assert_eq!(plain.detection.threshold_deg, 40.0);
+        let z = c.settings_for("zup/deep/walk_fast.bvh");
+        assert_eq!(z.up, UpAxis::Z);
+        assert_eq!(z.keys, KeyMode::Features);
+        assert_eq!(z.detection.threshold_deg, 20.0);
+        assert_eq!(z.scale, ScaleSetting::Factor(0.01));
+        assert_eq!(z.effectors, Some(vec!["Head".to_string()]));
+        assert_ne!(
+            settings_text(&plain, Format::Glb),
+            settings_text(&z, Format::Glb)
+        );
+        assert_ne!(
+            settings_text(&plain, Format::Glb),
+            settings_text(&plain, Format::Gltf)
+        );
+    }
+
+    #[test]
+    fn globs_without_a_slash_match_at_any_depth() {
+        let c = parse("[input]\nexclude = [\"*_wip.bvh\", \"tmp/**\"]\n").unwrap();
+        assert!(c.is_input("a/walk.bvh"));
+        assert!(!c.is_input("a/b/walk_wip.bvh"));
+        assert!(!c.is_input("tmp/walk.bvh"));
+        assert!(c.is_input("a/tmp/walk.bvh"));
+    }
+}

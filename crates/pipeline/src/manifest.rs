@@ -1,0 +1,275 @@
+//! The manifest: what `build` wrote, in the output root (`.bvh2gltf-manifest.json`).
+//!
+//! One entry per output, keyed by the output's path relative to the output root: the input's
+//! name, the SHA-256 of its bytes, the effective settings (text and hash), the tool version, the
+//! SHA-256 of every output file, and the conversion report. An output is up to date when all of
+//! these still match. The file is JSON with sorted keys (deterministic for the same content) and
+//! is written through a temporary file and a rename.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use sha2::{Digest, Sha256};
+
+use super::inputs::Input;
+use super::paths;
+use super::{PipelineError, Result};
+use bvh2gltf_convert::write::Format;
+
+/// The manifest's file name in the output root.
+pub const FILE_NAME: &str = ".bvh2gltf-manifest.json";
+
+/// Version of the manifest layout; another value is read as an empty manifest.
+pub const LAYOUT: u32 = 1;
+
+/// The tool version every entry is compared with.
+pub const TOOL_VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// Everything built into one output root.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Manifest {
+    /// Layout version ([`LAYOUT`]).
+    pub layout: u32,
+    /// Outputs by path relative to the output root.
+    pub entries: BTreeMap<String, Entry>,
+}
+
+impl Default for Manifest {
+    fn default() -> Manifest {
+        Manifest {
+            layout: LAYOUT,
+            entries: BTreeMap::new(),
+        }
+    }
+}
+
+/// One built output.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Entry {
+    /// The input, relative to the configuration's folder.
+    pub input: String,
+    /// SHA-256 of the input bytes that were converted.
+    pub input_sha256: String,
+    /// The effective settings ([`super::config::settings_text`]).
+    pub settings: String,
+    /// SHA-256 of `settings`.
+    pub settings_sha256: String,
+    /// Version of the tool that built the output.
+    pub version: String,
+    /// SHA-256 of every output file, by path relative to the output root.
+    pub files: BTreeMap<String, String>,
+    /// The conversion report (`convert --report json`).
+    pub report: serde_json::Value,
+}
+
+/// Hex SHA-256 of bytes.
+pub fn sha256(bytes: &[u8]) -> String {
+    let digest = Sha256::digest(bytes);
+    let mut s = String::with_capacity(64);
+    for b in digest {
+        s.push_str(&format!("{b:02x}"));
+    }
+    s
+}
+
+/// The keys that differ between two settings texts (`threshold 30 -> 45, up y -> z`).
+pub fn settings_diff(old: &str, new: &str) -> String {
+    let pairs = |s: &str| -> BTreeMap<String, String> {
+        s.split_whitespace()
+            .filter_map(|kv| kv.split_once('='))
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect()
+    };
+    let (a, b) = (pairs(old), pairs(new));
+    let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    let changes: Vec<String> = keys
+        .into_iter()
+        .filter(|k| a.get(*k) != b.get(*k))
+        .map(|k| {
+            let show = |m: &BTreeMap<String, String>| {
+                m.get(k).map_or("(none)", |v| v.as_str()).to_string()
+            };
+            format!("{k} {} -> {}", show(&a), show(&b))
+        })
+        .collect();
+    if changes.is_empty() {
+        "(same keys, other text)".to_string()
+    } else {
+        changes.join(", ")
+    }
+}
+
+/// Why an output is not up to date (None when it is): [`source_staleness`], then [`output_staleness`].
+pub fn staleness(
+    entry: Option<&Entry>,
+    input: &Input,
+    input_sha256: &str,
+    format: Format,
+    output_root: &Path,
+) -> Option<String> {
+    source_staleness(entry, input, input_sha256)
+        .or_else(|| entry.and_then(|e| output_staleness(e, input, format, output_root)))
+}
+
+/// Why an output was not made from this input, these settings and this tool version (None when it was).
+pub fn source_staleness(
+    entry: Option<&Entry>,
+    input: &Input,
+    input_sha256: &str,
+) -> Option<String> {
+    let Some(e) = entry else {
+        return Some("not built yet".into());
+    };
+    if e.input != input.name {
+        return Some(format!("built from another input ({})", e.input));
+    }
+    if e.version != TOOL_VERSION {
+        return Some(format!(
+            "built by version {}, this is {TOOL_VERSION}",
+            e.version
+        ));
+    }
+    if e.input_sha256 != input_sha256 {
+        return Some("input changed".into());
+    }
+    if e.settings_sha256 != sha256(input.settings_text.as_bytes()) {
+        return Some(format!(
+            "settings changed: {}",
+            settings_diff(&e.settings, &input.settings_text)
+        ));
+    }
+    None
+}
+
+/// Why the output files are not the ones recorded (missing, modified, other files; None when they are).
+pub fn output_staleness(
+    e: &Entry,
+    input: &Input,
+    format: Format,
+    output_root: &Path,
+) -> Option<String> {
+    let mut want = input.output_files(format);
+    want.sort();
+    if e.files.keys().ne(want.iter()) {
+        return Some("output files differ from the settings".into());
+    }
+    for (f, hash) in &e.files {
+        let bytes = paths::existing(output_root, f)
+            .and_then(|p| std::fs::read(&p).map_err(|e| format!("{}: {e}", p.display())));
+        match bytes {
+            Ok(b) if &sha256(&b) == hash => {}
+            Ok(_) => return Some(format!("output {f} was modified")),
+            Err(_) => return Some(format!("output {f} is missing")),
+        }
+    }
+    None
+}
+
+impl Manifest {
+    /// The manifest's path in an output root.
+    pub fn path(output_root: &Path) -> PathBuf {
+        output_root.join(FILE_NAME)
+    }
+
+    /// Reads the manifest of an output root: empty when there is none; a damaged or foreign
+    /// manifest is read as empty too, with a warning (everything is then rebuilt).
+    pub fn load(output_root: &Path) -> (Manifest, Option<String>) {
+        let path = Manifest::path(output_root);
+        let bytes = match std::fs::read(&path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return (Manifest::default(), None)
+            }
+            Err(e) => {
+                return (
+                    Manifest::default(),
+                    Some(format!("cannot read {}: {e}; rebuilding", path.display())),
+                )
+            }
+        };
+        match serde_json::from_slice::<Manifest>(&bytes) {
+            Ok(m) if m.layout == LAYOUT => (m, None),
+            Ok(m) => (
+                Manifest::default(),
+                Some(format!(
+                    "{} has layout {}, this tool writes {LAYOUT}; rebuilding",
+                    path.display(),
+                    m.layout
+                )),
+            ),
+            Err(e) => (
+                Manifest::default(),
+                Some(format!(
+                    "{} is damaged ({e}); rebuilding everything",
+                    path.display()
+                )),
+            ),
+        }
+    }
+
+    /// Writes the manifest atomically into the output root.
+    pub fn save(&self, output_root: &Path) -> Result<()> {
+        let path = Manifest::path(output_root);
+        let mut text = serde_json::to_vec_pretty(self).map_err(|e| PipelineError::Io {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        text.push(b'\n');
+        bvh2gltf_convert::write::write_atomic(&path, &text).map_err(|e| PipelineError::Io {
+            path,
+            message: e.to_string(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_diff_names_the_changed_keys() {
+        assert_eq!(
+            settings_diff("keys=all threshold=30 up=y", "keys=all threshold=45 up=z"),
+            "threshold 30 -> 45, up y -> z"
+        );
+    }
+
+    #[test]
+    fn sha256_is_the_standard_one() {
+        assert_eq!(
+            sha256(b"abc"),
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
+    }
+
+    #[test]
+    fn manifest_round_trips_with_sorted_keys() {
+        let t = tempfile::tempdir().unwrap();
+        let mut m = Manifest::default();
+        for k in ["b/x.glb", "a.glb"] {
+            m.entries.insert(
+                k.into(),
+                Entry {
+                    input: k.replace("glb", "bvh"),
+                    input_sha256: sha256(k.as_bytes()),
+                    settings: "keys=all".into(),
+                    settings_sha256: sha256(b"keys=all"),
+                    version: TOOL_VERSION.into(),
+                    files: BTreeMap::from([(k.to_string(), sha256(b""))]),
+                    report: serde_json::json!({"z": 1, "a": 2}),
+                },
+            );
+        }
+        m.save(t.path()).unwrap();
+        let text = std::fs::read_to_string(Manifest::path(t.path())).unwrap();
+        assert!(text.find("\"a.glb\"").unwrap() < text.find("\"b/x.glb\"").unwrap());
+        assert!(text.find("\"a\": 2").unwrap() < text.find("\"z\": 1").unwrap());
+        let (back, warning) = Manifest::load(t.path());
+        assert_eq!(back, m);
+        assert!(warning.is_none());
+        std::fs::write(Manifest::path(t.path()), b"{ not json").unwrap();
+        let (back, warning) = Manifest::load(t.path());
+        assert!(back.entries.is_empty());
+        assert!(warning.unwrap().contains("damaged"));
+    }
+}

@@ -1,0 +1,383 @@
+//! The paper's experiment: removed frames and restoration error per threshold and detector, over
+//! many files, with and without the IK pass (its Tables 1 and 2), as text, CSV and an SVG chart.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+
+use bvh2gltf_convert::convert::{
+    clip_name, convert_bvh, measure_glb, read_bvh, removed_pct, Settings,
+};
+use bvh2gltf_convert::error::Result;
+use bvh2gltf_convert::features::Detector;
+use bvh2gltf_convert::keys::{KeyMode, Space};
+use bvh2gltf_convert::write;
+
+/// One conversion of the sweep: a file at one detector, space and threshold.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Sample {
+    /// Input file.
+    pub file: String,
+    /// Detector.
+    pub detector: String,
+    /// Trajectory space.
+    pub space: Space,
+    /// Threshold in degrees.
+    pub threshold_deg: f64,
+    /// BVH frames.
+    pub frames: usize,
+    /// Kept frames.
+    pub kept_frames: usize,
+    /// Share of frames removed, %.
+    pub removed_pct: f64,
+    /// Mean sampler error, % of height.
+    pub sampler_mean_pct: f64,
+    /// Max sampler error, % of height.
+    pub sampler_max_pct: f64,
+    /// Mean error after IK, % of height.
+    pub ik_mean_pct: f64,
+    /// Max error after IK, % of height.
+    pub ik_max_pct: f64,
+    /// Output bytes (GLB with IK targets).
+    pub bytes: usize,
+}
+
+/// Means over files for one (detector, space, threshold).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Row {
+    /// Detector.
+    pub detector: String,
+    /// Trajectory space.
+    pub space: Space,
+    /// Threshold in degrees.
+    pub threshold_deg: f64,
+    /// Files averaged.
+    pub files: usize,
+    /// Mean removed %, the paper's Table 1.
+    pub removed_pct: f64,
+    /// Mean of the per-file mean sampler error, % of height (the paper's Table 2, sampler only).
+    pub sampler_mean_pct: f64,
+    /// Mean of the per-file max sampler error.
+    pub sampler_max_pct: f64,
+    /// Mean of the per-file mean error after IK.
+    pub ik_mean_pct: f64,
+    /// Mean of the per-file max error after IK.
+    pub ik_max_pct: f64,
+    /// Largest per-file max sampler error (the paper's "Data 25" case).
+    pub worst_max_pct: f64,
+}
+
+/// Every `.bvh` file under the given paths (files are taken as they are), sorted.
+pub fn collect_inputs(paths: &[PathBuf]) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            for e in walkdir::WalkDir::new(p).into_iter().filter_map(|e| e.ok()) {
+                let path = e.into_path();
+                if path
+                    .extension()
+                    .is_some_and(|x| x.eq_ignore_ascii_case("bvh"))
+                {
+                    out.push(path);
+                }
+            }
+        } else {
+            out.push(p.clone());
+        }
+    }
+    out.sort();
+    out.dedup();
+    out
+}
+
+/// Runs one file at one setting, in memory.
+fn run_one(
+    path: &Path,
+    base: &Settings,
+    detector: Detector,
+    space: Space,
+    threshold: f64,
+) -> Result<Sample> {
+    let bvh = read_bvh(path, base.strict)?;
+    let mut s = base.clone();
+    s.keys = KeyMode::Features;
+    s.detection.detector = detector;
+    s.detection.threshold_deg = threshold;
+    s.space = space;
+    s.ik_targets = true;
+    let c = convert_bvh(&bvh, &clip_name(path), &s)?;
+    let glb = write::glb_bytes(&write::encode(&c.model, None)?)?;
+    let e = measure_glb(&bvh, &glb, &c.conversion, c.height, path)?;
+    let ik = e.ik.as_ref().unwrap_or(&e.sampler);
+    Ok(Sample {
+        file: path.display().to_string(),
+        detector: detector.to_string(),
+        space,
+        threshold_deg: threshold,
+        frames: bvh.frames,
+        kept_frames: c.kept.len(),
+        removed_pct: removed_pct(bvh.frames, c.kept.len()),
+        sampler_mean_pct: e.sampler.mean_pct,
+        sampler_max_pct: e.sampler.max_pct,
+        ik_mean_pct: ik.mean_pct,
+        ik_max_pct: ik.max_pct,
+        bytes: glb.len(),
+    })
+}
+
+/// Runs every file at every (detector, space, threshold) in parallel; failures are returned apart.
+pub fn run(
+    files: &[PathBuf],
+    base: &Settings,
+    detectors: &[Detector],
+    spaces: &[Space],
+    thresholds: &[f64],
+) -> (Vec<Sample>, Vec<String>) {
+    let mut jobs = Vec::new();
+    for f in files {
+        for &d in detectors {
+            for &sp in spaces {
+                for &t in thresholds {
+                    jobs.push((f.clone(), d, sp, t));
+                }
+            }
+        }
+    }
+    let results: Vec<std::result::Result<Sample, String>> = jobs
+        .par_iter()
+        .map(|(f, d, sp, t)| run_one(f, base, *d, *sp, *t).map_err(|e| e.to_string()))
+        .collect();
+    let mut samples = Vec::new();
+    let mut failures = Vec::new();
+    for r in results {
+        match r {
+            Ok(s) => samples.push(s),
+            Err(e) if !failures.contains(&e) => failures.push(e),
+            Err(_) => {}
+        }
+    }
+    (samples, failures)
+}
+
+/// Averages samples per (detector, space, threshold), in the order of first appearance.
+pub fn summarize(samples: &[Sample]) -> Vec<Row> {
+    let mut rows: Vec<Row> = Vec::new();
+    for s in samples {
+        let row = match rows.iter_mut().find(|r| {
+            r.detector == s.detector && r.space == s.space && r.threshold_deg == s.threshold_deg
+        }) {
+            Some(r) => r,
+            None => {
+                rows.push(Row {
+                    detector: s.detector.clone(),
+                    space: s.space,
+                    threshold_deg: s.threshold_deg,
+                    files: 0,
+                    removed_pct: 0.0,
+                    sampler_mean_pct: 0.0,
+                    sampler_max_pct: 0.0,
+                    ik_mean_pct: 0.0,
+                    ik_max_pct: 0.0,
+                    worst_max_pct: 0.0,
+                });
+                rows.last_mut().expect("just pushed")
+            }
+        };
+        row.files += 1;
+        row.removed_pct += s.removed_pct;
+        row.sampler_mean_pct += s.sampler_mean_pct;
+        row.sampler_max_pct += s.sampler_max_pct;
+        row.ik_mean_pct += s.ik_mean_pct;
+        row.ik_max_pct += s.ik_max_pct;
+        row.worst_max_pct = row.worst_max_pct.max(s.sampler_max_pct);
+    }
+    for r in &mut rows {
+        let n = r.files.max(1) as f64;
+        r.removed_pct /= n;
+        r.sampler_mean_pct /= n;
+        r.sampler_max_pct /= n;
+        r.ik_mean_pct /= n;
+        r.ik_max_pct /= n;
+    }
+    rows
+}
+
+/// The paper's numbers (Table 1: removed %, Table 2: error %) at the thresholds it reports.
+pub fn paper_row(threshold: f64) -> (Option<f64>, Option<f64>) {
+    let t1 = [
+        (10.0, 1.7),
+        (30.0, 19.6),
+        (45.0, 30.6),
+        (60.0, 39.0),
+        (90.0, 50.8),
+    ];
+    let t2 = [
+        (10.0, 0.78),
+        (20.0, 1.64),
+        (30.0, 1.98),
+        (40.0, 3.13),
+        (50.0, 3.88),
+        (60.0, 4.28),
+        (70.0, 5.31),
+        (80.0, 6.97),
+        (90.0, 9.02),
+    ];
+    let find = |t: &[(f64, f64)]| t.iter().find(|(k, _)| *k == threshold).map(|&(_, v)| v);
+    (find(&t1), find(&t2))
+}
+
+/// The summary as a Markdown table.
+pub fn table(rows: &[Row]) -> String {
+    let mut s = String::new();
+    s.push_str("| detector | space | threshold | files | removed % | error % mean (sampler) | error % mean (IK) | max % (sampler, mean over files) | max % (IK) | worst file max % | paper removed % | paper error % |\n");
+    s.push_str("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    for r in rows {
+        let (p1, p2) = paper_row(r.threshold_deg);
+        let o = |v: Option<f64>| v.map_or("".to_string(), |v| format!("{v}"));
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {:.1} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} | {} | {} |",
+            r.detector,
+            match r.space {
+                Space::World => "world",
+                Space::Root => "root",
+            },
+            r.threshold_deg,
+            r.files,
+            r.removed_pct,
+            r.sampler_mean_pct,
+            r.ik_mean_pct,
+            r.sampler_max_pct,
+            r.ik_max_pct,
+            r.worst_max_pct,
+            o(p1),
+            o(p2)
+        );
+    }
+    s
+}
+
+/// Per-file samples as CSV.
+pub fn csv(samples: &[Sample]) -> String {
+    let mut s = String::from("file,detector,space,threshold_deg,frames,kept_frames,removed_pct,sampler_mean_pct,sampler_max_pct,ik_mean_pct,ik_max_pct,bytes\n");
+    for x in samples {
+        let file = if x.file.contains([',', '"']) {
+            format!("\"{}\"", x.file.replace('"', "\"\""))
+        } else {
+            x.file.clone()
+        };
+        let _ = writeln!(
+            s,
+            "{file},{},{},{},{},{},{:.4},{:.6},{:.6},{:.6},{:.6},{}",
+            x.detector,
+            match x.space {
+                Space::World => "world",
+                Space::Root => "root",
+            },
+            x.threshold_deg,
+            x.frames,
+            x.kept_frames,
+            x.removed_pct,
+            x.sampler_mean_pct,
+            x.sampler_max_pct,
+            x.ik_mean_pct,
+            x.ik_max_pct,
+            x.bytes
+        );
+    }
+    s
+}
+
+/// A labelled line of (removed %, error %, threshold) points.
+type Series = (String, Vec<(f64, f64, f64)>);
+
+/// An SVG chart: mean error % (y) against removed % (x), one colour per detector and space (dashed
+/// with the IK pass), points carrying their threshold as a tooltip, and the paper's Table 1+2
+/// pairs in black for reference.
+pub fn svg(rows: &[Row]) -> String {
+    let (w, h, m) = (760.0, 480.0, 60.0);
+    let mut series: Vec<Series> = Vec::new();
+    for r in rows {
+        let sp = match r.space {
+            Space::World => "world",
+            Space::Root => "root",
+        };
+        for (label, err) in [
+            (format!("{} {sp} sampler", r.detector), r.sampler_mean_pct),
+            (format!("{} {sp} +IK", r.detector), r.ik_mean_pct),
+        ] {
+            match series.iter_mut().find(|s| s.0 == label) {
+                Some(s) => s.1.push((r.removed_pct, err, r.threshold_deg)),
+                None => series.push((label, vec![(r.removed_pct, err, r.threshold_deg)])),
+            }
+        }
+    }
+    let paper: Vec<(f64, f64, f64)> = [10.0, 30.0, 60.0, 90.0]
+        .iter()
+        .filter_map(|&t| match paper_row(t) {
+            (Some(a), Some(b)) => Some((a, b, t)),
+            _ => None,
+        })
+        .collect();
+    series.push(("paper (Tables 1, 2)".to_string(), paper));
+    let ymax = series
+        .iter()
+        .flat_map(|s| s.1.iter().map(|p| p.1))
+        .fold(1.0f64, f64::max)
+        * 1.1;
+    let x = |v: f64| m + (w - 2.0 * m) * v / 100.0;
+    let y = |v: f64| h - m - (h - 2.0 * m) * v / ymax;
+    let colors = [
+        "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2",
+    ];
+    let mut s = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"11\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n");
+    let _ = writeln!(s, "<line x1=\"{m}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/><line x1=\"{m}\" y1=\"{m}\" x2=\"{m}\" y2=\"{}\" stroke=\"black\"/>", h - m, w - m, h - m, h - m);
+    for k in 0..=10 {
+        let v = k as f64 * 10.0;
+        let _ = writeln!(
+            s,
+            "<text x=\"{:.1}\" y=\"{}\" text-anchor=\"middle\">{v}</text>",
+            x(v),
+            h - m + 15.0
+        );
+        let e = ymax * k as f64 / 10.0;
+        let _ = writeln!(
+            s,
+            "<text x=\"{}\" y=\"{:.1}\" text-anchor=\"end\">{e:.2}</text>",
+            m - 5.0,
+            y(e) + 4.0
+        );
+    }
+    let _ = writeln!(
+        s,
+        "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">frames removed (%)</text>",
+        w / 2.0,
+        h - 15.0
+    );
+    let _ = writeln!(s, "<text x=\"15\" y=\"{}\" transform=\"rotate(-90 15 {})\" text-anchor=\"middle\">mean error (% of skeleton height)</text>", h / 2.0, h / 2.0);
+    let last = series.len() - 1;
+    for (i, (label, pts)) in series.iter().enumerate() {
+        // one colour per detector/space; the IK variant is dashed; the paper is black
+        let (c, dash) = if i == last {
+            ("#000000", "6,3")
+        } else {
+            (
+                colors[(i / 2) % colors.len()],
+                if i % 2 == 1 { "4,3" } else { "none" },
+            )
+        };
+        let path: Vec<String> = pts
+            .iter()
+            .map(|p| format!("{:.1},{:.1}", x(p.0), y(p.1)))
+            .collect();
+        let _ = writeln!(s, "<polyline fill=\"none\" stroke=\"{c}\" stroke-width=\"1.5\" stroke-dasharray=\"{dash}\" points=\"{}\"/>", path.join(" "));
+        for p in pts {
+            let _ = writeln!(s, "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"2.5\" fill=\"{c}\"><title>{label} {}deg: {:.1}% removed, {:.3}% error</title></circle>", x(p.0), y(p.1), p.2, p.0, p.1);
+        }
+        let ly = m + 14.0 * i as f64;
+        let _ = writeln!(s, "<line x1=\"{}\" y1=\"{:.1}\" x2=\"{}\" y2=\"{:.1}\" stroke=\"{c}\" stroke-width=\"2\" stroke-dasharray=\"{dash}\"/><text x=\"{}\" y=\"{:.1}\">{label}</text>", m + 8.0, ly + 5.0, m + 28.0, ly + 5.0, m + 33.0, ly + 9.0);
+    }
+    s.push_str("</svg>\n");
+    s
+}

@@ -1,0 +1,71 @@
+//! The IK pass: after LINEAR sampling, each chain's effector is moved onto its interpolated
+//! target node, so effectors follow their restored paths.
+
+use bvh2gltf_core::Transform;
+use glam::{DQuat, DVec3};
+
+use crate::extras::Solver;
+use crate::load::{Rig, Target};
+use crate::sample::locate;
+
+/// CCD sweeps per chain and frame in the runtime IK pass.
+const CCD_ITERATIONS: usize = 16;
+
+impl Rig {
+    /// Local pose at time `t` after the IK pass: every chain's effector is moved onto its
+    /// interpolated target (position and orientation), head chain first, then the limbs.
+    ///
+    /// Between keys only: where the target's own track sits exactly on a key (or before the
+    /// first / after the last), the sampled pose already is the key pose and is left as it is.
+    /// The pass assumes unit node scales (what this converter writes).
+    pub fn local_pose_ik(&self, t: f64, out: &mut Vec<(Transform, DVec3)>) {
+        self.local_pose(t, out);
+        let mut world = Vec::with_capacity(self.nodes.len());
+        for c in &self.ik {
+            let on_key = self
+                .channels
+                .iter()
+                .find(|ch| ch.node == c.target && ch.target == Target::Translation)
+                .is_none_or(|ch| locate(&ch.times, t, ch.step).1 == 0.0);
+            if on_key {
+                continue;
+            }
+            self.world_transforms(out, &mut world);
+            let parent_world = self.nodes[c.chain[0]]
+                .parent
+                .map_or(Transform::IDENTITY, |p| world[p]);
+            let target = match self.nodes[c.target].parent {
+                Some(p) => world[p].compose(&out[c.target].0),
+                None => out[c.target].0,
+            };
+            let locals: Vec<(DVec3, DQuat)> = c
+                .chain
+                .iter()
+                .map(|&j| (out[j].0.translation, out[j].0.rotation))
+                .collect();
+            let parent = (parent_world.rotation, parent_world.translation);
+            let solution = match (
+                c.solver,
+                <&[(DVec3, DQuat); 3]>::try_from(locals.as_slice()),
+            ) {
+                (Solver::TwoBone, Ok(three)) => {
+                    crate::ik::two_bone(parent, three, target.translation, Some(target.rotation))
+                }
+                _ => {
+                    let length: f64 = locals.iter().skip(1).map(|l| l.0.length()).sum();
+                    crate::ik::ccd(
+                        parent,
+                        &locals,
+                        target.translation,
+                        Some(target.rotation),
+                        1e-6 * length.max(f64::MIN_POSITIVE),
+                        CCD_ITERATIONS,
+                    )
+                }
+            };
+            for (&j, q) in c.chain.iter().zip(solution.rotations) {
+                out[j].0.rotation = q;
+            }
+        }
+    }
+}

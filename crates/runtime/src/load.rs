@@ -1,0 +1,355 @@
+//! Loading: a `.glb` or `.gltf` with its buffers into a [`Rig`] (nodes, the first animation's
+//! channels decoded to f32 keys, the IK chains of its extras).
+//!
+//! Reads files with the `gltf` crate, not with the converter's writer code. Damaged files give a
+//! [`LoadError`], never a panic.
+
+use std::path::Path;
+
+use bvh2gltf_core::paths::is_plain_relative;
+use bvh2gltf_core::{tree, Transform};
+use glam::{DQuat, DVec3};
+
+use crate::error::LoadError;
+use crate::extras::IkChain;
+
+/// Which node property a channel drives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Target {
+    /// Node translation.
+    Translation,
+    /// Node rotation.
+    Rotation,
+    /// Node scale.
+    Scale,
+}
+
+/// One animation channel, decoded to f32 keys.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Channel {
+    /// Target node index.
+    pub node: usize,
+    /// Target property.
+    pub target: Target,
+    /// Key times in seconds.
+    pub times: Vec<f32>,
+    /// Key values: 3 floats per key (translation, scale) or 4 (rotation x, y, z, w).
+    pub values: Vec<f32>,
+    /// True for STEP interpolation (LINEAR otherwise; CUBICSPLINE is rejected at load).
+    pub step: bool,
+}
+
+/// A node of the loaded scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RigNode {
+    /// Node name ("" when absent).
+    pub name: String,
+    /// Parent node index.
+    pub parent: Option<usize>,
+    /// Static local transform (translation, rotation; scale kept separately).
+    pub rest: Transform,
+    /// Static local scale.
+    pub scale: DVec3,
+}
+
+/// A loaded skeleton with one animation, ready to sample.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rig {
+    /// All nodes of the file.
+    pub nodes: Vec<RigNode>,
+    /// Node indices with every parent before its children.
+    pub order: Vec<usize>,
+    /// The channels of the chosen animation.
+    pub channels: Vec<Channel>,
+    /// Name of the chosen animation.
+    pub animation: Option<String>,
+    /// The animation's `extras` JSON, if any.
+    pub extras: Option<serde_json::Value>,
+    /// IK chains described in the extras (empty when the file has no IK targets).
+    pub ik: Vec<IkChain>,
+}
+
+fn gltf_err(path: &Path, message: impl Into<String>) -> LoadError {
+    LoadError::Gltf {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+impl Rig {
+    /// Loads a `.glb` or `.gltf` (external buffers are read relative to the file) and its first animation.
+    pub fn load(path: &Path) -> Result<Rig, LoadError> {
+        let bytes = std::fs::read(path).map_err(|source| LoadError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Rig::from_slice(&bytes, path)
+    }
+
+    /// Loads from bytes; `path` names the file in errors and anchors relative buffer URIs.
+    ///
+    /// Damaged files give an error, never a panic: the `gltf` crate's reader can panic on some
+    /// invalid values its validation lets through, so that is caught and reported too.
+    pub fn from_slice(bytes: &[u8], path: &Path) -> Result<Rig, LoadError> {
+        std::panic::catch_unwind(|| Rig::read(bytes, path)).unwrap_or_else(|_| {
+            Err(gltf_err(
+                path,
+                "malformed glTF: the reader failed on invalid data",
+            ))
+        })
+    }
+
+    fn read(bytes: &[u8], path: &Path) -> Result<Rig, LoadError> {
+        let gltf = gltf::Gltf::from_slice(bytes).map_err(|e| gltf_err(path, e.to_string()))?;
+        let doc = &gltf.document;
+        let buffers = load_buffers(&gltf, path).map_err(|m| gltf_err(path, m))?;
+        let mut nodes: Vec<RigNode> = doc
+            .nodes()
+            .map(|n| {
+                let (t, r, s) = n.transform().decomposed();
+                RigNode {
+                    name: n.name().unwrap_or("").to_string(),
+                    parent: None,
+                    rest: Transform {
+                        rotation: DQuat::from_xyzw(
+                            r[0] as f64,
+                            r[1] as f64,
+                            r[2] as f64,
+                            r[3] as f64,
+                        ),
+                        translation: DVec3::new(t[0] as f64, t[1] as f64, t[2] as f64),
+                    },
+                    scale: DVec3::new(s[0] as f64, s[1] as f64, s[2] as f64),
+                }
+            })
+            .collect();
+        for n in doc.nodes() {
+            for c in n.children() {
+                if nodes[c.index()].parent.is_some() {
+                    return Err(gltf_err(
+                        path,
+                        format!("node {} has two parents", c.index()),
+                    ));
+                }
+                nodes[c.index()].parent = Some(n.index());
+            }
+        }
+        let parents: Vec<Option<usize>> = nodes.iter().map(|n| n.parent).collect();
+        let order = tree::topological_order(&parents)
+            .ok_or_else(|| gltf_err(path, "the node hierarchy has a cycle"))?;
+        let mut channels = Vec::new();
+        let anim = doc.animations().next();
+        if let Some(a) = &anim {
+            for ch in a.channels() {
+                // Read the enums from the JSON layer: the accessor methods panic on invalid values.
+                use gltf::json::validation::Checked;
+                let root = doc.as_json();
+                let (a_json, c_json) = (&root.animations[a.index()], ch.index());
+                let c_json = &a_json.channels[c_json];
+                let s_json = &a_json.samplers[c_json.sampler.value()];
+                let target = match c_json.target.path {
+                    Checked::Valid(gltf::animation::Property::Translation) => Target::Translation,
+                    Checked::Valid(gltf::animation::Property::Rotation) => Target::Rotation,
+                    Checked::Valid(gltf::animation::Property::Scale) => Target::Scale,
+                    Checked::Valid(gltf::animation::Property::MorphTargetWeights) => continue,
+                    Checked::Invalid => {
+                        return Err(gltf_err(
+                            path,
+                            "animation channel with an unknown target path",
+                        ))
+                    }
+                };
+                let step = match s_json.interpolation {
+                    Checked::Valid(gltf::animation::Interpolation::Linear) => false,
+                    Checked::Valid(gltf::animation::Interpolation::Step) => true,
+                    Checked::Valid(gltf::animation::Interpolation::CubicSpline) => {
+                        return Err(gltf_err(path, "CUBICSPLINE samplers are not supported"))
+                    }
+                    Checked::Invalid => {
+                        return Err(gltf_err(
+                            path,
+                            "animation sampler with an unknown interpolation",
+                        ))
+                    }
+                };
+                // The accessor types the spec allows for this target (the reader assumes them).
+                use gltf::json::accessor::{
+                    ComponentType as C, GenericComponentType as G, Type as T,
+                };
+                let (want_type, float_only) = match target {
+                    Target::Rotation => (T::Vec4, false),
+                    Target::Translation | Target::Scale => (T::Vec3, true),
+                };
+                for (acc, want, float) in [
+                    (s_json.input, T::Scalar, true),
+                    (s_json.output, want_type, float_only),
+                ] {
+                    let j = &root.accessors[acc.value()];
+                    let ok = match (&j.component_type, &j.type_) {
+                        (Checked::Valid(G(c)), Checked::Valid(t)) => {
+                            *t == want && (*c == C::F32 || (!float && *c != C::U32))
+                        }
+                        _ => false,
+                    };
+                    if !ok {
+                        return Err(gltf_err(
+                            path,
+                            format!(
+                                "accessor {} has the wrong type for an animation {}",
+                                acc.value(),
+                                if acc == s_json.input {
+                                    "input"
+                                } else {
+                                    "output"
+                                }
+                            ),
+                        ));
+                    }
+                }
+                let reader = ch.reader(|b| buffers.get(b.index()).map(|v| v.as_slice()));
+                let times: Vec<f32> = reader
+                    .read_inputs()
+                    .ok_or_else(|| gltf_err(path, "animation sampler input cannot be read"))?
+                    .collect();
+                let values: Vec<f32> = match reader
+                    .read_outputs()
+                    .ok_or_else(|| gltf_err(path, "animation sampler output cannot be read"))?
+                {
+                    gltf::animation::util::ReadOutputs::Translations(it) => it.flatten().collect(),
+                    gltf::animation::util::ReadOutputs::Scales(it) => it.flatten().collect(),
+                    gltf::animation::util::ReadOutputs::Rotations(r) => {
+                        r.into_f32().flatten().collect()
+                    }
+                    gltf::animation::util::ReadOutputs::MorphTargetWeights(_) => continue,
+                };
+                let width = if target == Target::Rotation { 4 } else { 3 };
+                if times.is_empty() || values.len() != times.len() * width {
+                    return Err(gltf_err(
+                        path,
+                        format!(
+                            "channel on node {} has {} key times but {} values",
+                            ch.target().node().index(),
+                            times.len(),
+                            values.len() / width
+                        ),
+                    ));
+                }
+                if !crate::sample::strictly_increasing(&times) {
+                    return Err(gltf_err(
+                        path,
+                        "animation key times are not strictly increasing",
+                    ));
+                }
+                channels.push(Channel {
+                    node: ch.target().node().index(),
+                    target,
+                    times,
+                    values,
+                    step,
+                });
+            }
+        }
+        let extras = anim.as_ref().and_then(|a| {
+            a.extras()
+                .as_ref()
+                .and_then(|raw| serde_json::from_str(raw.get()).ok())
+        });
+        let ik = crate::extras::ik_chains(extras.as_ref(), nodes.len());
+        Ok(Rig {
+            nodes,
+            order,
+            channels,
+            animation: anim.and_then(|a| a.name().map(str::to_string)),
+            extras,
+            ik,
+        })
+    }
+
+    /// Index of the first node with this name.
+    pub fn node_named(&self, name: &str) -> Option<usize> {
+        self.nodes.iter().position(|n| n.name == name)
+    }
+
+    /// Time of the last key of any channel (0 without animation).
+    pub fn duration(&self) -> f64 {
+        self.channels
+            .iter()
+            .filter_map(|c| c.times.last())
+            .fold(0.0f64, |a, &t| a.max(t as f64))
+    }
+}
+
+/// The bytes of every buffer of a loaded glTF: the GLB BIN chunk, or a file beside `path` named
+/// by a plain relative URI (no `..`, no absolute path, no `data:`: a runtime must not read
+/// arbitrary files because a downloaded asset names them).
+pub fn load_buffers(gltf: &gltf::Gltf, path: &Path) -> Result<Vec<Vec<u8>>, String> {
+    let mut out = Vec::new();
+    for b in gltf.document.buffers() {
+        let data = match b.source() {
+            gltf::buffer::Source::Bin => gltf.blob.clone().ok_or_else(|| {
+                format!("buffer {} uses a GLB BIN chunk that is missing", b.index())
+            })?,
+            gltf::buffer::Source::Uri(uri) => {
+                let rel = uri::percent_decode(uri)
+                    .filter(|u| is_plain_relative(u))
+                    .ok_or_else(|| {
+                        format!(
+                            "buffer {}: uri `{uri}` is not a file beside the glTF",
+                            b.index()
+                        )
+                    })?;
+                let file = path.parent().unwrap_or(Path::new(".")).join(rel);
+                std::fs::read(&file).map_err(|e| {
+                    format!("buffer {}: cannot read {}: {e}", b.index(), file.display())
+                })?
+            }
+        };
+        if data.len() < b.length() {
+            return Err(format!(
+                "buffer {} holds {} bytes, {} declared",
+                b.index(),
+                data.len(),
+                b.length()
+            ));
+        }
+        out.push(data);
+    }
+    Ok(out)
+}
+
+/// Decoding of buffer URIs.
+mod uri {
+    /// Decodes the `%XX` escapes of a URI; None for a broken escape or bytes that are not UTF-8.
+    pub fn percent_decode(s: &str) -> Option<String> {
+        let hex = |c: u8| (c as char).to_digit(16).map(|d| d as u8);
+        let b = s.as_bytes();
+        let mut out = Vec::with_capacity(b.len());
+        let mut i = 0;
+        while i < b.len() {
+            if b[i] == b'%' {
+                let h = b.get(i + 1).copied().and_then(hex)?;
+                let l = b.get(i + 2).copied().and_then(hex)?;
+                out.push(h * 16 + l);
+                i += 3;
+            } else {
+                out.push(b[i]);
+                i += 1;
+            }
+        }
+        String::from_utf8(out).ok()
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        #[test]
+        fn percent_decoding_of_uris() {
+            assert_eq!(percent_decode("a%20b.bin").as_deref(), Some("a b.bin"));
+            assert_eq!(percent_decode("plain.bin").as_deref(), Some("plain.bin"));
+            assert_eq!(percent_decode("bad%2"), None);
+            assert_eq!(percent_decode("%é%zz"), None);
+            assert_eq!(percent_decode("%C3%A9.bin").as_deref(), Some("é.bin"));
+        }
+    }
+}

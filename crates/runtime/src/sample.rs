@@ -1,0 +1,181 @@
+//! Sampling: the local pose of a [`Rig`] at any time, exactly as the glTF 2.0 spec defines LINEAR
+//! interpolation (lerp for translations, shortest-path slerp for rotations), and the world
+//! transforms and positions of a pose.
+
+use bvh2gltf_core::Transform;
+use glam::{DQuat, DVec3};
+
+use crate::load::{Rig, Target};
+
+/// One node's local pose: its rigid transform and its scale.
+pub type NodePose = (Transform, DVec3);
+
+/// The local pose of every node of a rig, in node order.
+pub type Pose = Vec<NodePose>;
+
+/// True when key times are finite and strictly increasing, as glTF requires of sampler inputs.
+pub fn strictly_increasing(times: &[f32]) -> bool {
+    times.iter().all(|t| t.is_finite()) && times.windows(2).all(|w| w[0] < w[1])
+}
+
+impl Rig {
+    /// Local transforms (translation, rotation) and scales of every node at time `t`.
+    pub fn local_pose(&self, t: f64, out: &mut Vec<(Transform, DVec3)>) {
+        out.clear();
+        out.extend(self.nodes.iter().map(|n| (n.rest, n.scale)));
+        for c in &self.channels {
+            let (k, u) = locate(&c.times, t, c.step);
+            let slot = &mut out[c.node];
+            match c.target {
+                Target::Translation => slot.0.translation = lerp3(&c.values, k, u),
+                Target::Scale => slot.1 = lerp3(&c.values, k, u),
+                Target::Rotation => slot.0.rotation = slerp(&c.values, k, u),
+            }
+        }
+    }
+
+    /// World transforms of every node for a local pose (scales ignored).
+    pub fn world_transforms(&self, pose: &[(Transform, DVec3)], out: &mut Vec<Transform>) {
+        out.clear();
+        out.resize(self.nodes.len(), Transform::IDENTITY);
+        for &i in &self.order {
+            let local = pose[i].0;
+            out[i] = match self.nodes[i].parent {
+                Some(p) => out[p].compose(&local),
+                None => local,
+            };
+        }
+    }
+
+    /// World positions at time `t` after the IK pass (see [`Rig::local_pose_ik`]).
+    pub fn world_positions_ik(
+        &self,
+        t: f64,
+        scratch: &mut Vec<(Transform, DVec3)>,
+        out: &mut Vec<DVec3>,
+    ) {
+        self.local_pose_ik(t, scratch);
+        self.positions_of(scratch, out);
+    }
+
+    /// World positions of every node at time `t` (LINEAR sampling, no IK).
+    pub fn world_positions(
+        &self,
+        t: f64,
+        scratch: &mut Vec<(Transform, DVec3)>,
+        out: &mut Vec<DVec3>,
+    ) {
+        self.local_pose(t, scratch);
+        self.positions_of(scratch, out);
+    }
+
+    /// World positions of every node for a local pose (node scales included).
+    pub fn positions_of(&self, scratch: &[(Transform, DVec3)], out: &mut Vec<DVec3>) {
+        out.clear();
+        if scratch.iter().all(|(_, s)| *s == DVec3::ONE) {
+            // No scale anywhere (what this converter writes): rigid transforms suffice.
+            let mut world = Vec::with_capacity(self.nodes.len());
+            self.world_transforms(scratch, &mut world);
+            out.extend(world.iter().map(|w| w.translation));
+            return;
+        }
+        let mut world = vec![glam::DMat4::IDENTITY; self.nodes.len()];
+        for &i in &self.order {
+            let (tr, s) = scratch[i];
+            let local =
+                glam::DMat4::from_scale_rotation_translation(s, tr.rotation, tr.translation);
+            world[i] = match self.nodes[i].parent {
+                Some(p) => world[p] * local,
+                None => local,
+            };
+        }
+        out.extend(world.iter().map(|m| m.w_axis.truncate()));
+    }
+}
+
+/// Key index and interpolation factor for time `t` (clamped to the first/last key).
+pub(crate) fn locate(times: &[f32], t: f64, step: bool) -> (usize, f64) {
+    let n = times.len();
+    if n == 1 || t <= times[0] as f64 {
+        return (0, 0.0);
+    }
+    if t >= times[n - 1] as f64 {
+        return (n - 1, 0.0);
+    }
+    // times[k] <= t < times[k + 1]
+    let k = times.partition_point(|&x| (x as f64) <= t) - 1;
+    if step {
+        return (k, 0.0);
+    }
+    let (a, b) = (times[k] as f64, times[k + 1] as f64);
+    (k, (t - a) / (b - a))
+}
+
+fn vec3_at(v: &[f32], k: usize) -> DVec3 {
+    DVec3::new(v[3 * k] as f64, v[3 * k + 1] as f64, v[3 * k + 2] as f64)
+}
+
+fn quat_at(v: &[f32], k: usize) -> DQuat {
+    DQuat::from_xyzw(
+        v[4 * k] as f64,
+        v[4 * k + 1] as f64,
+        v[4 * k + 2] as f64,
+        v[4 * k + 3] as f64,
+    )
+}
+
+fn lerp3(v: &[f32], k: usize, u: f64) -> DVec3 {
+    let a = vec3_at(v, k);
+    if u == 0.0 {
+        return a;
+    }
+    a + (vec3_at(v, k + 1) - a) * u
+}
+
+/// The glTF spec's slerp: shortest path, normalized result.
+fn slerp(v: &[f32], k: usize, u: f64) -> DQuat {
+    let a = quat_at(v, k);
+    if u == 0.0 {
+        return a.normalize();
+    }
+    slerp_quat(a, quat_at(v, k + 1), u)
+}
+
+/// Spherical linear interpolation from `a` to `b` along the shorter arc, as the glTF spec writes it.
+pub fn slerp_quat(a: DQuat, b: DQuat, u: f64) -> DQuat {
+    let d = a.dot(b);
+    let (b, d) = if d < 0.0 { (-b, -d) } else { (b, d) };
+    if d > 1.0 - 1e-12 {
+        return (a + (b - a) * u).normalize();
+    }
+    let theta = d.min(1.0).acos();
+    let s = theta.sin();
+    let wa = ((1.0 - u) * theta).sin() / s;
+    let wb = (u * theta).sin() / s;
+    (a * wa + b * wb).normalize()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn locate_clamps_and_interpolates() {
+        let t = [0.0f32, 1.0, 3.0];
+        assert_eq!(locate(&t, -1.0, false), (0, 0.0));
+        assert_eq!(locate(&t, 0.5, false), (0, 0.5));
+        assert_eq!(locate(&t, 2.0, false), (1, 0.5));
+        assert_eq!(locate(&t, 1.0, false), (1, 0.0));
+        assert_eq!(locate(&t, 5.0, false), (2, 0.0));
+        assert_eq!(locate(&t, 2.0, true), (1, 0.0));
+    }
+
+    #[test]
+    fn slerp_takes_the_short_way_and_halves_the_angle() {
+        let a = DQuat::IDENTITY;
+        let b = -DQuat::from_rotation_y(1.0); // same rotation, other hemisphere
+        let m = slerp_quat(a, b, 0.5);
+        let want = DQuat::from_rotation_y(0.5);
+        assert!(m.dot(want).abs() > 1.0 - 1e-12, "{m:?}");
+    }
+}
