@@ -2,7 +2,8 @@
 //!
 //! Reading order: [`load`] (a `.glb`/`.gltf` into a [`Rig`]) -> [`sample`] (LINEAR sampling as the
 //! glTF 2.0 spec defines it) -> [`ik_pass`] (effectors onto their IK targets) using the solvers of
-//! [`ik`]; [`extras`] is the typed IK description the converter writes.
+//! [`ik`]; [`extras`] is the typed IK description the converter writes. With the `meshopt`
+//! feature, `meshopt` reads and writes `EXT_meshopt_compression`, and [`Rig`] loads such files.
 //!
 //! ```no_run
 //! use bvh2gltf_runtime::Rig;
@@ -19,6 +20,8 @@ pub mod extras;
 pub mod ik;
 pub mod ik_pass;
 pub mod load;
+#[cfg(feature = "meshopt")]
+pub mod meshopt;
 pub mod sample;
 
 pub use error::LoadError;

@@ -100,7 +100,8 @@ impl Rig {
     }
 
     fn read(bytes: &[u8], path: &Path) -> Result<Rig, LoadError> {
-        let gltf = gltf::Gltf::from_slice(bytes).map_err(|e| gltf_err(path, e.to_string()))?;
+        let plain = decompressed(bytes, path)?;
+        let gltf = gltf::Gltf::from_slice(&plain).map_err(|e| gltf_err(path, e.to_string()))?;
         let doc = &gltf.document;
         let buffers = load_buffers(&gltf, path).map_err(|m| gltf_err(path, m))?;
         let mut nodes: Vec<RigNode> = doc
@@ -277,6 +278,40 @@ impl Rig {
             .filter_map(|c| c.times.last())
             .fold(0.0f64, |a, &t| a.max(t as f64))
     }
+}
+
+/// True when a glTF (GLB or JSON) names a meshopt compression extension.
+fn names_meshopt(bytes: &[u8]) -> bool {
+    let json = match bytes.get(..4) {
+        Some(b"glTF") => {
+            let len = bytes
+                .get(12..16)
+                .map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize);
+            bytes.get(20..20usize.saturating_add(len)).unwrap_or(&[])
+        }
+        _ => bytes,
+    };
+    json.windows(20).any(|w| w == b"_meshopt_compression")
+}
+
+/// The file with its `EXT_meshopt_compression` buffer views decoded (the `gltf` crate refuses
+/// unknown required extensions), or the bytes as they are when it uses none.
+fn decompressed<'a>(bytes: &'a [u8], path: &Path) -> Result<std::borrow::Cow<'a, [u8]>, LoadError> {
+    if !names_meshopt(bytes) {
+        return Ok(std::borrow::Cow::Borrowed(bytes));
+    }
+    #[cfg(feature = "meshopt")]
+    {
+        let decoded = crate::meshopt::decode(bytes)
+            .and_then(|d| d.to_glb())
+            .map_err(|e| gltf_err(path, format!("EXT_meshopt_compression: {e}")))?;
+        Ok(std::borrow::Cow::Owned(decoded))
+    }
+    #[cfg(not(feature = "meshopt"))]
+    Err(gltf_err(
+        path,
+        "the file uses EXT_meshopt_compression; build bvh2gltf-runtime with the `meshopt` feature to read it",
+    ))
 }
 
 /// The bytes of every buffer of a loaded glTF: the GLB BIN chunk, or a file beside `path` named
