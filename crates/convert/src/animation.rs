@@ -75,6 +75,19 @@ pub struct Clip {
     pub tracks: Vec<Track>,
     /// Optional `extras` JSON of the animation.
     pub extras: Option<serde_json::Value>,
+    /// How rotation key values are stored.
+    pub rotations: RotationEncoding,
+}
+
+/// Storage of rotation sampler outputs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum RotationEncoding {
+    /// float32 components.
+    #[default]
+    Float,
+    /// Normalized int16 (componentType SHORT, `normalized: true`); track values must lie on the
+    /// grid `c / 32767` (float32), as [`crate::playback::QKey::floats`] gives them.
+    Int16,
 }
 
 /// The whole output scene.
@@ -316,6 +329,7 @@ pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str, ik: &[Eff
         extras: (!ik_chains.is_empty())
             .then(|| serde_json::to_value(AnimationExtras::new(ik_chains)))
             .and_then(Result::ok),
+        rotations: RotationEncoding::Float,
     });
     Model {
         nodes,

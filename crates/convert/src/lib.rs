@@ -9,12 +9,14 @@
 #![warn(missing_docs)]
 
 pub mod animation;
+pub mod bounded;
 pub mod convert;
 pub mod effectors;
 pub mod error;
 pub mod features;
 pub mod keys;
 pub mod measure;
+pub mod playback;
 pub mod units;
 pub mod write;
 

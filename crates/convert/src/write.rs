@@ -1,7 +1,8 @@
 //! [`Model`] -> glTF 2.0 bytes (gltf-json), and atomic writing of `.glb` or `.gltf` + `.bin`.
 //!
-//! Buffer layout: inverse bind matrices, then every key-time set, then every track's values, each
-//! accessor 4-byte aligned in its own region (three buffer views, no stride). Key-time accessors
+//! Buffer layout: inverse bind matrices, then every key-time set, then every track's float values,
+//! then (with [`RotationEncoding::Int16`]) the int16 rotations, each accessor 4-byte aligned in its
+//! own region (one buffer view per kind, no stride). Key-time accessors
 //! carry min/max as the spec requires. Output is deterministic: no timestamps, no map ordering.
 
 use std::path::{Path, PathBuf};
@@ -9,7 +10,7 @@ use std::path::{Path, PathBuf};
 use gltf_json as json;
 use json::validation::{Checked::Valid, USize64};
 
-use crate::animation::{Model, Property};
+use crate::animation::{Model, Property, RotationEncoding};
 use crate::error::{Error, Result};
 use bvh2gltf_runtime::strictly_increasing;
 
@@ -201,13 +202,24 @@ pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
                 Some((serde_json::json!([lo]), serde_json::json!([hi]))),
             )));
         }
+        // Float values in one view; int16 rotations (when asked) in a second one.
+        let int16 = clip.rotations == RotationEncoding::Int16;
+        let is_i16 = |t: &crate::animation::Track| int16 && t.property == Property::Rotation;
         let start = bin.len();
-        let mut outs = Vec::with_capacity(clip.tracks.len());
-        for t in &clip.tracks {
-            let at = push_f32(&mut bin, &t.values);
-            outs.push(at - start);
+        let mut outs = vec![0; clip.tracks.len()];
+        for (k, t) in clip.tracks.iter().enumerate().filter(|(_, t)| !is_i16(t)) {
+            outs[k] = push_f32(&mut bin, &t.values) - start;
         }
-        let ov = view(&mut root, start, bin.len(), "keyValues");
+        let ov = (bin.len() > start).then(|| view(&mut root, start, bin.len(), "keyValues"));
+        let start = bin.len();
+        for (k, t) in clip.tracks.iter().enumerate().filter(|(_, t)| is_i16(t)) {
+            outs[k] = bin.len() - start;
+            for v in &t.values {
+                let c = (*v as f64 * 32767.0).round().clamp(-32767.0, 32767.0) as i16;
+                bin.extend_from_slice(&c.to_le_bytes());
+            }
+        }
+        let rv = (bin.len() > start).then(|| view(&mut root, start, bin.len(), "rotationValues"));
         let mut channels = Vec::new();
         let mut samplers = Vec::new();
         for (t, off) in clip.tracks.iter().zip(outs) {
@@ -221,13 +233,17 @@ pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
                     json::animation::Property::Translation,
                 ),
             };
-            let out = root.push(accessor(
-                ov,
-                off,
-                t.values.len() / t.property.width(),
-                type_,
-                None,
-            ));
+            let Some(v) = (if is_i16(t) { rv } else { ov }) else {
+                return Err(Error::Encode("a track has no values".to_string()));
+            };
+            let mut acc = accessor(v, off, t.values.len() / t.property.width(), type_, None);
+            if is_i16(t) {
+                acc.component_type = Valid(json::accessor::GenericComponentType(
+                    json::accessor::ComponentType::I16,
+                ));
+                acc.normalized = true;
+            }
+            let out = root.push(acc);
             samplers.push(json::animation::Sampler {
                 extensions: None,
                 extras: Default::default(),

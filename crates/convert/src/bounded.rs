@@ -1,0 +1,1177 @@
+//! Error-bounded key selection (`--keys bounded --tolerance T`): per-track key times, int16
+//! rotations, and a guarantee on the played-back world positions.
+//!
+//! Guarantee: the largest world-space distance, over every joint and End Site at every original
+//! frame, between the BVH forward kinematics and the written file as a LINEAR glTF sampler plays
+//! it (float32 times, decoded int16 rotations, shortest-path slerp; with and without
+//! renormalization, see [`crate::playback`]) is at most the tolerance. It is checked here by an
+//! exact f64 forward kinematics over the stored values before a model is returned.
+//!
+//! Method (joints fitted top-down, parents before children, each against what its ancestors'
+//! *played* tracks already do):
+//! 1. *compensated targets*: a joint's translation target is where the source puts the joint,
+//!    seen from the parent's played transform; its rotation target is the local rotation that puts
+//!    the points it places (its descendants up to the next joint with an animated rotation, End
+//!    Sites included) where the source has them, from its played position (least squares, two
+//!    Gauss-Newton steps from the source rotation). Capture jitter that cancels between a parent
+//!    and a child in world space (CMU hips vs thighs) thus vanishes from the child's target;
+//! 2. the error a fit checks is exact: the distance of each placed point from its source position
+//!    given the played ancestors. A point may be off by `min(cap, residual + budget)`, `residual`
+//!    what the ideal target leaves (bone-direction errors inherited from above), and a lookahead
+//!    keeps a placed joint's distance to its own points within [`LOOKAHEAD`] of the cap, so the
+//!    joint's own fit can still reach them;
+//! 3. keys by a greedy forward fit with *free key values*: from a fixed key, the next key is the
+//!    farthest frame (exponential then binary search) for which the least-squares line through the
+//!    targets in the tangent space of the previous key (slerp from a key is a straight line there),
+//!    quantized to int16 before it is checked, keeps every frame in between within its allowance;
+//! 4. the full check: an f64 forward kinematics of the stored values under both runtime models.
+//!    Where a point is over the bound, the allowances of every fit above it are halved at that
+//!    frame and its neighbours, and everything is refit (two or three rounds on the corpus).
+//!
+//! Tracks that fit one constant value become the node's static transform; tracks that never move
+//! are not written. Identical key-time sets share one accessor.
+
+use std::collections::HashMap;
+
+use glam::{DQuat, DVec3};
+use rayon::prelude::*;
+
+use crate::animation::{self, key_time, Clip, Model, Property, RotationEncoding, Track};
+use crate::playback::{self, quantize, QKey, Runtime};
+use crate::units::Conversion;
+use bvh2gltf_bvh::Bvh;
+
+/// A position tolerance: a length in output units or a share of the skeleton height.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Tolerance {
+    /// A length in output (glTF) units: metres when the output is in metres.
+    Length(f64),
+    /// A fraction of the skeleton height (0.001 for `0.1%`).
+    HeightShare(f64),
+}
+
+impl Default for Tolerance {
+    fn default() -> Tolerance {
+        Tolerance::HeightShare(0.001)
+    }
+}
+
+impl Tolerance {
+    /// The tolerance in output units for a skeleton height (BVH units) and output scale.
+    pub fn output_units(self, height: f64, scale: f64) -> f64 {
+        match self {
+            Tolerance::Length(l) => l,
+            Tolerance::HeightShare(f) => f * height * scale,
+        }
+    }
+}
+
+impl std::str::FromStr for Tolerance {
+    type Err = String;
+    /// `0.1%` (of skeleton height), `2mm`, `0.5cm`, `0.004m` (output units read as metres).
+    fn from_str(s: &str) -> Result<Tolerance, String> {
+        let t = s.trim();
+        let (num, unit) = match t.find(|c: char| c.is_ascii_alphabetic() || c == '%') {
+            Some(k) => t.split_at(k),
+            None => (t, ""),
+        };
+        let v: f64 = num.trim().parse().map_err(|_| {
+            format!("tolerance '{s}' is not a number with a unit (0.1%, 2mm, 0.5cm, 0.004m)")
+        })?;
+        if !(v.is_finite() && v > 0.0) {
+            return Err(format!("tolerance '{s}' must be a positive number"));
+        }
+        match unit.trim().to_ascii_lowercase().as_str() {
+            "%" => Ok(Tolerance::HeightShare(v / 100.0)),
+            "mm" => Ok(Tolerance::Length(v / 1000.0)),
+            "cm" => Ok(Tolerance::Length(v / 100.0)),
+            "m" => Ok(Tolerance::Length(v)),
+            _ => Err(format!(
+                "tolerance '{s}' needs a unit: % (of skeleton height), mm, cm or m"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Tolerance {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Tolerance::Length(l) => write!(f, "{}m", l),
+            Tolerance::HeightShare(x) => write!(f, "{}%", x * 100.0),
+        }
+    }
+}
+
+/// The share of the tolerance [`build`] holds back by default (0.5 %).
+pub const DEFAULT_MARGIN: f64 = 0.005;
+
+/// Inputs of [`build`] besides the BVH.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Options {
+    /// The bound in output units (world-space distance).
+    pub tolerance: f64,
+    /// Frames every animated track must keep (for example feature points); may be empty.
+    pub seed: Vec<usize>,
+    /// Share of the tolerance held back for what the models cannot see (0.005 = 0.5 %).
+    pub margin: f64,
+}
+
+/// Figures of a bounded fit.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Stats {
+    /// Keys over all written tracks.
+    pub keys: usize,
+    /// Rotation keys.
+    pub rotation_keys: usize,
+    /// Translation keys.
+    pub translation_keys: usize,
+    /// Written tracks.
+    pub tracks: usize,
+    /// Animated tracks folded into a static node transform.
+    pub folded: usize,
+    /// Distinct key-time sets.
+    pub time_sets: usize,
+    /// Share of the tolerance each fit started with (1: the whole bound).
+    pub budget_scale: f64,
+    /// Unused (kept at 1): fits are exact per point, not split along chains.
+    pub chain_tracks: usize,
+    /// Largest error, output units, spec sampler (normalized slerp).
+    pub max_err_normalized: f64,
+    /// Largest error, output units, three.js-style raw slerp.
+    pub max_err_raw: f64,
+    /// Fit rounds (full refits after local repairs).
+    pub fits: usize,
+}
+
+/// A bounded fit: the model to write, the union of key frames, and figures.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    /// The scene model (int16 rotations, per-track key times).
+    pub model: Model,
+    /// Sorted union of all key frames.
+    pub key_frames: Vec<usize>,
+    /// Figures.
+    pub stats: Stats,
+}
+
+/// The source motion in glTF space.
+struct Source {
+    n: usize,
+    frames: usize,
+    frame_time: f64,
+    times: Vec<f32>,
+    /// `[joint][frame]` unit local rotations, hemisphere-continuous.
+    rot: Vec<Vec<DQuat>>,
+    /// `[frame * n + joint]` world rotations.
+    wrot: Vec<DQuat>,
+    /// `[frame * n + joint]` world positions.
+    world: Vec<DVec3>,
+    parent: Vec<Option<usize>>,
+    /// Joints by depth (roots first); parents always in an earlier level.
+    levels: Vec<Vec<usize>>,
+    /// Points a joint's rotation places: descendants reached through joints without an animated
+    /// rotation (the first joint with one, and End Sites, end a path).
+    ctrl: Vec<Vec<usize>>,
+    rot_anim: Vec<bool>,
+    pos_anim: Vec<bool>,
+}
+
+impl Source {
+    fn new(bvh: &Bvh, conv: &Conversion) -> Source {
+        let n = bvh.joints.len();
+        let frames = bvh.frames;
+        let mut rot = vec![Vec::with_capacity(frames); n];
+        let mut pos = vec![Vec::with_capacity(frames); n];
+        let mut world = Vec::with_capacity(frames * n);
+        let mut wrot = Vec::with_capacity(frames * n);
+        let mut wt: Vec<bvh2gltf_core::Transform> = Vec::with_capacity(n);
+        for i in 0..frames {
+            wt.clear();
+            for j in 0..n {
+                let l = animation::gltf_local(bvh, conv, j, i);
+                let mut q = l.rotation.normalize();
+                if let Some(&p) = rot[j].last() {
+                    if q.dot(p) < 0.0 {
+                        q = -q;
+                    }
+                }
+                rot[j].push(q);
+                pos[j].push(l.translation);
+                let w = match bvh.joints[j].parent {
+                    Some(p) => wt[p].compose(&l),
+                    None => l,
+                };
+                wt.push(w);
+                world.push(w.translation);
+                wrot.push(w.rotation.normalize());
+            }
+        }
+        let parent: Vec<Option<usize>> = bvh.joints.iter().map(|j| j.parent).collect();
+        let children = bvh.child_lists();
+        let rot_anim: Vec<bool> = (0..n)
+            .map(|j| bvh.joints[j].has_rotation() && rot[j].iter().any(|q| *q != rot[j][0]))
+            .collect();
+        let pos_anim: Vec<bool> = (0..n)
+            .map(|j| bvh.joints[j].has_position() && pos[j].iter().any(|p| *p != pos[j][0]))
+            .collect();
+        let mut depth = vec![0usize; n];
+        let mut levels: Vec<Vec<usize>> = Vec::new();
+        for j in 0..n {
+            depth[j] = parent[j].map_or(0, |p| depth[p] + 1);
+            if levels.len() <= depth[j] {
+                levels.resize(depth[j] + 1, Vec::new());
+            }
+            levels[depth[j]].push(j);
+        }
+        let mut ctrl = vec![Vec::new(); n];
+        for (j, c) in ctrl.iter_mut().enumerate() {
+            let mut stack: Vec<usize> = children[j].iter().rev().copied().collect();
+            while let Some(d) = stack.pop() {
+                c.push(d);
+                if !rot_anim[d] {
+                    stack.extend(children[d].iter().rev());
+                }
+            }
+        }
+        Source {
+            n,
+            frames,
+            frame_time: bvh.frame_time,
+            times: (0..frames).map(|i| key_time(i, bvh.frame_time)).collect(),
+            rot,
+            wrot,
+            world,
+            parent,
+            levels,
+            ctrl,
+            rot_anim,
+            pos_anim,
+        }
+    }
+}
+
+/// One track as a curve the greedy fitter can key.
+trait Curve: Sync {
+    type K: Copy + Send;
+    fn pin(&self, i: usize, near: Option<&Self::K>) -> Self::K;
+    fn tangent(&self, base: &Self::K, i: usize) -> DVec3;
+    fn retract(&self, base: &Self::K, y: DVec3) -> Self::K;
+    fn err(&self, a: &Self::K, b: &Self::K, u: f64, i: usize) -> f64;
+}
+
+/// A rotation track against compensated targets: the error at frame `i` of a played local
+/// rotation `P` is `max_d |P o_d - r_d|` over the joint's placed points (`o_d` the point in the
+/// joint's source frame, `r_d` where it must land, in the parent's played frame).
+struct RotCurve {
+    target: Vec<DQuat>,
+    points: usize,
+    o: Vec<DVec3>,
+    r: Vec<DVec3>,
+    /// Allowed error per frame and point: `min(cap, residual + budget)`.
+    allow: Vec<f64>,
+    /// Lookahead pairs (point index `d` of a placed joint, one of that joint's own points):
+    /// the distance from the played joint to the point must stay near the bone length, or the
+    /// joint's own fit cannot reach it.
+    look: Vec<usize>,
+    /// Per frame and pair: where the pair's point must land (parent's played frame).
+    look_q: Vec<DVec3>,
+    /// Per frame and pair: bone length from the placed joint to the point.
+    look_len: Vec<f64>,
+    /// Per frame and pair: allowed length mismatch.
+    look_allow: Vec<f64>,
+}
+
+impl RotCurve {
+    /// Largest excess of a point's error over what it is allowed at frame `i` (<= 0 passes).
+    fn err_of(&self, i: usize, p: DQuat) -> f64 {
+        let k = self.points;
+        let mut worst = f64::NEG_INFINITY;
+        for d in 0..k {
+            let e = (p * self.o[i * k + d] - self.r[i * k + d]).length();
+            worst = worst.max(e - self.allow[i * k + d]);
+        }
+        let m = self.look.len();
+        for (x, &d) in self.look.iter().enumerate() {
+            let c = p * self.o[i * k + d];
+            let lr = ((self.look_q[i * m + x] - c).length() - self.look_len[i * m + x]).abs();
+            worst = worst.max(lr - self.look_allow[i * m + x]);
+        }
+        worst
+    }
+}
+
+/// Rotation vector of a unit quaternion (shortest way).
+fn log_q(q: DQuat) -> DVec3 {
+    let q = if q.w < 0.0 { -q } else { q };
+    let v = DVec3::new(q.x, q.y, q.z);
+    let s = v.length();
+    if s < 1e-12 {
+        return 2.0 * v;
+    }
+    v * (2.0 * s.atan2(q.w) / s)
+}
+
+impl Curve for RotCurve {
+    type K = QKey;
+    fn pin(&self, i: usize, near: Option<&QKey>) -> QKey {
+        quantize(self.target[i], near.map(|k| k.value))
+    }
+    fn tangent(&self, base: &QKey, i: usize) -> DVec3 {
+        log_q(base.value.normalize().conjugate() * self.target[i])
+    }
+    fn retract(&self, base: &QKey, y: DVec3) -> QKey {
+        let b = base.value.normalize() * DQuat::from_scaled_axis(y);
+        quantize(b, Some(base.value))
+    }
+    fn err(&self, a: &QKey, b: &QKey, u: f64, i: usize) -> f64 {
+        self.err_of(i, playback::slerp_norm(a.value, b.value, u))
+    }
+}
+
+/// A translation track against compensated targets (the joint's world position error).
+struct PosCurve {
+    target: Vec<DVec3>,
+    /// Allowed error per frame.
+    allow: Vec<f64>,
+}
+
+fn f32x3(v: DVec3) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+fn d3(v: [f32; 3]) -> DVec3 {
+    DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64)
+}
+
+impl Curve for PosCurve {
+    type K = [f32; 3];
+    fn pin(&self, i: usize, _near: Option<&[f32; 3]>) -> [f32; 3] {
+        f32x3(self.target[i])
+    }
+    fn tangent(&self, base: &[f32; 3], i: usize) -> DVec3 {
+        self.target[i] - d3(*base)
+    }
+    fn retract(&self, base: &[f32; 3], y: DVec3) -> [f32; 3] {
+        f32x3(d3(*base) + y)
+    }
+    fn err(&self, a: &[f32; 3], b: &[f32; 3], u: f64, i: usize) -> f64 {
+        let a = d3(*a);
+        let p = if u == 0.0 { a } else { a + (d3(*b) - a) * u };
+        (p - self.target[i]).length() - self.allow[i]
+    }
+}
+
+/// Greedy forward keying with free key values (see the module docs). Returns key frames and values.
+fn greedy<C: Curve>(c: &C, times: &[f32], forced: &[bool]) -> (Vec<usize>, Vec<C::K>) {
+    let f = times.len();
+    let mut frames = vec![0];
+    let mut keys = vec![c.pin(0, None)];
+    let mut a = 0;
+    let mut tang: Vec<DVec3> = Vec::new();
+    let mut last_len = 1;
+    while a + 1 < f {
+        let lim = (a + 1..f).find(|&i| forced[i]).unwrap_or(f - 1);
+        let va = keys[keys.len() - 1];
+        tang.clear();
+        let attempt = |b: usize, tang: &mut Vec<DVec3>| -> Option<C::K> {
+            while tang.len() < b - a {
+                let i = a + 1 + tang.len();
+                tang.push(c.tangent(&va, i));
+            }
+            let ta = times[a] as f64;
+            let span = times[b] as f64 - ta;
+            let (mut num, mut den) = (DVec3::ZERO, 0.0);
+            for i in a + 1..=b {
+                let u = (times[i] as f64 - ta) / span;
+                num += tang[i - a - 1] * u;
+                den += u * u;
+            }
+            let vb = c.retract(&va, num / den);
+            // check the far end first: it fails most often
+            let ok = (a + 1..=b).rev().all(|i| {
+                let u = (times[i] as f64 - ta) / span;
+                c.err(&va, &vb, u, i) <= 0.0
+            });
+            ok.then_some(vb)
+        };
+        let mut good: Option<(usize, C::K)> = None;
+        let mut bad: Option<usize> = None;
+        // start from the last segment's length (segments of a track tend to be alike)
+        let mut step = last_len.max(1);
+        if step > 1 {
+            if let Some(v) = attempt((a + step).min(lim), &mut tang) {
+                good = Some(((a + step).min(lim), v));
+                step *= 2;
+            } else {
+                bad = Some((a + step).min(lim));
+                if let Some(v) = attempt(a + 1, &mut tang) {
+                    good = Some((a + 1, v));
+                }
+            }
+        }
+        while bad.is_none() && good.is_none_or(|(g, _)| g < lim) {
+            let b = (a + step).min(lim);
+            match attempt(b, &mut tang) {
+                Some(v) => {
+                    good = Some((b, v));
+                    step *= 2;
+                }
+                None => bad = Some(b),
+            }
+        }
+        if let (Some((mut lo, mut lv)), Some(mut hi)) = (good, bad) {
+            while hi - lo > 1 {
+                let mid = lo + (hi - lo) / 2;
+                match attempt(mid, &mut tang) {
+                    Some(v) => {
+                        lo = mid;
+                        lv = v;
+                    }
+                    None => hi = mid,
+                }
+            }
+            good = Some((lo, lv));
+        }
+        // nothing passes (the target itself is out of reach): key the next frame; the full
+        // check finds the point and tightens the fits above it
+        let (b, vb) = good.unwrap_or_else(|| (a + 1, c.pin(a + 1, Some(&va))));
+        last_len = b - a;
+        frames.push(b);
+        keys.push(vb);
+        a = b;
+    }
+    (frames, keys)
+}
+
+/// A fitted track.
+#[derive(Clone, Debug)]
+enum Plan {
+    /// One constant value, folded into the node.
+    StaticRot(usize, [f32; 4]),
+    StaticPos(usize, [f32; 3]),
+    Rot(usize, Vec<usize>, Vec<QKey>),
+    Pos(usize, Vec<usize>, Vec<[f32; 3]>),
+}
+
+fn quat32(q: DQuat) -> [f32; 4] {
+    let q = q.normalize();
+    [q.x as f32, q.y as f32, q.z as f32, q.w as f32]
+}
+
+fn dq(q: [f32; 4]) -> DQuat {
+    DQuat::from_xyzw(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64)
+}
+
+/// Played value at every frame of keys at `frames` (LINEAR, as the spec sampler plays them).
+fn play<K: Copy, V>(
+    times: &[f32],
+    frames: &[usize],
+    keys: &[K],
+    mut at: impl FnMut(&K, &K, f64) -> V,
+) -> Vec<V> {
+    let kt: Vec<f32> = frames.iter().map(|&i| times[i]).collect();
+    times
+        .iter()
+        .map(|&t| {
+            let (k, u) = playback::locate(&kt, t as f64);
+            let b = if u == 0.0 { k } else { k + 1 };
+            at(&keys[k], &keys[b], u)
+        })
+        .collect()
+}
+
+/// A keyed track's float32 key times and stored values.
+type Keyed<'a, K> = Option<(Vec<f32>, &'a [K])>;
+
+/// Played local transforms of a plan set, per joint: static values or keyed tracks.
+struct Pose<'a> {
+    rot_static: Vec<DQuat>,
+    pos_static: Vec<DVec3>,
+    rot_track: Vec<Keyed<'a, QKey>>,
+    pos_track: Vec<Keyed<'a, [f32; 3]>>,
+}
+
+impl<'a> Pose<'a> {
+    fn new(src: &Source, nodes: &[animation::Node], plans: &'a [Plan]) -> Pose<'a> {
+        let mut p = Pose {
+            rot_static: nodes.iter().map(|n| dq(n.rotation)).collect(),
+            pos_static: nodes.iter().map(|n| d3(n.translation)).collect(),
+            rot_track: vec![None; src.n],
+            pos_track: vec![None; src.n],
+        };
+        let times = |fr: &[usize]| fr.iter().map(|&i| src.times[i]).collect::<Vec<f32>>();
+        for plan in plans {
+            match plan {
+                Plan::StaticRot(j, q) => p.rot_static[*j] = dq(*q),
+                Plan::StaticPos(j, t) => p.pos_static[*j] = d3(*t),
+                Plan::Rot(j, fr, k) => p.rot_track[*j] = Some((times(fr), k.as_slice())),
+                Plan::Pos(j, fr, k) => p.pos_track[*j] = Some((times(fr), k.as_slice())),
+            }
+        }
+        p
+    }
+
+    /// Largest world error over all frames and joints under a runtime model, and the
+    /// (frame, joint) pairs above `limit`.
+    fn max_error(&self, src: &Source, runtime: Runtime, limit: f64) -> (f64, Vec<(usize, usize)>) {
+        let n = src.n;
+        let per_frame = |i: usize| -> (f64, Vec<(usize, usize)>) {
+            let mut over = Vec::new();
+            let t = match runtime {
+                Runtime::Normalized => src.times[i] as f64,
+                Runtime::Raw => i as f64 * src.frame_time,
+            };
+            let mut wm: Vec<glam::DMat3> = Vec::with_capacity(n);
+            let mut wp: Vec<DVec3> = Vec::with_capacity(n);
+            let mut worst = 0.0f64;
+            for j in 0..n {
+                let q = match &self.rot_track[j] {
+                    None => self.rot_static[j],
+                    Some((times, keys)) => {
+                        let (k, u) = playback::locate(times, t);
+                        let a = keys[k].value;
+                        if u == 0.0 {
+                            match runtime {
+                                Runtime::Normalized => a.normalize(),
+                                Runtime::Raw => a,
+                            }
+                        } else {
+                            let b = keys[k + 1].value;
+                            match runtime {
+                                Runtime::Normalized => playback::slerp_norm(a, b, u),
+                                Runtime::Raw => playback::slerp_raw(a, b, u),
+                            }
+                        }
+                    }
+                };
+                let tr = match &self.pos_track[j] {
+                    None => self.pos_static[j],
+                    Some((times, keys)) => {
+                        let (k, u) = playback::locate(times, t);
+                        let a = d3(keys[k]);
+                        if u == 0.0 {
+                            a
+                        } else {
+                            a + (d3(keys[k + 1]) - a) * u
+                        }
+                    }
+                };
+                let m = match runtime {
+                    Runtime::Normalized => glam::DMat3::from_quat(q),
+                    Runtime::Raw => playback::matrix_raw(q),
+                };
+                let (m, p) = match src.parent[j] {
+                    Some(par) => (wm[par] * m, wp[par] + wm[par] * tr),
+                    None => (m, tr),
+                };
+                let e = (p - src.world[i * n + j]).length();
+                worst = worst.max(e);
+                if e.is_nan() || e > limit {
+                    over.push((i, j));
+                }
+                wm.push(m);
+                wp.push(p);
+            }
+            (worst, over)
+        };
+        let per: Vec<(f64, Vec<(usize, usize)>)> =
+            (0..src.frames).into_par_iter().map(per_frame).collect();
+        let worst = per.iter().fold(0.0f64, |a, p| a.max(p.0));
+        (worst, per.into_iter().flat_map(|p| p.1).collect())
+    }
+}
+
+/// Compensated local rotation targets of joint `j` and its placed points, given the played
+/// world transforms of its parent (`wpr`, `wpp`) and its own played world positions (`pos_j`).
+///
+/// The target rotation puts the placed points, in least squares, where the source has them,
+/// starting from the source rotation (two Gauss-Newton steps, twist kept by a small damping).
+fn rot_curve(
+    src: &Source,
+    j: usize,
+    wpr: &[DQuat],
+    pos_j: &[DVec3],
+    budget: &[f64],
+    cap: f64,
+) -> RotCurve {
+    let n = src.n;
+    let pts = &src.ctrl[j];
+    let k = pts.len();
+    let mut o = Vec::with_capacity(src.frames * k);
+    let mut r = Vec::with_capacity(src.frames * k);
+    let mut target: Vec<DQuat> = Vec::with_capacity(src.frames);
+    let mut allow = Vec::with_capacity(src.frames * k);
+    // lookahead pairs: placed joints that place points of their own
+    let mut look = Vec::new();
+    let mut look_pt = Vec::new();
+    for (x, &c) in pts.iter().enumerate() {
+        if src.rot_anim[c] {
+            for &g in &src.ctrl[c] {
+                look.push(x);
+                look_pt.push((c, g));
+            }
+        }
+    }
+    let lm = look.len();
+    let mut look_q = Vec::with_capacity(src.frames * lm);
+    let mut look_len = Vec::with_capacity(src.frames * lm);
+    let mut look_allow = Vec::with_capacity(src.frames * lm);
+    for i in 0..src.frames {
+        let wj = src.wrot[i * n + j];
+        let pj = src.world[i * n + j];
+        let pinv = wpr[i].conjugate();
+        for &d in pts {
+            o.push(wj.conjugate() * (src.world[i * n + d] - pj));
+            r.push(pinv * (src.world[i * n + d] - pos_j[i]));
+        }
+        let (oi, ri) = (&o[i * k..], &r[i * k..]);
+        let mut l = src.rot[j][i];
+        for _ in 0..2 {
+            let mut a = glam::DMat3::ZERO;
+            let mut b = DVec3::ZERO;
+            let mut scale = 0.0;
+            for d in 0..k {
+                let v = l * oi[d];
+                let e = ri[d] - v;
+                let vv = v.length_squared();
+                a += glam::DMat3::from_diagonal(DVec3::splat(vv))
+                    - glam::DMat3::from_cols(v * v.x, v * v.y, v * v.z);
+                b += v.cross(e);
+                scale += vv;
+            }
+            if scale <= 0.0 {
+                break;
+            }
+            a += glam::DMat3::from_diagonal(DVec3::splat(1e-6 * scale));
+            let det = a.determinant();
+            if det == 0.0 || det.is_nan() {
+                break;
+            }
+            let delta = a.inverse() * b;
+            if !delta.is_finite() {
+                break;
+            }
+            l = (DQuat::from_scaled_axis(delta) * l).normalize();
+        }
+        for d in 0..k {
+            let res = (l * oi[d] - ri[d]).length();
+            allow.push(cap.min(res + budget[i]));
+        }
+        for (x, &(c, g)) in look.iter().zip(&look_pt) {
+            let q = pinv * (src.world[i * n + g] - pos_j[i]);
+            let len = (src.world[i * n + g] - src.world[i * n + c]).length();
+            let lr = ((q - l * oi[*x]).length() - len).abs();
+            look_q.push(q);
+            look_len.push(len);
+            look_allow.push((LOOKAHEAD * cap).max(lr));
+        }
+        if let Some(&p) = target.last() {
+            if l.dot(p) < 0.0 {
+                l = -l;
+            }
+        }
+        target.push(l);
+    }
+    RotCurve {
+        target,
+        points: k,
+        o,
+        r,
+        allow,
+        look,
+        look_q,
+        look_len,
+        look_allow,
+    }
+}
+
+/// JSON bytes of one more key-time accessor (what a track keyed at every frame saves).
+const TIME_ACCESSOR_BYTES: usize = 120;
+
+/// A track keyed at most frames costs more with its own key times than keyed at every frame on
+/// the clip's shared all-frames time set: then key it at every frame (values pinned to the
+/// targets, which the checks above allow wherever any value is allowed).
+fn densify<C: Curve>(
+    c: &C,
+    (frames, keys): (Vec<usize>, Vec<C::K>),
+    f: usize,
+    value_bytes: usize,
+) -> (Vec<usize>, Vec<C::K>) {
+    let k = frames.len();
+    if k == f || k * (4 + value_bytes) + TIME_ACCESSOR_BYTES <= f * value_bytes {
+        return (frames, keys);
+    }
+    let mut out: Vec<C::K> = Vec::with_capacity(f);
+    for i in 0..f {
+        let v = c.pin(i, out.last());
+        out.push(v);
+    }
+    ((0..f).collect(), out)
+}
+
+/// Share of the cap a placed joint's distance to its own points may be off (what its own fit
+/// cannot correct), leaving the rest to that fit.
+const LOOKAHEAD: f64 = 0.85;
+
+/// Share of the bound the fits aim at (the full check is against the bound itself).
+const FIT_HEADROOM: f64 = 0.985;
+
+/// Played world transforms of one joint at every frame.
+struct JointPlay {
+    rot: Vec<DQuat>,
+    pos: Vec<DVec3>,
+}
+
+/// Fits joint `j`'s tracks (translation, then rotation) against targets compensating what its
+/// ancestors' fits already do; returns the plans and the joint's played world transforms.
+fn fit_joint(
+    src: &Source,
+    nodes: &[animation::Node],
+    played: &[JointPlay],
+    j: usize,
+    budget: &[f64],
+    cap: f64,
+    forced: &[bool],
+) -> (Vec<Plan>, JointPlay) {
+    let f = src.frames;
+    let seeded = (1..f).any(|i| forced[i]);
+    let (wpr, wpp): (Vec<DQuat>, Vec<DVec3>) = match src.parent[j] {
+        Some(p) => (played[p].rot.clone(), played[p].pos.clone()),
+        None => (vec![DQuat::IDENTITY; f], vec![DVec3::ZERO; f]),
+    };
+    let mut plans = Vec::new();
+    // translation
+    let local_t: Vec<DVec3> = if src.pos_anim[j] {
+        let target: Vec<DVec3> = (0..f)
+            .map(|i| wpr[i].conjugate() * (src.world[i * src.n + j] - wpp[i]))
+            .collect();
+        let allow: Vec<f64> = budget.iter().map(|b| b.min(cap)).collect();
+        let curve = PosCurve { target, allow };
+        let mean = curve.target.iter().fold(DVec3::ZERO, |a, &p| a + p) / f as f64;
+        // the source's own first value too: a joint that does not compensate may still pass
+        let fixed = [f32x3(mean), f32x3(curve.target[0]), nodes[j].translation]
+            .into_iter()
+            .find(|c| {
+                !seeded && (0..f).all(|i| (d3(*c) - curve.target[i]).length() <= curve.allow[i])
+            });
+        match fixed {
+            Some(c) => {
+                plans.push(Plan::StaticPos(j, c));
+                vec![d3(c); f]
+            }
+            None => {
+                let (fr, keys) = densify(&curve, greedy(&curve, &src.times, forced), f, 12);
+                let out = play(&src.times, &fr, &keys, |a, b, u| {
+                    let a = d3(*a);
+                    if u == 0.0 {
+                        a
+                    } else {
+                        a + (d3(*b) - a) * u
+                    }
+                });
+                plans.push(Plan::Pos(j, fr, keys));
+                out
+            }
+        }
+    } else {
+        vec![d3(nodes[j].translation); f]
+    };
+    let pos: Vec<DVec3> = (0..f).map(|i| wpp[i] + wpr[i] * local_t[i]).collect();
+    // rotation
+    let local_r: Vec<DQuat> = if src.rot_anim[j] {
+        if src.ctrl[j].is_empty() {
+            // Moves no measured point: a constant is exact.
+            let c = quat32(src.rot[j][0]);
+            plans.push(Plan::StaticRot(j, c));
+            vec![dq(c).normalize(); f]
+        } else {
+            let curve = rot_curve(src, j, &wpr, &pos, budget, cap);
+            let mean = curve
+                .target
+                .iter()
+                .fold(DQuat::from_xyzw(0.0, 0.0, 0.0, 0.0), |a, &q| a + q);
+            let fixed = [quat32(mean), quat32(curve.target[0]), nodes[j].rotation]
+                .into_iter()
+                .find(|c| {
+                    let q = dq(*c).normalize();
+                    !seeded && q.is_finite() && (0..f).all(|i| curve.err_of(i, q) <= 0.0)
+                });
+            match fixed {
+                Some(c) => {
+                    plans.push(Plan::StaticRot(j, c));
+                    vec![dq(c).normalize(); f]
+                }
+                None => {
+                    let (fr, keys) = densify(&curve, greedy(&curve, &src.times, forced), f, 8);
+                    let out = play(&src.times, &fr, &keys, |a, b, u| {
+                        playback::slerp_norm(a.value, b.value, u)
+                    });
+                    plans.push(Plan::Rot(j, fr, keys));
+                    out
+                }
+            }
+        }
+    } else {
+        vec![dq(nodes[j].rotation); f]
+    };
+    let rot = (0..f).map(|i| wpr[i] * local_r[i]).collect();
+    (plans, JointPlay { rot, pos })
+}
+
+/// Fits every track, level by level (parents before children); `budget[joint][frame]` is a
+/// joint's own allowed deviation, `cap` the most any point may be off.
+fn fit_all(
+    src: &Source,
+    nodes: &[animation::Node],
+    budget: &[Vec<f64>],
+    cap: f64,
+    forced: &[bool],
+) -> Vec<Plan> {
+    let mut played: Vec<JointPlay> = (0..src.n)
+        .map(|_| JointPlay {
+            rot: Vec::new(),
+            pos: Vec::new(),
+        })
+        .collect();
+    let mut by_joint: Vec<Vec<Plan>> = vec![Vec::new(); src.n];
+    for level in &src.levels {
+        let done: Vec<(usize, Vec<Plan>, JointPlay)> = level
+            .par_iter()
+            .map(|&j| {
+                let (p, jp) = fit_joint(src, nodes, &played, j, &budget[j], cap, forced);
+                (j, p, jp)
+            })
+            .collect();
+        for (j, p, jp) in done {
+            by_joint[j] = p;
+            played[j] = jp;
+        }
+    }
+    // node order, rotation before translation
+    let mut out = Vec::new();
+    for plans in by_joint {
+        let (r, t): (Vec<Plan>, Vec<Plan>) = plans
+            .into_iter()
+            .partition(|p| matches!(p, Plan::StaticRot(..) | Plan::Rot(..)));
+        out.extend(r);
+        out.extend(t);
+    }
+    out
+}
+
+/// Chooses per-track keys meeting `opts.tolerance` and builds the model (int16 rotations).
+///
+/// Each fit is exact per point against the played result of its ancestors, so every fit starts
+/// with the whole tolerance; where the full check (both runtime models) finds a point over it,
+/// the fits above that point are tightened at that frame and all is refit (after 12 rounds,
+/// everything is tightened). Fails, rather than return a model breaking the bound, when 24
+/// rounds do not pass (e.g. a tolerance below the int16 rotation step).
+pub fn build(bvh: &Bvh, conv: &Conversion, name: &str, opts: &Options) -> Result<Outcome, String> {
+    let base = animation::build(bvh, conv, &[0], name, &[]);
+    if bvh.frames == 0 {
+        let model = animation::build(bvh, conv, &[], name, &[]);
+        return Ok(Outcome {
+            model,
+            key_frames: vec![],
+            stats: Stats::default(),
+        });
+    }
+    let src = Source::new(bvh, conv);
+    let target = opts.tolerance * (1.0 - opts.margin);
+    let mut forced = vec![false; src.frames];
+    for &s in &opts.seed {
+        if s < src.frames {
+            forced[s] = true;
+        }
+    }
+    // `BVH2GLTF_DEBUG` prints each round's figures to stderr (the output does not change)
+    let debug = std::env::var_os("BVH2GLTF_DEBUG").is_some();
+    let mut fits = 0;
+    // Every fit's own deviation starts at the whole tolerance; where the full check finds a point
+    // over it, the fits above that point get a smaller allowance at that frame, and all is refit.
+    let mut budget = vec![vec![target; src.frames]; src.n];
+    // the fits aim a little below the bound: what they do not model (non-unit decoded
+    // quaternions, float32 statics) stays under it
+    let mut cap = target * FIT_HEADROOM;
+    for round in 0..24 {
+        fits += 1;
+        let t0 = std::time::Instant::now();
+        let plans = fit_all(&src, &base.nodes, &budget, cap, &forced);
+        let t1 = t0.elapsed().as_secs_f64();
+        let pose = Pose::new(&src, &base.nodes, &plans);
+        let (en, mut over) = pose.max_error(&src, Runtime::Normalized, target);
+        let (er, over_raw) = pose.max_error(&src, Runtime::Raw, target);
+        over.extend(over_raw);
+        if debug {
+            let keys: Vec<String> = plans
+                .iter()
+                .map(|p| match p {
+                    Plan::Rot(j, f, _) => format!("r{j}:{}", f.len()),
+                    Plan::Pos(j, f, _) => format!("t{j}:{}", f.len()),
+                    _ => "s".to_string(),
+                })
+                .collect();
+            eprintln!(
+                "round {round} fit {t1:.3}s verify {:.3}s err {en:.5} raw {er:.5} target {target:.5} over {} keys {}",
+                t0.elapsed().as_secs_f64() - t1,
+                over.len(),
+                keys.join(" ")
+            );
+        }
+        if over.is_empty() && en <= target && er <= target {
+            return Ok(assemble(&src, base, plans, name, 1.0, 1, en, er, fits));
+        }
+        over.sort_unstable();
+        over.dedup();
+        for (i, d) in over {
+            // the point's own translation fit and every fit above it
+            let mut a = Some(d);
+            while let Some(j) = a {
+                let near = i.saturating_sub(1)..(i + 2).min(src.frames);
+                for x in &mut budget[j][near] {
+                    *x *= 0.5;
+                }
+                a = src.parent[j];
+            }
+        }
+        if round >= 12 {
+            // not converging by local repair: tighten everything
+            for b in budget.iter_mut() {
+                for x in b.iter_mut() {
+                    *x *= 0.5;
+                }
+            }
+            cap *= 0.8;
+        }
+    }
+    Err(format!(
+        "no key set meets the tolerance {:.3e} (output units) with int16 rotations",
+        opts.tolerance
+    ))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn assemble(
+    src: &Source,
+    mut model: Model,
+    plans: Vec<Plan>,
+    name: &str,
+    scale: f64,
+    chain: usize,
+    en: f64,
+    er: f64,
+    fits: usize,
+) -> Outcome {
+    let mut stats = Stats {
+        budget_scale: scale,
+        chain_tracks: chain,
+        max_err_normalized: en,
+        max_err_raw: er,
+        fits,
+        ..Stats::default()
+    };
+    let mut time_sets: Vec<Vec<f32>> = Vec::new();
+    let mut by_times: HashMap<Vec<usize>, usize> = HashMap::new();
+    let mut union = vec![false; src.frames];
+    let mut tracks = Vec::new();
+    let mut set_of = |fr: &[usize], time_sets: &mut Vec<Vec<f32>>| -> usize {
+        for &i in fr {
+            union[i] = true;
+        }
+        *by_times.entry(fr.to_vec()).or_insert_with(|| {
+            time_sets.push(fr.iter().map(|&i| src.times[i]).collect());
+            time_sets.len() - 1
+        })
+    };
+    // node order, rotation before translation (plans come in that order)
+    for plan in &plans {
+        match plan {
+            Plan::StaticRot(j, q) => {
+                model.nodes[*j].rotation = *q;
+                stats.folded += 1;
+            }
+            Plan::StaticPos(j, t) => {
+                model.nodes[*j].translation = *t;
+                stats.folded += 1;
+            }
+            Plan::Rot(j, fr, keys) => {
+                let times = set_of(fr, &mut time_sets);
+                stats.rotation_keys += keys.len();
+                tracks.push(Track {
+                    node: *j,
+                    property: Property::Rotation,
+                    times,
+                    values: keys.iter().flat_map(|k| k.floats()).collect(),
+                });
+            }
+            Plan::Pos(j, fr, keys) => {
+                let times = set_of(fr, &mut time_sets);
+                stats.translation_keys += keys.len();
+                tracks.push(Track {
+                    node: *j,
+                    property: Property::Translation,
+                    times,
+                    values: keys.iter().flatten().copied().collect(),
+                });
+            }
+        }
+    }
+    if tracks.is_empty() {
+        // Nothing moves beyond the tolerance: one constant key keeps the clip in the file.
+        let root = src.parent.iter().position(|p| p.is_none()).unwrap_or(0);
+        let times = set_of(&[0], &mut time_sets);
+        tracks.push(Track {
+            node: root,
+            property: Property::Translation,
+            times,
+            values: model.nodes[root].translation.to_vec(),
+        });
+        stats.translation_keys += 1;
+    }
+    stats.tracks = tracks.len();
+    stats.keys = stats.rotation_keys + stats.translation_keys;
+    stats.time_sets = time_sets.len();
+    model.clip = Some(Clip {
+        name: name.to_string(),
+        time_sets,
+        tracks,
+        extras: None,
+        rotations: RotationEncoding::Int16,
+    });
+    Outcome {
+        model,
+        key_frames: union
+            .iter()
+            .enumerate()
+            .filter(|(_, &k)| k)
+            .map(|(i, _)| i)
+            .collect(),
+        stats,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::units::UpAxis;
+    use bvh2gltf_bvh::{parse, ParseOptions};
+
+    /// A small skeleton: T-pose first frame, then a jump into jittery motion with fast spins
+    /// (170 degrees per frame about Y for a stretch), at 120 fps.
+    fn clip(frames: usize) -> Bvh {
+        let mut t = String::from(
+            "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n\
+             JOINT Spine\n{\nOFFSET 0 10 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n\
+             JOINT Head\n{\nOFFSET 0 10 0\nCHANNELS 3 Zrotation Xrotation Yrotation\nEnd Site\n{\nOFFSET 0 5 0\n}\n}\n}\n\
+             JOINT Leg\n{\nOFFSET 3 -2 0\nCHANNELS 3 Zrotation Xrotation Yrotation\nEnd Site\n{\nOFFSET 0 -20 0\n}\n}\n}\nMOTION\n",
+        );
+        t.push_str(&format!("Frames: {frames}\nFrame Time: 0.0083333\n"));
+        let mut seed = 12345u64;
+        let mut noise = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 0.6
+        };
+        for i in 0..frames {
+            if i == 0 {
+                t.push_str(&["0"; 15].join(" "));
+            } else {
+                let x = i as f64 * 0.05;
+                let spin = if (50..70).contains(&i) {
+                    (i - 50) as f64 * 170.0
+                } else {
+                    0.0
+                };
+                let v = [
+                    x.sin() * 5.0,
+                    30.0 + noise(),
+                    x,
+                    10.0 * x.sin() + noise(),
+                    5.0 + noise(),
+                    spin + 20.0 * (0.3 * x).cos() + noise(),
+                    20.0 * x.cos() + noise(),
+                    noise(),
+                    3.0 + noise(),
+                    noise(),
+                    15.0 * (0.7 * x).sin(),
+                    noise(),
+                    40.0 * x.sin() + noise(),
+                    noise(),
+                    noise(),
+                ];
+                let line: Vec<String> = v.iter().map(|a| format!("{a:.4}")).collect();
+                t.push_str(&line.join(" "));
+            }
+            t.push('\n');
+        }
+        parse(t.as_bytes(), &ParseOptions::default()).unwrap()
+    }
+
+    #[test]
+    fn the_bound_holds_on_edge_cases() {
+        for frames in [1, 2, 3, 200] {
+            for (scale, up) in [(1.0, UpAxis::Y), (0.0254, UpAxis::Z)] {
+                let bvh = clip(frames);
+                let conv = Conversion::new(scale, up);
+                let height = bvh2gltf_bvh::fk::height(&bvh);
+                let tol = 0.001 * height * scale;
+                let opts = Options {
+                    tolerance: tol,
+                    seed: vec![],
+                    margin: DEFAULT_MARGIN,
+                };
+                let out = build(&bvh, &conv, "t", &opts).unwrap();
+                let enc = crate::write::encode(&out.model, None).unwrap();
+                let glb = crate::write::glb_bytes(&enc).unwrap();
+                let err = crate::convert::measure_glb(
+                    &bvh,
+                    &glb,
+                    &conv,
+                    height,
+                    std::path::Path::new("t.glb"),
+                )
+                .unwrap();
+                assert!(
+                    err.sampler.max_pct <= 0.1,
+                    "{frames} frames, scale {scale}: {}",
+                    err.sampler.max_pct
+                );
+                let clip = out.model.clip.as_ref().unwrap();
+                for t in clip
+                    .tracks
+                    .iter()
+                    .filter(|t| t.property == Property::Rotation)
+                {
+                    for w in t.values.chunks(4).collect::<Vec<_>>().windows(2) {
+                        let d: f32 = w[0].iter().zip(w[1]).map(|(a, b)| a * b).sum();
+                        assert!(d >= 0.0, "neighbour keys in opposite hemispheres");
+                    }
+                }
+                if frames > 50 {
+                    assert!(out.stats.keys < 4 * frames, "{}", out.stats.keys);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn tolerances_parse_with_units() {
+        assert_eq!("0.1%".parse(), Ok(Tolerance::HeightShare(0.001)));
+        assert_eq!("2mm".parse(), Ok(Tolerance::Length(0.002)));
+        assert_eq!("0.5cm".parse(), Ok(Tolerance::Length(0.005)));
+        assert_eq!("0.004m".parse(), Ok(Tolerance::Length(0.004)));
+        assert!("0.1".parse::<Tolerance>().is_err());
+        assert!("-1%".parse::<Tolerance>().is_err());
+        assert!("nan%".parse::<Tolerance>().is_err());
+    }
+
+    #[test]
+    fn log_of_a_rotation_is_its_rotation_vector() {
+        let v = DVec3::new(0.3, -0.2, 0.9);
+        let r = log_q(DQuat::from_scaled_axis(v));
+        assert!((r - v).length() < 1e-12);
+        let r = log_q(-DQuat::from_scaled_axis(v));
+        assert!((r - v).length() < 1e-12);
+    }
+}

@@ -1,0 +1,212 @@
+//! Exact f64 models of how a glTF runtime plays stored keys, for verifying error bounds before
+//! anything is written.
+//!
+//! Two runtime models are kept, and a bounded conversion must meet its bound under both:
+//! - [`Runtime::Normalized`]: the glTF spec's sampler as [`bvh2gltf_runtime`] implements it (decoded
+//!   quaternions, shortest-path slerp, normalized result);
+//! - [`Runtime::Raw`]: three.js (`Quaternion.slerpFlat` on the decoded values without
+//!   renormalizing, then `Matrix4.compose`, which uses a non-unit quaternion as it is).
+//!
+//! Rotations are stored as normalized int16 and decoded as `max(c / 32767, -1)` in float32, the
+//! way the `gltf` crate and three.js read them; [`quantize`] picks, among the 16 neighbouring
+//! grid points, the one closest in direction and unit length.
+
+use glam::{DMat3, DQuat, DVec3};
+
+/// Which runtime behaviour to model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Runtime {
+    /// Spec sampler: normalized slerp (what `restore.rs` does).
+    Normalized,
+    /// three.js: slerp on the decoded values, non-unit result used as is.
+    Raw,
+}
+
+/// An int16 quaternion as stored (x, y, z, w), with its float32 decoding as f64.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct QKey {
+    /// Stored components.
+    pub code: [i16; 4],
+    /// Decoded value (`max(c as f32 / 32767, -1)` widened to f64), not normalized.
+    pub value: DQuat,
+}
+
+/// Decodes one normalized int16 component exactly as the `gltf` crate does.
+pub fn decode_i16(c: i16) -> f32 {
+    (c as f32 * 32767.0_f32.recip()).max(-1.0)
+}
+
+fn decode4(c: [i16; 4]) -> DQuat {
+    DQuat::from_xyzw(
+        decode_i16(c[0]) as f64,
+        decode_i16(c[1]) as f64,
+        decode_i16(c[2]) as f64,
+        decode_i16(c[3]) as f64,
+    )
+}
+
+impl QKey {
+    /// The key from stored components.
+    pub fn from_code(code: [i16; 4]) -> QKey {
+        QKey {
+            code,
+            value: decode4(code),
+        }
+    }
+
+    /// The same rotation with all signs flipped (exact on the int16 grid, since -32768 is never used).
+    pub fn negated(self) -> QKey {
+        QKey::from_code(self.code.map(|c| -c))
+    }
+
+    /// The decoded floats as written into a model track (`c / 32767` in float32).
+    pub fn floats(self) -> [f32; 4] {
+        self.code.map(decode_i16)
+    }
+}
+
+/// Quantizes a rotation to int16, in the hemisphere of `near` when given (dot >= 0).
+///
+/// Of the 16 floor/ceil combinations, the one with the smallest direction error plus unit-length
+/// error is kept (the second matters to runtimes that do not renormalize).
+pub fn quantize(q: DQuat, near: Option<DQuat>) -> QKey {
+    let mut q = q.normalize();
+    if !q.is_finite() {
+        q = DQuat::IDENTITY;
+    }
+    if near.is_some_and(|n| n.dot(q) < 0.0) {
+        q = -q;
+    }
+    let comps = [q.x, q.y, q.z, q.w];
+    let mut lo = [0i16; 4];
+    for k in 0..4 {
+        lo[k] = (comps[k] * 32767.0).floor().clamp(-32767.0, 32767.0) as i16;
+    }
+    let mut best: Option<(f64, QKey)> = None;
+    for mask in 0..16u32 {
+        let mut code = lo;
+        for (k, c) in code.iter_mut().enumerate() {
+            if mask & (1 << k) != 0 {
+                *c = c.saturating_add(1);
+            }
+        }
+        let key = QKey::from_code(code);
+        let len2 = key.value.length_squared();
+        if len2 <= 0.0 {
+            continue;
+        }
+        let dir = key.value / len2.sqrt();
+        let cost = 2.0 * (dir - q).length() + (len2 - 1.0).abs();
+        if best.as_ref().is_none_or(|(c, _)| cost < *c) {
+            best = Some((cost, key));
+        }
+    }
+    let mut key = best.map_or(QKey::from_code([0, 0, 0, 32767]), |(_, k)| k);
+    if let Some(n) = near {
+        if n.dot(key.value) < 0.0 {
+            key = key.negated();
+        }
+    }
+    key
+}
+
+/// Key index and factor for time `t` over float32 key times (clamped), as `restore.rs` locates.
+pub fn locate(times: &[f32], t: f64) -> (usize, f64) {
+    let n = times.len();
+    if n == 1 || t <= times[0] as f64 {
+        return (0, 0.0);
+    }
+    if t >= times[n - 1] as f64 {
+        return (n - 1, 0.0);
+    }
+    let k = times.partition_point(|&x| (x as f64) <= t) - 1;
+    let (a, b) = (times[k] as f64, times[k + 1] as f64);
+    (k, (t - a) / (b - a))
+}
+
+/// three.js `Quaternion.slerpFlat` on the given (possibly non-unit) values.
+pub fn slerp_raw(a: DQuat, b: DQuat, t: f64) -> DQuat {
+    if t == 0.0 {
+        return a;
+    }
+    if t == 1.0 {
+        return b;
+    }
+    if a == b {
+        return a;
+    }
+    let mut s = 1.0 - t;
+    let mut tt = t;
+    let cos = a.dot(b);
+    let dir = if cos >= 0.0 { 1.0 } else { -1.0 };
+    let sqr_sin = 1.0 - cos * cos;
+    if sqr_sin > f64::EPSILON {
+        let sin = sqr_sin.sqrt();
+        let len = sin.atan2(cos * dir);
+        s = (s * len).sin() / sin;
+        tt = (tt * len).sin() / sin;
+    }
+    let t_dir = tt * dir;
+    let mut r = DQuat::from_xyzw(
+        a.x * s + b.x * t_dir,
+        a.y * s + b.y * t_dir,
+        a.z * s + b.z * t_dir,
+        a.w * s + b.w * t_dir,
+    );
+    if s == 1.0 - t {
+        let f = 1.0 / r.length();
+        r = DQuat::from_xyzw(r.x * f, r.y * f, r.z * f, r.w * f);
+    }
+    r
+}
+
+/// The rotation part of three.js `Matrix4.compose` for a quaternion used as it is (unit scale).
+pub fn matrix_raw(q: DQuat) -> DMat3 {
+    let (x, y, z, w) = (q.x, q.y, q.z, q.w);
+    let (x2, y2, z2) = (x + x, y + y, z + z);
+    let (xx, xy, xz) = (x * x2, x * y2, x * z2);
+    let (yy, yz, zz) = (y * y2, y * z2, z * z2);
+    let (wx, wy, wz) = (w * x2, w * y2, w * z2);
+    DMat3::from_cols(
+        DVec3::new(1.0 - (yy + zz), xy + wz, xz - wy),
+        DVec3::new(xy - wz, 1.0 - (xx + zz), yz + wx),
+        DVec3::new(xz + wy, yz - wx, 1.0 - (xx + yy)),
+    )
+}
+
+/// Spec slerp of two decoded keys at factor `u` (shortest path, normalized), as `restore.rs` plays it.
+pub fn slerp_norm(a: DQuat, b: DQuat, u: f64) -> DQuat {
+    if u == 0.0 {
+        return a.normalize();
+    }
+    bvh2gltf_runtime::slerp_quat(a, b, u)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantized_keys_stay_close_and_in_the_hemisphere() {
+        let q = DQuat::from_axis_angle(DVec3::new(1.0, 2.0, 3.0).normalize(), 2.9);
+        let k = quantize(q, Some(-q));
+        assert!(k.value.dot(-q) > 0.0);
+        assert!((k.value.length() - 1.0).abs() < 4e-5);
+        assert!(k.code.iter().all(|&c| c > -32768));
+        assert!(k.negated().negated() == k);
+    }
+
+    #[test]
+    fn raw_slerp_matches_spec_slerp_on_unit_input() {
+        let a = DQuat::from_rotation_y(0.3);
+        let b = DQuat::from_rotation_x(1.2);
+        for u in [0.0, 0.25, 0.5, 0.9, 1.0] {
+            let r = slerp_raw(a, b, u);
+            let n = slerp_norm(a, b, u);
+            assert!((r - n).length() < 1e-12, "{u}");
+            let m = matrix_raw(r);
+            let v = DVec3::new(0.3, -1.0, 2.0);
+            assert!((m * v - n * v).length() < 1e-12);
+        }
+    }
+}
