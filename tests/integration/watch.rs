@@ -1,16 +1,13 @@
 //! `watch` through the real binary: outputs follow created, changed (including half-written),
 //! renamed and deleted inputs within seconds, a bad file never stops it, Ctrl-C stops it cleanly.
-#![cfg(unix)]
 
-mod common;
-#[path = "common/project.rs"]
-mod project;
 
 use std::io::Write;
 use std::process::{Child, Stdio};
 use std::time::Duration;
 
 use project::{duration, loads, sample, Project};
+use crate::util::project;
 
 /// How long an output may take to follow its input.
 const FOLLOW: Duration = Duration::from_secs(10);

@@ -12,15 +12,15 @@ use bvh2gltf_bvh::fk as skeleton;
 use bvh2gltf_bvh::ParseError;
 use bvh2gltf_bvh::{parse, ParseOptions};
 use bvh2gltf_bvh::{Bvh, Channel};
+use crate::util;
 
-mod common;
 
 const DEFAULT: ParseOptions = ParseOptions { strict: false };
 const STRICT: ParseOptions = ParseOptions { strict: true };
 
 /// Reads one edge file, or `None` (after printing why) when the corpus is absent.
 fn read_edge(rel: &str) -> Option<(PathBuf, Vec<u8>)> {
-    let path = common::shared("corpus-edge")?.join(rel);
+    let path = util::shared("corpus-edge")?.join(rel);
     let text = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     Some((path, text))
 }
@@ -37,7 +37,7 @@ struct Layout {
 
 impl Layout {
     fn of(text: &[u8]) -> Layout {
-        let lines: Vec<String> = common::line_ranges(text)
+        let lines: Vec<String> = util::line_ranges(text)
             .into_iter()
             .map(|(s, e)| String::from_utf8_lossy(&text[s..e]).into_owned())
             .collect();

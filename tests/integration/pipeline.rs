@@ -2,15 +2,13 @@
 //! in its output root), `check` (freshness, structure, budgets, JUnit and JSON), and the
 //! configuration's errors and defaults.
 
-mod common;
-#[path = "common/project.rs"]
-mod project;
 
 use std::path::Path;
 use std::process::Stdio;
 use std::time::Duration;
 
 use project::{loads, sample, text, Project};
+use crate::util::{self, project};
 
 /// A tree with nested folders: `in/walk.bvh`, `in/a/wave.bvh`, `in/a/b/jump.bvh`.
 fn tree() -> Project {
@@ -190,14 +188,14 @@ fn changing_settings_rebuilds_the_files_they_apply_to() {
 /// `40 * copies` of the project's samples; returns the number of inputs.
 fn big_tree(p: &Project, copies: usize) -> usize {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/corpus");
-    let corpus = dir.is_dir().then(|| common::bvh_files(&dir));
+    let corpus = dir.is_dir().then(|| util::bvh_files(&dir));
     let mut n = 0;
     match corpus {
         Some(files) => {
             for k in 0..copies {
                 for f in &files {
                     let bytes = std::fs::read(f).unwrap();
-                    p.write(&format!("in/copy{k}/{}", common::short(f)), &bytes);
+                    p.write(&format!("in/copy{k}/{}", util::short(f)), &bytes);
                     n += 1;
                 }
             }
@@ -221,7 +219,7 @@ fn big_tree(p: &Project, copies: usize) -> usize {
 fn large_tree(p: &Project) -> usize {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/corpus/cmu-cgspeed-via-assimp");
     let files = if dir.is_dir() {
-        common::bvh_files(&dir)
+        util::bvh_files(&dir)
     } else {
         Vec::new()
     };
@@ -926,13 +924,13 @@ fn the_repository_pipeline_builds_the_samples() {
     let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
     let config = std::fs::read_to_string(repo.join("pipeline.toml")).unwrap();
     p.config(&config);
-    for s in common::samples() {
+    for s in util::samples() {
         let name = s.file_name().unwrap().to_string_lossy().into_owned();
         p.write(&format!("samples/{name}"), &std::fs::read(&s).unwrap());
     }
     let o = p.run(&["build"]);
     assert_code(&o, 0);
-    assert_eq!(p.outputs("glb").len(), common::samples().len());
+    assert_eq!(p.outputs("glb").len(), util::samples().len());
     let o = p.run(&["check"]);
     assert_code(&o, 0);
     // The rule for Z-up files applies to zup_walk only.

@@ -1,7 +1,9 @@
 //! Helpers shared by the integration tests: where the shared corpora and tools are.
-#![allow(dead_code)]
+
 
 use std::path::{Path, PathBuf};
+
+pub mod project;
 
 /// Skips a test with a printed reason, or fails it when `BVH2GLTF_REQUIRE_SHARED` is set (CI
 /// sets it whenever ../shared exists, so a check that cannot run is a failure there, not a skip).

@@ -2,7 +2,6 @@
 //! file (read with the `gltf` crate, sampled by the crate's LINEAR sampler), every joint and End
 //! Site is within 1e-4 % of the skeleton height of the BVH forward kinematics at every frame.
 
-mod common;
 
 use std::path::Path;
 
@@ -12,6 +11,7 @@ use bvh2gltf_convert::keys::KeyMode;
 use bvh2gltf_convert::measure;
 use bvh2gltf_convert::units::{Conversion, ScaleSetting, UpAxis};
 use bvh2gltf_runtime::Rig;
+use crate::util;
 
 /// Settings for `--keys all`.
 fn exact() -> Settings {
@@ -75,7 +75,7 @@ fn check_exact(input: &Path, output: &Path, settings: &Settings) -> f64 {
 
 #[test]
 fn every_corpus_file_converts_exactly() {
-    let Some(files) = common::corpus() else {
+    let Some(files) = util::corpus() else {
         return;
     };
     assert_eq!(files.len(), 47, "the corpus README lists 47 files");
@@ -84,10 +84,10 @@ fn every_corpus_file_converts_exactly() {
     for f in &files {
         let out = dir
             .path()
-            .join(format!("{}.glb", common::short(f).replace('/', "__")));
+            .join(format!("{}.glb", util::short(f).replace('/', "__")));
         let e = check_exact(f, &out, &exact());
         if e > worst.0 {
-            worst = (e, common::short(f));
+            worst = (e, util::short(f));
         }
     }
     eprintln!(
@@ -100,12 +100,12 @@ fn every_corpus_file_converts_exactly() {
 
 #[test]
 fn gltf_with_bin_is_exact_too() {
-    let Some(files) = common::corpus() else {
+    let Some(files) = util::corpus() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
     for f in files.iter().filter(|f| {
-        let s = common::short(f);
+        let s = util::short(f);
         s.contains("01_01") || s.contains("walk_normal") || s.contains("milad")
     }) {
         let out = dir.path().join(format!(
@@ -119,7 +119,7 @@ fn gltf_with_bin_is_exact_too() {
 
 #[test]
 fn fixed_scale_and_z_up_stay_exact() {
-    let Some(files) = common::corpus() else {
+    let Some(files) = util::corpus() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -129,7 +129,7 @@ fn fixed_scale_and_z_up_stay_exact() {
         ..exact()
     };
     for f in files.iter().filter(|f| {
-        let s = common::short(f);
+        let s = util::short(f);
         s.contains("bvh_example") || s.contains("walks_run") || s.contains("louise")
     }) {
         let out = dir
@@ -141,7 +141,7 @@ fn fixed_scale_and_z_up_stay_exact() {
 
 #[test]
 fn samples_convert_exactly() {
-    let files = common::samples();
+    let files = util::samples();
     let dir = tempfile::tempdir().unwrap();
     for f in &files {
         let out = dir
@@ -153,7 +153,7 @@ fn samples_convert_exactly() {
 
 #[test]
 fn output_is_byte_identical_across_runs() {
-    let Some(files) = common::corpus() else {
+    let Some(files) = util::corpus() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -188,12 +188,12 @@ fn output_is_byte_identical_across_runs() {
 #[test]
 fn the_measurement_sees_a_one_degree_error() {
     // Guard against a measurement that cannot fail: turn one joint by one degree at one key.
-    let Some(files) = common::corpus() else {
+    let Some(files) = util::corpus() else {
         return;
     };
     let f = files
         .iter()
-        .find(|f| common::short(f).contains("walk01"))
+        .find(|f| util::short(f).contains("walk01"))
         .unwrap();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("w.glb");

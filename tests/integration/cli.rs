@@ -1,6 +1,5 @@
 //! The real binary: `convert`, `info`, reports, exit codes, help.
 
-mod common;
 
 use std::path::Path;
 

@@ -10,8 +10,8 @@ use assert_cmd::Command;
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_bvh::ParseError;
 use bvh2gltf_bvh::{parse, ParseOptions};
+use crate::util;
 
-mod common;
 
 const DEFAULT: ParseOptions = ParseOptions { strict: false };
 const STRICT: ParseOptions = ParseOptions { strict: true };
@@ -48,11 +48,11 @@ impl Rng {
 
 /// A corpus file, or `None` (after printing why) when the corpus is absent.
 fn corpus(rel: &str) -> Option<Vec<u8>> {
-    let path = common::shared("corpus")?.join(rel);
+    let path = util::shared("corpus")?.join(rel);
     Some(std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())))
 }
 
-/// 1-based (line, column) of byte offset `pos`, computed from [`common::line_ranges`].
+/// 1-based (line, column) of byte offset `pos`, computed from [`util::line_ranges`].
 fn line_col(lines: &[(usize, usize)], pos: usize) -> (usize, usize) {
     let idx = lines.partition_point(|&(s, _)| s <= pos) - 1;
     (idx + 1, pos - lines[idx].0 + 1)
@@ -61,7 +61,7 @@ fn line_col(lines: &[(usize, usize)], pos: usize) -> (usize, usize) {
 /// 1-based number of the first line containing `needle`.
 fn line_with(text: &str, needle: &str) -> usize {
     let t = text.as_bytes();
-    common::line_ranges(t)
+    util::line_ranges(t)
         .iter()
         .position(|&(s, e)| text[s..e].contains(needle))
         .unwrap_or_else(|| panic!("no line contains {needle:?}"))
@@ -73,13 +73,13 @@ fn pos_of(text: &str, needle: &str) -> (usize, usize) {
     let at = text
         .find(needle)
         .unwrap_or_else(|| panic!("{needle:?} not found"));
-    line_col(&common::line_ranges(text.as_bytes()), at)
+    line_col(&util::line_ranges(text.as_bytes()), at)
 }
 
 /// The location is inside the text: line in range, column within that line (or just past its end),
 /// and the message says something.
 fn assert_sane(text: &[u8], e: &ParseError, what: &str) {
-    let lines = common::line_ranges(text);
+    let lines = util::line_ranges(text);
     let (line, col) = (e.location.line, e.location.column);
     assert!(line >= 1 && col >= 1, "{what}: location {line}:{col} ({e})");
     assert!(
@@ -120,7 +120,7 @@ fn assert_consistent(text: &[u8], b: &Bvh, what: &str) {
         next += j.channels.len();
     }
     assert_eq!(next, b.channels, "{what}: channel count");
-    let nlines = common::line_ranges(text).len();
+    let nlines = util::line_ranges(text).len();
     assert!(b.warnings.len() <= 1, "{what}: {:?}", b.warnings);
     for w in &b.warnings {
         assert!(w.line >= 1 && w.line <= nlines, "{what}: warning {w:?}");
@@ -264,7 +264,7 @@ fn mixed_eol(text: &str) -> String {
 #[test]
 fn joint_lines_are_the_lines_of_their_keywords_for_any_line_ending() {
     let lf = base();
-    let keyword_lines: Vec<usize> = common::line_ranges(lf.as_bytes())
+    let keyword_lines: Vec<usize> = util::line_ranges(lf.as_bytes())
         .iter()
         .enumerate()
         .filter(|(_, &(s, e))| {
@@ -401,7 +401,7 @@ fn check_truncations(text: &[u8], name: &str, seed: u64) {
                     partial.is_none(),
                     "{what}: the cut last number {partial:?} is a number: {e}"
                 );
-                let nlines = common::line_ranges(cut).len();
+                let nlines = util::line_ranges(cut).len();
                 assert_eq!(
                     e.location.line, nlines,
                     "{what}: error on the last line: {e}"
@@ -471,7 +471,7 @@ struct Tok {
 }
 
 fn tokens(text: &[u8]) -> Vec<Tok> {
-    let lines = common::line_ranges(text);
+    let lines = util::line_ranges(text);
     let space = |b: u8| matches!(b, b' ' | b'\t' | b'\r' | b'\n' | 0x0b | 0x0c);
     let mut out = Vec::new();
     let mut i = 0;
@@ -874,7 +874,7 @@ fn more_frames_declared_than_lines_is_a_truncation_error_without_a_huge_allocati
     for declared in ["9", "99999999999999", "18446744073709551615"] {
         let text = base().replacen("Frames: 8", &format!("Frames: {declared}"), 1);
         let e = must_fail(text.as_bytes(), &DEFAULT, declared);
-        let lines = common::line_ranges(text.as_bytes());
+        let lines = util::line_ranges(text.as_bytes());
         assert_at(&e, lines.len(), 1, declared);
         assert!(e.message.contains("truncated"), "{e}");
         assert!(e.message.contains("found 8"), "{e}");
@@ -970,7 +970,7 @@ fn deep_nesting_fails_without_overflowing_the_stack() {
 
     let text = nested(5000);
     let e = must_fail(text.as_bytes(), &DEFAULT, "5000 levels");
-    let (s, end) = common::line_ranges(text.as_bytes())[e.location.line - 1];
+    let (s, end) = util::line_ranges(text.as_bytes())[e.location.line - 1];
     assert!(text[s..end].starts_with("JOINT "), "{e}");
     assert_eq!(e.location.column, 1, "{e}");
 
@@ -985,7 +985,7 @@ fn random_bytes_and_degenerate_files_fail() {
     let noise: Vec<u8> = (0..2 << 20).map(|_| rng.byte()).collect();
     must_fail(&noise, &DEFAULT, "2 MB of random bytes");
     let mut after_header = format!("{SKELETON}MOTION\nFrames: 8\nFrame Time: 0.1\n").into_bytes();
-    let header_lines = common::line_ranges(&after_header).len();
+    let header_lines = util::line_ranges(&after_header).len();
     after_header.extend_from_slice(&noise);
     let e = must_fail(&after_header, &DEFAULT, "random frames");
     assert!(e.location.line >= header_lines, "{e}");
@@ -1077,7 +1077,7 @@ fn nul_bytes_fail_where_they_are() {
                 String::from_utf8(t).unwrap()
             },
             "NUL in the middle".into(),
-            line_col(&common::line_ranges(text.as_bytes()), text.len() / 2).0,
+            line_col(&util::line_ranges(text.as_bytes()), text.len() / 2).0,
         ),
     ];
     for (bad, what, line) in cases {
@@ -1224,7 +1224,7 @@ fn the_binary_fails_with_one_located_error_and_leaves_no_output() {
     let third = frame_line(2);
     // Ends in "CHANNELS 3 ": the error is at the end of the file.
     let truncated = text[..text.find("CHANNELS 3 Xrotation").unwrap() + 11].to_string();
-    let lines = common::line_ranges(truncated.as_bytes());
+    let lines = util::line_ranges(truncated.as_bytes());
     let (s, e) = lines[lines.len() - 1];
     let cases = [
         BadInput {

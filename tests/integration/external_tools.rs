@@ -5,11 +5,11 @@
 //!
 //! Skips with a printed reason when ../shared/tools or Node.js is absent.
 
-mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Mutex;
+use crate::util;
 
 /// The validator and the oracle, when they can run here.
 struct Tools {
@@ -18,9 +18,9 @@ struct Tools {
 }
 
 fn tools() -> Option<Tools> {
-    let dir = common::shared("tools")?;
+    let dir = util::shared("tools")?;
     if Command::new("node").arg("--version").output().is_err() {
-        common::skip("node (Node.js) not found");
+        util::skip("node (Node.js) not found");
         return None;
     }
     Some(Tools {
@@ -120,14 +120,14 @@ fn parallel(
 /// Runs `check` on every corpus file with an output path in a temp dir; asserts no failures.
 fn over_corpus(check: impl Fn(&Tools, &Path, &Path) -> Result<String, String> + Sync) {
     let Some(tools) = tools() else { return };
-    let Some(files) = common::corpus() else {
+    let Some(files) = util::corpus() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
     let failures = parallel(&files, |f| {
         let out = dir
             .path()
-            .join(format!("{}.glb", common::short(f).replace('/', "__")));
+            .join(format!("{}.glb", util::short(f).replace('/', "__")));
         check(&tools, f, &out)
     });
     assert!(
@@ -154,12 +154,12 @@ fn validator_and_oracle_accept_every_exact_corpus_output() {
         if !within || !all_matched(&joints) || !all_matched(&ends) {
             return Err(format!(
                 "{}: oracle max_err_pct={max} joints={joints} end_sites={ends}\n{o}",
-                common::short(f)
+                util::short(f)
             ));
         }
         Ok(format!(
             "{:<60} validator 0/0  oracle max_err_pct={max:.3e} joints={joints} end_sites={ends}",
-            common::short(f)
+            util::short(f)
         ))
     });
 }
@@ -193,12 +193,12 @@ fn feature_keys_are_valid_and_our_error_matches_three_js() {
         if !(agree(our_max, three_max) && agree(our_mean, three_mean)) {
             return Err(format!(
                 "{}: ours max {our_max} mean {our_mean}, three.js max {three_max} mean {three_mean}",
-                common::short(f)
+                util::short(f)
             ));
         }
         Ok(format!(
             "{:<60} kept {}/{}  ours max {our_max:.4}% mean {our_mean:.4}%  three.js max {three_max:.4}% mean {three_mean:.4}%",
-            common::short(f),
+            util::short(f),
             r["kept_frames"],
             r["frames"]
         ))
@@ -209,7 +209,7 @@ fn feature_keys_are_valid_and_our_error_matches_three_js() {
 fn validator_accepts_gltf_with_bin_and_samples() {
     let Some(tools) = tools() else { return };
     let dir = tempfile::tempdir().unwrap();
-    let failures = parallel(&common::samples(), |f| {
+    let failures = parallel(&util::samples(), |f| {
         let stem = f.file_stem().unwrap().to_string_lossy().into_owned();
         let up = if stem.contains("zup") { "z" } else { "y" };
         let mut done = Vec::new();
