@@ -3,11 +3,9 @@
 
 use std::path::Path;
 
-use assert_cmd::Command;
+use assert_cmd::assert::OutputAssertExt;
 
-fn bin() -> Command {
-    Command::cargo_bin("bvh2gltf").unwrap()
-}
+use crate::util::bin;
 
 /// A small valid BVH written by the test itself (3 joints, 2 End Sites, 4 frames, cm units).
 const SMALL: &str = "HIERARCHY

@@ -7,7 +7,6 @@
 
 use std::path::PathBuf;
 
-use assert_cmd::Command;
 use bvh2gltf_bvh::fk as skeleton;
 use bvh2gltf_bvh::ParseError;
 use bvh2gltf_bvh::{parse, ParseOptions};
@@ -381,8 +380,7 @@ fn binary_warns_on_qavimator_trailer_and_fails_in_strict_mode() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("oc_ground01.glb");
 
-    let run = Command::cargo_bin("bvh2gltf")
-        .unwrap()
+    let run = util::bin()
         .arg("convert")
         .arg(&input)
         .arg("-o")
@@ -400,8 +398,7 @@ fn binary_warns_on_qavimator_trailer_and_fails_in_strict_mode() {
     assert_eq!(&glb[..4], b"glTF", "GLB magic");
 
     let strict_out = dir.path().join("strict.glb");
-    let run = Command::cargo_bin("bvh2gltf")
-        .unwrap()
+    let run = util::bin()
         .arg("convert")
         .arg(&input)
         .arg("-o")

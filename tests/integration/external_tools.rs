@@ -73,7 +73,7 @@ impl Tools {
 
 /// Converts with the real binary and returns its JSON report.
 fn convert(input: &Path, output: &Path, extra: &[&str]) -> serde_json::Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_bvh2gltf"))
+    let out = util::bin()
         .arg("convert")
         .arg(input)
         .arg("-o")

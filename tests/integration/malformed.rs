@@ -6,7 +6,6 @@
 
 use std::path::Path;
 
-use assert_cmd::Command;
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_bvh::ParseError;
 use bvh2gltf_bvh::{parse, ParseOptions};
@@ -1163,8 +1162,7 @@ fn dir_listing(dir: &Path) -> Vec<String> {
 }
 
 fn run_convert(input: &Path, output: &Path, extra: &[&str]) -> std::process::Output {
-    Command::cargo_bin("bvh2gltf")
-        .unwrap()
+    util::bin()
         .arg("convert")
         .arg(input)
         .arg("-o")

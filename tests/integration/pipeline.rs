@@ -277,7 +277,7 @@ fn build_killed(p: &Project, when: Kill) -> (usize, usize) {
     let before = p.outputs("glb").len();
     let listed = recorded(p).len();
     let start = std::time::Instant::now();
-    let mut child = std::process::Command::new(project::bin())
+    let mut child = util::bin()
         .args(["build", "--jobs", "1", "--quiet"])
         .current_dir(p.root())
         .stdout(Stdio::null())

@@ -7,7 +7,7 @@ use std::process::{Child, Stdio};
 use std::time::Duration;
 
 use project::{duration, loads, sample, Project};
-use crate::util::project;
+use crate::util::{self, project};
 
 /// How long an output may take to follow its input.
 const FOLLOW: Duration = Duration::from_secs(10);
@@ -21,7 +21,7 @@ struct Watcher {
 impl Watcher {
     fn start(p: &Project) -> Watcher {
         let log = p.path("watch.log");
-        let child = std::process::Command::new(project::bin())
+        let child = util::bin()
             .args(["watch", "--settle-ms", "200", "--jobs", "2"])
             .current_dir(p.root())
             .stdout(Stdio::null())

@@ -2,8 +2,15 @@
 
 
 use std::path::{Path, PathBuf};
+use std::process::Command;
 
 pub mod project;
+
+/// The `bvh2gltf` binary under test, as a command to add arguments to: the one place the tests
+/// start it (`.assert()` from `assert_cmd::assert::OutputAssertExt` works on it too).
+pub fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_bvh2gltf"))
+}
 
 /// Skips a test with a printed reason, or fails it when `BVH2GLTF_REQUIRE_SHARED` is set (CI
 /// sets it whenever ../shared exists, so a check that cannot run is a failure there, not a skip).

@@ -54,7 +54,7 @@ impl Project {
 
     /// Runs the binary with `args` in the project folder.
     pub fn run(&self, args: &[&str]) -> Output {
-        std::process::Command::new(bin())
+        super::bin()
             .args(args)
             .current_dir(self.root())
             .output()
@@ -87,11 +87,6 @@ impl Project {
             .and_then(|m| m.modified())
             .expect("mtime")
     }
-}
-
-/// The `bvh2gltf` binary under test.
-pub fn bin() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_bvh2gltf"))
 }
 
 /// The bytes of a project sample.
