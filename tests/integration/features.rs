@@ -8,6 +8,8 @@ use bvh2gltf_convert::features::Detector;
 use bvh2gltf_convert::keys::KeyMode;
 use bvh2gltf_runtime::{Rig, Target};
 
+use crate::util::rng::Rng;
+
 /// A minimal humanoid (cm): Hips > Spine > Head, two arms and two legs, named so that the
 /// effector detector finds head, hands and feet. Only the root moves: `root(i)` gives its position.
 fn humanoid(frames: usize, root: impl Fn(usize) -> [f64; 3]) -> String {
@@ -107,14 +109,9 @@ fn a_sharp_turn_is_a_key() {
 
 #[test]
 fn resting_noise_marks_no_feature_with_the_angle_detectors() {
-    // +-0.1 mm of jitter on a standing body (cm units): 0.01 cm, from a fixed-seed LCG
-    let mut seed = 0x2545_f491_4f6c_dd1du64;
-    let mut noise = move || {
-        seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0) * 0.01
-    };
+    // +-0.1 mm of jitter on a standing body (cm units): 0.01 cm, from the fixed-seed generator
+    let mut rng = Rng::new(0x2545_f491_4f6c_dd1d);
+    let mut noise = move || rng.signed_unit() * 0.01;
     let pts: Vec<[f64; 3]> = (0..90)
         .map(|_| [noise(), 95.0 + noise(), noise()])
         .collect();

@@ -5,17 +5,7 @@ use std::path::Path;
 use bvh2gltf_convert::convert::{convert_file, Settings};
 use bvh2gltf_runtime::Rig;
 
-struct Lcg(u64);
-
-impl Lcg {
-    fn next(&mut self) -> u64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        self.0 >> 33
-    }
-}
+use crate::util::rng::Rng;
 
 fn sample_glb(dir: &Path, ik: bool) -> Vec<u8> {
     let out = dir.join("walk.glb");
@@ -37,7 +27,7 @@ fn damaged_glb_files_give_errors_not_panics() {
     let dir = tempfile::tempdir().unwrap();
     let good = sample_glb(dir.path(), true);
     let json_len = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
-    let mut rng = Lcg(0x9e37_79b9_7f4a_7c15);
+    let mut rng = Rng::new(0x9e37_79b9_7f4a_7c15);
     let (mut ok, mut err) = (0, 0);
     for i in 0..3000 {
         let mut bytes = good.clone();
@@ -47,12 +37,12 @@ fn damaged_glb_files_give_errors_not_panics() {
         } else {
             20..20 + json_len
         };
-        for _ in 0..1 + rng.next() % 3 {
-            let at = region.start + (rng.next() as usize) % (region.end - region.start);
-            bytes[at] = match rng.next() % 4 {
+        for _ in 0..1 + rng.below(3) {
+            let at = region.start + rng.below(region.end - region.start);
+            bytes[at] = match rng.below(4) {
                 0 => b'9',
                 1 => b'-',
-                2 => (rng.next() % 256) as u8,
+                2 => rng.byte(),
                 _ => b' ',
             };
         }

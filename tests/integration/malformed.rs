@@ -2,7 +2,7 @@
 //!
 //! Truncations, token flips and byte mutations run over real files of `../shared/corpus/` (skipped
 //! with a `skipped: ...` line when the corpus is absent) and over a small BVH written here, so the
-//! targeted cases always run. Everything random comes from a fixed-seed xorshift generator.
+//! targeted cases always run. Everything random comes from the tests' fixed-seed generator ([`Rng`]).
 
 use std::path::Path;
 
@@ -10,6 +10,7 @@ use bvh2gltf_bvh::Bvh;
 use bvh2gltf_bvh::ParseError;
 use bvh2gltf_bvh::{parse, ParseOptions};
 use crate::util;
+use crate::util::rng::Rng;
 
 
 const DEFAULT: ParseOptions = ParseOptions { strict: false };
@@ -17,33 +18,6 @@ const STRICT: ParseOptions = ParseOptions { strict: true };
 
 // ---------------------------------------------------------------------------------------------
 // Helpers
-
-/// xorshift64*: small, deterministic, good enough to pick offsets and tokens.
-struct Rng(u64);
-
-impl Rng {
-    fn new(seed: u64) -> Rng {
-        Rng(seed.max(1))
-    }
-
-    fn next(&mut self) -> u64 {
-        let mut x = self.0;
-        x ^= x >> 12;
-        x ^= x << 25;
-        x ^= x >> 27;
-        self.0 = x;
-        x.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-
-    /// Uniform-ish in `0..n` (`n > 0`).
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-
-    fn byte(&mut self) -> u8 {
-        (self.next() >> 56) as u8
-    }
-}
 
 /// A corpus file, or `None` (after printing why) when the corpus is absent.
 fn corpus(rel: &str) -> Option<Vec<u8>> {

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 pub mod project;
+pub mod rng;
 
 /// The `bvh2gltf` binary under test, as a command to add arguments to: the one place the tests
 /// start it (`.assert()` from `assert_cmd::assert::OutputAssertExt` works on it too).
