@@ -74,10 +74,9 @@ fn check_exact(input: &Path, output: &Path, settings: &Settings) -> f64 {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn every_corpus_file_converts_exactly() {
-    let Some(files) = util::corpus() else {
-        return;
-    };
+    let files = util::corpus();
     assert_eq!(files.len(), 47, "the corpus README lists 47 files");
     let dir = tempfile::tempdir().unwrap();
     let mut worst = (0.0, String::new());
@@ -99,10 +98,9 @@ fn every_corpus_file_converts_exactly() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn gltf_with_bin_is_exact_too() {
-    let Some(files) = util::corpus() else {
-        return;
-    };
+    let files = util::corpus();
     let dir = tempfile::tempdir().unwrap();
     for f in files.iter().filter(|f| {
         let s = util::short(f);
@@ -118,10 +116,9 @@ fn gltf_with_bin_is_exact_too() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn fixed_scale_and_z_up_stay_exact() {
-    let Some(files) = util::corpus() else {
-        return;
-    };
+    let files = util::corpus();
     let dir = tempfile::tempdir().unwrap();
     let settings = Settings {
         scale: ScaleSetting::Factor(0.0254),
@@ -152,10 +149,9 @@ fn samples_convert_exactly() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn output_is_byte_identical_across_runs() {
-    let Some(files) = util::corpus() else {
-        return;
-    };
+    let files = util::corpus();
     let dir = tempfile::tempdir().unwrap();
     let features_ik = Settings {
         ik_targets: true,
@@ -186,11 +182,10 @@ fn output_is_byte_identical_across_runs() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn the_measurement_sees_a_one_degree_error() {
     // Guard against a measurement that cannot fail: turn one joint by one degree at one key.
-    let Some(files) = util::corpus() else {
-        return;
-    };
+    let files = util::corpus();
     let f = files
         .iter()
         .find(|f| util::short(f).contains("walk01"))

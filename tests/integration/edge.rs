@@ -2,8 +2,8 @@
 //! parser's documented rules: `Frames:` is authoritative, lines after the declared frames are
 //! ignored with one warning by default and are an error in strict mode.
 //!
-//! The corpus is third-party and lives outside the repository; when it is absent every test here
-//! prints `skipped: ...` and passes.
+//! The corpus is third-party and lives outside the repository: every test here is
+//! `#[ignore = "needs ../shared"]` and fails when run without it.
 
 use std::path::PathBuf;
 
@@ -17,11 +17,11 @@ use crate::util;
 const DEFAULT: ParseOptions = ParseOptions { strict: false };
 const STRICT: ParseOptions = ParseOptions { strict: true };
 
-/// Reads one edge file, or `None` (after printing why) when the corpus is absent.
-fn read_edge(rel: &str) -> Option<(PathBuf, Vec<u8>)> {
-    let path = util::shared("corpus-edge")?.join(rel);
+/// Reads one edge file (panics when the corpus is absent).
+fn read_edge(rel: &str) -> (PathBuf, Vec<u8>) {
+    let path = util::shared("corpus-edge").join(rel);
     let text = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    Some((path, text))
+    (path, text)
 }
 
 /// What the test itself reads from a file's text, independently of the parser.
@@ -114,8 +114,8 @@ fn check_trailer_rules(
     kind: &str,
     not_kind: &str,
     frame_like: bool,
-) -> Option<()> {
-    let (_, text) = read_edge(rel)?;
+) {
+    let (_, text) = read_edge(rel);
     let layout = Layout::of(&text);
     assert_eq!(layout.declared, declared, "{rel}: Frames: in the text");
     let line = layout.first_trailer_line();
@@ -170,10 +170,10 @@ fn check_trailer_rules(
     assert_eq!(e.location.column, 1, "{rel}: strict error column ({e})");
     assert!(e.message.contains(kind), "{rel}: strict error {e}");
     assert!(e.message.contains("strict"), "{rel}: strict error {e}");
-    Some(())
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn boxing_toes_extra_frame_line_is_ignored_with_one_warning() {
     check_trailer_rules(
         "assimp/Boxing_Toes.bvh",
@@ -185,6 +185,7 @@ fn boxing_toes_extra_frame_line_is_ignored_with_one_warning() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn oc_ground01_qavimator_trailer_is_ignored_with_one_warning() {
     check_trailer_rules(
         "opencollar-qavimator/oc_ground01.bvh",
@@ -196,6 +197,7 @@ fn oc_ground01_qavimator_trailer_is_ignored_with_one_warning() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn scalars_00_qavimator_trailer_is_ignored_with_one_warning() {
     // The trailer here starts with `eterm##$:...` and has blank lines inside it.
     check_trailer_rules(
@@ -208,6 +210,7 @@ fn scalars_00_qavimator_trailer_is_ignored_with_one_warning() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn couples_foot_bottom_qavimator_trailer_is_ignored_with_one_warning() {
     check_trailer_rules(
         "opencollar-qavimator/couples_foot-bottom.bvh",
@@ -219,8 +222,8 @@ fn couples_foot_bottom_qavimator_trailer_is_ignored_with_one_warning() {
 }
 
 /// Parses a file that must be clean in both modes: no warnings, same result strict or not.
-fn clean(rel: &str) -> Option<(Bvh, Vec<u8>)> {
-    let (_, text) = read_edge(rel)?;
+fn clean(rel: &str) -> (Bvh, Vec<u8>) {
+    let (_, text) = read_edge(rel);
     let bvh = ok(&text, &DEFAULT, rel);
     assert!(bvh.warnings.is_empty(), "{rel}: {:?}", bvh.warnings);
     assert_eq!(ok(&text, &STRICT, rel), bvh, "{rel}: strict mode agrees");
@@ -231,7 +234,7 @@ fn clean(rel: &str) -> Option<(Bvh, Vec<u8>)> {
         bvh.frames * bvh.channels,
         "{rel}: motion size"
     );
-    Some((bvh, text))
+    (bvh, text)
 }
 
 /// The frame values as the test reads them from the text (frame lines follow `Frame Time:`).
@@ -248,11 +251,10 @@ fn frames_from_text(text: &[u8]) -> Vec<Vec<f64>> {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn rotation_first_root_keeps_channel_order_and_positions_replace_offset() {
     use Channel::*;
-    let Some((bvh, text)) = clean("pybvh/rotation_first_root.bvh") else {
-        return;
-    };
+    let (bvh, text) = clean("pybvh/rotation_first_root.bvh");
     assert_eq!(bvh.frames, 4);
     assert_eq!(bvh.channels, 15);
     let names: Vec<&str> = bvh.joints.iter().map(|j| j.name.as_str()).collect();
@@ -326,10 +328,9 @@ fn rotation_first_root_keeps_channel_order_and_positions_replace_offset() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn full_precision_frame_time_is_kept_exactly() {
-    let Some((bvh, text)) = clean("pybvh/full_precision_frame_time.bvh") else {
-        return;
-    };
+    let (bvh, text) = clean("pybvh/full_precision_frame_time.bvh");
     assert_eq!(bvh.frame_time, "0.0417083750417".parse::<f64>().unwrap());
     assert_eq!(bvh.frame_time.to_bits(), 0.0417083750417f64.to_bits());
     assert_eq!(bvh.frames, 3);
@@ -341,10 +342,9 @@ fn full_precision_frame_time_is_kept_exactly() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn test_simple_has_two_joints_and_an_end_site_named_after_its_parent() {
-    let Some((bvh, text)) = clean("bvh_anim/test_simple.bvh") else {
-        return;
-    };
+    let (bvh, text) = clean("bvh_anim/test_simple.bvh");
     assert_eq!(bvh.joint_count(), 2);
     assert_eq!(bvh.joints.len(), 3);
     let (base, joint, end) = (&bvh.joints[0], &bvh.joints[1], &bvh.joints[2]);
@@ -371,11 +371,10 @@ fn test_simple_has_two_joints_and_an_end_site_named_after_its_parent() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn binary_warns_on_qavimator_trailer_and_fails_in_strict_mode() {
     let rel = "opencollar-qavimator/oc_ground01.bvh";
-    let Some((input, text)) = read_edge(rel) else {
-        return;
-    };
+    let (input, text) = read_edge(rel);
     let line = Layout::of(&text).first_trailer_line();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("oc_ground01.glb");

@@ -3,7 +3,8 @@
 //! GLTFLoader, the `oracle`) must agree with the BVH within 1e-3 % of the skeleton height for
 //! `--keys all`, and with our own restoration error within 1 % for `--keys features`.
 //!
-//! Skips with a printed reason when ../shared/tools or Node.js is absent.
+//! Every test here is `#[ignore = "needs ../shared"]`; run without ../shared/tools or Node.js,
+//! it fails.
 
 
 use std::path::{Path, PathBuf};
@@ -11,22 +12,22 @@ use std::process::Command;
 use std::sync::Mutex;
 use crate::util;
 
-/// The validator and the oracle, when they can run here.
+/// The validator and the oracle.
 struct Tools {
     validate: PathBuf,
     oracle: PathBuf,
 }
 
-fn tools() -> Option<Tools> {
-    let dir = util::shared("tools")?;
-    if Command::new("node").arg("--version").output().is_err() {
-        util::skip("node (Node.js) not found");
-        return None;
+/// The tools of ../shared/tools (panics when they or Node.js cannot run here).
+fn tools() -> Tools {
+    let dir = util::shared("tools");
+    if let Err(e) = Command::new("node").arg("--version").output() {
+        panic!("node (Node.js) cannot run, ../shared/tools needs it: {e}");
     }
-    Some(Tools {
+    Tools {
         validate: dir.join("validate"),
         oracle: dir.join("oracle"),
-    })
+    }
 }
 
 fn run(cmd: &mut Command) -> String {
@@ -119,10 +120,8 @@ fn parallel(
 
 /// Runs `check` on every corpus file with an output path in a temp dir; asserts no failures.
 fn over_corpus(check: impl Fn(&Tools, &Path, &Path) -> Result<String, String> + Sync) {
-    let Some(tools) = tools() else { return };
-    let Some(files) = util::corpus() else {
-        return;
-    };
+    let tools = tools();
+    let files = util::corpus();
     let dir = tempfile::tempdir().unwrap();
     let failures = parallel(&files, |f| {
         let out = dir
@@ -139,6 +138,7 @@ fn over_corpus(check: impl Fn(&Tools, &Path, &Path) -> Result<String, String> + 
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn validator_and_oracle_accept_every_exact_corpus_output() {
     over_corpus(|tools, f, out| {
         convert(f, out, &["--keys", "all"]);
@@ -167,6 +167,7 @@ fn validator_and_oracle_accept_every_exact_corpus_output() {
 /// `--keys features` at 30 degrees with IK targets: valid output for every corpus file, and the
 /// independent three.js restoration error agrees with our own sampler-only figure within 1 %.
 #[test]
+#[ignore = "needs ../shared"]
 fn feature_keys_are_valid_and_our_error_matches_three_js() {
     over_corpus(|tools, f, out| {
         let r = convert(
@@ -206,8 +207,9 @@ fn feature_keys_are_valid_and_our_error_matches_three_js() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn validator_accepts_gltf_with_bin_and_samples() {
-    let Some(tools) = tools() else { return };
+    let tools = tools();
     let dir = tempfile::tempdir().unwrap();
     let failures = parallel(&util::samples(), |f| {
         let stem = f.file_stem().unwrap().to_string_lossy().into_owned();

@@ -1,8 +1,8 @@
 //! Malformed input never panics, always names a line and column, and never leaves an output file.
 //!
-//! Truncations, token flips and byte mutations run over real files of `../shared/corpus/` (skipped
-//! with a `skipped: ...` line when the corpus is absent) and over a small BVH written here, so the
-//! targeted cases always run. Everything random comes from the tests' fixed-seed generator ([`Rng`]).
+//! Truncations, token flips and byte mutations run over a small BVH written here, so the targeted
+//! cases always run, and over real files of `../shared/corpus/` in the tests marked
+//! `#[ignore = "needs ../shared"]`. Everything random comes from the tests' fixed-seed generator ([`Rng`]).
 
 use std::path::Path;
 
@@ -19,10 +19,10 @@ const STRICT: ParseOptions = ParseOptions { strict: true };
 // ---------------------------------------------------------------------------------------------
 // Helpers
 
-/// A corpus file, or `None` (after printing why) when the corpus is absent.
-fn corpus(rel: &str) -> Option<Vec<u8>> {
-    let path = util::shared("corpus")?.join(rel);
-    Some(std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())))
+/// A corpus file (panics when the corpus is absent).
+fn corpus(rel: &str) -> Vec<u8> {
+    let path = util::shared("corpus").join(rel);
+    std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 /// 1-based (line, column) of byte offset `pos`, computed from [`util::line_ranges`].
@@ -395,37 +395,40 @@ fn truncation_small_files_at_every_offset() {
         let text = with_eol(&base(), eol);
         check_truncations(text.as_bytes(), &format!("synthetic {eol:?}"), 7);
     }
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn truncation_small_corpus_files_at_every_offset() {
     for rel in [
         "bvhio/example.bvh",
         "opencollar-secondlife/LockLegsHigh.bvh",
     ] {
-        let Some(text) = corpus(rel) else { return };
+        let text = corpus(rel);
         assert!(text.len() < 4096, "{rel} is small");
         check_truncations(&text, rel, 11);
     }
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn truncation_larger_files_crlf_and_lone_cr() {
     for (rel, seed) in [
         ("pybvh/bvh_test2.bvh", 21),
         ("bvh-toolbox/walk01.bvh", 22),
         ("opencollar-secondlife/walks_run.bvh", 23),
     ] {
-        let Some(text) = corpus(rel) else { return };
+        let text = corpus(rel);
         check_truncations(&text, rel, seed);
     }
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn corpus_line_endings_are_what_the_truncation_tests_assume() {
-    let Some(crlf) = corpus("pybvh/bvh_test2.bvh") else {
-        return;
-    };
+    let crlf = corpus("pybvh/bvh_test2.bvh");
     assert!(crlf.windows(2).any(|w| w == b"\r\n"));
-    let Some(cr) = corpus("opencollar-secondlife/walks_run.bvh") else {
-        return;
-    };
+    let cr = corpus("opencollar-secondlife/walks_run.bvh");
     assert!(cr.contains(&b'\r') && !cr.contains(&b'\n'), "lone-CR file");
     let b = must_parse(&cr, "walks_run");
     assert_eq!(b.frames, 31);
@@ -703,13 +706,18 @@ fn token_flips_fail_at_the_mutated_token() {
     }
     // Every kind of token was hit several times.
     assert!(seen.iter().all(|&n| n >= 5), "cases per kind: {seen:?}");
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn token_flips_in_corpus_files_fail_at_the_mutated_token() {
     for (rel, seed) in [
         ("bvhio/example.bvh", 31),
         ("opencollar-secondlife/LockLegsHigh.bvh", 32),
         ("pybvh/bvh_test2.bvh", 33),
         ("opencollar-secondlife/walks_run.bvh", 34),
     ] {
-        let Some(text) = corpus(rel) else { return };
+        let text = corpus(rel);
         check_flips(&text, rel, 50, seed);
     }
 }
@@ -753,9 +761,10 @@ fn a_frame_line_with_one_value_less_or_more_fails_at_that_line() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn a_corpus_frame_line_with_one_value_less_fails_at_that_line() {
     for rel in ["bvhio/example.bvh", "pybvh/bvh_test2.bvh"] {
-        let Some(text) = corpus(rel) else { return };
+        let text = corpus(rel);
         let n = must_parse(&text, rel).channels;
         let toks = tokens(&text);
         let kinds = classify(&text, &toks);
@@ -1087,28 +1096,21 @@ fn mutate(text: &[u8], rng: &mut Rng) -> Vec<u8> {
     m
 }
 
-#[test]
-fn random_byte_mutations_never_panic_and_always_locate_errors() {
-    let mut files: Vec<(String, Vec<u8>)> = EOLS
-        .iter()
+/// The synthetic file with each line ending.
+fn synthetic_files() -> Vec<(String, Vec<u8>)> {
+    EOLS.iter()
         .map(|eol| {
             (
                 format!("synthetic {eol:?}"),
                 with_eol(&synthetic(3, 3), eol).into_bytes(),
             )
         })
-        .collect();
-    for rel in [
-        "opencollar-secondlife/LockLegsHigh.bvh",
-        "opencollar-secondlife/new_poses_StiffNeck.bvh",
-        "bvhio/example.bvh",
-        "opencollar-secondlife/couples_foot-top.bvh",
-    ] {
-        match corpus(rel) {
-            Some(t) => files.push((rel.to_string(), t)),
-            None => break,
-        }
-    }
+        .collect()
+}
+
+/// 2000 mutations, taking the files in turn: none panics, every error is located, and both
+/// outcomes occur.
+fn check_mutations(files: &[(String, Vec<u8>)]) {
     let mut rng = Rng::new(2024);
     let (mut oks, mut errs) = (0, 0);
     for i in 0..2000 {
@@ -1121,6 +1123,26 @@ fn random_byte_mutations_never_panic_and_always_locate_errors() {
     }
     // Both outcomes occur: the mutations are neither all harmless nor all fatal.
     assert!(oks > 100 && errs > 100, "{oks} parsed, {errs} failed");
+}
+
+#[test]
+fn random_byte_mutations_never_panic_and_always_locate_errors() {
+    check_mutations(&synthetic_files());
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn random_byte_mutations_of_corpus_files_never_panic_and_always_locate_errors() {
+    let mut files = synthetic_files();
+    for rel in [
+        "opencollar-secondlife/LockLegsHigh.bvh",
+        "opencollar-secondlife/new_poses_StiffNeck.bvh",
+        "bvhio/example.bvh",
+        "opencollar-secondlife/couples_foot-top.bvh",
+    ] {
+        files.push((rel.to_string(), corpus(rel)));
+    }
+    check_mutations(&files);
 }
 
 // ---------------------------------------------------------------------------------------------

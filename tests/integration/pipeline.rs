@@ -184,52 +184,24 @@ fn changing_settings_rebuilds_the_files_they_apply_to() {
     assert_code(&p.run(&["check"]), 0);
 }
 
-/// Fills `in/` with `copies` copies of the corpus when ../shared/corpus is present, else with
-/// `40 * copies` of the project's samples; returns the number of inputs.
-fn big_tree(p: &Project, copies: usize) -> usize {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/corpus");
-    let corpus = dir.is_dir().then(|| util::bvh_files(&dir));
+/// Fills `in/` for the interrupted builds with 1600 of the project's samples (enough for a build
+/// to last past its first manifest save, a second in); returns the number of inputs.
+fn samples_tree(p: &Project) -> usize {
     let mut n = 0;
-    match corpus {
-        Some(files) => {
-            for k in 0..copies {
-                for f in &files {
-                    let bytes = std::fs::read(f).unwrap();
-                    p.write(&format!("in/copy{k}/{}", util::short(f)), &bytes);
-                    n += 1;
-                }
-            }
-        }
-        None => {
-            for k in 0..copies * 10 {
-                for name in ["walk", "wave", "jump", "mixed_channels"] {
-                    p.sample(name, &format!("in/d{}/e{}/{name}_{k}.bvh", k % 7, k % 3));
-                    n += 1;
-                }
-            }
+    for k in 0..400 {
+        for name in ["walk", "wave", "jump", "mixed_channels"] {
+            p.sample(name, &format!("in/d{}/e{}/{name}_{k}.bvh", k % 7, k % 3));
+            n += 1;
         }
     }
     n
 }
 
-/// Fills `in/` for the interrupted builds: 24 copies of each CMU file of ../shared/corpus (2.1
-/// and 3.4 MB, the largest there; outputs of 0.4 and 1.9 MB) when it is present, else 1600 of the
-/// project's samples (enough for a build to last past its first manifest save, a second in);
-/// returns the number of inputs.
+/// Fills `in/` for the interrupted builds with 24 copies of each CMU file of ../shared/corpus (2.1
+/// and 3.4 MB, the largest there; outputs of 0.4 and 1.9 MB); returns the number of inputs.
 fn large_tree(p: &Project) -> usize {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/corpus/cmu-cgspeed-via-assimp");
-    let files = if dir.is_dir() {
-        util::bvh_files(&dir)
-    } else {
-        Vec::new()
-    };
-    if files.is_empty() {
-        eprintln!(
-            "{} not found: interrupting builds of the samples",
-            dir.display()
-        );
-        return big_tree(p, 40);
-    }
+    let files = util::bvh_files(&util::shared("corpus/cmu-cgspeed-via-assimp"));
+    assert!(!files.is_empty(), "no CMU files in ../shared/corpus");
     let mut n = 0;
     for f in &files {
         let bytes = std::fs::read(f).unwrap();
@@ -315,8 +287,20 @@ fn build_killed(p: &Project, when: Kill) -> (usize, usize) {
 
 #[test]
 fn interrupted_builds_leave_only_whole_outputs_and_the_next_build_repairs_them() {
+    interrupted_builds(samples_tree);
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn interrupted_builds_of_large_corpus_files_leave_only_whole_outputs() {
+    interrupted_builds(large_tree);
+}
+
+/// Kills `build` at six moments over the inputs `fill` writes: only whole outputs and a manifest
+/// of files that are there are left, and the next build converts exactly what is missing.
+fn interrupted_builds(fill: fn(&Project) -> usize) {
     let p = Project::new();
-    let total = large_tree(&p);
+    let total = fill(&p);
     let moments = [
         Kill::After(Duration::from_millis(150)),
         Kill::Outputs(1),

@@ -1,5 +1,5 @@
-//! Helpers shared by the integration tests: where the shared corpora and tools are.
-
+//! Helpers shared by the integration tests: the binary, where the shared corpora and tools are,
+//! the seeded generator ([`rng`]) and temporary projects ([`project`]).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -13,27 +13,20 @@ pub fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_bvh2gltf"))
 }
 
-/// Skips a test with a printed reason, or fails it when `BVH2GLTF_REQUIRE_SHARED` is set (CI
-/// sets it whenever ../shared exists, so a check that cannot run is a failure there, not a skip).
-pub fn skip(reason: &str) {
-    if std::env::var_os("BVH2GLTF_REQUIRE_SHARED").is_some() {
-        panic!("required check cannot run: {reason}");
-    }
-    eprintln!("skipped: {reason}");
-}
-
-/// `../shared/<sub>` beside the repository, or None (after printing why) when it is absent.
-pub fn shared(sub: &str) -> Option<PathBuf> {
+/// `../shared/<sub>` beside the repository. Panics when it is absent: the tests that call this are
+/// `#[ignore = "needs ../shared"]`, so they only run when asked to, and then they must not pass
+/// without having checked anything.
+pub fn shared(sub: &str) -> PathBuf {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("..")
         .join("shared")
         .join(sub);
-    if p.is_dir() {
-        Some(p)
-    } else {
-        skip(&format!("{} not found", p.display()));
-        None
-    }
+    assert!(
+        p.is_dir(),
+        "{} not found: this test needs ../shared (the corpora and tools beside the repository)",
+        p.display()
+    );
+    p
 }
 
 /// Every `.bvh` below a folder, sorted.
@@ -48,9 +41,11 @@ pub fn bvh_files(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// The corpus files, or None when ../shared/corpus is absent.
-pub fn corpus() -> Option<Vec<PathBuf>> {
-    shared("corpus").map(|d| bvh_files(&d))
+/// The files of ../shared/corpus (panics when it is absent or empty).
+pub fn corpus() -> Vec<PathBuf> {
+    let files = bvh_files(&shared("corpus"));
+    assert!(!files.is_empty(), "no .bvh files below ../shared/corpus");
+    files
 }
 
 /// The project's own samples.
