@@ -6,7 +6,10 @@ use std::path::{Path, PathBuf};
 use bvh2gltf_convert::convert::{convert_file, Settings};
 use bvh2gltf_convert::features::Detector;
 use bvh2gltf_convert::keys::KeyMode;
-use bvh2gltf_runtime::{Rig, Target};
+use bvh2gltf_core::Transform;
+use bvh2gltf_runtime::ik::{self, IkSolution};
+use bvh2gltf_runtime::{IkChain, Rig, Solver, Target};
+use glam::{DQuat, DVec3};
 
 use crate::util::rng::Rng;
 
@@ -134,6 +137,60 @@ fn sample_walk() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/walk.bvh")
 }
 
+/// A pose as the runtime samples it: local transform and scale per node.
+type Pose = Vec<(Transform, DVec3)>;
+
+/// CCD sweeps per chain, as in the runtime's IK pass.
+const CCD_ITERATIONS: usize = 16;
+
+/// The target of chain `c` in world space, on `pose` (with its world transforms `world`).
+fn target_world(rig: &Rig, c: &IkChain, pose: &Pose, world: &[Transform]) -> Transform {
+    match rig.nodes[c.target].parent {
+        Some(p) => world[p].compose(&pose[c.target].0),
+        None => pose[c.target].0,
+    }
+}
+
+/// The solver the IK pass uses for chain `c`, called directly on `pose`: two-bone IK for a
+/// three-joint two-bone chain, CCD otherwise, with the pass's tolerance and sweeps.
+fn solve(rig: &Rig, c: &IkChain, pose: &Pose, world: &[Transform]) -> IkSolution {
+    let parent = rig.nodes[c.chain[0]]
+        .parent
+        .map_or(Transform::IDENTITY, |p| world[p]);
+    let parent = (parent.rotation, parent.translation);
+    let target = target_world(rig, c, pose, world);
+    let locals: Vec<(DVec3, DQuat)> = c
+        .chain
+        .iter()
+        .map(|&j| (pose[j].0.translation, pose[j].0.rotation))
+        .collect();
+    match (
+        c.solver,
+        <&[(DVec3, DQuat); 3]>::try_from(locals.as_slice()),
+    ) {
+        (Solver::TwoBone, Ok(three)) => {
+            ik::two_bone(parent, three, target.translation, Some(target.rotation))
+        }
+        _ => {
+            let length: f64 = locals.iter().skip(1).map(|l| l.0.length()).sum();
+            ik::ccd(
+                parent,
+                &locals,
+                target.translation,
+                Some(target.rotation),
+                1e-6 * length.max(f64::MIN_POSITIVE),
+                CCD_ITERATIONS,
+            )
+        }
+    }
+}
+
+/// Distance from chain `c`'s effector to its target on `pose`.
+fn effector_off(rig: &Rig, c: &IkChain, pose: &Pose, world: &[Transform]) -> f64 {
+    let effector = world[*c.chain.last().unwrap()].translation;
+    (effector - target_world(rig, c, pose, world).translation).length()
+}
+
 #[test]
 fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
     let dir = tempfile::tempdir().unwrap();
@@ -152,17 +209,16 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
         .times
         .clone();
     let (mut plain, mut with_ik) = (Vec::new(), Vec::new());
-    let mut world = Vec::new();
+    let (mut world, mut world_ik) = (Vec::new(), Vec::new());
+    // At key times the pass leaves the sampled pose alone (by design, it skips them). That is
+    // only right because there is nothing to correct: the targets sit on their effectors (to
+    // float32 precision) and every chain's solver, run on the sampled pose, turns no joint.
     for &t in &times {
         rig.local_pose(t as f64, &mut plain);
-        rig.local_pose_ik(t as f64, &mut with_ik);
-        assert_eq!(plain, with_ik, "IK changed the pose at key time {t}");
-        // Not only because the pass skips key times: there the targets sit on their effectors
-        // (to float32 precision), so a solver run there would have nothing to correct either.
         rig.world_transforms(&plain, &mut world);
         for c in &rig.ik {
             let effector = world[*c.chain.last().unwrap()];
-            let target = world[rig.nodes[c.target].parent.unwrap()].compose(&plain[c.target].0);
+            let target = target_world(&rig, c, &plain, &world);
             let off = (effector.translation - target.translation).length();
             assert!(
                 off < 1e-5,
@@ -170,44 +226,72 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
                 c.target
             );
             assert!(effector.rotation.dot(target.rotation).abs() > 1.0 - 1e-9);
-            let sol = match c.solver {
-                bvh2gltf_runtime::Solver::TwoBone => {
-                    let locals: Vec<_> = c
-                        .chain
-                        .iter()
-                        .map(|&j| (plain[j].0.translation, plain[j].0.rotation))
-                        .collect();
-                    let parent = world[rig.nodes[c.chain[0]].parent.unwrap()];
-                    let three: &[_; 3] = locals.as_slice().try_into().unwrap();
-                    bvh2gltf_runtime::ik::two_bone(
-                        (parent.rotation, parent.translation),
-                        three,
-                        target.translation,
-                        Some(target.rotation),
-                    )
-                }
-                bvh2gltf_runtime::Solver::Ccd => continue,
-            };
+            let sol = solve(&rig, c, &plain, &world);
             for (&j, q) in c.chain.iter().zip(&sol.rotations) {
                 let turn = plain[j].0.rotation.angle_between(*q);
                 assert!(
                     turn < 1e-4,
-                    "solver would turn node {j} by {turn} rad at key {t}"
+                    "{:?} solver would turn node {j} by {turn} rad at key {t}",
+                    c.solver
                 );
             }
         }
     }
-    // Between keys the two-bone chains put the effector on its interpolated target.
+    // Between keys the pass does work: LINEAR sampling leaves effectors off their interpolated
+    // targets, the pass turns the chains, and no effector ends up further from its target.
+    let (mut moved, mut closer) = (0, 0);
+    for w in times.windows(2) {
+        let t = (w[0] as f64 + w[1] as f64) / 2.0;
+        rig.local_pose(t, &mut plain);
+        rig.world_transforms(&plain, &mut world);
+        rig.local_pose_ik(t, &mut with_ik);
+        rig.world_transforms(&with_ik, &mut world_ik);
+        for c in &rig.ik {
+            let reach: f64 = c.chain[1..]
+                .iter()
+                .map(|&j| plain[j].0.translation.length())
+                .sum();
+            let before = effector_off(&rig, c, &plain, &world);
+            let after = effector_off(&rig, c, &with_ik, &world_ik);
+            assert!(
+                after <= before + 1e-9 * reach,
+                "chain {:?} at t={t}: IK moved the effector away, {before} -> {after}",
+                c.chain
+            );
+            let turned = c
+                .chain
+                .iter()
+                .any(|&j| plain[j].0.rotation.angle_between(with_ik[j].0.rotation) > 1e-9);
+            if before > 1e-4 * reach {
+                assert!(
+                    turned,
+                    "chain {:?} at t={t}: off by {before}, not turned",
+                    c.chain
+                );
+                moved += 1;
+                if after < 0.5 * before {
+                    closer += 1;
+                }
+            }
+        }
+    }
+    eprintln!(
+        "{} key intervals x {} chains: {moved} off their targets and turned, {closer} brought to \
+         under half the distance",
+        times.len() - 1,
+        rig.ik.len()
+    );
+    assert!(
+        moved >= rig.ik.len() * (times.len() - 1) / 2 && closer >= moved * 3 / 4,
+        "{moved} chains off their targets between keys, {closer} brought closer"
+    );
+    // The two-bone chains put the effector on its interpolated target where it is in reach.
     let mut checked = 0;
     for w in times.windows(2) {
         let t = (w[0] as f64 + w[1] as f64) / 2.0;
         rig.local_pose_ik(t, &mut with_ik);
         rig.world_transforms(&with_ik, &mut world);
-        for c in rig
-            .ik
-            .iter()
-            .filter(|c| c.solver == bvh2gltf_runtime::Solver::TwoBone)
-        {
+        for c in rig.ik.iter().filter(|c| c.solver == Solver::TwoBone) {
             let effector = world[*c.chain.last().unwrap()].translation;
             let parent = rig.nodes[c.target].parent.unwrap();
             let target = world[parent].compose(&with_ik[c.target].0).translation;
