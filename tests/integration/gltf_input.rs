@@ -1,4 +1,9 @@
 //! The runtime's glTF reader never panics on damaged files: it returns an error or a rig.
+//!
+//! `Rig::from_slice` turns any panic of the reader into an error, so a `catch_unwind` around it
+//! could never see one: the mutation tests run the reader without that guard
+//! (`Rig::from_slice_unguarded`) under `catch_unwind` and count its panics (this needs
+//! `panic = "unwind"`, which test builds use), and check that `from_slice` gives the same result.
 
 use std::path::Path;
 
@@ -28,7 +33,7 @@ fn damaged_glb_files_give_errors_not_panics() {
     let good = sample_glb(dir.path(), true);
     let json_len = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
     let mut rng = Rng::new(0x9e37_79b9_7f4a_7c15);
-    let (mut ok, mut err) = (0, 0);
+    let (mut ok, mut err, mut panics) = (0, 0, Vec::new());
     for i in 0..3000 {
         let mut bytes = good.clone();
         // JSON text (where the structure is) in most cases, the binary chunk in the rest
@@ -46,10 +51,14 @@ fn damaged_glb_files_give_errors_not_panics() {
                 _ => b' ',
             };
         }
-        let rig = std::panic::catch_unwind(|| Rig::from_slice(&bytes, Path::new("damaged.glb")));
-        match rig {
+        let path = Path::new("damaged.glb");
+        let unguarded = std::panic::catch_unwind(|| Rig::from_slice_unguarded(&bytes, path));
+        // The guarded reader, outside any catch_unwind: a panic here fails the test.
+        let guarded = Rig::from_slice(&bytes, path);
+        match unguarded {
             Ok(Ok(rig)) => {
                 ok += 1;
+                assert_eq!(guarded.as_ref().ok(), Some(&rig), "mutation {i}");
                 // a rig that loads must also sample without panicking
                 let (mut pose, mut world) = (Vec::new(), Vec::new());
                 for t in [0.0, 0.37, 1.0, 99.0] {
@@ -57,10 +66,25 @@ fn damaged_glb_files_give_errors_not_panics() {
                     rig.world_positions(t, &mut pose, &mut world);
                 }
             }
-            Ok(Err(_)) => err += 1,
-            Err(_) => panic!("Rig::from_slice panicked on mutation {i}"),
+            Ok(Err(e)) => {
+                err += 1;
+                assert_eq!(
+                    guarded.map_err(|g| g.to_string()).err(),
+                    Some(e.to_string()),
+                    "mutation {i}"
+                );
+            }
+            Err(_) => {
+                panics.push(i);
+                assert!(guarded.is_err(), "mutation {i}: from_slice after a panic");
+            }
         }
     }
+    assert!(
+        panics.is_empty(),
+        "the reader panicked on {} of 3000 mutations: {panics:?}",
+        panics.len()
+    );
     assert!(
         err > 100 && ok > 100,
         "ok {ok}, err {err}: mutations should hit both outcomes"
@@ -72,7 +96,9 @@ fn truncated_glb_files_give_errors() {
     let dir = tempfile::tempdir().unwrap();
     let good = sample_glb(dir.path(), false);
     for cut in (0..good.len()).step_by(97) {
-        let r = std::panic::catch_unwind(|| Rig::from_slice(&good[..cut], Path::new("cut.glb")));
+        let path = Path::new("cut.glb");
+        let r = std::panic::catch_unwind(|| Rig::from_slice_unguarded(&good[..cut], path));
         assert!(matches!(r, Ok(Err(_))), "cut at {cut} of {}", good.len());
+        assert!(Rig::from_slice(&good[..cut], path).is_err(), "cut at {cut}");
     }
 }

@@ -91,7 +91,7 @@ impl Rig {
     /// Damaged files give an error, never a panic: the `gltf` crate's reader can panic on some
     /// invalid values its validation lets through, so that is caught and reported too.
     pub fn from_slice(bytes: &[u8], path: &Path) -> Result<Rig, LoadError> {
-        std::panic::catch_unwind(|| Rig::read(bytes, path)).unwrap_or_else(|_| {
+        std::panic::catch_unwind(|| Rig::from_slice_unguarded(bytes, path)).unwrap_or_else(|_| {
             Err(gltf_err(
                 path,
                 "malformed glTF: the reader failed on invalid data",
@@ -99,7 +99,10 @@ impl Rig {
         })
     }
 
-    fn read(bytes: &[u8], path: &Path) -> Result<Rig, LoadError> {
+    /// [`Rig::from_slice`] without its panic guard: what the reader itself does with the bytes,
+    /// so that tests can see (and count) its panics, which `from_slice` turns into errors.
+    #[doc(hidden)]
+    pub fn from_slice_unguarded(bytes: &[u8], path: &Path) -> Result<Rig, LoadError> {
         let gltf = gltf::Gltf::from_slice(bytes).map_err(|e| gltf_err(path, e.to_string()))?;
         let doc = &gltf.document;
         let buffers = load_buffers(&gltf, path).map_err(|m| gltf_err(path, m))?;
