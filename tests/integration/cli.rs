@@ -1,6 +1,5 @@
 //! The real binary: `convert`, `info`, reports, exit codes, help.
 
-
 use std::path::Path;
 
 use assert_cmd::assert::OutputAssertExt;

@@ -2,7 +2,6 @@
 //! file (read with the `gltf` crate, sampled by the crate's LINEAR sampler), every joint and End
 //! Site is within 1e-4 % of the skeleton height of the BVH forward kinematics at every frame.
 
-
 use std::path::Path;
 
 use bvh2gltf_bvh::fk as skeleton;
@@ -11,6 +10,7 @@ use bvh2gltf_convert::keys::KeyMode;
 use bvh2gltf_convert::measure;
 use bvh2gltf_convert::units::{Conversion, ScaleSetting, UpAxis};
 use bvh2gltf_runtime::Rig;
+
 use crate::util;
 
 /// Settings for `--keys all`.

@@ -11,8 +11,8 @@ use bvh2gltf_bvh::fk as skeleton;
 use bvh2gltf_bvh::ParseError;
 use bvh2gltf_bvh::{parse, ParseOptions};
 use bvh2gltf_bvh::{Bvh, Channel};
-use crate::util;
 
+use crate::util;
 
 const DEFAULT: ParseOptions = ParseOptions { strict: false };
 const STRICT: ParseOptions = ParseOptions { strict: true };
@@ -108,13 +108,7 @@ fn err(text: &[u8], options: &ParseOptions, what: &str) -> ParseError {
 /// Checks a file with lines after the declared frames: default mode parses the declared frames with
 /// exactly one warning at the first trailer line, strict mode fails at that line.
 /// `kind` is the phrase the warning must contain; `not_kind` one it must not contain.
-fn check_trailer_rules(
-    rel: &str,
-    declared: usize,
-    kind: &str,
-    not_kind: &str,
-    frame_like: bool,
-) {
+fn check_trailer_rules(rel: &str, declared: usize, kind: &str, not_kind: &str, frame_like: bool) {
     let (_, text) = read_edge(rel);
     let layout = Layout::of(&text);
     assert_eq!(layout.declared, declared, "{rel}: Frames: in the text");

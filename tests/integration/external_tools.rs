@@ -6,10 +6,10 @@
 //! Every test here is `#[ignore = "needs ../shared"]`; run without ../shared/tools or Node.js,
 //! it fails.
 
-
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Mutex;
+
 use crate::util;
 
 /// The validator and the oracle.

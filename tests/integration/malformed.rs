@@ -9,9 +9,9 @@ use std::path::Path;
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_bvh::ParseError;
 use bvh2gltf_bvh::{parse, ParseOptions};
+
 use crate::util;
 use crate::util::rng::Rng;
-
 
 const DEFAULT: ParseOptions = ParseOptions { strict: false };
 const STRICT: ParseOptions = ParseOptions { strict: true };

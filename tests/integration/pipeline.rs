@@ -2,13 +2,12 @@
 //! in its output root), `check` (freshness, structure, budgets, JUnit and JSON), and the
 //! configuration's errors and defaults.
 
-
 use std::path::Path;
 use std::process::Stdio;
 use std::time::Duration;
 
-use project::{loads, sample, text, Project};
-use crate::util::{self, project};
+use crate::util;
+use crate::util::project::{self, loads, sample, text, Project};
 
 /// A tree with nested folders: `in/walk.bvh`, `in/a/wave.bvh`, `in/a/b/jump.bvh`.
 fn tree() -> Project {

@@ -1,13 +1,12 @@
 //! `watch` through the real binary: outputs follow created, changed (including half-written),
 //! renamed and deleted inputs within seconds, a bad file never stops it, Ctrl-C stops it cleanly.
 
-
 use std::io::Write;
 use std::process::{Child, Stdio};
 use std::time::Duration;
 
-use project::{duration, loads, sample, Project};
-use crate::util::{self, project};
+use crate::util;
+use crate::util::project::{self, duration, loads, sample, Project};
 
 /// How long an output may take to follow its input.
 const FOLLOW: Duration = Duration::from_secs(10);

@@ -1,7 +1,6 @@
 //! Helpers for the pipeline tests: a temporary project folder (pipeline.toml, an input tree made
 //! of the project's samples), the real binary, and polling with a deadline.
 
-
 use std::path::{Path, PathBuf};
 use std::process::Output;
 use std::time::{Duration, Instant};
