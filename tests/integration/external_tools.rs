@@ -3,30 +3,31 @@
 //! GLTFLoader, the `oracle`) must agree with the BVH within 1e-3 % of the skeleton height for
 //! `--keys all`, and with our own restoration error within 1 % for `--keys features`.
 //!
-//! Skips with a printed reason when ../shared/tools or Node.js is absent.
-
-mod common;
+//! Every test here is `#[ignore = "needs ../shared"]`; run without ../shared/tools or Node.js,
+//! it fails.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Mutex;
 
-/// The validator and the oracle, when they can run here.
+use crate::util;
+
+/// The validator and the oracle.
 struct Tools {
     validate: PathBuf,
     oracle: PathBuf,
 }
 
-fn tools() -> Option<Tools> {
-    let dir = common::shared("tools")?;
-    if Command::new("node").arg("--version").output().is_err() {
-        common::skip("node (Node.js) not found");
-        return None;
+/// The tools of ../shared/tools (panics when they or Node.js cannot run here).
+fn tools() -> Tools {
+    let dir = util::shared("tools");
+    if let Err(e) = Command::new("node").arg("--version").output() {
+        panic!("node (Node.js) cannot run, ../shared/tools needs it: {e}");
     }
-    Some(Tools {
+    Tools {
         validate: dir.join("validate"),
         oracle: dir.join("oracle"),
-    })
+    }
 }
 
 fn run(cmd: &mut Command) -> String {
@@ -73,7 +74,7 @@ impl Tools {
 
 /// Converts with the real binary and returns its JSON report.
 fn convert(input: &Path, output: &Path, extra: &[&str]) -> serde_json::Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_bvh2gltf"))
+    let out = util::bin()
         .arg("convert")
         .arg(input)
         .arg("-o")
@@ -119,15 +120,13 @@ fn parallel(
 
 /// Runs `check` on every corpus file with an output path in a temp dir; asserts no failures.
 fn over_corpus(check: impl Fn(&Tools, &Path, &Path) -> Result<String, String> + Sync) {
-    let Some(tools) = tools() else { return };
-    let Some(files) = common::corpus() else {
-        return;
-    };
+    let tools = tools();
+    let files = util::corpus();
     let dir = tempfile::tempdir().unwrap();
     let failures = parallel(&files, |f| {
         let out = dir
             .path()
-            .join(format!("{}.glb", common::short(f).replace('/', "__")));
+            .join(format!("{}.glb", util::short(f).replace('/', "__")));
         check(&tools, f, &out)
     });
     assert!(
@@ -139,6 +138,7 @@ fn over_corpus(check: impl Fn(&Tools, &Path, &Path) -> Result<String, String> + 
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn validator_and_oracle_accept_every_exact_corpus_output() {
     over_corpus(|tools, f, out| {
         convert(f, out, &["--keys", "all"]);
@@ -154,12 +154,12 @@ fn validator_and_oracle_accept_every_exact_corpus_output() {
         if !within || !all_matched(&joints) || !all_matched(&ends) {
             return Err(format!(
                 "{}: oracle max_err_pct={max} joints={joints} end_sites={ends}\n{o}",
-                common::short(f)
+                util::short(f)
             ));
         }
         Ok(format!(
             "{:<60} validator 0/0  oracle max_err_pct={max:.3e} joints={joints} end_sites={ends}",
-            common::short(f)
+            util::short(f)
         ))
     });
 }
@@ -167,6 +167,7 @@ fn validator_and_oracle_accept_every_exact_corpus_output() {
 /// `--keys features` at 30 degrees with IK targets: valid output for every corpus file, and the
 /// independent three.js restoration error agrees with our own sampler-only figure within 1 %.
 #[test]
+#[ignore = "needs ../shared"]
 fn feature_keys_are_valid_and_our_error_matches_three_js() {
     over_corpus(|tools, f, out| {
         let r = convert(
@@ -193,12 +194,12 @@ fn feature_keys_are_valid_and_our_error_matches_three_js() {
         if !(agree(our_max, three_max) && agree(our_mean, three_mean)) {
             return Err(format!(
                 "{}: ours max {our_max} mean {our_mean}, three.js max {three_max} mean {three_mean}",
-                common::short(f)
+                util::short(f)
             ));
         }
         Ok(format!(
             "{:<60} kept {}/{}  ours max {our_max:.4}% mean {our_mean:.4}%  three.js max {three_max:.4}% mean {three_mean:.4}%",
-            common::short(f),
+            util::short(f),
             r["kept_frames"],
             r["frames"]
         ))
@@ -206,10 +207,11 @@ fn feature_keys_are_valid_and_our_error_matches_three_js() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn validator_accepts_gltf_with_bin_and_samples() {
-    let Some(tools) = tools() else { return };
+    let tools = tools();
     let dir = tempfile::tempdir().unwrap();
-    let failures = parallel(&common::samples(), |f| {
+    let failures = parallel(&util::samples(), |f| {
         let stem = f.file_stem().unwrap().to_string_lossy().into_owned();
         let up = if stem.contains("zup") { "z" } else { "y" };
         let mut done = Vec::new();

@@ -1,17 +1,17 @@
 //! Malformed input never panics, always names a line and column, and never leaves an output file.
 //!
-//! Truncations, token flips and byte mutations run over real files of `../shared/corpus/` (skipped
-//! with a `skipped: ...` line when the corpus is absent) and over a small BVH written here, so the
-//! targeted cases always run. Everything random comes from a fixed-seed xorshift generator.
+//! Truncations, token flips and byte mutations run over a small BVH written here, so the targeted
+//! cases always run, and over real files of `../shared/corpus/` in the tests marked
+//! `#[ignore = "needs ../shared"]`. Everything random comes from the tests' fixed-seed generator ([`Rng`]).
 
 use std::path::Path;
 
-use assert_cmd::Command;
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_bvh::ParseError;
 use bvh2gltf_bvh::{parse, ParseOptions};
 
-mod common;
+use crate::util;
+use crate::util::rng::Rng;
 
 const DEFAULT: ParseOptions = ParseOptions { strict: false };
 const STRICT: ParseOptions = ParseOptions { strict: true };
@@ -19,40 +19,13 @@ const STRICT: ParseOptions = ParseOptions { strict: true };
 // ---------------------------------------------------------------------------------------------
 // Helpers
 
-/// xorshift64*: small, deterministic, good enough to pick offsets and tokens.
-struct Rng(u64);
-
-impl Rng {
-    fn new(seed: u64) -> Rng {
-        Rng(seed.max(1))
-    }
-
-    fn next(&mut self) -> u64 {
-        let mut x = self.0;
-        x ^= x >> 12;
-        x ^= x << 25;
-        x ^= x >> 27;
-        self.0 = x;
-        x.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-
-    /// Uniform-ish in `0..n` (`n > 0`).
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-
-    fn byte(&mut self) -> u8 {
-        (self.next() >> 56) as u8
-    }
+/// A corpus file (panics when the corpus is absent).
+fn corpus(rel: &str) -> Vec<u8> {
+    let path = util::shared("corpus").join(rel);
+    std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-/// A corpus file, or `None` (after printing why) when the corpus is absent.
-fn corpus(rel: &str) -> Option<Vec<u8>> {
-    let path = common::shared("corpus")?.join(rel);
-    Some(std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())))
-}
-
-/// 1-based (line, column) of byte offset `pos`, computed from [`common::line_ranges`].
+/// 1-based (line, column) of byte offset `pos`, computed from [`util::line_ranges`].
 fn line_col(lines: &[(usize, usize)], pos: usize) -> (usize, usize) {
     let idx = lines.partition_point(|&(s, _)| s <= pos) - 1;
     (idx + 1, pos - lines[idx].0 + 1)
@@ -61,7 +34,7 @@ fn line_col(lines: &[(usize, usize)], pos: usize) -> (usize, usize) {
 /// 1-based number of the first line containing `needle`.
 fn line_with(text: &str, needle: &str) -> usize {
     let t = text.as_bytes();
-    common::line_ranges(t)
+    util::line_ranges(t)
         .iter()
         .position(|&(s, e)| text[s..e].contains(needle))
         .unwrap_or_else(|| panic!("no line contains {needle:?}"))
@@ -73,13 +46,13 @@ fn pos_of(text: &str, needle: &str) -> (usize, usize) {
     let at = text
         .find(needle)
         .unwrap_or_else(|| panic!("{needle:?} not found"));
-    line_col(&common::line_ranges(text.as_bytes()), at)
+    line_col(&util::line_ranges(text.as_bytes()), at)
 }
 
 /// The location is inside the text: line in range, column within that line (or just past its end),
 /// and the message says something.
 fn assert_sane(text: &[u8], e: &ParseError, what: &str) {
-    let lines = common::line_ranges(text);
+    let lines = util::line_ranges(text);
     let (line, col) = (e.location.line, e.location.column);
     assert!(line >= 1 && col >= 1, "{what}: location {line}:{col} ({e})");
     assert!(
@@ -120,7 +93,7 @@ fn assert_consistent(text: &[u8], b: &Bvh, what: &str) {
         next += j.channels.len();
     }
     assert_eq!(next, b.channels, "{what}: channel count");
-    let nlines = common::line_ranges(text).len();
+    let nlines = util::line_ranges(text).len();
     assert!(b.warnings.len() <= 1, "{what}: {:?}", b.warnings);
     for w in &b.warnings {
         assert!(w.line >= 1 && w.line <= nlines, "{what}: warning {w:?}");
@@ -264,7 +237,7 @@ fn mixed_eol(text: &str) -> String {
 #[test]
 fn joint_lines_are_the_lines_of_their_keywords_for_any_line_ending() {
     let lf = base();
-    let keyword_lines: Vec<usize> = common::line_ranges(lf.as_bytes())
+    let keyword_lines: Vec<usize> = util::line_ranges(lf.as_bytes())
         .iter()
         .enumerate()
         .filter(|(_, &(s, e))| {
@@ -401,7 +374,7 @@ fn check_truncations(text: &[u8], name: &str, seed: u64) {
                     partial.is_none(),
                     "{what}: the cut last number {partial:?} is a number: {e}"
                 );
-                let nlines = common::line_ranges(cut).len();
+                let nlines = util::line_ranges(cut).len();
                 assert_eq!(
                     e.location.line, nlines,
                     "{what}: error on the last line: {e}"
@@ -422,37 +395,40 @@ fn truncation_small_files_at_every_offset() {
         let text = with_eol(&base(), eol);
         check_truncations(text.as_bytes(), &format!("synthetic {eol:?}"), 7);
     }
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn truncation_small_corpus_files_at_every_offset() {
     for rel in [
         "bvhio/example.bvh",
         "opencollar-secondlife/LockLegsHigh.bvh",
     ] {
-        let Some(text) = corpus(rel) else { return };
+        let text = corpus(rel);
         assert!(text.len() < 4096, "{rel} is small");
         check_truncations(&text, rel, 11);
     }
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn truncation_larger_files_crlf_and_lone_cr() {
     for (rel, seed) in [
         ("pybvh/bvh_test2.bvh", 21),
         ("bvh-toolbox/walk01.bvh", 22),
         ("opencollar-secondlife/walks_run.bvh", 23),
     ] {
-        let Some(text) = corpus(rel) else { return };
+        let text = corpus(rel);
         check_truncations(&text, rel, seed);
     }
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn corpus_line_endings_are_what_the_truncation_tests_assume() {
-    let Some(crlf) = corpus("pybvh/bvh_test2.bvh") else {
-        return;
-    };
+    let crlf = corpus("pybvh/bvh_test2.bvh");
     assert!(crlf.windows(2).any(|w| w == b"\r\n"));
-    let Some(cr) = corpus("opencollar-secondlife/walks_run.bvh") else {
-        return;
-    };
+    let cr = corpus("opencollar-secondlife/walks_run.bvh");
     assert!(cr.contains(&b'\r') && !cr.contains(&b'\n'), "lone-CR file");
     let b = must_parse(&cr, "walks_run");
     assert_eq!(b.frames, 31);
@@ -471,7 +447,7 @@ struct Tok {
 }
 
 fn tokens(text: &[u8]) -> Vec<Tok> {
-    let lines = common::line_ranges(text);
+    let lines = util::line_ranges(text);
     let space = |b: u8| matches!(b, b' ' | b'\t' | b'\r' | b'\n' | 0x0b | 0x0c);
     let mut out = Vec::new();
     let mut i = 0;
@@ -730,13 +706,18 @@ fn token_flips_fail_at_the_mutated_token() {
     }
     // Every kind of token was hit several times.
     assert!(seen.iter().all(|&n| n >= 5), "cases per kind: {seen:?}");
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn token_flips_in_corpus_files_fail_at_the_mutated_token() {
     for (rel, seed) in [
         ("bvhio/example.bvh", 31),
         ("opencollar-secondlife/LockLegsHigh.bvh", 32),
         ("pybvh/bvh_test2.bvh", 33),
         ("opencollar-secondlife/walks_run.bvh", 34),
     ] {
-        let Some(text) = corpus(rel) else { return };
+        let text = corpus(rel);
         check_flips(&text, rel, 50, seed);
     }
 }
@@ -780,9 +761,10 @@ fn a_frame_line_with_one_value_less_or_more_fails_at_that_line() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn a_corpus_frame_line_with_one_value_less_fails_at_that_line() {
     for rel in ["bvhio/example.bvh", "pybvh/bvh_test2.bvh"] {
-        let Some(text) = corpus(rel) else { return };
+        let text = corpus(rel);
         let n = must_parse(&text, rel).channels;
         let toks = tokens(&text);
         let kinds = classify(&text, &toks);
@@ -874,7 +856,7 @@ fn more_frames_declared_than_lines_is_a_truncation_error_without_a_huge_allocati
     for declared in ["9", "99999999999999", "18446744073709551615"] {
         let text = base().replacen("Frames: 8", &format!("Frames: {declared}"), 1);
         let e = must_fail(text.as_bytes(), &DEFAULT, declared);
-        let lines = common::line_ranges(text.as_bytes());
+        let lines = util::line_ranges(text.as_bytes());
         assert_at(&e, lines.len(), 1, declared);
         assert!(e.message.contains("truncated"), "{e}");
         assert!(e.message.contains("found 8"), "{e}");
@@ -970,7 +952,7 @@ fn deep_nesting_fails_without_overflowing_the_stack() {
 
     let text = nested(5000);
     let e = must_fail(text.as_bytes(), &DEFAULT, "5000 levels");
-    let (s, end) = common::line_ranges(text.as_bytes())[e.location.line - 1];
+    let (s, end) = util::line_ranges(text.as_bytes())[e.location.line - 1];
     assert!(text[s..end].starts_with("JOINT "), "{e}");
     assert_eq!(e.location.column, 1, "{e}");
 
@@ -985,7 +967,7 @@ fn random_bytes_and_degenerate_files_fail() {
     let noise: Vec<u8> = (0..2 << 20).map(|_| rng.byte()).collect();
     must_fail(&noise, &DEFAULT, "2 MB of random bytes");
     let mut after_header = format!("{SKELETON}MOTION\nFrames: 8\nFrame Time: 0.1\n").into_bytes();
-    let header_lines = common::line_ranges(&after_header).len();
+    let header_lines = util::line_ranges(&after_header).len();
     after_header.extend_from_slice(&noise);
     let e = must_fail(&after_header, &DEFAULT, "random frames");
     assert!(e.location.line >= header_lines, "{e}");
@@ -1077,7 +1059,7 @@ fn nul_bytes_fail_where_they_are() {
                 String::from_utf8(t).unwrap()
             },
             "NUL in the middle".into(),
-            line_col(&common::line_ranges(text.as_bytes()), text.len() / 2).0,
+            line_col(&util::line_ranges(text.as_bytes()), text.len() / 2).0,
         ),
     ];
     for (bad, what, line) in cases {
@@ -1114,28 +1096,21 @@ fn mutate(text: &[u8], rng: &mut Rng) -> Vec<u8> {
     m
 }
 
-#[test]
-fn random_byte_mutations_never_panic_and_always_locate_errors() {
-    let mut files: Vec<(String, Vec<u8>)> = EOLS
-        .iter()
+/// The synthetic file with each line ending.
+fn synthetic_files() -> Vec<(String, Vec<u8>)> {
+    EOLS.iter()
         .map(|eol| {
             (
                 format!("synthetic {eol:?}"),
                 with_eol(&synthetic(3, 3), eol).into_bytes(),
             )
         })
-        .collect();
-    for rel in [
-        "opencollar-secondlife/LockLegsHigh.bvh",
-        "opencollar-secondlife/new_poses_StiffNeck.bvh",
-        "bvhio/example.bvh",
-        "opencollar-secondlife/couples_foot-top.bvh",
-    ] {
-        match corpus(rel) {
-            Some(t) => files.push((rel.to_string(), t)),
-            None => break,
-        }
-    }
+        .collect()
+}
+
+/// 2000 mutations, taking the files in turn: none panics, every error is located, and both
+/// outcomes occur.
+fn check_mutations(files: &[(String, Vec<u8>)]) {
     let mut rng = Rng::new(2024);
     let (mut oks, mut errs) = (0, 0);
     for i in 0..2000 {
@@ -1148,6 +1123,26 @@ fn random_byte_mutations_never_panic_and_always_locate_errors() {
     }
     // Both outcomes occur: the mutations are neither all harmless nor all fatal.
     assert!(oks > 100 && errs > 100, "{oks} parsed, {errs} failed");
+}
+
+#[test]
+fn random_byte_mutations_never_panic_and_always_locate_errors() {
+    check_mutations(&synthetic_files());
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn random_byte_mutations_of_corpus_files_never_panic_and_always_locate_errors() {
+    let mut files = synthetic_files();
+    for rel in [
+        "opencollar-secondlife/LockLegsHigh.bvh",
+        "opencollar-secondlife/new_poses_StiffNeck.bvh",
+        "bvhio/example.bvh",
+        "opencollar-secondlife/couples_foot-top.bvh",
+    ] {
+        files.push((rel.to_string(), corpus(rel)));
+    }
+    check_mutations(&files);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1163,8 +1158,7 @@ fn dir_listing(dir: &Path) -> Vec<String> {
 }
 
 fn run_convert(input: &Path, output: &Path, extra: &[&str]) -> std::process::Output {
-    Command::cargo_bin("bvh2gltf")
-        .unwrap()
+    util::bin()
         .arg("convert")
         .arg(input)
         .arg("-o")
@@ -1224,7 +1218,7 @@ fn the_binary_fails_with_one_located_error_and_leaves_no_output() {
     let third = frame_line(2);
     // Ends in "CHANNELS 3 ": the error is at the end of the file.
     let truncated = text[..text.find("CHANNELS 3 Xrotation").unwrap() + 11].to_string();
-    let lines = common::line_ranges(truncated.as_bytes());
+    let lines = util::line_ranges(truncated.as_bytes());
     let (s, e) = lines[lines.len() - 1];
     let cases = [
         BadInput {

@@ -1,6 +1,5 @@
 //! Helpers for the pipeline tests: a temporary project folder (pipeline.toml, an input tree made
 //! of the project's samples), the real binary, and polling with a deadline.
-#![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
 use std::process::Output;
@@ -54,7 +53,7 @@ impl Project {
 
     /// Runs the binary with `args` in the project folder.
     pub fn run(&self, args: &[&str]) -> Output {
-        std::process::Command::new(bin())
+        super::bin()
             .args(args)
             .current_dir(self.root())
             .output()
@@ -87,11 +86,6 @@ impl Project {
             .and_then(|m| m.modified())
             .expect("mtime")
     }
-}
-
-/// The `bvh2gltf` binary under test.
-pub fn bin() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_bvh2gltf"))
 }
 
 /// The bytes of a project sample.

@@ -2,8 +2,6 @@
 //! file (read with the `gltf` crate, sampled by the crate's LINEAR sampler), every joint and End
 //! Site is within 1e-4 % of the skeleton height of the BVH forward kinematics at every frame.
 
-mod common;
-
 use std::path::Path;
 
 use bvh2gltf_bvh::fk as skeleton;
@@ -12,6 +10,8 @@ use bvh2gltf_convert::keys::KeyMode;
 use bvh2gltf_convert::measure;
 use bvh2gltf_convert::units::{Conversion, ScaleSetting, UpAxis};
 use bvh2gltf_runtime::Rig;
+
+use crate::util;
 
 /// Settings for `--keys all`.
 fn exact() -> Settings {
@@ -74,20 +74,19 @@ fn check_exact(input: &Path, output: &Path, settings: &Settings) -> f64 {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn every_corpus_file_converts_exactly() {
-    let Some(files) = common::corpus() else {
-        return;
-    };
+    let files = util::corpus();
     assert_eq!(files.len(), 47, "the corpus README lists 47 files");
     let dir = tempfile::tempdir().unwrap();
     let mut worst = (0.0, String::new());
     for f in &files {
         let out = dir
             .path()
-            .join(format!("{}.glb", common::short(f).replace('/', "__")));
+            .join(format!("{}.glb", util::short(f).replace('/', "__")));
         let e = check_exact(f, &out, &exact());
         if e > worst.0 {
-            worst = (e, common::short(f));
+            worst = (e, util::short(f));
         }
     }
     eprintln!(
@@ -99,13 +98,12 @@ fn every_corpus_file_converts_exactly() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn gltf_with_bin_is_exact_too() {
-    let Some(files) = common::corpus() else {
-        return;
-    };
+    let files = util::corpus();
     let dir = tempfile::tempdir().unwrap();
     for f in files.iter().filter(|f| {
-        let s = common::short(f);
+        let s = util::short(f);
         s.contains("01_01") || s.contains("walk_normal") || s.contains("milad")
     }) {
         let out = dir.path().join(format!(
@@ -118,10 +116,9 @@ fn gltf_with_bin_is_exact_too() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn fixed_scale_and_z_up_stay_exact() {
-    let Some(files) = common::corpus() else {
-        return;
-    };
+    let files = util::corpus();
     let dir = tempfile::tempdir().unwrap();
     let settings = Settings {
         scale: ScaleSetting::Factor(0.0254),
@@ -129,7 +126,7 @@ fn fixed_scale_and_z_up_stay_exact() {
         ..exact()
     };
     for f in files.iter().filter(|f| {
-        let s = common::short(f);
+        let s = util::short(f);
         s.contains("bvh_example") || s.contains("walks_run") || s.contains("louise")
     }) {
         let out = dir
@@ -141,7 +138,7 @@ fn fixed_scale_and_z_up_stay_exact() {
 
 #[test]
 fn samples_convert_exactly() {
-    let files = common::samples();
+    let files = util::samples();
     let dir = tempfile::tempdir().unwrap();
     for f in &files {
         let out = dir
@@ -152,10 +149,9 @@ fn samples_convert_exactly() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn output_is_byte_identical_across_runs() {
-    let Some(files) = common::corpus() else {
-        return;
-    };
+    let files = util::corpus();
     let dir = tempfile::tempdir().unwrap();
     let features_ik = Settings {
         ik_targets: true,
@@ -186,14 +182,13 @@ fn output_is_byte_identical_across_runs() {
 }
 
 #[test]
+#[ignore = "needs ../shared"]
 fn the_measurement_sees_a_one_degree_error() {
     // Guard against a measurement that cannot fail: turn one joint by one degree at one key.
-    let Some(files) = common::corpus() else {
-        return;
-    };
+    let files = util::corpus();
     let f = files
         .iter()
-        .find(|f| common::short(f).contains("walk01"))
+        .find(|f| util::short(f).contains("walk01"))
         .unwrap();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("w.glb");

@@ -1,16 +1,12 @@
 //! `watch` through the real binary: outputs follow created, changed (including half-written),
 //! renamed and deleted inputs within seconds, a bad file never stops it, Ctrl-C stops it cleanly.
-#![cfg(unix)]
-
-mod common;
-#[path = "common/project.rs"]
-mod project;
 
 use std::io::Write;
 use std::process::{Child, Stdio};
 use std::time::Duration;
 
-use project::{duration, loads, sample, Project};
+use crate::util;
+use crate::util::project::{self, duration, loads, sample, Project};
 
 /// How long an output may take to follow its input.
 const FOLLOW: Duration = Duration::from_secs(10);
@@ -24,7 +20,7 @@ struct Watcher {
 impl Watcher {
     fn start(p: &Project) -> Watcher {
         let log = p.path("watch.log");
-        let child = std::process::Command::new(project::bin())
+        let child = util::bin()
             .args(["watch", "--settle-ms", "200", "--jobs", "2"])
             .current_dir(p.root())
             .stdout(Stdio::null())
