@@ -175,15 +175,11 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
             assert!(effector.rotation.dot(target.rotation).abs() > 1.0 - 1e-9);
             let sol = match c.solver {
                 bvh2gltf_runtime::Solver::TwoBone => {
-                    let locals: Vec<_> = c
-                        .chain
-                        .iter()
-                        .map(|&j| (plain[j].0.translation, plain[j].0.rotation))
-                        .collect();
+                    let locals: Vec<_> = c.chain.iter().map(|&j| plain[j].0).collect();
                     let parent = world[rig.nodes[c.chain[0]].parent.unwrap()];
                     let three: &[_; 3] = locals.as_slice().try_into().unwrap();
                     bvh2gltf_runtime::ik::two_bone(
-                        (parent.rotation, parent.translation),
+                        parent,
                         three,
                         target.translation,
                         Some(target.rotation),

@@ -3,8 +3,8 @@
 //!
 //! Conventions: a joint's world transform is its parent's world transform times its local
 //! transform, where local = translate(t) * rotate(q) (no scale). A chain is given as the world
-//! transform `(rotation, position)` of the chain root's parent plus the local transforms
-//! `(translation, rotation)` of the chain joints from the root to the effector (last element).
+//! [`Transform`] of the chain root's parent plus the local [`Transform`]s of the chain joints from
+//! the root to the effector (last element).
 //! The effector's world position is where the last joint sits; its world orientation is the
 //! accumulated rotation including its own local rotation.
 //!
@@ -15,6 +15,7 @@
 //! already sits on the target is returned untouched ("IK at key times is a no-op"), and every
 //! output quaternion is put in the same hemisphere as its input (`dot >= 0`).
 
+use bvh2gltf_core::Transform;
 use glam::{DQuat, DVec3, DVec4};
 use std::f64::consts::PI;
 
@@ -45,21 +46,21 @@ pub struct IkSolution {
 /// from the mid joint's own frame (its local basis axis least aligned with the lower bone), so the
 /// choice is deterministic and follows the joint smoothly from frame to frame.
 pub fn two_bone(
-    parent: (DQuat, DVec3),
-    locals: &[(DVec3, DQuat); 3],
+    parent: Transform,
+    locals: &[Transform; 3],
     target_pos: DVec3,
     target_rot: Option<DQuat>,
 ) -> IkSolution {
     let inputs = [
-        sanitize(locals[0].1),
-        sanitize(locals[1].1),
-        sanitize(locals[2].1),
+        sanitize(locals[0].rotation),
+        sanitize(locals[1].rotation),
+        sanitize(locals[2].rotation),
     ];
-    let parent_rot = sanitize(parent.0);
-    let parent_pos = parent.1;
+    let parent_rot = sanitize(parent.rotation);
+    let parent_pos = parent.translation;
     let finite = parent_pos.is_finite()
         && target_pos.is_finite()
-        && locals.iter().all(|(t, _)| t.is_finite());
+        && locals.iter().all(|l| l.translation.is_finite());
     if !finite {
         return IkSolution {
             rotations: inputs.to_vec(),
@@ -67,7 +68,11 @@ pub fn two_bone(
         };
     }
 
-    let [t0, t1, t2] = [locals[0].0, locals[1].0, locals[2].0];
+    let [t0, t1, t2] = [
+        locals[0].translation,
+        locals[1].translation,
+        locals[2].translation,
+    ];
     let l1 = norm(t1);
     let l2 = norm(t2);
     let tiny = REL_EPS * (l1 + l2);
@@ -151,17 +156,21 @@ pub fn two_bone(
 /// one joint can only get its orientation matched; for an empty chain the error is measured from
 /// the parent position.
 pub fn ccd(
-    parent: (DQuat, DVec3),
-    locals: &[(DVec3, DQuat)],
+    parent: Transform,
+    locals: &[Transform],
     target_pos: DVec3,
     target_rot: Option<DQuat>,
     tolerance: f64,
     max_iterations: usize,
 ) -> IkSolution {
-    let inputs: Vec<DQuat> = locals.iter().map(|(_, r)| sanitize(*r)).collect();
-    let parent = (sanitize(parent.0), parent.1);
-    let finite =
-        parent.1.is_finite() && target_pos.is_finite() && locals.iter().all(|(t, _)| t.is_finite());
+    let inputs: Vec<DQuat> = locals.iter().map(|l| sanitize(l.rotation)).collect();
+    let parent = Transform {
+        rotation: sanitize(parent.rotation),
+        translation: parent.translation,
+    };
+    let finite = parent.translation.is_finite()
+        && target_pos.is_finite()
+        && locals.iter().all(|l| l.translation.is_finite());
     if !finite {
         return IkSolution {
             rotations: inputs,
@@ -172,11 +181,11 @@ pub fn ccd(
     if n == 0 {
         return IkSolution {
             rotations: inputs,
-            position_error: not_nan(norm(parent.1 - target_pos)),
+            position_error: not_nan(norm(parent.translation - target_pos)),
         };
     }
 
-    let translations: Vec<DVec3> = locals.iter().map(|(t, _)| *t).collect();
+    let translations: Vec<DVec3> = locals.iter().map(|l| l.translation).collect();
     let scale: f64 = translations.iter().skip(1).map(|t| norm(*t)).sum();
     let tiny = REL_EPS * scale;
     let tolerance = if tolerance.is_nan() {
@@ -186,32 +195,36 @@ pub fn ccd(
     };
     let mut q = inputs.clone();
     let mut world = compose(parent, &translations, &q);
-    let mut error = norm(world[n - 1].1 - target_pos);
+    let mut error = norm(world[n - 1].translation - target_pos);
     // As in `two_bone`: "already there" also covers the rounding of far-from-origin coordinates.
-    let rounding = 16.0 * f64::EPSILON * (norm(world[0].1) + norm(target_pos));
+    let rounding = 16.0 * f64::EPSILON * (norm(world[0].translation) + norm(target_pos));
     let stop = tolerance.max(tiny + rounding);
     if n >= 2 && error > stop {
-        let root = world[0].1;
+        let root = world[0].translation;
         let mut best = (q.clone(), error);
         let mut kicked = false;
         for _ in 0..max_iterations {
             // Joints before `i` do not move while joint `i` turns, so one world pass serves
             // the whole sweep; only the effector position needs tracking.
-            let mut effector = world[n - 1].1;
+            let mut effector = world[n - 1].translation;
             for i in (0..n - 1).rev() {
-                let pivot = world[i].1;
+                let pivot = world[i].translation;
                 let to_effector = effector - pivot;
                 let to_target = target_pos - pivot;
                 if norm(to_effector) <= tiny || norm(to_target) <= tiny {
                     continue;
                 }
                 let turn = arc(to_effector, to_target, DVec3::X);
-                let parent_world = if i == 0 { parent.0 } else { world[i - 1].0 };
-                q[i] = (parent_world.inverse() * turn * world[i].0).normalize();
+                let parent_world = if i == 0 {
+                    parent.rotation
+                } else {
+                    world[i - 1].rotation
+                };
+                q[i] = (parent_world.inverse() * turn * world[i].rotation).normalize();
                 effector = pivot + turn * to_effector;
             }
             world = compose(parent, &translations, &q);
-            let new_error = norm(world[n - 1].1 - target_pos);
+            let new_error = norm(world[n - 1].translation - target_pos);
             let progressed = new_error < error - tiny;
             error = new_error;
             if error < best.1 {
@@ -231,7 +244,7 @@ pub fn ccd(
                 kicked = true;
                 kick(&mut q, &world, &translations);
                 world = compose(parent, &translations, &q);
-                error = norm(world[n - 1].1 - target_pos);
+                error = norm(world[n - 1].translation - target_pos);
             }
         }
         if best.1 < error {
@@ -241,7 +254,11 @@ pub fn ccd(
         }
     }
     if let Some(rot) = valid_rotation(target_rot) {
-        let parent_world = if n >= 2 { world[n - 2].0 } else { parent.0 };
+        let parent_world = if n >= 2 {
+            world[n - 2].rotation
+        } else {
+            parent.rotation
+        };
         q[n - 1] = (parent_world.inverse() * rot).normalize();
     }
     for (out, input) in q.iter_mut().zip(inputs.iter()) {
@@ -255,12 +272,16 @@ pub fn ccd(
 
 /// World position and rotation of every joint of a chain (helper for callers and tests).
 ///
-/// Returns `(world rotation, world position)` per joint, in input order; rotations are
-/// normalized first (a zero or non-finite quaternion counts as the identity).
-pub fn chain_world(parent: (DQuat, DVec3), locals: &[(DVec3, DQuat)]) -> Vec<(DQuat, DVec3)> {
-    let translations: Vec<DVec3> = locals.iter().map(|(t, _)| *t).collect();
-    let rotations: Vec<DQuat> = locals.iter().map(|(_, r)| sanitize(*r)).collect();
-    compose((sanitize(parent.0), parent.1), &translations, &rotations)
+/// Returns the world transform of every joint, in input order; rotations are normalized first
+/// (a zero or non-finite quaternion counts as the identity).
+pub fn chain_world(parent: Transform, locals: &[Transform]) -> Vec<Transform> {
+    let translations: Vec<DVec3> = locals.iter().map(|l| l.translation).collect();
+    let rotations: Vec<DQuat> = locals.iter().map(|l| sanitize(l.rotation)).collect();
+    let parent = Transform {
+        rotation: sanitize(parent.rotation),
+        translation: parent.translation,
+    };
+    compose(parent, &translations, &rotations)
 }
 
 /// Angle by which [`ccd`] bends a stuck (straight) chain before iterating on.
@@ -268,35 +289,34 @@ const KICK_ANGLE: f64 = 0.5;
 
 /// Bends the middle movable joint of a chain (not the root, whose turn cannot change the chain's
 /// reach) by [`KICK_ANGLE`] about an axis perpendicular to its bone, taken from its own frame.
-fn kick(q: &mut [DQuat], world: &[(DQuat, DVec3)], translations: &[DVec3]) {
+fn kick(q: &mut [DQuat], world: &[Transform], translations: &[DVec3]) {
     let n = q.len();
     if n < 3 {
         return;
     }
     let k = ((n - 1) / 2).max(1);
-    let (rot, _) = world[k];
+    let rot = world[k].rotation;
     let Some(bone) = unit(rot * translations[k + 1]) else {
         return;
     };
     let axis = perpendicular(bone, mid_frame_hinge(rot, translations[k + 1]));
     let turn = DQuat::from_axis_angle(axis, KICK_ANGLE);
-    q[k] = (world[k - 1].0.inverse() * turn * rot).normalize();
+    q[k] = (world[k - 1].rotation.inverse() * turn * rot).normalize();
 }
 
 /// World transforms of a chain from already-sanitized parts.
-fn compose(
-    parent: (DQuat, DVec3),
-    translations: &[DVec3],
-    rotations: &[DQuat],
-) -> Vec<(DQuat, DVec3)> {
-    let (mut rot, mut pos) = parent;
+fn compose(parent: Transform, translations: &[DVec3], rotations: &[DQuat]) -> Vec<Transform> {
+    let (mut rot, mut pos) = (parent.rotation, parent.translation);
     translations
         .iter()
         .zip(rotations.iter())
         .map(|(t, r)| {
             pos += rot * *t;
             rot *= *r;
-            (rot, pos)
+            Transform {
+                rotation: rot,
+                translation: pos,
+            }
         })
         .collect()
 }
@@ -305,13 +325,21 @@ fn compose(
 fn effector_error(
     parent_rot: DQuat,
     parent_pos: DVec3,
-    locals: &[(DVec3, DQuat); 3],
+    locals: &[Transform; 3],
     rotations: &[DQuat; 3],
     target: DVec3,
 ) -> f64 {
-    let translations = [locals[0].0, locals[1].0, locals[2].0];
-    let world = compose((parent_rot, parent_pos), &translations, rotations);
-    norm(world[2].1 - target)
+    let translations = [
+        locals[0].translation,
+        locals[1].translation,
+        locals[2].translation,
+    ];
+    let parent = Transform {
+        rotation: parent_rot,
+        translation: parent_pos,
+    };
+    let world = compose(parent, &translations, rotations);
+    norm(world[2].translation - target)
 }
 
 /// Unit quaternion for `q`; the identity for a zero or non-finite quaternion.
@@ -497,31 +525,43 @@ mod tests {
         }
     }
 
-    type Chain3 = ((DQuat, DVec3), [(DVec3, DQuat); 3]);
+    /// A local transform: translate by `t`, then rotate by `q`.
+    fn local(t: DVec3, q: DQuat) -> Transform {
+        Transform {
+            rotation: q,
+            translation: t,
+        }
+    }
+
+    /// A world frame: rotation `q` at position `p`.
+    fn frame(q: DQuat, p: DVec3) -> Transform {
+        Transform {
+            rotation: q,
+            translation: p,
+        }
+    }
+
+    type Chain3 = (Transform, [Transform; 3]);
 
     fn random_limb(rng: &mut Lcg) -> Chain3 {
-        let parent = (rng.quat(PI), rng.unit() * rng.range(0.0, 3.0));
+        let parent = frame(rng.quat(PI), rng.unit() * rng.range(0.0, 3.0));
         let locals = [
-            (rng.unit() * rng.range(0.0, 0.5), rng.quat(PI)),
-            (rng.unit() * rng.range(0.3, 0.7), rng.quat(2.5)),
-            (rng.unit() * rng.range(0.3, 0.7), rng.quat(PI)),
+            local(rng.unit() * rng.range(0.0, 0.5), rng.quat(PI)),
+            local(rng.unit() * rng.range(0.3, 0.7), rng.quat(2.5)),
+            local(rng.unit() * rng.range(0.3, 0.7), rng.quat(PI)),
         ];
         (parent, locals)
     }
 
-    fn with_rotations(locals: &[(DVec3, DQuat)], rotations: &[DQuat]) -> Vec<(DVec3, DQuat)> {
+    fn with_rotations(locals: &[Transform], rotations: &[DQuat]) -> Vec<Transform> {
         locals
             .iter()
             .zip(rotations)
-            .map(|((t, _), r)| (*t, *r))
+            .map(|(l, r)| local(l.translation, *r))
             .collect()
     }
 
-    fn solved_world(
-        parent: (DQuat, DVec3),
-        locals: &[(DVec3, DQuat)],
-        sol: &IkSolution,
-    ) -> Vec<(DQuat, DVec3)> {
+    fn solved_world(parent: Transform, locals: &[Transform], sol: &IkSolution) -> Vec<Transform> {
         chain_world(parent, &with_rotations(locals, &sol.rotations))
     }
 
@@ -531,10 +571,10 @@ mod tests {
         2.0 * DVec3::new(d.x, d.y, d.z).length().atan2(d.w.abs())
     }
 
-    fn assert_sane(sol: &IkSolution, inputs: &[(DVec3, DQuat)]) {
+    fn assert_sane(sol: &IkSolution, inputs: &[Transform]) {
         assert_eq!(sol.rotations.len(), inputs.len());
         assert!(!sol.position_error.is_nan());
-        for (q, (_, input)) in sol.rotations.iter().zip(inputs) {
+        for (q, input) in sol.rotations.iter().zip(inputs.iter().map(|l| &l.rotation)) {
             assert!(q.is_finite(), "non-finite rotation {q:?}");
             assert!((q.length() - 1.0).abs() < 1e-12, "not normalized {q:?}");
             if input.is_finite() && input.length() > 0.0 {
@@ -546,13 +586,13 @@ mod tests {
         }
     }
 
-    fn assert_same_rotations(sol: &IkSolution, locals: &[(DVec3, DQuat)], tol: f64) {
+    fn assert_same_rotations(sol: &IkSolution, locals: &[Transform], tol: f64) {
         assert_eq!(sol.rotations.len(), locals.len());
         assert_prefix_rotations(&sol.rotations, locals, tol);
     }
 
-    fn assert_prefix_rotations(rotations: &[DQuat], locals: &[(DVec3, DQuat)], tol: f64) {
-        for (q, (_, input)) in rotations.iter().zip(locals) {
+    fn assert_prefix_rotations(rotations: &[DQuat], locals: &[Transform], tol: f64) {
+        for (q, input) in rotations.iter().zip(locals.iter().map(|l| &l.rotation)) {
             let diff = DVec4::from(*q) - DVec4::from(*input);
             assert!(
                 diff.abs().max_element() <= tol,
@@ -561,8 +601,12 @@ mod tests {
         }
     }
 
-    fn upper_mid_end(world: &[(DQuat, DVec3)]) -> (DVec3, DVec3, DVec3) {
-        (world[0].1, world[1].1, world[2].1)
+    fn upper_mid_end(world: &[Transform]) -> (DVec3, DVec3, DVec3) {
+        (
+            world[0].translation,
+            world[1].translation,
+            world[2].translation,
+        )
     }
 
     #[test]
@@ -570,20 +614,23 @@ mod tests {
         let mut rng = Lcg(0x5eed);
         for case in 0..200 {
             let (parent, locals) = random_limb(&mut rng);
-            let (l1, l2) = (locals[1].0.length(), locals[2].0.length());
-            let a = chain_world(parent, &locals)[0].1;
+            let (l1, l2) = (
+                locals[1].translation.length(),
+                locals[2].translation.length(),
+            );
+            let a = chain_world(parent, &locals)[0].translation;
             let lo = (l1 - l2).abs();
             let hi = l1 + l2;
             let dist = rng.range(lo + 0.02 * (hi - lo), hi - 0.02 * (hi - lo));
             let target = a + rng.unit() * dist;
             let sol = two_bone(parent, &locals, target, None);
             assert_sane(&sol, &locals);
-            let end = solved_world(parent, &locals, &sol)[2].1;
+            let end = solved_world(parent, &locals, &sol)[2].translation;
             let err = (end - target).length();
             assert!(err <= 1e-9 * hi, "case {case}: error {err}");
             assert!((sol.position_error - err).abs() <= 1e-15);
             // The effector's local rotation is untouched without a target rotation.
-            assert_eq!(sol.rotations[2], locals[2].1);
+            assert_eq!(sol.rotations[2], locals[2].rotation);
         }
     }
 
@@ -593,7 +640,10 @@ mod tests {
         for _ in 0..100 {
             let (parent, locals) = random_limb(&mut rng);
             let world = chain_world(parent, &locals);
-            let (end_rot, end_pos) = world[2];
+            let Transform {
+                rotation: end_rot,
+                translation: end_pos,
+            } = world[2];
             let sol = two_bone(parent, &locals, end_pos, None);
             assert_same_rotations(&sol, &locals, 1e-12);
             let sol = two_bone(parent, &locals, end_pos, Some(end_rot));
@@ -615,10 +665,10 @@ mod tests {
         let mut rng = Lcg(7);
         for _ in 0..100 {
             let (parent, locals) = random_limb(&mut rng);
-            let end = chain_world(parent, &locals)[2].1;
+            let end = chain_world(parent, &locals)[2].translation;
             let target = end + rng.unit() * 1e-9;
             let sol = two_bone(parent, &locals, target, None);
-            let end_after = solved_world(parent, &locals, &sol)[2].1;
+            let end_after = solved_world(parent, &locals, &sol)[2].translation;
             assert!((end_after - target).length() <= 1e-12);
             // Near-straight limbs need large angles for tiny moves; elsewhere changes are tiny.
             let w = chain_world(parent, &locals);
@@ -635,8 +685,11 @@ mod tests {
         let mut rng = Lcg(99);
         for case in 0..100 {
             let (parent, locals) = random_limb(&mut rng);
-            let (l1, l2) = (locals[1].0.length(), locals[2].0.length());
-            let a = chain_world(parent, &locals)[0].1;
+            let (l1, l2) = (
+                locals[1].translation.length(),
+                locals[2].translation.length(),
+            );
+            let a = chain_world(parent, &locals)[0].translation;
             let dir = rng.unit();
             let dist = (l1 + l2) * rng.range(1.01, 3.0);
             let target = a + dir * dist;
@@ -659,32 +712,32 @@ mod tests {
 
     #[test]
     fn two_bone_target_inside_inner_radius_folds_toward_it() {
-        let parent = (DQuat::IDENTITY, DVec3::ZERO);
+        let parent = frame(DQuat::IDENTITY, DVec3::ZERO);
         let locals = [
-            (DVec3::ZERO, DQuat::from_rotation_z(0.3)),
-            (DVec3::new(1.0, 0.0, 0.0), DQuat::from_rotation_z(0.8)),
-            (DVec3::new(0.4, 0.0, 0.0), DQuat::IDENTITY),
+            local(DVec3::ZERO, DQuat::from_rotation_z(0.3)),
+            local(DVec3::new(1.0, 0.0, 0.0), DQuat::from_rotation_z(0.8)),
+            local(DVec3::new(0.4, 0.0, 0.0), DQuat::IDENTITY),
         ];
         let dir = DVec3::new(0.0, 1.0, 1.0).normalize();
         let target = dir * 0.2;
         let sol = two_bone(parent, &locals, target, None);
         assert_sane(&sol, &locals);
         assert!((sol.position_error - 0.4).abs() <= 1e-9);
-        let end = solved_world(parent, &locals, &sol)[2].1;
+        let end = solved_world(parent, &locals, &sol)[2].translation;
         assert!((end - dir * 0.6).length() <= 1e-9);
     }
 
     #[test]
     fn two_bone_straight_and_folded_limbs_bend_and_reach() {
-        let parent = (DQuat::from_rotation_y(0.4), DVec3::new(0.1, 1.0, -0.2));
+        let parent = frame(DQuat::from_rotation_y(0.4), DVec3::new(0.1, 1.0, -0.2));
         let straight = [
-            (DVec3::new(0.0, 0.1, 0.0), DQuat::IDENTITY),
-            (DVec3::new(0.0, -0.45, 0.0), DQuat::IDENTITY),
-            (DVec3::new(0.0, -0.42, 0.0), DQuat::IDENTITY),
+            local(DVec3::new(0.0, 0.1, 0.0), DQuat::IDENTITY),
+            local(DVec3::new(0.0, -0.45, 0.0), DQuat::IDENTITY),
+            local(DVec3::new(0.0, -0.42, 0.0), DQuat::IDENTITY),
         ];
         let folded = [
             straight[0],
-            (straight[1].0, DQuat::from_rotation_x(PI)),
+            local(straight[1].translation, DQuat::from_rotation_x(PI)),
             straight[2],
         ];
         for locals in [straight, folded] {
@@ -696,12 +749,12 @@ mod tests {
                 a + line * 0.6,
                 a - line * 0.5,
                 // ... and off it.
-                a + line * 0.5 + parent.0 * DVec3::new(0.2, 0.0, 0.1),
+                a + line * 0.5 + parent.rotation * DVec3::new(0.2, 0.0, 0.1),
             ];
             for target in targets {
                 let sol = two_bone(parent, &locals, target, None);
                 assert_sane(&sol, &locals);
-                let end = solved_world(parent, &locals, &sol)[2].1;
+                let end = solved_world(parent, &locals, &sol)[2].translation;
                 assert!(
                     (end - target).length() <= 1e-9 * 0.87,
                     "{end:?} vs {target:?}"
@@ -715,13 +768,19 @@ mod tests {
         let mut rng = Lcg(2024);
         for _ in 0..100 {
             let (parent, locals) = random_limb(&mut rng);
-            let (l1, l2) = (locals[1].0.length(), locals[2].0.length());
-            let a = chain_world(parent, &locals)[0].1;
+            let (l1, l2) = (
+                locals[1].translation.length(),
+                locals[2].translation.length(),
+            );
+            let a = chain_world(parent, &locals)[0].translation;
             let target = a + rng.unit() * rng.range((l1 - l2).abs() + 0.01, l1 + l2 - 0.01);
             let target_rot = rng.quat(PI);
             let sol = two_bone(parent, &locals, target, Some(target_rot));
             assert_sane(&sol, &locals);
-            let (end_rot, end_pos) = solved_world(parent, &locals, &sol)[2];
+            let Transform {
+                rotation: end_rot,
+                translation: end_pos,
+            } = solved_world(parent, &locals, &sol)[2];
             assert!((end_pos - target).length() <= 1e-9 * (l1 + l2));
             assert!((end_rot.dot(target_rot).abs() - 1.0).abs() <= 1e-9);
             assert!(angle_between(end_rot, target_rot) <= 1e-9);
@@ -743,7 +802,10 @@ mod tests {
             let sol = two_bone(parent, &locals, target, None);
             let (a2, b2, c2) = upper_mid_end(&solved_world(parent, &locals, &sol));
             let dist = (target - a).length();
-            let (l1, l2) = (locals[1].0.length(), locals[2].0.length());
+            let (l1, l2) = (
+                locals[1].translation.length(),
+                locals[2].translation.length(),
+            );
             if dist > l1 + l2 - 1e-3 || dist < (l1 - l2).abs() + 1e-3 {
                 continue; // stretched or folded: the bend plane is undefined
             }
@@ -772,7 +834,10 @@ mod tests {
             };
             let before = pole(a, b, c);
             let target = c + rng.unit() * 0.1;
-            let (l1, l2) = (locals[1].0.length(), locals[2].0.length());
+            let (l1, l2) = (
+                locals[1].translation.length(),
+                locals[2].translation.length(),
+            );
             let dist = (target - a).length();
             if dist > l1 + l2 - 1e-3 || dist < (l1 - l2).abs() + 1e-3 {
                 continue; // stretched or folded: no side to keep
@@ -791,11 +856,11 @@ mod tests {
 
     #[test]
     fn two_bone_survives_degenerate_input() {
-        let parent = (DQuat::IDENTITY, DVec3::ZERO);
+        let parent = frame(DQuat::IDENTITY, DVec3::ZERO);
         let good = [
-            (DVec3::new(0.0, 0.0, 0.0), DQuat::from_rotation_x(0.2)),
-            (DVec3::new(0.5, 0.0, 0.0), DQuat::from_rotation_z(0.7)),
-            (DVec3::new(0.5, 0.0, 0.0), DQuat::from_rotation_y(-0.3)),
+            local(DVec3::new(0.0, 0.0, 0.0), DQuat::from_rotation_x(0.2)),
+            local(DVec3::new(0.5, 0.0, 0.0), DQuat::from_rotation_z(0.7)),
+            local(DVec3::new(0.5, 0.0, 0.0), DQuat::from_rotation_y(-0.3)),
         ];
         // Target on the upper joint: nothing to do, inputs returned.
         let sol = two_bone(parent, &good, DVec3::ZERO, None);
@@ -803,25 +868,28 @@ mod tests {
         assert_same_rotations(&sol, &good, 1e-15);
         // Zero-length bones everywhere.
         let zero = [
-            (DVec3::ZERO, good[0].1),
-            (DVec3::ZERO, good[1].1),
-            (DVec3::ZERO, good[2].1),
+            local(DVec3::ZERO, good[0].rotation),
+            local(DVec3::ZERO, good[1].rotation),
+            local(DVec3::ZERO, good[2].rotation),
         ];
         let sol = two_bone(parent, &zero, DVec3::ONE, Some(DQuat::IDENTITY));
         assert_sane(&sol, &zero);
         assert_prefix_rotations(&sol.rotations[..2], &zero[..2], 1e-15);
         assert!((sol.position_error - 3f64.sqrt()).abs() < 1e-12);
         // One zero-length bone: the remaining bone is still aimed at the target.
-        let one = [good[0], (DVec3::ZERO, good[1].1), good[2]];
+        let one = [good[0], local(DVec3::ZERO, good[1].rotation), good[2]];
         let sol = two_bone(parent, &one, DVec3::new(0.0, 2.0, 0.0), None);
         assert_sane(&sol, &one);
-        let end = solved_world(parent, &one, &sol)[2].1;
+        let end = solved_world(parent, &one, &sol)[2].translation;
         assert!((end - DVec3::new(0.0, 0.5, 0.0)).length() < 1e-12);
         // Zero, non-normalized and negative-w quaternions.
         let odd = [
-            (good[0].0, DQuat::from_xyzw(0.0, 0.0, 0.0, 0.0)),
-            (good[1].0, DQuat::from_xyzw(0.0, 0.0, 3.0, -4.0)),
-            (good[2].0, DQuat::from_xyzw(0.0, 0.0, 0.0, -1e-200)),
+            local(good[0].translation, DQuat::from_xyzw(0.0, 0.0, 0.0, 0.0)),
+            local(good[1].translation, DQuat::from_xyzw(0.0, 0.0, 3.0, -4.0)),
+            local(
+                good[2].translation,
+                DQuat::from_xyzw(0.0, 0.0, 0.0, -1e-200),
+            ),
         ];
         for target in [DVec3::new(0.3, 0.4, 0.1), DVec3::new(5.0, 0.0, 0.0)] {
             let sol = two_bone(
@@ -835,8 +903,8 @@ mod tests {
             for q in &sol.rotations {
                 assert!(q.is_finite() && (q.length() - 1.0).abs() < 1e-12);
             }
-            assert!(sol.rotations[1].dot(odd[1].1) >= 0.0);
-            assert!(sol.rotations[2].dot(odd[2].1) >= 0.0);
+            assert!(sol.rotations[1].dot(odd[1].rotation) >= 0.0);
+            assert!(sol.rotations[2].dot(odd[2].rotation) >= 0.0);
         }
         // Non-finite input is returned as is, never NaN rotations.
         let sol = two_bone(parent, &good, DVec3::new(f64::NAN, 0.0, 0.0), None);
@@ -844,10 +912,10 @@ mod tests {
         assert_eq!(sol.position_error, f64::INFINITY);
         // Huge and tiny scales.
         for s in [1e-150, 1e-6, 1e6, 1e150] {
-            let scaled: [(DVec3, DQuat); 3] = [
-                (good[0].0 * s, good[0].1),
-                (good[1].0 * s, good[1].1),
-                (good[2].0 * s, good[2].1),
+            let scaled: [Transform; 3] = [
+                local(good[0].translation * s, good[0].rotation),
+                local(good[1].translation * s, good[1].rotation),
+                local(good[2].translation * s, good[2].rotation),
             ];
             let target = DVec3::new(0.2, 0.5, 0.3) * s;
             let sol = two_bone(parent, &scaled, target, None);
@@ -867,13 +935,17 @@ mod tests {
         for case in 0..60 {
             let (mut parent, locals) = random_limb(&mut rng);
             let far = if case % 2 == 0 { 1.0e4 } else { 1.0e6 };
-            parent.1 = DVec3::new(1.0, -0.3, 2.5) * far + rng.unit() * 100.0;
+            parent.translation = DVec3::new(1.0, -0.3, 2.5) * far + rng.unit() * 100.0;
             // The target comes from a differently ordered (nested) composition, so it differs
             // from the effector by world-coordinate rounding only.
-            let (t0, t1, t2) = (locals[0].0, locals[1].0, locals[2].0);
-            let (q0, q1) = (locals[0].1, locals[1].1);
-            let target = parent.1 + parent.0 * (t0 + q0 * (t1 + q1 * t2));
-            let end = chain_world(parent, &locals)[2].1;
+            let (t0, t1, t2) = (
+                locals[0].translation,
+                locals[1].translation,
+                locals[2].translation,
+            );
+            let (q0, q1) = (locals[0].rotation, locals[1].rotation);
+            let target = parent.translation + parent.rotation * (t0 + q0 * (t1 + q1 * t2));
+            let end = chain_world(parent, &locals)[2].translation;
             assert!((end - target).length() < 1e-12 * far);
             rounding_seen |= end != target;
             let sol = two_bone(parent, &locals, target, None);
@@ -882,10 +954,12 @@ mod tests {
             let moved = target + rng.unit() * 0.05;
             let sol = two_bone(parent, &locals, moved, None);
             assert_eq!(sol, two_bone(parent, &locals, moved, None));
-            let end = solved_world(parent, &locals, &sol)[2].1;
-            let reach = locals[1].0.length() + locals[2].0.length();
-            let dist = (moved - chain_world(parent, &locals)[0].1).length();
-            if dist < reach && dist > (locals[1].0.length() - locals[2].0.length()).abs() {
+            let end = solved_world(parent, &locals, &sol)[2].translation;
+            let reach = locals[1].translation.length() + locals[2].translation.length();
+            let dist = (moved - chain_world(parent, &locals)[0].translation).length();
+            if dist < reach
+                && dist > (locals[1].translation.length() - locals[2].translation.length()).abs()
+            {
                 assert!((end - moved).length() <= 1e-14 * far);
             }
         }
@@ -898,28 +972,36 @@ mod tests {
         // the bend plane, also the fallback one of a straight limb, comes from the chain itself.
         let mut rng = Lcg(555);
         let straight = [
-            (DVec3::new(0.0, 0.1, 0.0), rng.quat(PI)),
-            (DVec3::new(0.0, -0.45, 0.0), DQuat::IDENTITY),
-            (DVec3::new(0.0, -0.42, 0.0), rng.quat(PI)),
+            local(DVec3::new(0.0, 0.1, 0.0), rng.quat(PI)),
+            local(DVec3::new(0.0, -0.45, 0.0), DQuat::IDENTITY),
+            local(DVec3::new(0.0, -0.42, 0.0), rng.quat(PI)),
         ];
         for case in 0..40 {
             let (parent, locals) = if case % 2 == 0 {
-                ((rng.quat(PI), rng.unit()), straight)
+                (frame(rng.quat(PI), rng.unit()), straight)
             } else {
                 random_limb(&mut rng)
             };
             let w = chain_world(parent, &locals);
-            let a = w[0].1;
+            let a = w[0].translation;
             // On the limb's line for the straight limb (fallback axis), anywhere otherwise.
             let target = if case % 2 == 0 {
-                a + (w[2].1 - a) * 0.7
+                a + (w[2].translation - a) * 0.7
             } else {
                 a + rng.unit() * 0.5
             };
-            let g = (rng.quat(PI), rng.unit() * 2.0);
-            let moved_parent = (g.0 * parent.0, g.0 * parent.1 + g.1);
+            let g = frame(rng.quat(PI), rng.unit() * 2.0);
+            let moved_parent = frame(
+                g.rotation * parent.rotation,
+                g.rotation * parent.translation + g.translation,
+            );
             let sol = two_bone(parent, &locals, target, None);
-            let sol2 = two_bone(moved_parent, &locals, g.0 * target + g.1, None);
+            let sol2 = two_bone(
+                moved_parent,
+                &locals,
+                g.rotation * target + g.translation,
+                None,
+            );
             assert!((sol.position_error - sol2.position_error).abs() <= 1e-9);
             for (q, q2) in sol.rotations.iter().zip(&sol2.rotations) {
                 assert!(
@@ -930,8 +1012,8 @@ mod tests {
         }
     }
 
-    fn spine(rng: &mut Lcg) -> ((DQuat, DVec3), Vec<(DVec3, DQuat)>) {
-        let parent = (rng.quat(0.5), DVec3::new(0.0, 1.0, 0.0));
+    fn spine(rng: &mut Lcg) -> (Transform, Vec<Transform>) {
+        let parent = frame(rng.quat(0.5), DVec3::new(0.0, 1.0, 0.0));
         let locals = (0..4)
             .map(|i| {
                 let t = if i == 0 {
@@ -939,7 +1021,7 @@ mod tests {
                 } else {
                     DVec3::new(0.0, 0.25, 0.0)
                 };
-                (t, rng.quat(0.4))
+                local(t, rng.quat(0.4))
             })
             .collect();
         (parent, locals)
@@ -951,22 +1033,24 @@ mod tests {
         for case in 0..50 {
             let (parent, locals) = spine(&mut rng);
             // A target reachable by construction: the effector of another pose of the chain.
-            let other: Vec<(DVec3, DQuat)> =
-                locals.iter().map(|(t, _)| (*t, rng.quat(0.8))).collect();
-            let mut target = chain_world(parent, &other)[3].1;
+            let other: Vec<Transform> = locals
+                .iter()
+                .map(|l| local(l.translation, rng.quat(0.8)))
+                .collect();
+            let mut target = chain_world(parent, &other)[3].translation;
             // CCD crawls near full stretch; keep the target inside 90% of the reach.
-            let base = chain_world(parent, &locals)[0].1;
+            let base = chain_world(parent, &locals)[0].translation;
             let offset = target - base;
             if offset.length() > 0.9 * 0.75 {
                 target = base + offset * (0.9 * 0.75 / offset.length());
             }
             let sol = ccd(parent, &locals, target, None, 1e-7, 10_000);
             assert_sane(&sol, &locals);
-            let end = solved_world(parent, &locals, &sol)[3].1;
+            let end = solved_world(parent, &locals, &sol)[3].translation;
             let err = (end - target).length();
             assert!(err <= 1e-6, "case {case}: error {err}");
             assert!((sol.position_error - err).abs() <= 1e-15);
-            assert_eq!(sol.rotations[3], locals[3].1);
+            assert_eq!(sol.rotations[3], locals[3].rotation);
         }
     }
 
@@ -975,7 +1059,10 @@ mod tests {
         let mut rng = Lcg(5);
         for _ in 0..20 {
             let (parent, locals) = spine(&mut rng);
-            let (end_rot, end_pos) = chain_world(parent, &locals)[3];
+            let Transform {
+                rotation: end_rot,
+                translation: end_pos,
+            } = chain_world(parent, &locals)[3];
             let sol = ccd(parent, &locals, end_pos, Some(end_rot), 1e-9, 100);
             assert_same_rotations(&sol, &locals, 1e-12);
             let sol = ccd(parent, &locals, end_pos, None, 0.0, 100);
@@ -991,7 +1078,10 @@ mod tests {
         let target_rot = rng.quat(PI);
         let sol = ccd(parent, &locals, target, Some(target_rot), 1e-9, 10_000);
         assert_sane(&sol, &locals);
-        let (end_rot, end_pos) = solved_world(parent, &locals, &sol)[3];
+        let Transform {
+            rotation: end_rot,
+            translation: end_pos,
+        } = solved_world(parent, &locals, &sol)[3];
         assert!((end_pos - target).length() <= 1e-8);
         assert!(angle_between(end_rot, target_rot) <= 1e-9);
 
@@ -999,13 +1089,13 @@ mod tests {
         let far = DVec3::new(3.0, 2.0, 0.0);
         let sol = ccd(parent, &locals, far, None, 1e-9, 10_000);
         assert_sane(&sol, &locals);
-        let base = chain_world(parent, &locals)[0].1;
+        let base = chain_world(parent, &locals)[0].translation;
         let expected = (far - base).length() - 0.75;
         assert!((sol.position_error - expected).abs() <= 1e-6);
 
         // Two joints: a single swing aims the bone at the target.
         let two = &locals[2..];
-        let base = chain_world(parent, two)[0].1;
+        let base = chain_world(parent, two)[0].translation;
         let sol = ccd(
             parent,
             two,
@@ -1020,11 +1110,11 @@ mod tests {
         // One joint and empty chains; zero iterations; NaN tolerance.
         let sol = ccd(parent, &locals[..1], target, Some(target_rot), 1e-9, 10);
         assert_eq!(sol.rotations.len(), 1);
-        let rot = solved_world(parent, &locals[..1], &sol)[0].0;
+        let rot = solved_world(parent, &locals[..1], &sol)[0].rotation;
         assert!(angle_between(rot, target_rot) <= 1e-9);
         let sol = ccd(parent, &[], target, None, 1e-9, 10);
         assert!(sol.rotations.is_empty());
-        assert!((sol.position_error - (target - parent.1).length()).abs() < 1e-15);
+        assert!((sol.position_error - (target - parent.translation).length()).abs() < 1e-15);
         let sol = ccd(parent, &locals, target, None, 1e-9, 0);
         assert_same_rotations(&sol, &locals, 0.0);
         // The tolerance ends the iteration early: within it, but not converged further.
@@ -1035,31 +1125,34 @@ mod tests {
         assert_sane(&sol, &locals);
 
         // Degenerate chains: all joints stacked, target on a pivot.
-        let stacked: Vec<(DVec3, DQuat)> = locals.iter().map(|(_, r)| (DVec3::ZERO, *r)).collect();
+        let stacked: Vec<Transform> = locals
+            .iter()
+            .map(|l| local(DVec3::ZERO, l.rotation))
+            .collect();
         let sol = ccd(parent, &stacked, target, None, 1e-9, 10);
         assert_same_rotations(&sol, &stacked, 1e-15);
-        let pivot = chain_world(parent, &locals)[1].1;
+        let pivot = chain_world(parent, &locals)[1].translation;
         let sol = ccd(parent, &locals, pivot, None, 1e-9, 100);
         assert_sane(&sol, &locals);
     }
 
     #[test]
     fn ccd_bends_a_straight_chain_toward_a_target_on_its_line() {
-        let parent = (DQuat::from_rotation_z(0.3), DVec3::new(0.5, 1.0, 0.0));
-        let straight: Vec<(DVec3, DQuat)> = (0..4)
+        let parent = frame(DQuat::from_rotation_z(0.3), DVec3::new(0.5, 1.0, 0.0));
+        let straight: Vec<Transform> = (0..4)
             .map(|i| {
                 let t = if i == 0 {
                     DVec3::ZERO
                 } else {
                     DVec3::new(0.0, 0.25, 0.0)
                 };
-                (t, DQuat::IDENTITY)
+                local(t, DQuat::IDENTITY)
             })
             .collect();
         let w = chain_world(parent, &straight);
-        let dir = (w[3].1 - w[0].1).normalize();
+        let dir = (w[3].translation - w[0].translation).normalize();
         for dist in [0.5, 0.1, 0.7] {
-            let target = w[0].1 + dir * dist;
+            let target = w[0].translation + dir * dist;
             let sol = ccd(parent, &straight, target, None, 1e-8, 10_000);
             assert_sane(&sol, &straight);
             assert!(
@@ -1069,7 +1162,7 @@ mod tests {
             );
         }
         // Unreachable along the line: stays straight (no kick), error = overshoot.
-        let target = w[0].1 + dir * 1.0;
+        let target = w[0].translation + dir * 1.0;
         let sol = ccd(parent, &straight, target, None, 1e-8, 10_000);
         assert_same_rotations(&sol, &straight, 0.0);
         assert!((sol.position_error - 0.25).abs() <= 1e-12);
@@ -1078,13 +1171,18 @@ mod tests {
     #[test]
     fn chain_world_matches_manual_composition() {
         let mut rng = Lcg(1);
-        let parent = (rng.quat(PI), DVec3::new(1.0, -2.0, 0.5));
-        let locals: Vec<(DVec3, DQuat)> =
-            (0..4).map(|_| (rng.unit() * 0.7, rng.quat(PI))).collect();
+        let parent = frame(rng.quat(PI), DVec3::new(1.0, -2.0, 0.5));
+        let locals: Vec<Transform> = (0..4)
+            .map(|_| local(rng.unit() * 0.7, rng.quat(PI)))
+            .collect();
         let world = chain_world(parent, &locals);
         assert_eq!(world.len(), 4);
-        let (mut rot, mut pos) = parent;
-        for (i, (t, q)) in locals.iter().enumerate() {
+        let (mut rot, mut pos) = (parent.rotation, parent.translation);
+        for (i, (t, q)) in locals
+            .iter()
+            .map(|l| (&l.translation, &l.rotation))
+            .enumerate()
+        {
             // Matrix form: world = parent * translate(t) * rotate(q).
             let m = glam::DMat4::from_rotation_translation(rot, pos)
                 * glam::DMat4::from_translation(*t)
@@ -1092,10 +1190,10 @@ mod tests {
             let (_, m_rot, m_pos) = m.to_scale_rotation_translation();
             pos += rot * *t;
             rot *= *q;
-            assert!((world[i].1 - pos).length() <= 1e-12);
-            assert!((world[i].1 - m_pos).length() <= 1e-12);
-            assert!(angle_between(world[i].0, rot) <= 1e-12);
-            assert!(angle_between(world[i].0, m_rot) <= 1e-7);
+            assert!((world[i].translation - pos).length() <= 1e-12);
+            assert!((world[i].translation - m_pos).length() <= 1e-12);
+            assert!(angle_between(world[i].rotation, rot) <= 1e-12);
+            assert!(angle_between(world[i].rotation, m_rot) <= 1e-7);
         }
         assert!(chain_world(parent, &[]).is_empty());
     }

@@ -2,7 +2,7 @@
 //! target node, so effectors follow their restored paths.
 
 use bvh2gltf_core::Transform;
-use glam::{DQuat, DVec3};
+use glam::DVec3;
 
 use crate::extras::Solver;
 use crate::load::{Rig, Target};
@@ -38,23 +38,18 @@ impl Rig {
                 Some(p) => world[p].compose(&out[c.target].0),
                 None => out[c.target].0,
             };
-            let locals: Vec<(DVec3, DQuat)> = c
-                .chain
-                .iter()
-                .map(|&j| (out[j].0.translation, out[j].0.rotation))
-                .collect();
-            let parent = (parent_world.rotation, parent_world.translation);
-            let solution = match (
-                c.solver,
-                <&[(DVec3, DQuat); 3]>::try_from(locals.as_slice()),
-            ) {
-                (Solver::TwoBone, Ok(three)) => {
-                    crate::ik::two_bone(parent, three, target.translation, Some(target.rotation))
-                }
+            let locals: Vec<Transform> = c.chain.iter().map(|&j| out[j].0).collect();
+            let solution = match (c.solver, <&[Transform; 3]>::try_from(locals.as_slice())) {
+                (Solver::TwoBone, Ok(three)) => crate::ik::two_bone(
+                    parent_world,
+                    three,
+                    target.translation,
+                    Some(target.rotation),
+                ),
                 _ => {
-                    let length: f64 = locals.iter().skip(1).map(|l| l.0.length()).sum();
+                    let length: f64 = locals.iter().skip(1).map(|l| l.translation.length()).sum();
                     crate::ik::ccd(
-                        parent,
+                        parent_world,
                         &locals,
                         target.translation,
                         Some(target.rotation),
