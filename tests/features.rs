@@ -165,7 +165,8 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
         rig.world_transforms(&plain, &mut world);
         for c in &rig.ik {
             let effector = world[*c.chain.last().unwrap()];
-            let target = world[rig.nodes[c.target].parent.unwrap()].compose(&plain[c.target].0);
+            let target =
+                world[rig.nodes[c.target].parent.unwrap()].compose(&plain[c.target].transform);
             let off = (effector.translation - target.translation).length();
             assert!(
                 off < 1e-5,
@@ -175,7 +176,7 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
             assert!(effector.rotation.dot(target.rotation).abs() > 1.0 - 1e-9);
             let sol = match c.solver {
                 bvh2gltf_runtime::Solver::TwoBone => {
-                    let locals: Vec<_> = c.chain.iter().map(|&j| plain[j].0).collect();
+                    let locals: Vec<_> = c.chain.iter().map(|&j| plain[j].transform).collect();
                     let parent = world[rig.nodes[c.chain[0]].parent.unwrap()];
                     let three: &[_; 3] = locals.as_slice().try_into().unwrap();
                     bvh2gltf_runtime::ik::two_bone(
@@ -188,7 +189,7 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
                 bvh2gltf_runtime::Solver::Ccd => continue,
             };
             for (&j, q) in c.chain.iter().zip(&sol.rotations) {
-                let turn = plain[j].0.rotation.angle_between(*q);
+                let turn = plain[j].transform.rotation.angle_between(*q);
                 assert!(
                     turn < 1e-4,
                     "solver would turn node {j} by {turn} rad at key {t}"
@@ -209,10 +210,12 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
         {
             let effector = world[*c.chain.last().unwrap()].translation;
             let parent = rig.nodes[c.target].parent.unwrap();
-            let target = world[parent].compose(&with_ik[c.target].0).translation;
+            let target = world[parent]
+                .compose(&with_ik[c.target].transform)
+                .translation;
             let reach: f64 = c.chain[1..]
                 .iter()
-                .map(|&j| with_ik[j].0.translation.length())
+                .map(|&j| with_ik[j].transform.translation.length())
                 .sum();
             let upper = world[c.chain[0]].translation;
             if (target - upper).length() < 0.999 * reach {

@@ -28,6 +28,7 @@ const STRAIGHT_SIN: f64 = 1e-9;
 
 /// Result of an IK solve: new local rotations for each joint of the chain (same order as input) and the remaining position error.
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct IkSolution {
     /// New local rotation of every chain joint, in input order (normalized, same hemisphere as the input).
     pub rotations: Vec<DQuat>,

@@ -1,24 +1,23 @@
 //! The IK pass: after LINEAR sampling, each chain's effector is moved onto its interpolated
-//! target node, so effectors follow their restored paths.
+//! target node (position and orientation), so effectors follow their restored paths; the head
+//! chain goes first, then the limbs.
+//!
+//! Between keys only: where the target's own track sits exactly on a key (or before the first /
+//! after the last), the sampled pose already is the key pose and is left as it is. The pass
+//! assumes unit node scales (what this converter writes).
 
 use bvh2gltf_core::Transform;
-use glam::DVec3;
 
 use crate::extras::Solver;
 use crate::load::{Rig, Target};
-use crate::sample::locate;
+use crate::sample::{locate, Pose};
 
 /// CCD sweeps per chain and frame in the runtime IK pass.
 const CCD_ITERATIONS: usize = 16;
 
 impl Rig {
-    /// Local pose at time `t` after the IK pass: every chain's effector is moved onto its
-    /// interpolated target (position and orientation), head chain first, then the limbs.
-    ///
-    /// Between keys only: where the target's own track sits exactly on a key (or before the
-    /// first / after the last), the sampled pose already is the key pose and is left as it is.
-    /// The pass assumes unit node scales (what this converter writes).
-    pub fn local_pose_ik(&self, t: f64, out: &mut Vec<(Transform, DVec3)>) {
+    /// Local pose at time `t` after the IK pass (see [`crate::ik_pass`]).
+    pub fn local_pose_ik(&self, t: f64, out: &mut Pose) {
         self.local_pose(t, out);
         let mut world = Vec::with_capacity(self.nodes.len());
         for c in &self.ik {
@@ -35,10 +34,10 @@ impl Rig {
                 .parent
                 .map_or(Transform::IDENTITY, |p| world[p]);
             let target = match self.nodes[c.target].parent {
-                Some(p) => world[p].compose(&out[c.target].0),
-                None => out[c.target].0,
+                Some(p) => world[p].compose(&out[c.target].transform),
+                None => out[c.target].transform,
             };
-            let locals: Vec<Transform> = c.chain.iter().map(|&j| out[j].0).collect();
+            let locals: Vec<Transform> = c.chain.iter().map(|&j| out[j].transform).collect();
             let solution = match (c.solver, <&[Transform; 3]>::try_from(locals.as_slice())) {
                 (Solver::TwoBone, Ok(three)) => crate::ik::two_bone(
                     parent_world,
@@ -59,7 +58,7 @@ impl Rig {
                 }
             };
             for (&j, q) in c.chain.iter().zip(solution.rotations) {
-                out[j].0.rotation = q;
+                out[j].transform.rotation = q;
             }
         }
     }

@@ -7,7 +7,7 @@
 //! ```no_run
 //! use bvh2gltf_runtime::Rig;
 //! let rig = Rig::load(std::path::Path::new("walk.glb"))?;
-//! let (mut pose, mut positions) = (Vec::new(), Vec::new());
+//! let (mut pose, mut positions) = (bvh2gltf_runtime::Pose::new(), Vec::new());
 //! rig.world_positions(0.5, &mut pose, &mut positions); // every node's world position at t = 0.5 s
 //! # Ok::<(), bvh2gltf_runtime::LoadError>(())
 //! ```

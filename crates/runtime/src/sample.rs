@@ -8,9 +8,15 @@ use glam::{DQuat, DVec3};
 use crate::load::{Rig, Target};
 
 /// One node's local pose: its rigid transform and its scale.
-pub type NodePose = (Transform, DVec3);
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NodePose {
+    /// Local rotation and translation.
+    pub transform: Transform,
+    /// Local scale.
+    pub scale: DVec3,
+}
 
-/// The local pose of every node of a rig, in node order.
+/// The local pose of every node of a rig, indexed by node (a buffer the caller reuses).
 pub type Pose = Vec<NodePose>;
 
 /// True when key times are finite and strictly increasing, as glTF requires of sampler inputs.
@@ -19,27 +25,30 @@ pub fn strictly_increasing(times: &[f32]) -> bool {
 }
 
 impl Rig {
-    /// Local transforms (translation, rotation) and scales of every node at time `t`.
-    pub fn local_pose(&self, t: f64, out: &mut Vec<(Transform, DVec3)>) {
+    /// Local pose of every node at time `t` (LINEAR sampling, no IK).
+    pub fn local_pose(&self, t: f64, out: &mut Pose) {
         out.clear();
-        out.extend(self.nodes.iter().map(|n| (n.rest, n.scale)));
+        out.extend(self.nodes.iter().map(|n| NodePose {
+            transform: n.rest,
+            scale: n.scale,
+        }));
         for c in &self.channels {
             let (k, u) = locate(&c.times, t, c.step);
             let slot = &mut out[c.node];
             match c.target {
-                Target::Translation => slot.0.translation = lerp3(&c.values, k, u),
-                Target::Scale => slot.1 = lerp3(&c.values, k, u),
-                Target::Rotation => slot.0.rotation = slerp(&c.values, k, u),
+                Target::Translation => slot.transform.translation = lerp3(&c.values, k, u),
+                Target::Scale => slot.scale = lerp3(&c.values, k, u),
+                Target::Rotation => slot.transform.rotation = slerp(&c.values, k, u),
             }
         }
     }
 
     /// World transforms of every node for a local pose (scales ignored).
-    pub fn world_transforms(&self, pose: &[(Transform, DVec3)], out: &mut Vec<Transform>) {
+    pub fn world_transforms(&self, pose: &[NodePose], out: &mut Vec<Transform>) {
         out.clear();
         out.resize(self.nodes.len(), Transform::IDENTITY);
         for &i in &self.order {
-            let local = pose[i].0;
+            let local = pose[i].transform;
             out[i] = match self.nodes[i].parent {
                 Some(p) => out[p].compose(&local),
                 None => local,
@@ -48,42 +57,35 @@ impl Rig {
     }
 
     /// World positions at time `t` after the IK pass (see [`Rig::local_pose_ik`]).
-    pub fn world_positions_ik(
-        &self,
-        t: f64,
-        scratch: &mut Vec<(Transform, DVec3)>,
-        out: &mut Vec<DVec3>,
-    ) {
+    pub fn world_positions_ik(&self, t: f64, scratch: &mut Pose, out: &mut Vec<DVec3>) {
         self.local_pose_ik(t, scratch);
         self.positions_of(scratch, out);
     }
 
     /// World positions of every node at time `t` (LINEAR sampling, no IK).
-    pub fn world_positions(
-        &self,
-        t: f64,
-        scratch: &mut Vec<(Transform, DVec3)>,
-        out: &mut Vec<DVec3>,
-    ) {
+    pub fn world_positions(&self, t: f64, scratch: &mut Pose, out: &mut Vec<DVec3>) {
         self.local_pose(t, scratch);
         self.positions_of(scratch, out);
     }
 
     /// World positions of every node for a local pose (node scales included).
-    pub fn positions_of(&self, scratch: &[(Transform, DVec3)], out: &mut Vec<DVec3>) {
+    pub fn positions_of(&self, pose: &[NodePose], out: &mut Vec<DVec3>) {
         out.clear();
-        if scratch.iter().all(|(_, s)| *s == DVec3::ONE) {
+        if pose.iter().all(|p| p.scale == DVec3::ONE) {
             // No scale anywhere (what this converter writes): rigid transforms suffice.
             let mut world = Vec::with_capacity(self.nodes.len());
-            self.world_transforms(scratch, &mut world);
+            self.world_transforms(pose, &mut world);
             out.extend(world.iter().map(|w| w.translation));
             return;
         }
         let mut world = vec![glam::DMat4::IDENTITY; self.nodes.len()];
         for &i in &self.order {
-            let (tr, s) = scratch[i];
-            let local =
-                glam::DMat4::from_scale_rotation_translation(s, tr.rotation, tr.translation);
+            let NodePose { transform, scale } = pose[i];
+            let local = glam::DMat4::from_scale_rotation_translation(
+                scale,
+                transform.rotation,
+                transform.translation,
+            );
             world[i] = match self.nodes[i].parent {
                 Some(p) => world[p] * local,
                 None => local,
