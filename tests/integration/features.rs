@@ -9,7 +9,6 @@ use bvh2gltf_convert::keys::KeyMode;
 use bvh2gltf_core::Transform;
 use bvh2gltf_runtime::ik::{self, IkSolution};
 use bvh2gltf_runtime::{IkChain, Rig, Solver, Target};
-use glam::{DQuat, DVec3};
 
 use crate::util::rng::Rng;
 
@@ -138,7 +137,7 @@ fn sample_walk() -> PathBuf {
 }
 
 /// A pose as the runtime samples it: local transform and scale per node.
-type Pose = Vec<(Transform, DVec3)>;
+type Pose = Vec<bvh2gltf_runtime::NodePose>;
 
 /// CCD sweeps per chain, as in the runtime's IK pass.
 const CCD_ITERATIONS: usize = 16;
@@ -146,8 +145,8 @@ const CCD_ITERATIONS: usize = 16;
 /// The target of chain `c` in world space, on `pose` (with its world transforms `world`).
 fn target_world(rig: &Rig, c: &IkChain, pose: &Pose, world: &[Transform]) -> Transform {
     match rig.nodes[c.target].parent {
-        Some(p) => world[p].compose(&pose[c.target].0),
-        None => pose[c.target].0,
+        Some(p) => world[p].compose(&pose[c.target].transform),
+        None => pose[c.target].transform,
     }
 }
 
@@ -157,22 +156,14 @@ fn solve(rig: &Rig, c: &IkChain, pose: &Pose, world: &[Transform]) -> IkSolution
     let parent = rig.nodes[c.chain[0]]
         .parent
         .map_or(Transform::IDENTITY, |p| world[p]);
-    let parent = (parent.rotation, parent.translation);
     let target = target_world(rig, c, pose, world);
-    let locals: Vec<(DVec3, DQuat)> = c
-        .chain
-        .iter()
-        .map(|&j| (pose[j].0.translation, pose[j].0.rotation))
-        .collect();
-    match (
-        c.solver,
-        <&[(DVec3, DQuat); 3]>::try_from(locals.as_slice()),
-    ) {
+    let locals: Vec<Transform> = c.chain.iter().map(|&j| pose[j].transform).collect();
+    match (c.solver, <&[Transform; 3]>::try_from(locals.as_slice())) {
         (Solver::TwoBone, Ok(three)) => {
             ik::two_bone(parent, three, target.translation, Some(target.rotation))
         }
         _ => {
-            let length: f64 = locals.iter().skip(1).map(|l| l.0.length()).sum();
+            let length: f64 = locals.iter().skip(1).map(|l| l.translation.length()).sum();
             ik::ccd(
                 parent,
                 &locals,
@@ -228,7 +219,7 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
             assert!(effector.rotation.dot(target.rotation).abs() > 1.0 - 1e-9);
             let sol = solve(&rig, c, &plain, &world);
             for (&j, q) in c.chain.iter().zip(&sol.rotations) {
-                let turn = plain[j].0.rotation.angle_between(*q);
+                let turn = plain[j].transform.rotation.angle_between(*q);
                 assert!(
                     turn < 1e-4,
                     "{:?} solver would turn node {j} by {turn} rad at key {t}",
@@ -249,7 +240,7 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
         for c in &rig.ik {
             let reach: f64 = c.chain[1..]
                 .iter()
-                .map(|&j| plain[j].0.translation.length())
+                .map(|&j| plain[j].transform.translation.length())
                 .sum();
             let before = effector_off(&rig, c, &plain, &world);
             let after = effector_off(&rig, c, &with_ik, &world_ik);
@@ -258,10 +249,13 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
                 "chain {:?} at t={t}: IK moved the effector away, {before} -> {after}",
                 c.chain
             );
-            let turned = c
-                .chain
-                .iter()
-                .any(|&j| plain[j].0.rotation.angle_between(with_ik[j].0.rotation) > 1e-9);
+            let turned = c.chain.iter().any(|&j| {
+                plain[j]
+                    .transform
+                    .rotation
+                    .angle_between(with_ik[j].transform.rotation)
+                    > 1e-9
+            });
             if before > 1e-4 * reach {
                 assert!(
                     turned,
@@ -294,10 +288,12 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
         for c in rig.ik.iter().filter(|c| c.solver == Solver::TwoBone) {
             let effector = world[*c.chain.last().unwrap()].translation;
             let parent = rig.nodes[c.target].parent.unwrap();
-            let target = world[parent].compose(&with_ik[c.target].0).translation;
+            let target = world[parent]
+                .compose(&with_ik[c.target].transform)
+                .translation;
             let reach: f64 = c.chain[1..]
                 .iter()
-                .map(|&j| with_ik[j].0.translation.length())
+                .map(|&j| with_ik[j].transform.translation.length())
                 .sum();
             let upper = world[c.chain[0]].translation;
             if (target - upper).length() < 0.999 * reach {
