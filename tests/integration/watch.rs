@@ -227,6 +227,17 @@ fn an_input_never_overwrites_the_output_of_another_that_exists() {
             && near(duration(&p.path("out/walk.glb")), 90)
     });
     assert!(w.alive(), "{}", w.log());
+    // The manifest is saved after the conversion is logged: wait for it before the kill.
+    w.follows("the manifest records the held-back input", || {
+        std::fs::read(p.path("out/.bvh2gltf-manifest.json"))
+            .ok()
+            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+            .is_some_and(|m| {
+                m["entries"]["walk.glb"]["input"]
+                    .as_str()
+                    .is_some_and(|i| i.ends_with("walk.BVH"))
+            })
+    });
     drop(w);
 
     // What watch left is what build would make: nothing to do, nothing stale, check passes.
