@@ -94,6 +94,8 @@ pub enum KeysArg {
     All,
     /// Only frames where an end-effector's motion direction turns (the paper's feature points).
     Features,
+    /// Per-track keys under a world-position error bound (--tolerance).
+    Bounded,
 }
 
 impl From<KeysArg> for KeyMode {
@@ -101,6 +103,7 @@ impl From<KeysArg> for KeyMode {
         match k {
             KeysArg::All => KeyMode::All,
             KeysArg::Features => KeyMode::Features,
+            KeysArg::Bounded => KeyMode::Bounded,
         }
     }
 }
@@ -184,6 +187,10 @@ pub struct ConvertArgs {
     /// Print the conversion report: 'json' (one object on stdout) or 'text' (one line on stderr).
     #[arg(long, value_enum, default_value = "text")]
     pub report: ReportFormat,
+    /// Largest world-position error of --keys bounded, at every joint and frame: a share of the
+    /// skeleton height (0.1%) or a length in output units read as metres (2mm, 0.5cm, 0.004m).
+    #[arg(long, default_value = "0.1%", allow_hyphen_values = true)]
+    pub tolerance: bvh2gltf_convert::bounded::Tolerance,
 }
 
 /// Arguments of `sweep`.
@@ -508,6 +515,7 @@ fn run_convert(a: ConvertArgs) -> anyhow::Result<()> {
         scale: a.scale,
         up: a.up.into(),
         strict: a.strict,
+        tolerance: a.tolerance,
     };
     let report = convert::convert_file(&a.input, &output, &settings)?;
     for w in &report.warnings {

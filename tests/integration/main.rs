@@ -7,6 +7,7 @@
 
 mod util;
 
+mod bounded;
 mod cli;
 mod corpus;
 mod edge;

@@ -75,20 +75,21 @@ impl std::str::FromStr for Tolerance {
             Some(k) => t.split_at(k),
             None => (t, ""),
         };
-        let v: f64 = num.trim().parse().map_err(|_| {
-            format!("tolerance '{s}' is not a number with a unit (0.1%, 2mm, 0.5cm, 0.004m)")
-        })?;
+        const FORMS: &str =
+            "a positive share of the skeleton height (0.1%) or length in output units (2mm, 0.5cm, 0.004m)";
+        let v: f64 = num
+            .trim()
+            .parse()
+            .map_err(|_| format!("tolerance `{s}` is not {FORMS}"))?;
         if !(v.is_finite() && v > 0.0) {
-            return Err(format!("tolerance '{s}' must be a positive number"));
+            return Err(format!("tolerance `{s}` is not {FORMS}"));
         }
         match unit.trim().to_ascii_lowercase().as_str() {
             "%" => Ok(Tolerance::HeightShare(v / 100.0)),
             "mm" => Ok(Tolerance::Length(v / 1000.0)),
             "cm" => Ok(Tolerance::Length(v / 100.0)),
             "m" => Ok(Tolerance::Length(v)),
-            _ => Err(format!(
-                "tolerance '{s}' needs a unit: % (of skeleton height), mm, cm or m"
-            )),
+            _ => Err(format!("tolerance `{s}` is not {FORMS}")),
         }
     }
 }
@@ -96,10 +97,26 @@ impl std::str::FromStr for Tolerance {
 impl std::fmt::Display for Tolerance {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Tolerance::Length(l) => write!(f, "{}m", l),
-            Tolerance::HeightShare(x) => write!(f, "{}%", x * 100.0),
+            Tolerance::Length(l) => write!(f, "{}m", short(*l)),
+            Tolerance::HeightShare(x) => write!(f, "{}%", short(x * 100.0)),
         }
     }
+}
+
+/// A number with at most 12 significant digits and no trailing zeros (`0.03`, not
+/// `0.030000000000000002`).
+fn short(v: f64) -> String {
+    let t = format!(
+        "{:.*}",
+        (11 - v.abs().log10().floor().max(-300.0) as i32).clamp(0, 300) as usize,
+        v
+    );
+    let t = if t.contains('.') {
+        t.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        t
+    };
+    t
 }
 
 /// The share of the tolerance [`build`] holds back by default (0.5 %).

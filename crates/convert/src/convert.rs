@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::animation::{self, Model};
+use crate::bounded::{self, Tolerance};
 use crate::effectors::{self, Effector};
 use crate::error::{Error, Result};
 use crate::features::FeatureSettings;
@@ -38,6 +39,8 @@ pub struct Settings {
     pub up: UpAxis,
     /// Reject trailing lines after the declared frames instead of warning.
     pub strict: bool,
+    /// The world-position bound of [`KeyMode::Bounded`].
+    pub tolerance: Tolerance,
 }
 
 impl Default for Settings {
@@ -51,6 +54,7 @@ impl Default for Settings {
             scale: ScaleSetting::Auto,
             up: UpAxis::Y,
             strict: false,
+            tolerance: Tolerance::default(),
         }
     }
 }
@@ -116,6 +120,12 @@ pub struct Report {
     pub error: ErrorReport,
     /// Oddities of the input that were accepted, one line each.
     pub warnings: Vec<String>,
+    /// The bound of `keys: bounded` as given (`0.1%`, `2mm`); null in the other modes.
+    pub tolerance: Option<String>,
+    /// The same bound in output units (metres when the output is in metres); null in the other modes.
+    pub tolerance_units: Option<f64>,
+    /// Figures of the bounded fit (keys per kind, tracks, fit rounds); null in the other modes.
+    pub bounded: Option<bounded::Stats>,
 }
 
 impl Report {
@@ -190,6 +200,8 @@ pub struct Converted {
     pub height: f64,
     /// The effectors watched (and given IK targets when asked).
     pub effectors: Vec<Effector>,
+    /// Figures of the bounded fit (`keys: bounded` only).
+    pub bounded: Option<bounded::Stats>,
 }
 
 /// Converts a parsed BVH into an output model (no I/O); fails only on unknown `--effectors` names.
@@ -201,6 +213,28 @@ pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Convert
         Some(names) => effectors::from_names(bvh, names).map_err(Error::Usage)?,
         None => effectors::detect(bvh),
     };
+    if settings.keys == KeyMode::Bounded {
+        if settings.ik_targets {
+            return Err(Error::Usage(
+                "--ik-targets cannot be combined with --keys bounded".to_string(),
+            ));
+        }
+        let opts = bounded::Options {
+            tolerance: settings.tolerance.output_units(height, conversion.scale),
+            seed: Vec::new(),
+            margin: bounded::DEFAULT_MARGIN,
+        };
+        let out = bounded::build(bvh, &conversion, name, &opts).map_err(Error::Encode)?;
+        return Ok(Converted {
+            model: out.model,
+            kept: out.key_frames,
+            conversion,
+            scale,
+            height,
+            effectors,
+            bounded: Some(out.stats),
+        });
+    }
     let kept = keys::select(
         bvh,
         settings.keys,
@@ -218,6 +252,7 @@ pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Convert
         scale,
         height,
         effectors,
+        bounded: None,
     })
 }
 
@@ -279,6 +314,22 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
     let format = Format::from_path(output);
     let glb = write::glb_bytes(&write::encode(&c.model, None)?)?;
     let error = measure_glb(&bvh, &glb, &c.conversion, c.height, output)?;
+    let tolerance_units = (settings.keys == KeyMode::Bounded).then(|| {
+        settings
+            .tolerance
+            .output_units(c.height, c.conversion.scale)
+    });
+    if let Some(bound) = tolerance_units {
+        // The final check, on the written bytes: a file breaking the bound is never emitted.
+        let got = error.sampler.max_pct / 100.0 * c.height * c.conversion.scale;
+        if got.is_nan() || got > bound {
+            return Err(Error::BoundBroken {
+                path: output.to_path_buf(),
+                measured: got,
+                tolerance: bound,
+            });
+        }
+    }
     if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|source| Error::Write {
             path: dir.to_path_buf(),
@@ -302,7 +353,11 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
         end_sites: bvh.joints.len() - bvh.joint_count(),
         frames,
         kept_frames: kept,
-        removed_pct: removed_pct(frames, kept),
+        removed_pct: match &c.bounded {
+            // Per-track keys: the share of (frames x animated tracks) not stored.
+            Some(b) => removed_pct(frames * (b.tracks + b.folded), b.keys),
+            None => removed_pct(frames, kept),
+        },
         fps: 1.0 / bvh.frame_time,
         duration: bvh.duration(),
         keys: settings.keys,
@@ -327,6 +382,9 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
             .iter()
             .map(|w| format!("{}:{}: {}", input.display(), w.line, w.message))
             .collect(),
+        tolerance: tolerance_units.map(|_| settings.tolerance.to_string()),
+        tolerance_units,
+        bounded: c.bounded,
     })
 }
 

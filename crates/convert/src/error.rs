@@ -47,6 +47,17 @@ pub enum Error {
     /// The model could not be encoded as glTF (an internal error: the model is built to encode).
     #[error("cannot encode glTF: {0}")]
     Encode(String),
+    /// A bounded key set played back with more error than its tolerance (an internal error:
+    /// nothing is written).
+    #[error("{}: internal error: the bounded keys play back with error {measured:.4e} > tolerance {tolerance:.4e} (output units); nothing written", path.display())]
+    BoundBroken {
+        /// The output that was not written.
+        path: PathBuf,
+        /// The largest error measured on the encoded bytes.
+        measured: f64,
+        /// The tolerance.
+        tolerance: f64,
+    },
     /// Settings that cannot be used together or are out of range.
     #[error("invalid settings: {0}")]
     Settings(String),

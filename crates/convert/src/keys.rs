@@ -23,6 +23,8 @@ pub enum KeyMode {
     /// Only frames where an effector's motion direction changes (plus the first and last).
     #[default]
     Features,
+    /// Per-track keys under a world-position error bound (see [`crate::bounded`]).
+    Bounded,
 }
 
 impl KeyMode {
@@ -31,6 +33,7 @@ impl KeyMode {
         match self {
             KeyMode::All => "all",
             KeyMode::Features => "features",
+            KeyMode::Bounded => "bounded",
         }
     }
 }
@@ -89,7 +92,8 @@ pub fn select(
     height: f64,
 ) -> Vec<usize> {
     match mode {
-        KeyMode::All => (0..bvh.frames).collect(),
+        // Bounded keys are chosen per track by `crate::bounded`; as whole frames: all of them.
+        KeyMode::All | KeyMode::Bounded => (0..bvh.frames).collect(),
         KeyMode::Features => {
             let traj = trajectories(bvh, effectors, space);
             if traj.is_empty() {

@@ -6,9 +6,7 @@
 //! missing default file (`pipeline.toml` in the current folder) means built-in defaults; a missing
 //! file named with `--config` is an error.
 //!
-//! The bounded keys mode will add a `tolerance` key to `Layer` and a variant to
-//! [`bvh2gltf_convert::keys::KeyMode`]; until it exists, `tolerance` is rejected like any unknown key (with a
-//! note saying it is reserved).
+//! `tolerance` is the bound of `keys = "bounded"` ([`Tolerance`]).
 
 use std::fmt;
 use std::path::{Component, Path, PathBuf};
@@ -19,6 +17,7 @@ use serde::Deserialize;
 use toml::Spanned;
 
 use super::{PipelineError, Result};
+use bvh2gltf_convert::bounded::Tolerance;
 use bvh2gltf_convert::convert::Settings;
 use bvh2gltf_convert::error::Location;
 use bvh2gltf_convert::features::Detector;
@@ -79,11 +78,15 @@ struct Layer {
     effectors: Option<EffectorsValue>,
     ik_targets: Option<bool>,
     strict: Option<bool>,
+    tolerance: Option<ToleranceValue>,
 }
 
 impl Layer {
     /// Applies the keys this layer sets.
     fn apply(&self, s: &mut Settings) {
+        if let Some(t) = self.tolerance {
+            s.tolerance = t.0;
+        }
         if let Some(k) = self.keys {
             s.keys = k;
         }
@@ -133,6 +136,17 @@ pub struct Budgets {
     /// Largest allowed output size per second of animation.
     #[serde(default, deserialize_with = "non_negative")]
     pub max_bytes_per_second: Option<f64>,
+}
+
+/// A tolerance (`"0.1%"`, `"2mm"`), parsed by [`Tolerance`]'s `FromStr` (as `--tolerance` is).
+#[derive(Clone, Copy, Debug)]
+struct ToleranceValue(Tolerance);
+
+impl<'de> Deserialize<'de> for ToleranceValue {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map(ToleranceValue).map_err(de::Error::custom)
+    }
 }
 
 /// A detector name, parsed with [`Detector`]'s `FromStr`.
@@ -609,6 +623,7 @@ pub fn settings_text(s: &Settings, format: Format) -> String {
         scale,
         up,
         strict,
+        tolerance,
     } = s;
     let bvh2gltf_convert::features::FeatureSettings {
         detector,
@@ -633,24 +648,23 @@ pub fn settings_text(s: &Settings, format: Format) -> String {
     };
     format!(
         "keys={} detector={detector} threshold={threshold_deg} speed_floor={speed_floor} space={space} \
-         scale={scale} up={up} effectors={effectors} ik_targets={ik_targets} strict={strict} format={format}",
-        keys.name()
+         scale={scale} up={up} effectors={effectors} ik_targets={ik_targets} strict={strict} format={format}{}",
+        keys.name(),
+        // Only bounded keys read the tolerance: the other modes keep their manifest keys.
+        if *keys == KeyMode::Bounded {
+            format!(" tolerance={tolerance}")
+        } else {
+            String::new()
+        }
     )
 }
 
 /// Rewords serde's messages for a configuration file (keys, not fields; reserved names).
 fn toml_message(m: &str) -> String {
-    let mut s = m
-        .trim()
+    m.trim()
         .replace('\n', "; ")
         .replace("unknown field", "unknown key")
-        .replace("expected f64", "expected a number");
-    if s.contains("unknown key `tolerance`") {
-        s.push_str(
-            " (`tolerance` is reserved for the bounded keys mode, which is not available yet)",
-        );
-    }
-    s
+        .replace("expected f64", "expected a number")
 }
 
 /// A configuration error at byte `at`, with the key written there (`[convert] threshold: ...`).
@@ -697,8 +711,19 @@ fn key_at(text: &str, at: usize) -> Option<String> {
 mod tests {
     use super::*;
 
+    /// A folder with `src/pipeline` in it, holding the configuration files of the tests.
+    fn fixture() -> &'static Path {
+        static DIR: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
+        DIR.get_or_init(|| {
+            let d = tempfile::tempdir().expect("temp dir");
+            std::fs::create_dir_all(d.path().join("src/pipeline")).expect("fixture folders");
+            d
+        })
+        .path()
+    }
+
     fn parse(text: &str) -> Result<Config> {
-        Config::parse(text, Path::new("pipeline.toml"))
+        Config::parse(text, &fixture().join("pipeline.toml"))
     }
 
     fn error_of(text: &str) -> (usize, String) {
@@ -729,8 +754,14 @@ mod tests {
         let (line, m) = error_of("[input]\nroots = [\".\"]\n[outptu]\nroot = \"x\"\n");
         assert_eq!(line, 3, "{m}");
         assert!(m.contains("outptu"), "{m}");
-        let (_, m) = error_of("[convert]\ntolerance = 0.5\n");
-        assert!(m.contains("reserved for the bounded keys mode"), "{m}");
+        let (line, m) = error_of("[convert]\ntolerance = \"5 parsecs\"\n");
+        assert_eq!(line, 2, "{m}");
+        assert!(
+            m.contains("[convert] tolerance") && m.contains("0.1%"),
+            "{m}"
+        );
+        let c = parse("[convert]\nkeys = \"bounded\"\ntolerance = \"2mm\"\n").unwrap();
+        assert_eq!(c.convert.tolerance, Tolerance::Length(0.002));
     }
 
     #[test]

@@ -1,0 +1,142 @@
+//! `--keys bounded`: the bound holds on the written bytes, measured independently of the fit
+//! (the file read back by the runtime, sampled at every BVH frame, against the BVH forward
+//! kinematics), for every corpus file and the samples, at several tolerances and settings.
+
+use std::path::Path;
+
+use bvh2gltf_bvh::fk as skeleton;
+use bvh2gltf_convert::bounded::Tolerance;
+use bvh2gltf_convert::convert::{convert_file, read_bvh, Settings};
+use bvh2gltf_convert::keys::KeyMode;
+use bvh2gltf_convert::measure;
+use bvh2gltf_convert::units::{Conversion, ScaleSetting, UpAxis};
+use bvh2gltf_runtime::Rig;
+
+use crate::util;
+
+fn bounded(tolerance: &str) -> Settings {
+    Settings {
+        keys: KeyMode::Bounded,
+        tolerance: tolerance.parse().unwrap(),
+        ..Settings::default()
+    }
+}
+
+/// Converts and re-measures the written file; returns (bytes, max error in % of height).
+fn check_bound(input: &Path, output: &Path, settings: &Settings) -> (u64, f64) {
+    let report = convert_file(input, output, settings)
+        .unwrap_or_else(|e| panic!("{}: conversion failed: {e}", input.display()));
+    let bvh = read_bvh(input, false).unwrap();
+    let rig =
+        Rig::load(output).unwrap_or_else(|e| panic!("{}: cannot read back: {e}", output.display()));
+    let reference = skeleton::world_positions(&bvh);
+    let height = skeleton::height(&bvh);
+    let conv = Conversion::new(report.scale, settings.up);
+    let stats = measure::compare(&bvh, &reference, &rig, &conv, height).unwrap();
+    let bound_pct = match settings.tolerance {
+        Tolerance::HeightShare(f) => f * 100.0,
+        Tolerance::Length(l) => l / (height * report.scale) * 100.0,
+    };
+    assert!(
+        stats.max_pct <= bound_pct,
+        "{}: max error {}% of height at frame {} joint {} > tolerance {bound_pct}%",
+        input.display(),
+        stats.max_pct,
+        stats.max_frame,
+        stats.max_joint
+    );
+    // Rotations are stored as normalized int16 (the core-glTF compact form).
+    let doc = gltf::Gltf::open(output).unwrap();
+    for a in doc.animations() {
+        for ch in a.channels() {
+            if ch.target().property() == gltf::animation::Property::Rotation {
+                let acc = ch.sampler().output();
+                assert_eq!(acc.data_type(), gltf::accessor::DataType::I16);
+                assert!(acc.normalized());
+            }
+        }
+    }
+    assert!((report.error.sampler.max_pct - stats.max_pct).abs() <= 1e-9);
+    (report.bytes, stats.max_pct)
+}
+
+#[test]
+fn samples_stay_within_the_bound_and_are_smaller_than_all_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    for f in util::samples() {
+        let out = dir.path().join("b.glb");
+        let (bytes, _) = check_bound(&f, &out, &bounded("0.1%"));
+        let all = convert_file(
+            &f,
+            &dir.path().join("a.glb"),
+            &Settings {
+                keys: KeyMode::All,
+                ..Settings::default()
+            },
+        )
+        .unwrap();
+        assert!(
+            bytes < all.bytes,
+            "{}: {bytes} >= {}",
+            f.display(),
+            all.bytes
+        );
+    }
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn every_corpus_file_stays_within_0_1_and_0_03_percent() {
+    let files = util::corpus();
+    assert_eq!(files.len(), 47, "the corpus README lists 47 files");
+    let dir = tempfile::tempdir().unwrap();
+    for tol in ["0.1%", "0.03%"] {
+        let (mut total, mut worst) = (0u64, (0.0f64, String::new()));
+        for f in &files {
+            let out = dir
+                .path()
+                .join(format!("{}.glb", util::short(f).replace('/', "__")));
+            let (bytes, e) = check_bound(f, &out, &bounded(tol));
+            total += bytes;
+            if e > worst.0 {
+                worst = (e, util::short(f));
+            }
+        }
+        eprintln!(
+            "bounded {tol}: {} files, {total} bytes, worst max error {:.4}% ({})",
+            files.len(),
+            worst.0,
+            worst.1
+        );
+    }
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn lengths_scale_and_z_up_keep_the_bound() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = util::corpus();
+    for name in [
+        "01_01.bvh",
+        "milad.bvh",
+        "walk_normal_001.bvh",
+        "bvh_example.bvh",
+    ] {
+        let f = files
+            .iter()
+            .find(|p| p.to_string_lossy().ends_with(name))
+            .unwrap();
+        let out = dir.path().join("o.glb");
+        check_bound(
+            f,
+            &out,
+            &Settings {
+                scale: ScaleSetting::Factor(0.0254),
+                up: UpAxis::Z,
+                ..bounded("0.1%")
+            },
+        );
+        check_bound(f, &out, &bounded("2mm"));
+        check_bound(f, &out, &bounded("0.5%"));
+    }
+}
