@@ -18,7 +18,7 @@
 //! 2. the error a fit checks is exact: the distance of each placed point from its source position
 //!    given the played ancestors. A point may be off by `min(cap, residual + budget)`, `residual`
 //!    what the ideal target leaves (bone-direction errors inherited from above), and a lookahead
-//!    keeps a placed joint's distance to its own points within [`LOOKAHEAD`] of the cap, so the
+//!    keeps a placed joint's distance to its own points within `LOOKAHEAD` of the cap, so the
 //!    joint's own fit can still reach them;
 //! 3. keys by a greedy forward fit with *free key values*: from a fixed key, the next key is the
 //!    farthest frame (exponential then binary search) for which the least-squares line through the
