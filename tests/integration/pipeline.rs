@@ -633,9 +633,9 @@ fn config_errors_exit_2_naming_the_key_and_line() {
             "[convert] threshold: must be a number >= 0",
         ),
         (
-            format!("{}\n[convert]\ntolerance = 0.5\n", project::CONFIG),
+            format!("{}\n[convert]\ntolerance = \"5 parsecs\"\n", project::CONFIG),
             "pipeline.toml:8:",
-            "reserved for the bounded keys mode",
+            "[convert] tolerance: tolerance `5 parsecs` is not a positive share of the skeleton height (0.1%)",
         ),
         (
             format!("{}\n[check]\nmax_error_pct = \"small\"\n", project::CONFIG),
