@@ -110,18 +110,9 @@ pub fn quantize(q: DQuat, near: Option<DQuat>) -> QKey {
     key
 }
 
-/// Key index and factor for time `t` over float32 key times (clamped), as `restore.rs` locates.
+/// Key index and factor for time `t` over float32 key times (clamped): the runtime's LINEAR lookup.
 pub fn locate(times: &[f32], t: f64) -> (usize, f64) {
-    let n = times.len();
-    if n == 1 || t <= times[0] as f64 {
-        return (0, 0.0);
-    }
-    if t >= times[n - 1] as f64 {
-        return (n - 1, 0.0);
-    }
-    let k = times.partition_point(|&x| (x as f64) <= t) - 1;
-    let (a, b) = (times[k] as f64, times[k + 1] as f64);
-    (k, (t - a) / (b - a))
+    bvh2gltf_runtime::sample::locate(times, t, false)
 }
 
 /// three.js `Quaternion.slerpFlat` on the given (possibly non-unit) values.

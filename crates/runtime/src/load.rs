@@ -238,7 +238,7 @@ impl Rig {
                         ),
                     ));
                 }
-                if !crate::sample::strictly_increasing(&times) {
+                if !strictly_increasing(&times) {
                     return Err(gltf_err(
                         path,
                         "animation key times are not strictly increasing",
@@ -281,6 +281,11 @@ impl Rig {
             .filter_map(|c| c.times.last())
             .fold(0.0f64, |a, &t| a.max(t as f64))
     }
+}
+
+/// True when key times are finite and strictly increasing, as glTF requires of sampler inputs.
+pub fn strictly_increasing(times: &[f32]) -> bool {
+    times.iter().all(|t| t.is_finite()) && times.windows(2).all(|w| w[0] < w[1])
 }
 
 /// True when a glTF (GLB or JSON) names a meshopt compression extension.

@@ -19,11 +19,6 @@ pub struct NodePose {
 /// The local pose of every node of a rig, indexed by node (a buffer the caller reuses).
 pub type Pose = Vec<NodePose>;
 
-/// True when key times are finite and strictly increasing, as glTF requires of sampler inputs.
-pub fn strictly_increasing(times: &[f32]) -> bool {
-    times.iter().all(|t| t.is_finite()) && times.windows(2).all(|w| w[0] < w[1])
-}
-
 impl Rig {
     /// Local pose of every node at time `t` (LINEAR sampling, no IK).
     pub fn local_pose(&self, t: f64, out: &mut Pose) {
@@ -96,7 +91,7 @@ impl Rig {
 }
 
 /// Key index and interpolation factor for time `t` (clamped to the first/last key).
-pub(crate) fn locate(times: &[f32], t: f64, step: bool) -> (usize, f64) {
+pub fn locate(times: &[f32], t: f64, step: bool) -> (usize, f64) {
     let n = times.len();
     if n == 1 || t <= times[0] as f64 {
         return (0, 0.0);
