@@ -6,9 +6,10 @@
 use std::path::Path;
 
 use bvh2gltf_bvh::{parse, ParseOptions};
-use bvh2gltf_convert::convert::{convert_bvh, measure_glb, Settings};
+use bvh2gltf_convert::convert::{convert_bvh, measure_glb};
 use bvh2gltf_convert::keys::KeyMode;
 use bvh2gltf_convert::write;
+use bvh2gltf_convert::Settings;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 
 const FRAMES: usize = 20_000;
@@ -45,16 +46,10 @@ fn stages(c: &mut Criterion) {
         ("model, keys all", KeyMode::All),
         ("model, keys features", KeyMode::Features),
     ] {
-        let s = Settings {
-            keys,
-            ..Settings::default()
-        };
+        let s = Settings::default().with_keys(keys);
         g.bench_function(name, |b| b.iter(|| convert_bvh(&bvh, "walk", &s).unwrap()));
     }
-    let all = Settings {
-        keys: KeyMode::All,
-        ..Settings::default()
-    };
+    let all = Settings::default().with_keys(KeyMode::All);
     let c_all = convert_bvh(&bvh, "walk", &all).unwrap();
     g.bench_function("encode glb, keys all", |b| {
         b.iter(|| write::glb_bytes(&write::encode(&c_all.model, None).unwrap()).unwrap())

@@ -9,10 +9,12 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 use bvh2gltf_bvh::fk as skeleton;
 use bvh2gltf_bvh::Bvh;
-use bvh2gltf_convert::convert::{self, Settings};
+use bvh2gltf_convert::convert;
 use bvh2gltf_convert::features::{Detector, FeatureSettings};
-use bvh2gltf_convert::keys::{KeyMode, Space};
-use bvh2gltf_convert::units::{auto_scale, ScaleSetting, UpAxis};
+use bvh2gltf_convert::keys::Space;
+use bvh2gltf_convert::settings::parse_non_negative;
+use bvh2gltf_convert::units::{auto_scale, ScaleSetting};
+use bvh2gltf_convert::{Settings, SettingsPatch};
 
 const EXAMPLES: &str = "\
 Examples:
@@ -87,63 +89,6 @@ pub enum ReportFormat {
     Text,
 }
 
-/// Key modes on the command line.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum KeysArg {
-    /// Every BVH frame becomes a key (exact).
-    All,
-    /// Only frames where an end-effector's motion direction turns (the paper's feature points).
-    Features,
-    /// Per-track keys under a world-position error bound (--tolerance).
-    Bounded,
-}
-
-impl From<KeysArg> for KeyMode {
-    fn from(k: KeysArg) -> KeyMode {
-        match k {
-            KeysArg::All => KeyMode::All,
-            KeysArg::Features => KeyMode::Features,
-            KeysArg::Bounded => KeyMode::Bounded,
-        }
-    }
-}
-
-/// Trajectory spaces on the command line.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum SpaceArg {
-    /// World positions.
-    World,
-    /// Positions relative to the skeleton root (plus the root's own world path).
-    Root,
-}
-
-impl From<SpaceArg> for Space {
-    fn from(s: SpaceArg) -> Space {
-        match s {
-            SpaceArg::World => Space::World,
-            SpaceArg::Root => Space::Root,
-        }
-    }
-}
-
-/// Up axes on the command line.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum UpArg {
-    /// The source is Y-up (BVH convention): no rotation.
-    Y,
-    /// The source is Z-up: rotate -90 degrees about X into glTF's Y-up.
-    Z,
-}
-
-impl From<UpArg> for UpAxis {
-    fn from(u: UpArg) -> UpAxis {
-        match u {
-            UpArg::Y => UpAxis::Y,
-            UpArg::Z => UpAxis::Z,
-        }
-    }
-}
-
 /// Arguments of `convert`.
 #[derive(Debug, clap::Args)]
 pub struct ConvertArgs {
@@ -152,45 +97,12 @@ pub struct ConvertArgs {
     /// Output file: .glb (binary) or .gltf (JSON + .bin beside it). Default: INPUT with .glb.
     #[arg(short, long)]
     pub output: Option<PathBuf>,
-    /// Which frames become keys: features (the motion's feature points) or all (exact).
-    #[arg(long, value_enum, default_value = "features")]
-    pub keys: KeysArg,
-    /// Feature detector for --keys features: paper (spherical angles, consecutive frames), angle
-    /// (angle between motion vectors, with a speed floor) or angle-since-key (against the
-    /// direction at the last kept frame).
-    #[arg(long, default_value_t = FeatureSettings::default().detector)]
-    pub detector: Detector,
-    /// Direction change, in degrees, that makes a frame a feature (--keys features).
-    #[arg(long, default_value_t = FeatureSettings::default().threshold_deg, value_parser = non_negative, allow_hyphen_values = true)]
-    pub threshold: f64,
-    /// Slowest motion the angle detectors look at, as a fraction of the skeleton height per frame.
-    #[arg(long, default_value_t = FeatureSettings::default().speed_floor, value_parser = non_negative, allow_hyphen_values = true)]
-    pub speed_floor: f64,
-    /// Where effector trajectories are measured for feature detection.
-    #[arg(long, value_enum, default_value = "world")]
-    pub space: SpaceArg,
-    /// Effector joints, comma-separated (default: detect head, hands and feet by name).
-    #[arg(long, value_delimiter = ',')]
-    pub effectors: Option<Vec<String>>,
-    /// Add an IK target node per effector and describe the IK chains in the animation's extras.
-    #[arg(long)]
-    pub ik_targets: bool,
-    /// Output units per BVH unit: 'auto' (cm -> m only when the skeleton is clearly in cm) or a factor.
-    #[arg(long, default_value = "auto")]
-    pub scale: ScaleSetting,
-    /// The source's up axis.
-    #[arg(long, value_enum, default_value = "y")]
-    pub up: UpArg,
-    /// Reject lines after the declared frames (extra frames, trailers) instead of ignoring them with a warning.
-    #[arg(long)]
-    pub strict: bool,
+    /// The conversion settings.
+    #[command(flatten)]
+    pub settings: SettingsPatch,
     /// Print the conversion report: 'json' (one object on stdout) or 'text' (one line on stderr).
     #[arg(long, value_enum, default_value = "text")]
     pub report: ReportFormat,
-    /// Largest world-position error of --keys bounded, at every joint and frame: a share of the
-    /// skeleton height (0.1%) or a length in output units read as metres (2mm, 0.5cm, 0.004m).
-    #[arg(long, default_value = "0.1%", allow_hyphen_values = true)]
-    pub tolerance: bvh2gltf_convert::bounded::Tolerance,
 }
 
 /// Arguments of `sweep`.
@@ -204,7 +116,7 @@ pub struct SweepArgs {
         long,
         value_delimiter = ',',
         default_value = "10,20,30,40,50,60,70,80,90",
-        value_parser = non_negative,
+        value_parser = parse_non_negative,
         allow_hyphen_values = true
     )]
     pub thresholds: Vec<f64>,
@@ -217,12 +129,12 @@ pub struct SweepArgs {
     pub detectors: Vec<Detector>,
     /// Trajectory spaces, comma-separated.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "world")]
-    pub spaces: Vec<SpaceArg>,
+    pub spaces: Vec<Space>,
     /// Output units per BVH unit ('auto' or a factor); only the cm figures depend on it.
     #[arg(long, default_value = "auto")]
     pub scale: ScaleSetting,
     /// Slowest motion the angle detectors look at, as a fraction of the skeleton height per frame.
-    #[arg(long, default_value_t = FeatureSettings::default().speed_floor, value_parser = non_negative, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = FeatureSettings::default().speed_floor, value_parser = parse_non_negative, allow_hyphen_values = true)]
     pub speed_floor: f64,
     /// Write every per-file figure as CSV.
     #[arg(long)]
@@ -489,34 +401,12 @@ pub fn main() -> i32 {
     }
 }
 
-/// Parses a finite number >= 0 (thresholds, speed floors).
-fn non_negative(s: &str) -> Result<f64, String> {
-    match s.trim().parse::<f64>() {
-        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
-        _ => Err(format!("expected a number >= 0, not '{s}'")),
-    }
-}
-
 fn run_convert(a: ConvertArgs) -> anyhow::Result<()> {
     let output = a
         .output
         .clone()
         .unwrap_or_else(|| convert::default_output(&a.input));
-    let settings = Settings {
-        keys: a.keys.into(),
-        detection: FeatureSettings {
-            detector: a.detector,
-            threshold_deg: a.threshold,
-            speed_floor: a.speed_floor,
-        },
-        space: a.space.into(),
-        effectors: a.effectors.clone(),
-        ik_targets: a.ik_targets,
-        scale: a.scale,
-        up: a.up.into(),
-        strict: a.strict,
-        tolerance: a.tolerance,
-    };
+    let settings = Settings::default().patched(&a.settings);
     let report = convert::convert_file(&a.input, &output, &settings)?;
     for w in &report.warnings {
         eprintln!("bvh2gltf: warning: {w}");
@@ -537,14 +427,10 @@ fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
     if files.is_empty() {
         anyhow::bail!("no .bvh files in the given paths");
     }
-    let mut base = Settings {
-        scale: a.scale,
-        ..Settings::default()
-    };
+    let mut base = Settings::default().with_scale(a.scale);
     base.detection.speed_floor = a.speed_floor;
-    let spaces: Vec<Space> = a.spaces.iter().map(|&s| s.into()).collect();
     let (samples, failures) =
-        bvh2gltf_pipeline::sweep::run(&files, &base, &a.detectors, &spaces, &a.thresholds);
+        bvh2gltf_pipeline::sweep::run(&files, &base, &a.detectors, &a.spaces, &a.thresholds);
     for f in &failures {
         eprintln!("bvh2gltf: error: {f}");
     }

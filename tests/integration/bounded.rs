@@ -6,20 +6,19 @@ use std::path::Path;
 
 use bvh2gltf_bvh::fk as skeleton;
 use bvh2gltf_convert::bounded::Tolerance;
-use bvh2gltf_convert::convert::{convert_file, read_bvh, Settings};
+use bvh2gltf_convert::convert::{convert_file, read_bvh};
 use bvh2gltf_convert::keys::KeyMode;
 use bvh2gltf_convert::measure;
 use bvh2gltf_convert::units::{Conversion, ScaleSetting, UpAxis};
+use bvh2gltf_convert::Settings;
 use bvh2gltf_runtime::Rig;
 
 use crate::util;
 
 fn bounded(tolerance: &str) -> Settings {
-    Settings {
-        keys: KeyMode::Bounded,
-        tolerance: tolerance.parse().unwrap(),
-        ..Settings::default()
-    }
+    Settings::default()
+        .with_keys(KeyMode::Bounded)
+        .with_tolerance(tolerance.parse().unwrap())
 }
 
 /// Converts and re-measures the written file; returns (bytes, max error in % of height).
@@ -69,10 +68,7 @@ fn samples_stay_within_the_bound_and_are_smaller_than_all_keys() {
         let all = convert_file(
             &f,
             &dir.path().join("a.glb"),
-            &Settings {
-                keys: KeyMode::All,
-                ..Settings::default()
-            },
+            &Settings::default().with_keys(KeyMode::All),
         )
         .unwrap();
         assert!(
@@ -130,11 +126,9 @@ fn lengths_scale_and_z_up_keep_the_bound() {
         check_bound(
             f,
             &out,
-            &Settings {
-                scale: ScaleSetting::Factor(0.0254),
-                up: UpAxis::Z,
-                ..bounded("0.1%")
-            },
+            &bounded("0.1%")
+                .with_scale(ScaleSetting::Factor(0.0254))
+                .with_up(UpAxis::Z),
         );
         check_bound(f, &out, &bounded("2mm"));
         check_bound(f, &out, &bounded("0.5%"));

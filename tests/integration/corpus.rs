@@ -5,20 +5,18 @@
 use std::path::Path;
 
 use bvh2gltf_bvh::fk as skeleton;
-use bvh2gltf_convert::convert::{convert_file, read_bvh, Settings};
+use bvh2gltf_convert::convert::{convert_file, read_bvh};
 use bvh2gltf_convert::keys::KeyMode;
 use bvh2gltf_convert::measure;
 use bvh2gltf_convert::units::{Conversion, ScaleSetting, UpAxis};
+use bvh2gltf_convert::Settings;
 use bvh2gltf_runtime::Rig;
 
 use crate::util;
 
 /// Settings for `--keys all`.
 fn exact() -> Settings {
-    Settings {
-        keys: KeyMode::All,
-        ..Settings::default()
-    }
+    Settings::default().with_keys(KeyMode::All)
 }
 
 /// The bound the issue sets for float32 storage: 1e-4 % of the skeleton height.
@@ -120,11 +118,9 @@ fn gltf_with_bin_is_exact_too() {
 fn fixed_scale_and_z_up_stay_exact() {
     let files = util::corpus();
     let dir = tempfile::tempdir().unwrap();
-    let settings = Settings {
-        scale: ScaleSetting::Factor(0.0254),
-        up: UpAxis::Z,
-        ..exact()
-    };
+    let settings = exact()
+        .with_scale(ScaleSetting::Factor(0.0254))
+        .with_up(UpAxis::Z);
     for f in files.iter().filter(|f| {
         let s = util::short(f);
         s.contains("bvh_example") || s.contains("walks_run") || s.contains("louise")
@@ -153,10 +149,7 @@ fn samples_convert_exactly() {
 fn output_is_byte_identical_across_runs() {
     let files = util::corpus();
     let dir = tempfile::tempdir().unwrap();
-    let features_ik = Settings {
-        ik_targets: true,
-        ..Settings::default()
-    };
+    let features_ik = Settings::default().with_ik_targets(true);
     for f in files.iter().step_by(5) {
         for (settings, ext) in [(exact(), "glb"), (features_ik.clone(), "gltf")] {
             // same file name in two folders, so a .gltf names the same .bin in both

@@ -3,9 +3,10 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use bvh2gltf_convert::convert::{convert_file, Settings};
+use bvh2gltf_convert::convert::convert_file;
 use bvh2gltf_convert::features::Detector;
 use bvh2gltf_convert::keys::KeyMode;
+use bvh2gltf_convert::Settings;
 use bvh2gltf_core::Transform;
 use bvh2gltf_runtime::ik::{self, IkSolution};
 use bvh2gltf_runtime::{IkChain, Rig, Solver, Target};
@@ -39,10 +40,7 @@ fn humanoid(frames: usize, root: impl Fn(usize) -> [f64; 3]) -> String {
 }
 
 fn features(detector: Detector) -> Settings {
-    let mut s = Settings {
-        keys: KeyMode::Features,
-        ..Settings::default()
-    };
+    let mut s = Settings::default().with_keys(KeyMode::Features);
     s.detection.detector = detector;
     s
 }

@@ -7,17 +7,15 @@
 
 use std::path::Path;
 
-use bvh2gltf_convert::convert::{convert_file, Settings};
+use bvh2gltf_convert::convert::convert_file;
+use bvh2gltf_convert::Settings;
 use bvh2gltf_runtime::Rig;
 
 use crate::util::rng::Rng;
 
 fn sample_glb(dir: &Path, ik: bool) -> Vec<u8> {
     let out = dir.join("walk.glb");
-    let s = Settings {
-        ik_targets: ik,
-        ..Settings::default()
-    };
+    let s = Settings::default().with_ik_targets(ik);
     convert_file(
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/walk.bvh"),
         &out,

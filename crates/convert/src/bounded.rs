@@ -94,6 +94,14 @@ impl std::str::FromStr for Tolerance {
     }
 }
 
+impl<'de> serde::Deserialize<'de> for Tolerance {
+    /// The text form (`"0.1%"`, `"2mm"`), as [`std::str::FromStr`] reads it.
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = <String as serde::Deserialize>::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
 impl std::fmt::Display for Tolerance {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {

@@ -7,60 +7,22 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::animation::{self, Model};
-use crate::bounded::{self, Tolerance};
+use crate::bounded;
 use crate::effectors::{self, Effector};
 use crate::error::{Error, Result};
-use crate::features::FeatureSettings;
 use crate::keys::{self, KeyMode, Space};
 use crate::measure::{self, ErrorStats};
-use crate::units::{choose_scale, Conversion, ScaleChoice, ScaleSetting, UpAxis};
+use crate::settings::{Compress, Settings};
+use crate::units::{choose_scale, Conversion, ScaleChoice, UpAxis};
 use crate::write::{self, Format};
 use bvh2gltf_bvh::fk as skeleton;
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_bvh::{parse, ParseOptions};
 use bvh2gltf_runtime::Rig;
 
-/// Everything that decides the output of a conversion.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Settings {
-    /// How key frames are chosen.
-    pub keys: KeyMode,
-    /// Feature detection (detector, threshold, speed floor) for [`KeyMode::Features`].
-    pub detection: FeatureSettings,
-    /// Where effector trajectories are measured for detection.
-    pub space: Space,
-    /// Effector joint names; None detects them (see [`crate::effectors`]).
-    pub effectors: Option<Vec<String>>,
-    /// Write IK target nodes and chain descriptions for a runtime IK pass.
-    pub ik_targets: bool,
-    /// Output units per BVH unit, or auto.
-    pub scale: ScaleSetting,
-    /// The source's up axis.
-    pub up: UpAxis,
-    /// Reject trailing lines after the declared frames instead of warning.
-    pub strict: bool,
-    /// The world-position bound of [`KeyMode::Bounded`].
-    pub tolerance: Tolerance,
-}
-
-impl Default for Settings {
-    fn default() -> Settings {
-        Settings {
-            keys: KeyMode::Features,
-            detection: FeatureSettings::default(),
-            space: Space::default(),
-            effectors: None,
-            ik_targets: false,
-            scale: ScaleSetting::Auto,
-            up: UpAxis::Y,
-            strict: false,
-            tolerance: Tolerance::default(),
-        }
-    }
-}
-
 /// Restoration error figures of a conversion report.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[non_exhaustive]
 pub struct ErrorReport {
     /// Error of the runtime's LINEAR sampler alone, against the BVH forward kinematics.
     pub sampler: ErrorStats,
@@ -70,6 +32,7 @@ pub struct ErrorReport {
 
 /// What a conversion did and measured (`--report json` prints this).
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[non_exhaustive]
 pub struct Report {
     /// Input path.
     pub input: String,
@@ -185,9 +148,9 @@ pub fn read_bvh(path: &Path, strict: bool) -> Result<Bvh> {
     })
 }
 
-/// A converted clip in memory: the model, its encoded bytes and the choices made.
+/// A clip ready to encode: the model and the choices made.
 #[derive(Clone, Debug)]
-pub struct Converted {
+pub struct Prepared {
     /// The scene model.
     pub model: Model,
     /// Kept frame indices.
@@ -205,7 +168,7 @@ pub struct Converted {
 }
 
 /// Converts a parsed BVH into an output model (no I/O); fails only on unknown `--effectors` names.
-pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Converted> {
+pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Prepared> {
     let height = skeleton::height(bvh);
     let scale = choose_scale(settings.scale, skeleton::body_size(bvh));
     let conversion = Conversion::new(scale.factor, settings.up);
@@ -225,7 +188,7 @@ pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Convert
             margin: bounded::DEFAULT_MARGIN,
         };
         let out = bounded::build(bvh, &conversion, name, &opts).map_err(Error::Encode)?;
-        return Ok(Converted {
+        return Ok(Prepared {
             model: out.model,
             kept: out.key_frames,
             conversion,
@@ -245,7 +208,7 @@ pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Convert
     );
     let ik: &[Effector] = if settings.ik_targets { &effectors } else { &[] };
     let model = animation::build(bvh, &conversion, &kept, name, ik);
-    Ok(Converted {
+    Ok(Prepared {
         model,
         kept,
         conversion,
@@ -295,6 +258,156 @@ pub fn clip_name(input: &Path) -> String {
         .unwrap_or_else(|| "animation".to_string())
 }
 
+/// A conversion done in memory: the GLB bytes and the report.
+#[derive(Clone, Debug)]
+#[non_exhaustive]
+pub struct Converted {
+    /// The GLB file.
+    pub glb: Vec<u8>,
+    /// What was done and measured (`output` is the clip name with `.glb`).
+    pub report: Report,
+}
+
+/// Parses BVH bytes; errors carry `name` (a path or a label), line and column.
+pub fn parse_bvh(bytes: &[u8], name: &Path, strict: bool) -> Result<Bvh> {
+    parse(bytes, &ParseOptions { strict }).map_err(|source| Error::Parse {
+        path: name.to_path_buf(),
+        source,
+    })
+}
+
+/// Converts BVH bytes to a GLB in memory: parse, select keys, encode and measure, as
+/// [`convert_file`] does without touching the file system.
+///
+/// ```
+/// use bvh2gltf_convert::{convert::convert, keys::KeyMode, Settings};
+///
+/// let bvh = b"HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n \
+///             End Site\n {\n  OFFSET 0 10 0\n }\n}\nMOTION\nFrames: 3\nFrame Time: 0.1\n\
+///             0 0 0\n1 0 0\n2 0 0\n";
+/// let mut settings = Settings::default();
+/// settings.keys = KeyMode::All;
+/// let out = convert(bvh, "slide", &settings).unwrap();
+/// assert_eq!(&out.glb[..4], b"glTF");
+/// assert_eq!(out.report.frames, 3);
+/// assert!(out.report.error.sampler.max_pct < 1e-3);
+/// ```
+pub fn convert(bvh: &[u8], name: &str, settings: &Settings) -> Result<Converted> {
+    let start = Instant::now();
+    let output = PathBuf::from(format!("{name}.glb"));
+    let parsed = parse_bvh(bvh, Path::new(name), settings.strict)?;
+    let done = encode_measured(&parsed, name, settings, &output)?;
+    let bytes = done.glb.len() as u64;
+    let report = done.report(&parsed, settings, name, &output, Format::Glb, bytes, start);
+    Ok(Converted {
+        glb: done.glb,
+        report,
+    })
+}
+
+/// An encoded, measured clip before it is written.
+struct Measured {
+    prepared: Prepared,
+    glb: Vec<u8>,
+    error: ErrorReport,
+    tolerance_units: Option<f64>,
+}
+
+/// Selects keys, encodes a GLB and measures it; a bounded file over its bound is an error.
+fn encode_measured(bvh: &Bvh, name: &str, settings: &Settings, output: &Path) -> Result<Measured> {
+    if settings.compress != Compress::None {
+        return Err(Error::Usage(format!(
+            "--compress {} is not available yet",
+            settings.compress.name()
+        )));
+    }
+    let c = convert_bvh(bvh, name, settings)?;
+    let glb = write::glb_bytes(&write::encode(&c.model, None)?)?;
+    let error = measure_glb(bvh, &glb, &c.conversion, c.height, output)?;
+    let tolerance_units = (settings.keys == KeyMode::Bounded).then(|| {
+        settings
+            .tolerance
+            .output_units(c.height, c.conversion.scale)
+    });
+    if let Some(bound) = tolerance_units {
+        // The final check, on the encoded bytes: a file breaking the bound is never emitted.
+        let got = error.sampler.max_pct / 100.0 * c.height * c.conversion.scale;
+        if got.is_nan() || got > bound {
+            return Err(Error::BoundBroken {
+                path: output.to_path_buf(),
+                measured: got,
+                tolerance: bound,
+            });
+        }
+    }
+    Ok(Measured {
+        prepared: c,
+        glb,
+        error,
+        tolerance_units,
+    })
+}
+
+impl Measured {
+    /// The conversion report.
+    #[allow(clippy::too_many_arguments)]
+    fn report(
+        &self,
+        bvh: &Bvh,
+        settings: &Settings,
+        input: &str,
+        output: &Path,
+        format: Format,
+        bytes: u64,
+        start: Instant,
+    ) -> Report {
+        let c = &self.prepared;
+        let frames = bvh.frames;
+        let kept = c.kept.len();
+        Report {
+            input: input.to_string(),
+            output: output.display().to_string(),
+            format,
+            joints: bvh.joint_count(),
+            end_sites: bvh.joints.len() - bvh.joint_count(),
+            frames,
+            kept_frames: kept,
+            removed_pct: match &c.bounded {
+                // Per-track keys: the share of (frames x animated tracks) not stored.
+                Some(b) => removed_pct(frames * (b.tracks + b.folded), b.keys),
+                None => removed_pct(frames, kept),
+            },
+            fps: 1.0 / bvh.frame_time,
+            duration: bvh.duration(),
+            keys: settings.keys,
+            detector: settings.detection.detector.to_string(),
+            threshold_deg: settings.detection.threshold_deg,
+            space: settings.space,
+            effectors: c
+                .effectors
+                .iter()
+                .map(|e| bvh.joints[e.joint].name.clone())
+                .collect(),
+            ik_targets: settings.ik_targets,
+            height: c.height,
+            scale: c.conversion.scale,
+            scale_reason: c.scale.reason.clone(),
+            up: settings.up,
+            bytes,
+            seconds: start.elapsed().as_secs_f64(),
+            error: self.error.clone(),
+            warnings: bvh
+                .warnings
+                .iter()
+                .map(|w| format!("{input}:{}: {}", w.line, w.message))
+                .collect(),
+            tolerance: self.tolerance_units.map(|_| settings.tolerance.to_string()),
+            tolerance_units: self.tolerance_units,
+            bounded: c.bounded.clone(),
+        }
+    }
+}
+
 /// Converts `input` to `output` (GLB, or `.gltf` + `.bin`), measures it, and writes it atomically.
 ///
 /// Nothing is written unless everything before the write succeeded.
@@ -310,26 +423,8 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
     }
     let bvh = read_bvh(input, settings.strict)?;
     let name = clip_name(input);
-    let c = convert_bvh(&bvh, &name, settings)?;
+    let done = encode_measured(&bvh, &name, settings, output)?;
     let format = Format::from_path(output);
-    let glb = write::glb_bytes(&write::encode(&c.model, None)?)?;
-    let error = measure_glb(&bvh, &glb, &c.conversion, c.height, output)?;
-    let tolerance_units = (settings.keys == KeyMode::Bounded).then(|| {
-        settings
-            .tolerance
-            .output_units(c.height, c.conversion.scale)
-    });
-    if let Some(bound) = tolerance_units {
-        // The final check, on the written bytes: a file breaking the bound is never emitted.
-        let got = error.sampler.max_pct / 100.0 * c.height * c.conversion.scale;
-        if got.is_nan() || got > bound {
-            return Err(Error::BoundBroken {
-                path: output.to_path_buf(),
-                measured: got,
-                tolerance: bound,
-            });
-        }
-    }
     if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|source| Error::Write {
             path: dir.to_path_buf(),
@@ -338,54 +433,55 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
     }
     let bytes = match format {
         Format::Glb => {
-            write::write_atomic(output, &glb)?;
-            glb.len() as u64
+            write::write_atomic(output, &done.glb)?;
+            done.glb.len() as u64
         }
-        Format::Gltf => write::write_model(&c.model, output)?,
+        Format::Gltf => write::write_model(&done.prepared.model, output)?,
     };
-    let frames = bvh.frames;
-    let kept = c.kept.len();
-    Ok(Report {
-        input: input.display().to_string(),
-        output: output.display().to_string(),
-        format,
-        joints: bvh.joint_count(),
-        end_sites: bvh.joints.len() - bvh.joint_count(),
-        frames,
-        kept_frames: kept,
-        removed_pct: match &c.bounded {
-            // Per-track keys: the share of (frames x animated tracks) not stored.
-            Some(b) => removed_pct(frames * (b.tracks + b.folded), b.keys),
-            None => removed_pct(frames, kept),
-        },
-        fps: 1.0 / bvh.frame_time,
-        duration: bvh.duration(),
-        keys: settings.keys,
-        detector: settings.detection.detector.to_string(),
-        threshold_deg: settings.detection.threshold_deg,
-        space: settings.space,
-        effectors: c
-            .effectors
-            .iter()
-            .map(|e| bvh.joints[e.joint].name.clone())
-            .collect(),
-        ik_targets: settings.ik_targets,
-        height: c.height,
-        scale: c.conversion.scale,
-        scale_reason: c.scale.reason,
-        up: settings.up,
-        bytes,
-        seconds: start.elapsed().as_secs_f64(),
+    let input = input.display().to_string();
+    Ok(done.report(&bvh, settings, &input, output, format, bytes, start))
+}
+
+/// Re-measures a written file (GLB bytes) against its BVH under the settings it was made with.
+pub fn measure_output(
+    bvh: &Bvh,
+    glb: &[u8],
+    settings: &Settings,
+    path: &Path,
+) -> Result<Measurement> {
+    let height = skeleton::height(bvh);
+    let scale = choose_scale(settings.scale, skeleton::body_size(bvh)).factor;
+    let conversion = Conversion::new(scale, settings.up);
+    let error = measure_glb(bvh, glb, &conversion, height, path)?;
+    let tolerance_units =
+        (settings.keys == KeyMode::Bounded).then(|| settings.tolerance.output_units(height, scale));
+    Ok(Measurement {
+        height,
+        scale,
         error,
-        warnings: bvh
-            .warnings
-            .iter()
-            .map(|w| format!("{}:{}: {}", input.display(), w.line, w.message))
-            .collect(),
-        tolerance: tolerance_units.map(|_| settings.tolerance.to_string()),
         tolerance_units,
-        bounded: c.bounded,
     })
+}
+
+/// The figures [`measure_output`] finds.
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub struct Measurement {
+    /// Skeleton height in BVH units.
+    pub height: f64,
+    /// Output units per BVH unit.
+    pub scale: f64,
+    /// Restoration error against the BVH forward kinematics.
+    pub error: ErrorReport,
+    /// The bound of bounded keys in output units (None in the other modes).
+    pub tolerance_units: Option<f64>,
+}
+
+impl Measurement {
+    /// The largest error in output units.
+    pub fn max_error_units(&self) -> f64 {
+        self.error.sampler.max_pct / 100.0 * self.height * self.scale
+    }
 }
 
 /// Default output path for an input: same folder and stem, `.glb`.

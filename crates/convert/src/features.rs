@@ -124,6 +124,14 @@ impl FromStr for Detector {
     }
 }
 
+impl<'de> serde::Deserialize<'de> for Detector {
+    /// A detector name, as [`FromStr`] reads it.
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = <String as serde::Deserialize>::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
 /// Settings for feature detection.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FeatureSettings {

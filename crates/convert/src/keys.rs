@@ -16,6 +16,7 @@ use bvh2gltf_core::tree;
 #[derive(
     Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
 )]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum KeyMode {
     /// Every frame is a key: the output reproduces the BVH exactly (up to float32).
@@ -23,7 +24,7 @@ pub enum KeyMode {
     /// Only frames where an effector's motion direction changes (plus the first and last).
     #[default]
     Features,
-    /// Per-track keys under a world-position error bound (see [`crate::bounded`]).
+    /// Per-track keys under a world-position error bound (--tolerance; see the `bounded` module).
     Bounded,
 }
 
@@ -42,6 +43,7 @@ impl KeyMode {
 #[derive(
     Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
 )]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Space {
     /// World positions: body motion and travel together.

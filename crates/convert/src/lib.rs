@@ -17,7 +17,9 @@ pub mod features;
 pub mod keys;
 pub mod measure;
 pub mod playback;
+pub mod settings;
 pub mod units;
 pub mod write;
 
 pub use error::{Error, Result};
+pub use settings::{Settings, SettingsPatch};

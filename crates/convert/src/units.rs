@@ -13,6 +13,7 @@ use bvh2gltf_core::Transform;
 #[derive(
     Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
 )]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum UpAxis {
     /// +Y is up (the BVH convention and glTF's): no rotation.
@@ -53,6 +54,34 @@ impl std::fmt::Display for ScaleSetting {
             ScaleSetting::Auto => f.write_str("auto"),
             ScaleSetting::Factor(x) => write!(f, "{x}"),
         }
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for ScaleSetting {
+    /// `"auto"` or a positive number (a number or its text), as [`std::str::FromStr`] reads it.
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::{self, Visitor};
+        struct V;
+        impl Visitor<'_> for V {
+            type Value = ScaleSetting;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("\"auto\" or a positive number")
+            }
+            fn visit_str<E: de::Error>(self, s: &str) -> Result<ScaleSetting, E> {
+                s.parse().map_err(E::custom)
+            }
+            fn visit_f64<E: de::Error>(self, x: f64) -> Result<ScaleSetting, E> {
+                // An f64's text parses back to the same value.
+                self.visit_str(&x.to_string())
+            }
+            fn visit_i64<E: de::Error>(self, x: i64) -> Result<ScaleSetting, E> {
+                self.visit_str(&x.to_string())
+            }
+            fn visit_u64<E: de::Error>(self, x: u64) -> Result<ScaleSetting, E> {
+                self.visit_str(&x.to_string())
+            }
+        }
+        d.deserialize_any(V)
     }
 }
 

@@ -3,10 +3,11 @@
 //! ([`super::validate`]); and the figures re-measured from the source, on the output file's own
 //! bytes, are within the `[check]` budgets.
 //!
-//! The restoration error is measured as `convert` measures it ([`bvh2gltf_convert::convert::measure_glb`]):
+//! The restoration error is measured as `convert` measures it ([`bvh2gltf_convert::convert::measure_output`]):
 //! the written file is played back by the runtime and compared with the BVH forward kinematics at
 //! every frame; the removed share counts the key times in the file; bytes per second divide the
-//! output size by the clip length (first to last frame; one frame time for a one-frame clip).
+//! output size by the clip length (first to last frame; one frame time for a one-frame clip). An
+//! asset made with bounded keys also fails when its error exceeds the tolerance it was made for.
 
 use std::path::Path;
 use std::time::Instant;
@@ -18,10 +19,7 @@ use super::inputs::{self, Input};
 use super::manifest::{self, Manifest};
 use super::validate;
 use super::{paths, PipelineError, Result};
-use bvh2gltf_bvh::fk as skeleton;
-use bvh2gltf_bvh::{parse, ParseOptions};
-use bvh2gltf_convert::convert::{measure_glb, removed_pct, ErrorReport};
-use bvh2gltf_convert::units::{choose_scale, Conversion};
+use bvh2gltf_convert::convert::{measure_output, parse_bvh, removed_pct, ErrorReport};
 
 /// Figures re-measured from an input and its output file.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -257,18 +255,10 @@ fn inspect(
     if let Some(why) = entry.and_then(|e| manifest::output_staleness(e, inp, config.format, root)) {
         reasons.push(format!("out of date: {why}; run `bvh2gltf build`"));
     }
-    let bvh = match parse(
-        &source,
-        &ParseOptions {
-            strict: inp.settings.strict,
-        },
-    ) {
+    let bvh = match parse_bvh(&source, Path::new(&inp.name), inp.settings.strict) {
         Ok(b) => b,
         Err(e) => {
-            reasons.push(format!(
-                "{}:{}:{}: {}",
-                inp.name, e.location.line, e.location.column, e.message
-            ));
+            reasons.push(e.to_string());
             return None;
         }
     };
@@ -306,16 +296,26 @@ fn inspect(
             return None;
         }
     };
-    let height = skeleton::height(&bvh);
-    let scale = choose_scale(inp.settings.scale, skeleton::body_size(&bvh)).factor;
-    let conv = Conversion::new(scale, inp.settings.up);
-    let error = match measure_glb(&bvh, &data, &conv, height, Path::new(&out)) {
-        Ok(e) => e,
+    let m = match measure_output(&bvh, &data, &inp.settings, Path::new(&out)) {
+        Ok(m) => m,
         Err(e) => {
             reasons.push(format!("cannot measure the output: {e}"));
             return None;
         }
     };
+    // A bounded asset carries its own contract: the tolerance it was built for.
+    if let Some(bound) = m.tolerance_units {
+        let got = m.max_error_units();
+        if !at_most(got, bound) {
+            reasons.push(format!(
+                "error max {got:.4e} ({:.4}% of height, at frame {}, {}) exceeds its tolerance {} ({bound:.4e} output units)",
+                m.error.sampler.max_pct,
+                m.error.sampler.max_frame,
+                m.error.sampler.max_joint,
+                inp.settings.tolerance
+            ));
+        }
+    }
     let frames = bvh.frames;
     if structure.keys > frames {
         reasons.push(format!(
@@ -341,9 +341,9 @@ fn inspect(
         } else {
             0.0
         },
-        height,
-        scale,
-        error,
+        height: m.height,
+        scale: m.scale,
+        error: m.error,
     })
 }
 

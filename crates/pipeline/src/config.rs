@@ -6,24 +6,22 @@
 //! missing default file (`pipeline.toml` in the current folder) means built-in defaults; a missing
 //! file named with `--config` is an error.
 //!
-//! `tolerance` is the bound of `keys = "bounded"` ([`Tolerance`]).
+//! The settings keys are those of [`SettingsPatch`]; `tolerance` is the bound of
+//! `keys = "bounded"` ([`bvh2gltf_convert::settings::Tolerance`]).
 
 use std::fmt;
 use std::path::{Component, Path, PathBuf};
 
 use globset::{GlobBuilder, GlobMatcher, GlobSet, GlobSetBuilder};
-use serde::de::{self, Deserializer, SeqAccess, Visitor};
+use serde::de::{self, DeserializeSeed, Deserializer, MapAccess, Visitor};
 use serde::Deserialize;
 use toml::Spanned;
 
 use super::{PipelineError, Result};
-use bvh2gltf_convert::bounded::Tolerance;
-use bvh2gltf_convert::convert::Settings;
 use bvh2gltf_convert::error::Location;
-use bvh2gltf_convert::features::Detector;
-use bvh2gltf_convert::keys::{KeyMode, Space};
-use bvh2gltf_convert::units::{ScaleSetting, UpAxis};
+use bvh2gltf_convert::settings::deserialize_non_negative;
 use bvh2gltf_convert::write::Format;
+use bvh2gltf_convert::{Settings, SettingsPatch};
 
 /// The configuration file read when `--config` is not given.
 pub const DEFAULT_PATH: &str = "pipeline.toml";
@@ -61,62 +59,55 @@ struct RawOutput {
     format: Option<Format>,
 }
 
-/// Conversion settings as written in `[convert]` or a `[[rule]]`; absent keys leave the setting as it is.
-#[derive(Clone, Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// Conversion settings as written in `[convert]` or a `[[rule]]` (a [`SettingsPatch`], plus the
+/// rule's `glob`); absent keys leave the setting as it is.
+#[derive(Clone, Debug, Default)]
 struct Layer {
     glob: Option<Spanned<String>>,
-    keys: Option<KeyMode>,
-    detector: Option<DetectorValue>,
-    #[serde(default, deserialize_with = "non_negative")]
-    threshold: Option<f64>,
-    #[serde(default, deserialize_with = "non_negative")]
-    speed_floor: Option<f64>,
-    space: Option<Space>,
-    scale: Option<ScaleValue>,
-    up: Option<UpAxis>,
-    effectors: Option<EffectorsValue>,
-    ik_targets: Option<bool>,
-    strict: Option<bool>,
-    tolerance: Option<ToleranceValue>,
+    patch: SettingsPatch,
 }
 
-impl Layer {
-    /// Applies the keys this layer sets.
-    fn apply(&self, s: &mut Settings) {
-        if let Some(t) = self.tolerance {
-            s.tolerance = t.0;
+impl<'de> Deserialize<'de> for Layer {
+    /// Key by key, so every error is reported at its own key's line.
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = Layer;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a table of conversion settings")
+            }
+            fn visit_map<A: MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> std::result::Result<Layer, A::Error> {
+                let mut layer = Layer::default();
+                while let Some(key) = map.next_key::<String>()? {
+                    if key == "glob" {
+                        layer.glob = Some(map.next_value()?);
+                    } else {
+                        map.next_value_seed(PatchKey {
+                            key: &key,
+                            patch: &mut layer.patch,
+                        })?;
+                    }
+                }
+                Ok(layer)
+            }
         }
-        if let Some(k) = self.keys {
-            s.keys = k;
-        }
-        if let Some(d) = &self.detector {
-            s.detection.detector = d.0;
-        }
-        if let Some(t) = self.threshold {
-            s.detection.threshold_deg = t;
-        }
-        if let Some(f) = self.speed_floor {
-            s.detection.speed_floor = f;
-        }
-        if let Some(sp) = self.space {
-            s.space = sp;
-        }
-        if let Some(sc) = &self.scale {
-            s.scale = sc.0;
-        }
-        if let Some(u) = self.up {
-            s.up = u;
-        }
-        if let Some(e) = &self.effectors {
-            s.effectors = e.0.clone();
-        }
-        if let Some(ik) = self.ik_targets {
-            s.ik_targets = ik;
-        }
-        if let Some(st) = self.strict {
-            s.strict = st;
-        }
+        d.deserialize_map(V)
+    }
+}
+
+/// The value of one settings key, read into a patch.
+struct PatchKey<'a> {
+    key: &'a str,
+    patch: &'a mut SettingsPatch,
+}
+
+impl<'de> DeserializeSeed<'de> for PatchKey<'_> {
+    type Value = ();
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> std::result::Result<(), D::Error> {
+        self.patch.set_key(self.key, d)
     }
 }
 
@@ -125,120 +116,17 @@ impl Layer {
 #[serde(deny_unknown_fields)]
 pub struct Budgets {
     /// Largest allowed restoration error (LINEAR sampler) in % of the skeleton height.
-    #[serde(default, deserialize_with = "non_negative")]
+    #[serde(default, deserialize_with = "deserialize_non_negative")]
     pub max_error_pct: Option<f64>,
     /// Largest allowed restoration error in centimetres of the output.
-    #[serde(default, deserialize_with = "non_negative")]
+    #[serde(default, deserialize_with = "deserialize_non_negative")]
     pub max_error_cm: Option<f64>,
     /// Smallest allowed share of removed frames, in %.
     #[serde(default, deserialize_with = "percent")]
     pub min_removed_pct: Option<f64>,
     /// Largest allowed output size per second of animation.
-    #[serde(default, deserialize_with = "non_negative")]
+    #[serde(default, deserialize_with = "deserialize_non_negative")]
     pub max_bytes_per_second: Option<f64>,
-}
-
-/// A tolerance (`"0.1%"`, `"2mm"`), parsed by [`Tolerance`]'s `FromStr` (as `--tolerance` is).
-#[derive(Clone, Copy, Debug)]
-struct ToleranceValue(Tolerance);
-
-impl<'de> Deserialize<'de> for ToleranceValue {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
-        let s = String::deserialize(d)?;
-        s.parse().map(ToleranceValue).map_err(de::Error::custom)
-    }
-}
-
-/// A detector name, parsed with [`Detector`]'s `FromStr`.
-#[derive(Clone, Copy, Debug)]
-struct DetectorValue(Detector);
-
-impl<'de> Deserialize<'de> for DetectorValue {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
-        let s = String::deserialize(d)?;
-        s.parse().map(DetectorValue).map_err(de::Error::custom)
-    }
-}
-
-/// `"auto"` or a positive number, parsed by [`ScaleSetting`]'s `FromStr` (as `--scale` is), so
-/// the file and the command line accept the same values with the same message.
-#[derive(Clone, Copy, Debug)]
-struct ScaleValue(ScaleSetting);
-
-impl<'de> Deserialize<'de> for ScaleValue {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
-        struct V;
-        impl Visitor<'_> for V {
-            type Value = ScaleValue;
-            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-                f.write_str("\"auto\" or a positive number")
-            }
-            fn visit_str<E: de::Error>(self, s: &str) -> std::result::Result<ScaleValue, E> {
-                s.parse().map(ScaleValue).map_err(E::custom)
-            }
-            fn visit_f64<E: de::Error>(self, x: f64) -> std::result::Result<ScaleValue, E> {
-                // An f64's text parses back to the same value.
-                self.visit_str(&x.to_string())
-            }
-            fn visit_i64<E: de::Error>(self, x: i64) -> std::result::Result<ScaleValue, E> {
-                self.visit_str(&x.to_string())
-            }
-            fn visit_u64<E: de::Error>(self, x: u64) -> std::result::Result<ScaleValue, E> {
-                self.visit_str(&x.to_string())
-            }
-        }
-        d.deserialize_any(V)
-    }
-}
-
-/// `"auto"` (detect by name) or a non-empty list of joint names.
-#[derive(Clone, Debug)]
-struct EffectorsValue(Option<Vec<String>>);
-
-impl<'de> Deserialize<'de> for EffectorsValue {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
-        struct V;
-        impl<'de> Visitor<'de> for V {
-            type Value = EffectorsValue;
-            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-                f.write_str("\"auto\" or a list of joint names")
-            }
-            fn visit_str<E: de::Error>(self, s: &str) -> std::result::Result<EffectorsValue, E> {
-                if s.eq_ignore_ascii_case("auto") {
-                    Ok(EffectorsValue(None))
-                } else {
-                    Err(E::custom(format!(
-                        "effectors must be \"auto\" or a list of joint names, not \"{s}\""
-                    )))
-                }
-            }
-            fn visit_seq<A: SeqAccess<'de>>(
-                self,
-                mut seq: A,
-            ) -> std::result::Result<EffectorsValue, A::Error> {
-                let mut names = Vec::new();
-                while let Some(n) = seq.next_element::<String>()? {
-                    names.push(n);
-                }
-                if names.is_empty() {
-                    return Err(de::Error::custom(
-                        "effectors is an empty list: name joints, or write \"auto\" to detect them",
-                    ));
-                }
-                Ok(EffectorsValue(Some(names)))
-            }
-        }
-        d.deserialize_any(V)
-    }
-}
-
-fn non_negative<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<Option<f64>, D::Error> {
-    let x = f64::deserialize(d)?;
-    if x.is_finite() && x >= 0.0 {
-        Ok(Some(x))
-    } else {
-        Err(de::Error::custom(format!("must be a number >= 0, not {x}")))
-    }
 }
 
 fn percent<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<Option<f64>, D::Error> {
@@ -526,7 +414,7 @@ impl Config {
             ));
         }
         let mut convert = Settings::default();
-        raw.convert.apply(&mut convert);
+        convert.apply(&raw.convert.patch);
 
         let mut rules = Vec::new();
         for r in raw.rules {
@@ -579,7 +467,7 @@ impl Config {
         let mut s = self.convert.clone();
         for r in &self.rules {
             if r.matcher.is_match(rel) {
-                r.layer.apply(&mut s);
+                s.apply(&r.layer.patch);
             }
         }
         s
@@ -609,54 +497,15 @@ impl Config {
     }
 }
 
-/// The canonical text of everything that decides an output: compared (as a hash) to decide
-/// whether an output must be rebuilt, and shown in the manifest.
-///
-/// Every field is destructured, so a new setting cannot be forgotten here.
+/// The canonical text of everything that decides an output: the settings' own text
+/// ([`Settings::text`]) and the output format. Compared (as a hash) to decide whether an output
+/// must be rebuilt, and shown in the manifest.
 pub fn settings_text(s: &Settings, format: Format) -> String {
-    let Settings {
-        keys,
-        detection,
-        space,
-        effectors,
-        ik_targets,
-        scale,
-        up,
-        strict,
-        tolerance,
-    } = s;
-    let bvh2gltf_convert::features::FeatureSettings {
-        detector,
-        threshold_deg,
-        speed_floor,
-    } = detection;
-    let space = match space {
-        Space::World => "world",
-        Space::Root => "root",
-    };
-    let up = match up {
-        UpAxis::Y => "y",
-        UpAxis::Z => "z",
-    };
-    let effectors = match effectors {
-        None => "auto".to_string(),
-        Some(list) => format!("{list:?}"),
-    };
     let format = match format {
         Format::Glb => "glb",
         Format::Gltf => "gltf",
     };
-    format!(
-        "keys={} detector={detector} threshold={threshold_deg} speed_floor={speed_floor} space={space} \
-         scale={scale} up={up} effectors={effectors} ik_targets={ik_targets} strict={strict} format={format}{}",
-        keys.name(),
-        // Only bounded keys read the tolerance: the other modes keep their manifest keys.
-        if *keys == KeyMode::Bounded {
-            format!(" tolerance={tolerance}")
-        } else {
-            String::new()
-        }
-    )
+    format!("{} format={format}", s.text())
 }
 
 /// Rewords serde's messages for a configuration file (keys, not fields; reserved names).
@@ -710,6 +559,9 @@ fn key_at(text: &str, at: usize) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use bvh2gltf_convert::keys::KeyMode;
+    use bvh2gltf_convert::settings::Tolerance;
+    use bvh2gltf_convert::units::{ScaleSetting, UpAxis};
 
     /// A folder with `src/pipeline` in it, holding the configuration files of the tests.
     fn fixture() -> &'static Path {

@@ -10,8 +10,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use super::config::{settings_text, Config, Root};
-use bvh2gltf_convert::convert::Settings;
 use bvh2gltf_convert::write::Format;
+use bvh2gltf_convert::Settings;
 
 /// One input file and what becomes of it.
 #[derive(Clone, Debug)]

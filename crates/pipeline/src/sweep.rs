@@ -6,13 +6,12 @@ use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 
-use bvh2gltf_convert::convert::{
-    clip_name, convert_bvh, measure_glb, read_bvh, removed_pct, Settings,
-};
+use bvh2gltf_convert::convert::{clip_name, convert_bvh, measure_glb, read_bvh, removed_pct};
 use bvh2gltf_convert::error::Result;
 use bvh2gltf_convert::features::Detector;
 use bvh2gltf_convert::keys::{KeyMode, Space};
 use bvh2gltf_convert::write;
+use bvh2gltf_convert::Settings;
 
 /// One conversion of the sweep: a file at one detector, space and threshold.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]

@@ -299,7 +299,8 @@ pub fn validate(path: &Path, bytes: &[u8], bvh: &Bvh) -> Result<Structure, Vec<S
 mod tests {
     use super::*;
     use bvh2gltf_bvh::{parse, ParseOptions};
-    use bvh2gltf_convert::convert::{convert_bvh, Settings};
+    use bvh2gltf_convert::convert::convert_bvh;
+    use bvh2gltf_convert::Settings;
 
     const SMALL: &str = "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n\
         JOINT Spine\n{\nOFFSET 0 10 0\nCHANNELS 3 Zrotation Xrotation Yrotation\nEnd Site\n{\nOFFSET 0 50 0\n}\n}\n}\n\
@@ -309,10 +310,7 @@ mod tests {
         let c = convert_bvh(
             bvh,
             "small",
-            &Settings {
-                keys: bvh2gltf_convert::keys::KeyMode::All,
-                ..Settings::default()
-            },
+            &Settings::default().with_keys(bvh2gltf_convert::keys::KeyMode::All),
         )
         .unwrap();
         bvh2gltf_convert::write::glb_bytes(

@@ -1,0 +1,540 @@
+//! The conversion settings, spelled once: [`Settings`] holds every value; [`SettingsPatch`]
+//! holds some of them, as a `[convert]` table or `[[rule]]` of `pipeline.toml` writes them (serde)
+//! and as `bvh2gltf convert` takes them (clap, behind the `cli` feature); [`Settings::text`] is
+//! their canonical text (the build manifest's key).
+
+use std::fmt;
+
+use serde::de::{self, DeserializeSeed, Deserializer, IntoDeserializer, MapAccess, Visitor};
+use serde::Deserialize;
+
+pub use crate::bounded::Tolerance;
+use crate::features::{Detector, FeatureSettings};
+use crate::keys::{KeyMode, Space};
+use crate::units::{ScaleSetting, UpAxis};
+
+/// How the written file stores its data.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum Compress {
+    /// Core glTF 2.0 only: every runtime plays it.
+    #[default]
+    None,
+    /// `EXT_meshopt_compression` (as `gltfpack -cc` writes): smaller, for runtimes that decode it.
+    Meshopt,
+}
+
+impl Compress {
+    /// The name used on the command line, in pipeline.toml and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Compress::None => "none",
+            Compress::Meshopt => "meshopt",
+        }
+    }
+}
+
+/// Effector joints as given: detected by name, or listed.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum EffectorList {
+    /// Detect head, hands and feet by name (`auto`).
+    Auto,
+    /// These joints, by name.
+    Named(Vec<String>),
+}
+
+impl EffectorList {
+    fn into_setting(self) -> Option<Vec<String>> {
+        match self {
+            EffectorList::Auto => None,
+            EffectorList::Named(v) => Some(v),
+        }
+    }
+}
+
+impl std::str::FromStr for EffectorList {
+    type Err = String;
+    /// `auto`, or joint names separated by commas.
+    fn from_str(s: &str) -> Result<EffectorList, String> {
+        if s.trim().eq_ignore_ascii_case("auto") {
+            return Ok(EffectorList::Auto);
+        }
+        let names: Vec<String> = s.split(',').map(|n| n.trim().to_string()).collect();
+        if names.iter().any(String::is_empty) {
+            return Err(format!(
+                "effectors `{s}` has an empty name: list joint names separated by commas, or write auto"
+            ));
+        }
+        Ok(EffectorList::Named(names))
+    }
+}
+
+impl<'de> Deserialize<'de> for EffectorList {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = EffectorList;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("\"auto\" or a list of joint names")
+            }
+            fn visit_str<E: de::Error>(self, s: &str) -> Result<EffectorList, E> {
+                if s.eq_ignore_ascii_case("auto") {
+                    Ok(EffectorList::Auto)
+                } else {
+                    Err(E::custom(format!(
+                        "effectors must be \"auto\" or a list of joint names, not \"{s}\""
+                    )))
+                }
+            }
+            fn visit_seq<A: de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<EffectorList, A::Error> {
+                let mut names = Vec::new();
+                while let Some(n) = seq.next_element::<String>()? {
+                    names.push(n);
+                }
+                if names.is_empty() {
+                    return Err(de::Error::custom(
+                        "effectors is an empty list: name joints, or write \"auto\" to detect them",
+                    ));
+                }
+                Ok(EffectorList::Named(names))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// Everything that decides the output of a conversion.
+///
+/// Build one from [`Settings::default`] and set fields, or apply a [`SettingsPatch`].
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub struct Settings {
+    /// How key frames are chosen.
+    pub keys: KeyMode,
+    /// Feature detection (detector, threshold, speed floor) for [`KeyMode::Features`].
+    pub detection: FeatureSettings,
+    /// Where effector trajectories are measured for detection.
+    pub space: Space,
+    /// Effector joint names; None detects them (see [`crate::effectors`]).
+    pub effectors: Option<Vec<String>>,
+    /// Write IK target nodes and chain descriptions for a runtime IK pass.
+    pub ik_targets: bool,
+    /// Output units per BVH unit, or auto.
+    pub scale: ScaleSetting,
+    /// The source's up axis.
+    pub up: UpAxis,
+    /// Reject trailing lines after the declared frames instead of warning.
+    pub strict: bool,
+    /// The world-position bound of [`KeyMode::Bounded`].
+    pub tolerance: Tolerance,
+    /// How the file stores its data.
+    pub compress: Compress,
+}
+
+impl Default for Settings {
+    fn default() -> Settings {
+        Settings {
+            keys: KeyMode::Features,
+            detection: FeatureSettings::default(),
+            space: Space::default(),
+            effectors: None,
+            ik_targets: false,
+            scale: ScaleSetting::Auto,
+            up: UpAxis::Y,
+            strict: false,
+            tolerance: Tolerance::default(),
+            compress: Compress::None,
+        }
+    }
+}
+
+impl Settings {
+    /// These settings with another key mode.
+    pub fn with_keys(mut self, keys: KeyMode) -> Settings {
+        self.keys = keys;
+        self
+    }
+
+    /// These settings with another bound for bounded keys.
+    pub fn with_tolerance(mut self, tolerance: Tolerance) -> Settings {
+        self.tolerance = tolerance;
+        self
+    }
+
+    /// These settings with another storage.
+    pub fn with_compress(mut self, compress: Compress) -> Settings {
+        self.compress = compress;
+        self
+    }
+
+    /// These settings with another output scale.
+    pub fn with_scale(mut self, scale: ScaleSetting) -> Settings {
+        self.scale = scale;
+        self
+    }
+
+    /// These settings with another source up axis.
+    pub fn with_up(mut self, up: UpAxis) -> Settings {
+        self.up = up;
+        self
+    }
+
+    /// These settings with or without IK targets.
+    pub fn with_ik_targets(mut self, ik_targets: bool) -> Settings {
+        self.ik_targets = ik_targets;
+        self
+    }
+
+    /// Sets every value the patch holds.
+    pub fn apply(&mut self, p: &SettingsPatch) {
+        let p = p.clone();
+        let SettingsPatch {
+            keys,
+            detector,
+            threshold,
+            speed_floor,
+            space,
+            effectors,
+            ik_targets,
+            scale,
+            up,
+            strict,
+            tolerance,
+            compress,
+        } = p;
+        if let Some(v) = keys {
+            self.keys = v;
+        }
+        if let Some(v) = detector {
+            self.detection.detector = v;
+        }
+        if let Some(v) = threshold {
+            self.detection.threshold_deg = v;
+        }
+        if let Some(v) = speed_floor {
+            self.detection.speed_floor = v;
+        }
+        if let Some(v) = space {
+            self.space = v;
+        }
+        if let Some(v) = effectors {
+            self.effectors = v.into_setting();
+        }
+        if let Some(v) = ik_targets {
+            self.ik_targets = v;
+        }
+        if let Some(v) = scale {
+            self.scale = v;
+        }
+        if let Some(v) = up {
+            self.up = v;
+        }
+        if let Some(v) = strict {
+            self.strict = v;
+        }
+        if let Some(v) = tolerance {
+            self.tolerance = v;
+        }
+        if let Some(v) = compress {
+            self.compress = v;
+        }
+    }
+
+    /// These settings with a patch applied.
+    pub fn patched(&self, p: &SettingsPatch) -> Settings {
+        let mut s = self.clone();
+        s.apply(p);
+        s
+    }
+
+    /// The canonical text of the settings: equal texts give equal outputs. Settings a mode does
+    /// not read are left out where that keeps older texts valid (the tolerance outside bounded
+    /// keys, compression when there is none).
+    pub fn text(&self) -> String {
+        // Every field is destructured, so a new setting cannot be forgotten here.
+        let Settings {
+            keys,
+            detection,
+            space,
+            effectors,
+            ik_targets,
+            scale,
+            up,
+            strict,
+            tolerance,
+            compress,
+        } = self;
+        let FeatureSettings {
+            detector,
+            threshold_deg,
+            speed_floor,
+        } = detection;
+        let space = match space {
+            Space::World => "world",
+            Space::Root => "root",
+        };
+        let up = match up {
+            UpAxis::Y => "y",
+            UpAxis::Z => "z",
+        };
+        let effectors = match effectors {
+            None => "auto".to_string(),
+            Some(list) => format!("{list:?}"),
+        };
+        let mut t = format!(
+            "keys={} detector={detector} threshold={threshold_deg} speed_floor={speed_floor} space={space} \
+             scale={scale} up={up} effectors={effectors} ik_targets={ik_targets} strict={strict}",
+            keys.name(),
+        );
+        if *keys == KeyMode::Bounded {
+            t.push_str(&format!(" tolerance={tolerance}"));
+        }
+        if *compress != Compress::None {
+            t.push_str(&format!(" compress={}", compress.name()));
+        }
+        t
+    }
+}
+
+/// Some conversion settings: a `[convert]` table or `[[rule]]` of pipeline.toml, or the options of
+/// `bvh2gltf convert`. Absent values leave a setting as it is (see [`Settings::apply`]).
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::Args))]
+#[serde(deny_unknown_fields)]
+#[non_exhaustive]
+pub struct SettingsPatch {
+    /// Which frames become keys: features (the motion's feature points), all (exact) or bounded
+    /// (per-track keys within --tolerance) [default: features].
+    #[cfg_attr(feature = "cli", arg(long, value_enum, value_name = "MODE"))]
+    pub keys: Option<KeyMode>,
+    /// Feature detector for --keys features: paper (spherical angles, consecutive frames), angle
+    /// (angle between motion vectors, with a speed floor) or angle-since-key (against the
+    /// direction at the last kept frame) [default: angle-since-key].
+    #[cfg_attr(feature = "cli", arg(long))]
+    pub detector: Option<Detector>,
+    /// Direction change, in degrees, that makes a frame a feature (--keys features) [default: 30].
+    #[serde(default, deserialize_with = "deserialize_non_negative")]
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, value_name = "DEG", value_parser = parse_non_negative, allow_hyphen_values = true)
+    )]
+    pub threshold: Option<f64>,
+    /// Slowest motion the angle detectors look at, as a fraction of the skeleton height per frame
+    /// [default: 0.001].
+    #[serde(default, deserialize_with = "deserialize_non_negative")]
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, value_name = "SHARE", value_parser = parse_non_negative, allow_hyphen_values = true)
+    )]
+    pub speed_floor: Option<f64>,
+    /// Where effector trajectories are measured for feature detection [default: world].
+    #[cfg_attr(feature = "cli", arg(long, value_enum))]
+    pub space: Option<Space>,
+    /// Effector joints, comma-separated, or auto (detect head, hands and feet by name) [default: auto].
+    #[cfg_attr(feature = "cli", arg(long, value_name = "NAMES"))]
+    pub effectors: Option<EffectorList>,
+    /// Add an IK target node per effector and describe the IK chains in the animation's extras.
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, num_args = 0, default_missing_value = "true")
+    )]
+    pub ik_targets: Option<bool>,
+    /// Output units per BVH unit: 'auto' (cm -> m only when the skeleton is clearly in cm) or a
+    /// factor [default: auto].
+    #[cfg_attr(feature = "cli", arg(long))]
+    pub scale: Option<ScaleSetting>,
+    /// The source's up axis [default: y].
+    #[cfg_attr(feature = "cli", arg(long, value_enum))]
+    pub up: Option<UpAxis>,
+    /// Reject lines after the declared frames (extra frames, trailers) instead of ignoring them
+    /// with a warning.
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, num_args = 0, default_missing_value = "true")
+    )]
+    pub strict: Option<bool>,
+    /// Largest world-position error of --keys bounded, at every joint and frame: a share of the
+    /// skeleton height (0.1%) or a length in output units read as metres (2mm, 0.5cm, 0.004m)
+    /// [default: 0.1%].
+    #[cfg_attr(feature = "cli", arg(long, allow_hyphen_values = true))]
+    pub tolerance: Option<Tolerance>,
+    /// How the file stores its data: none (core glTF 2.0) or meshopt (EXT_meshopt_compression,
+    /// with --keys bounded) [default: none].
+    #[cfg_attr(feature = "cli", arg(long, value_enum))]
+    pub compress: Option<Compress>,
+}
+
+impl SettingsPatch {
+    /// Reads the value of one key (`keys`, `threshold`, ...) into the patch; an unknown key is
+    /// an error. For readers that take a table key by key (pipeline.toml keeps each error at
+    /// its key's line this way).
+    pub fn set_key<'de, D: Deserializer<'de>>(
+        &mut self,
+        key: &str,
+        value: D,
+    ) -> Result<(), D::Error> {
+        let one = SettingsPatch::deserialize(OneEntry {
+            key: Some(key),
+            value: Some(value),
+        })?;
+        self.merge(one);
+        Ok(())
+    }
+
+    /// Takes every value `later` holds.
+    pub fn merge(&mut self, later: SettingsPatch) {
+        let SettingsPatch {
+            keys,
+            detector,
+            threshold,
+            speed_floor,
+            space,
+            effectors,
+            ik_targets,
+            scale,
+            up,
+            strict,
+            tolerance,
+            compress,
+        } = later;
+        fn take<T>(to: &mut Option<T>, v: Option<T>) {
+            if v.is_some() {
+                *to = v;
+            }
+        }
+        take(&mut self.keys, keys);
+        take(&mut self.detector, detector);
+        take(&mut self.threshold, threshold);
+        take(&mut self.speed_floor, speed_floor);
+        take(&mut self.space, space);
+        take(&mut self.effectors, effectors);
+        take(&mut self.ik_targets, ik_targets);
+        take(&mut self.scale, scale);
+        take(&mut self.up, up);
+        take(&mut self.strict, strict);
+        take(&mut self.tolerance, tolerance);
+        take(&mut self.compress, compress);
+    }
+}
+
+/// A map of one entry whose value is another deserializer (see [`SettingsPatch::set_key`]).
+struct OneEntry<'a, D> {
+    key: Option<&'a str>,
+    value: Option<D>,
+}
+
+impl<'de, D: Deserializer<'de>> Deserializer<'de> for OneEntry<'_, D> {
+    type Error = D::Error;
+    fn deserialize_any<V: Visitor<'de>>(self, v: V) -> Result<V::Value, D::Error> {
+        v.visit_map(self)
+    }
+    serde::forward_to_deserialize_any! {
+        bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 f64 char str string
+        bytes byte_buf option unit unit_struct newtype_struct seq tuple
+        tuple_struct map struct enum identifier ignored_any
+    }
+}
+
+impl<'de, D: Deserializer<'de>> MapAccess<'de> for OneEntry<'_, D> {
+    type Error = D::Error;
+    fn next_key_seed<K: DeserializeSeed<'de>>(
+        &mut self,
+        seed: K,
+    ) -> Result<Option<K::Value>, D::Error> {
+        match self.key.take() {
+            Some(k) => seed.deserialize(k.into_deserializer()).map(Some),
+            None => Ok(None),
+        }
+    }
+    fn next_value_seed<V: DeserializeSeed<'de>>(&mut self, seed: V) -> Result<V::Value, D::Error> {
+        match self.value.take() {
+            Some(d) => seed.deserialize(d),
+            None => Err(de::Error::custom("a key was read without its value")),
+        }
+    }
+}
+
+/// A finite number >= 0 (thresholds, speed floors, budgets), or the reason it is not.
+pub fn non_negative(x: f64) -> Result<f64, String> {
+    if x.is_finite() && x >= 0.0 {
+        Ok(x)
+    } else {
+        Err(format!("must be a number >= 0, not {x}"))
+    }
+}
+
+/// Parses a finite number >= 0 from text (command-line values).
+pub fn parse_non_negative(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) => non_negative(v).map_err(|_| format!("must be a number >= 0, not '{s}'")),
+        Err(_) => Err(format!("must be a number >= 0, not '{s}'")),
+    }
+}
+
+/// Deserializes an optional finite number >= 0 (`#[serde(deserialize_with = ...)]`).
+pub fn deserialize_non_negative<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+    let x = f64::deserialize(d)?;
+    non_negative(x).map(Some).map_err(de::Error::custom)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Reads one key from a JSON value (any self-describing format works).
+    fn set(p: &mut SettingsPatch, key: &str, v: serde_json::Value) -> Result<(), String> {
+        p.set_key(key, v).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn a_patch_sets_only_what_it_holds() {
+        let mut p = SettingsPatch::default();
+        set(&mut p, "keys", "all".into()).unwrap();
+        set(&mut p, "threshold", 12.5.into()).unwrap();
+        set(&mut p, "tolerance", "2mm".into()).unwrap();
+        let s = Settings::default().patched(&p);
+        assert_eq!(s.keys, KeyMode::All);
+        assert_eq!(s.detection.threshold_deg, 12.5);
+        assert_eq!(s.tolerance, Tolerance::Length(0.002));
+        assert_eq!(s.detection.detector, Settings::default().detection.detector);
+        assert_eq!(s.scale, ScaleSetting::Auto);
+    }
+
+    #[test]
+    fn set_key_rejects_unknown_keys_and_bad_values() {
+        let mut p = SettingsPatch::default();
+        let e = set(&mut p, "threshhold", 3.into()).unwrap_err();
+        assert!(e.contains("unknown field `threshhold`"), "{e}");
+        let e = set(&mut p, "threshold", (-1.0).into()).unwrap_err();
+        assert!(e.contains("must be a number >= 0"), "{e}");
+        let e = set(&mut p, "tolerance", 0.1.into()).unwrap_err();
+        assert!(e.contains("expected a string"), "{e}");
+        assert_eq!(p, SettingsPatch::default());
+    }
+
+    #[test]
+    fn text_names_the_tolerance_and_compression_only_where_they_apply() {
+        let mut s = Settings::default();
+        assert!(!s.text().contains("tolerance") && !s.text().contains("compress"));
+        s.keys = KeyMode::Bounded;
+        assert!(s.text().ends_with(" tolerance=0.1%"), "{}", s.text());
+        s.compress = Compress::Meshopt;
+        assert!(s.text().ends_with(" tolerance=0.1% compress=meshopt"));
+    }
+
+    #[test]
+    fn effector_lists_parse_from_text() {
+        assert_eq!("auto".parse::<EffectorList>(), Ok(EffectorList::Auto));
+        assert_eq!(
+            "Head, LeftHand".parse::<EffectorList>(),
+            Ok(EffectorList::Named(vec!["Head".into(), "LeftHand".into()]))
+        );
+        assert!("Head,,LeftHand".parse::<EffectorList>().is_err());
+    }
+}
