@@ -58,6 +58,10 @@ pub enum Error {
         /// The tolerance.
         tolerance: f64,
     },
+    /// No compressed file meets the tolerance (`--compress meshopt`), or the chosen one broke it
+    /// (an internal error); nothing is written.
+    #[error("cannot compress within the tolerance: {0}")]
+    Compress(String),
     /// Settings that cannot be used together or are out of range.
     #[error("invalid settings: {0}")]
     Settings(String),

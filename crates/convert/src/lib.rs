@@ -10,6 +10,8 @@
 
 pub mod animation;
 pub mod bounded;
+#[cfg(feature = "meshopt")]
+pub mod compress;
 pub mod convert;
 pub mod effectors;
 pub mod error;

@@ -1,0 +1,463 @@
+//! `--compress meshopt`: bounded keys written with `EXT_meshopt_compression` (the layout of
+//! `gltfpack -cc`), with the world-position bound checked on the *decoded* file.
+//!
+//! The tolerance `T` is split in two: a share `s` goes to the key fit ([`bounded::build`] with
+//! tolerance `s * T`), the rest to the lossy meshopt filters (QUATERNION for rotations,
+//! EXPONENTIAL for translations and, optionally, key times). For each share the filter settings
+//! are searched coordinate by coordinate (rotation bits, then vector bits and exponent mode, then
+//! time bits, repeated while something improves); a candidate is accepted only when the file
+//! *as decoded* (by the runtime's meshopt decoder, then [`Rig`]) plays within `T * (1 - guard)`
+//! under both runtime models of [`crate::playback`]: the spec sampler (what
+//! [`measure_glb`](crate::convert::measure_glb) measures) and three.js (raw slerp, non-unit
+//! quaternions used as they are). The smallest accepted file over all shares wins; the winner is
+//! measured once more with [`measure_glb`](crate::convert::measure_glb) itself, and nothing over
+//! `T` is ever returned.
+//!
+//! Everything is deterministic: the same input and settings give the same bytes.
+
+use std::ops::RangeInclusive;
+use std::path::Path;
+
+use bvh2gltf_bvh::fk as skeleton;
+use bvh2gltf_bvh::Bvh;
+use bvh2gltf_runtime::load::Target;
+use bvh2gltf_runtime::meshopt::{self, ExpMode};
+use bvh2gltf_runtime::Rig;
+use glam::{DMat3, DQuat, DVec3};
+use gltf_json as json;
+
+use crate::animation::key_time;
+use crate::bounded;
+use crate::error::{Error, Result};
+use crate::measure;
+use crate::playback::{locate, matrix_raw, slerp_raw};
+use crate::units::Conversion;
+use crate::write;
+
+/// What [`meshopt_within`] tries.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Search {
+    /// Shares of the tolerance given to the key fit (the rest is left to the filters); each is
+    /// tried and the smallest file wins.
+    pub shares: Vec<f64>,
+    /// QUATERNION filter bits per component tried for rotations (within 4..=16).
+    pub rotation_bits: RangeInclusive<u8>,
+    /// EXPONENTIAL mantissa bits tried for translations (lossless storage is always a candidate).
+    pub vector_bits: Vec<u8>,
+    /// Exponent sharing modes tried for translations.
+    pub vector_modes: Vec<ExpMode>,
+    /// EXPONENTIAL mantissa bits tried for key times (lossless storage is always a candidate).
+    pub time_bits: Vec<u8>,
+    /// Share of the tolerance kept free for other decoders (three.js's WebAssembly decoder may
+    /// differ from ours by one int16 step): a candidate must measure at most `T * (1 - guard)`.
+    pub guard: f64,
+}
+
+impl Default for Search {
+    fn default() -> Search {
+        Search {
+            shares: vec![0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.6],
+            rotation_bits: 6..=16,
+            vector_bits: vec![8, 10, 12, 14, 16, 18, 20],
+            vector_modes: vec![
+                ExpMode::SharedVector,
+                ExpMode::SharedComponent,
+                ExpMode::Separate,
+            ],
+            time_bits: vec![12, 14, 16, 18, 20],
+            guard: 0.02,
+        }
+    }
+}
+
+/// The settings [`meshopt_within`] chose.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Choice {
+    /// Share of the tolerance given to the key fit.
+    pub share: f64,
+    /// Meshopt encoder settings.
+    pub options: meshopt::Options,
+}
+
+impl std::fmt::Display for Choice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let bits = |b: Option<u8>| b.map_or("lossless".to_string(), |b| format!("{b} bits"));
+        let mode = match self.options.vector_mode {
+            ExpMode::Separate => "separate",
+            ExpMode::SharedVector => "shared-vector",
+            ExpMode::SharedComponent => "shared-component",
+        };
+        write!(
+            f,
+            "share {}, rotations {}, translations {} ({mode}), times {}",
+            self.share,
+            bits(self.options.rotation_bits),
+            bits(self.options.vector_bits),
+            bits(self.options.time_bits)
+        )
+    }
+}
+
+/// A compressed clip: the `EXT_meshopt_compression` GLB, its plain twin, and what was chosen.
+#[derive(Clone, Debug)]
+pub struct Compressed {
+    /// The `EXT_meshopt_compression` GLB.
+    pub glb: Vec<u8>,
+    /// The same document decoded: plain core glTF with exactly the keys and values a reader of
+    /// `glb` gets (for validators and readers without meshopt).
+    pub twin: Vec<u8>,
+    /// The settings chosen.
+    pub choice: Choice,
+    /// The bounded fit behind the chosen file.
+    pub bounded: bounded::Outcome,
+    /// Size of the chosen fit written uncompressed (our plain writer), in bytes.
+    pub plain_bytes: usize,
+    /// The decoded file's error as [`measure_glb`](crate::convert::measure_glb) reports it.
+    pub error: measure::ErrorStats,
+    /// Largest error of the decoded file, output units, spec sampler.
+    pub max_err_normalized: f64,
+    /// Largest error of the decoded file, output units, three.js-style playback.
+    pub max_err_raw: f64,
+    /// Candidate files encoded and measured during the search.
+    pub candidates: usize,
+}
+
+/// The source motion and bound, shared by every candidate.
+struct Context<'a> {
+    bvh: &'a Bvh,
+    conv: &'a Conversion,
+    height: f64,
+    reference: Vec<Vec<DVec3>>,
+    /// Largest accepted error, output units.
+    limit: f64,
+}
+
+/// One measured candidate.
+struct Candidate {
+    glb: Vec<u8>,
+    options: meshopt::Options,
+    normalized: f64,
+    raw: f64,
+}
+
+fn codec_err(e: meshopt::Error) -> Error {
+    Error::Encode(format!("EXT_meshopt_compression: {e}"))
+}
+
+/// Largest world-position error (BVH units) of `rig` played the way three.js plays it: slerp on
+/// the decoded (non-unit) quaternions without renormalizing, and the non-unit result used as it
+/// is in the node matrix ([`matrix_raw`]). Translations are interpolated linearly.
+fn raw_max_error(ctx: &Context, rig: &Rig, matched: &[usize]) -> f64 {
+    let n = rig.nodes.len();
+    let mut rot = vec![DQuat::IDENTITY; n];
+    let mut pos = vec![DVec3::ZERO; n];
+    let mut wmat = vec![DMat3::IDENTITY; n];
+    let mut wpos = vec![DVec3::ZERO; n];
+    let mut max = 0.0f64;
+    let quat = |v: &[f32], k: usize| {
+        DQuat::from_xyzw(
+            v[4 * k] as f64,
+            v[4 * k + 1] as f64,
+            v[4 * k + 2] as f64,
+            v[4 * k + 3] as f64,
+        )
+    };
+    let vec3 = |v: &[f32], k: usize| {
+        DVec3::new(v[3 * k] as f64, v[3 * k + 1] as f64, v[3 * k + 2] as f64)
+    };
+    for (i, frame) in ctx.reference.iter().enumerate() {
+        let t = key_time(i, ctx.bvh.frame_time) as f64;
+        for (k, node) in rig.nodes.iter().enumerate() {
+            rot[k] = node.rest.rotation;
+            pos[k] = node.rest.translation;
+        }
+        for c in &rig.channels {
+            let (k, u) = if c.step {
+                bvh2gltf_runtime::sample::locate(&c.times, t, true)
+            } else {
+                locate(&c.times, t)
+            };
+            match c.target {
+                Target::Rotation => {
+                    let a = quat(&c.values, k);
+                    rot[c.node] = if u == 0.0 {
+                        a
+                    } else {
+                        slerp_raw(a, quat(&c.values, k + 1), u)
+                    };
+                }
+                Target::Translation => {
+                    let a = vec3(&c.values, k);
+                    pos[c.node] = if u == 0.0 {
+                        a
+                    } else {
+                        a + (vec3(&c.values, k + 1) - a) * u
+                    };
+                }
+                Target::Scale => {}
+            }
+        }
+        for &k in &rig.order {
+            let m = matrix_raw(rot[k]);
+            (wmat[k], wpos[k]) = match rig.nodes[k].parent {
+                Some(p) => (wmat[p] * m, wpos[p] + wmat[p] * pos[k]),
+                None => (m, pos[k]),
+            };
+        }
+        for (&want, &m) in frame.iter().zip(matched) {
+            let got = ctx.conv.point_back(wpos[m]);
+            let e = (got - want).length();
+            // NaN must not hide
+            max = if e.is_nan() { f64::INFINITY } else { max.max(e) };
+        }
+    }
+    max
+}
+
+impl Context<'_> {
+    /// Encodes the plain document with `options` and measures the decoded result: `(glb, spec
+    /// sampler error, three.js error)`, errors in output units.
+    fn measure(
+        &self,
+        root: &json::Root,
+        bin: &[u8],
+        options: &meshopt::Options,
+    ) -> Result<Candidate> {
+        let mut root = root.clone();
+        let enc = meshopt::encode(&mut root, bin, options).map_err(codec_err)?;
+        let glb = meshopt::write_glb(&root, &enc.bin).map_err(codec_err)?;
+        let (normalized, raw) = self.errors(&glb)?;
+        Ok(Candidate {
+            glb,
+            options: *options,
+            normalized,
+            raw,
+        })
+    }
+
+    /// `(spec sampler error, three.js error)` of GLB bytes (decoded first), output units.
+    fn errors(&self, glb: &[u8]) -> Result<(f64, f64)> {
+        let path = Path::new("compressed.glb");
+        let rig = Rig::from_slice(glb, path)?;
+        let stats =
+            measure::compare_with(self.bvh, &self.reference, &rig, self.conv, self.height, false)
+                .map_err(|message| Error::Gltf {
+                    path: path.to_path_buf(),
+                    message,
+                })?;
+        let normalized = units(stats.max_pct, self.height, self.conv.scale);
+        // every joint has a node (compare_with checked)
+        let matched: Vec<usize> = measure::match_nodes(self.bvh, &rig)
+            .into_iter()
+            .map(|m| m.unwrap_or(0))
+            .collect();
+        let raw = raw_max_error(self, &rig, &matched) * self.conv.scale;
+        Ok((normalized, raw))
+    }
+
+    fn fits(&self, c: &Candidate) -> bool {
+        c.normalized <= self.limit && c.raw <= self.limit
+    }
+}
+
+/// An error in % of height as a length in output units (as `convert_file` does).
+fn units(pct: f64, height: f64, scale: f64) -> f64 {
+    if pct.is_nan() {
+        f64::INFINITY
+    } else {
+        pct / 100.0 * height * scale
+    }
+}
+
+/// The smallest accepted candidate for one key fit: coordinate search over the filter settings.
+fn best_for_fit(
+    ctx: &Context,
+    search: &Search,
+    root: &json::Root,
+    bin: &[u8],
+    tried: &mut usize,
+) -> Result<Option<Candidate>> {
+    let mut eval = |o: meshopt::Options| -> Result<Option<Candidate>> {
+        *tried += 1;
+        let c = ctx.measure(root, bin, &o)?;
+        Ok(ctx.fits(&c).then_some(c))
+    };
+    // Start from the most precise lossy setting, then lossless rotations.
+    let start = meshopt::Options {
+        rotation_bits: Some(16),
+        vector_bits: None,
+        vector_mode: ExpMode::SharedVector,
+        time_bits: None,
+    };
+    let mut best = match eval(start)? {
+        Some(c) => c,
+        None => match eval(meshopt::Options {
+            rotation_bits: None,
+            ..start
+        })? {
+            Some(c) => c,
+            None => return Ok(None),
+        },
+    };
+    // One coordinate at a time, each from the best so far, while the file gets smaller.
+    type Axis<'s> = Box<dyn Fn(meshopt::Options) -> Vec<meshopt::Options> + 's>;
+    let axes: [Axis; 3] = [
+        Box::new(|o| {
+            let mut v: Vec<_> = search
+                .rotation_bits
+                .clone()
+                .filter(|b| (4..=16).contains(b))
+                .map(|b| meshopt::Options {
+                    rotation_bits: Some(b),
+                    ..o
+                })
+                .collect();
+            v.push(meshopt::Options {
+                rotation_bits: None,
+                ..o
+            });
+            v
+        }),
+        Box::new(|o| {
+            let mut v = vec![meshopt::Options {
+                vector_bits: None,
+                ..o
+            }];
+            for &mode in &search.vector_modes {
+                for &b in search.vector_bits.iter().filter(|b| (1..=24).contains(*b)) {
+                    v.push(meshopt::Options {
+                        vector_bits: Some(b),
+                        vector_mode: mode,
+                        ..o
+                    });
+                }
+            }
+            v
+        }),
+        Box::new(|o| {
+            let mut v = vec![meshopt::Options {
+                time_bits: None,
+                ..o
+            }];
+            for &b in search.time_bits.iter().filter(|b| (1..=24).contains(*b)) {
+                v.push(meshopt::Options {
+                    time_bits: Some(b),
+                    ..o
+                });
+            }
+            v
+        }),
+    ];
+    for _round in 0..3 {
+        let before = best.glb.len();
+        for axis in &axes {
+            let from = best.options;
+            for cand in axis(from) {
+                if cand == from {
+                    continue;
+                }
+                if let Some(c) = eval(cand)? {
+                    if c.glb.len() < best.glb.len() {
+                        best = c;
+                    }
+                }
+            }
+        }
+        if best.glb.len() >= before {
+            break;
+        }
+    }
+    Ok(Some(best))
+}
+
+/// Converts a clip with bounded keys into the smallest `EXT_meshopt_compression` GLB found whose
+/// decoded playback stays within `tolerance` (output units) of the BVH (see the module docs).
+///
+/// `height` is the skeleton height in BVH units ([`skeleton::height`]), `name` the animation
+/// name. Fails with [`Error::Compress`] when no share and setting meets the bound.
+pub fn meshopt_within(
+    bvh: &Bvh,
+    conversion: &Conversion,
+    height: f64,
+    name: &str,
+    tolerance: f64,
+    search: &Search,
+) -> Result<Compressed> {
+    if !(tolerance.is_finite() && tolerance > 0.0) {
+        return Err(Error::Settings(format!(
+            "the tolerance must be a positive length, not {tolerance}"
+        )));
+    }
+    if !(0.0..1.0).contains(&search.guard) {
+        return Err(Error::Settings(format!(
+            "the decoder guard must be in [0, 1), not {}",
+            search.guard
+        )));
+    }
+    let ctx = Context {
+        bvh,
+        conv: conversion,
+        height,
+        reference: skeleton::world_positions(bvh),
+        limit: tolerance * (1.0 - search.guard),
+    };
+    let mut tried = 0;
+    let mut best: Option<(Candidate, f64, bounded::Outcome, usize)> = None;
+    for &share in &search.shares {
+        if !(share > 0.0 && share <= 1.0) {
+            return Err(Error::Settings(format!(
+                "a tolerance share must be in (0, 1], not {share}"
+            )));
+        }
+        let opts = bounded::Options {
+            tolerance: tolerance * share,
+            seed: Vec::new(),
+            margin: bounded::DEFAULT_MARGIN,
+        };
+        // A share too small for int16 rotations: try the next one.
+        let Ok(fit) = bounded::build(bvh, conversion, name, &opts) else {
+            continue;
+        };
+        let plain = write::glb_bytes(&write::encode(&fit.model, None)?)?;
+        let (json_bytes, bin) = meshopt::read_glb(&plain).map_err(codec_err)?;
+        let root = json::Root::from_slice(json_bytes)
+            .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
+        let bin = bin.unwrap_or(&[]);
+        if let Some(c) = best_for_fit(&ctx, search, &root, bin, &mut tried)? {
+            if best.as_ref().is_none_or(|b| c.glb.len() < b.0.glb.len()) {
+                best = Some((c, share, fit, plain.len()));
+            }
+        }
+    }
+    let Some((c, share, fit, plain_bytes)) = best else {
+        return Err(Error::Compress(format!(
+            "no key fit and meshopt setting plays back within {tolerance:.4e} (output units)"
+        )));
+    };
+    // The final check, on the returned bytes, by the converter's own measurement.
+    let report = crate::convert::measure_glb(bvh, &c.glb, conversion, height, Path::new("out.glb"))?;
+    let got = units(report.sampler.max_pct, height, conversion.scale);
+    if got > tolerance || c.raw > tolerance {
+        return Err(Error::Compress(format!(
+            "internal error: the chosen file measures {:.4e} > {tolerance:.4e} (output units)",
+            got.max(c.raw)
+        )));
+    }
+    let twin = meshopt::decode(&c.glb)
+        .and_then(|d| d.to_glb())
+        .map_err(codec_err)?;
+    Ok(Compressed {
+        glb: c.glb,
+        twin,
+        choice: Choice {
+            share,
+            options: c.options,
+        },
+        bounded: fit,
+        plain_bytes,
+        error: report.sampler,
+        max_err_normalized: c.normalized,
+        max_err_raw: c.raw,
+        candidates: tried,
+    })
+}
