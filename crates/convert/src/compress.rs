@@ -25,6 +25,7 @@ use bvh2gltf_runtime::meshopt::{self, ExpMode};
 use bvh2gltf_runtime::Rig;
 use glam::{DMat3, DQuat, DVec3};
 use gltf_json as json;
+use rayon::prelude::*;
 
 use crate::animation::key_time;
 use crate::bounded;
@@ -162,9 +163,8 @@ fn raw_max_error(ctx: &Context, rig: &Rig, matched: &[usize]) -> f64 {
             v[4 * k + 3] as f64,
         )
     };
-    let vec3 = |v: &[f32], k: usize| {
-        DVec3::new(v[3 * k] as f64, v[3 * k + 1] as f64, v[3 * k + 2] as f64)
-    };
+    let vec3 =
+        |v: &[f32], k: usize| DVec3::new(v[3 * k] as f64, v[3 * k + 1] as f64, v[3 * k + 2] as f64);
     for (i, frame) in ctx.reference.iter().enumerate() {
         let t = key_time(i, ctx.bvh.frame_time) as f64;
         for (k, node) in rig.nodes.iter().enumerate() {
@@ -208,7 +208,11 @@ fn raw_max_error(ctx: &Context, rig: &Rig, matched: &[usize]) -> f64 {
             let got = ctx.conv.point_back(wpos[m]);
             let e = (got - want).length();
             // NaN must not hide
-            max = if e.is_nan() { f64::INFINITY } else { max.max(e) };
+            max = if e.is_nan() {
+                f64::INFINITY
+            } else {
+                max.max(e)
+            };
         }
     }
     max
@@ -239,12 +243,18 @@ impl Context<'_> {
     fn errors(&self, glb: &[u8]) -> Result<(f64, f64)> {
         let path = Path::new("compressed.glb");
         let rig = Rig::from_slice(glb, path)?;
-        let stats =
-            measure::compare_with(self.bvh, &self.reference, &rig, self.conv, self.height, false)
-                .map_err(|message| Error::Gltf {
-                    path: path.to_path_buf(),
-                    message,
-                })?;
+        let stats = measure::compare_with(
+            self.bvh,
+            &self.reference,
+            &rig,
+            self.conv,
+            self.height,
+            false,
+        )
+        .map_err(|message| Error::Gltf {
+            path: path.to_path_buf(),
+            message,
+        })?;
         let normalized = units(stats.max_pct, self.height, self.conv.scale);
         // every joint has a node (compare_with checked)
         let matched: Vec<usize> = measure::match_nodes(self.bvh, &rig)
@@ -277,7 +287,7 @@ fn best_for_fit(
     bin: &[u8],
     tried: &mut usize,
 ) -> Result<Option<Candidate>> {
-    let mut eval = |o: meshopt::Options| -> Result<Option<Candidate>> {
+    let eval = |o: meshopt::Options, tried: &mut usize| -> Result<Option<Candidate>> {
         *tried += 1;
         let c = ctx.measure(root, bin, &o)?;
         Ok(ctx.fits(&c).then_some(c))
@@ -289,12 +299,15 @@ fn best_for_fit(
         vector_mode: ExpMode::SharedVector,
         time_bits: None,
     };
-    let mut best = match eval(start)? {
+    let mut best = match eval(start, tried)? {
         Some(c) => c,
-        None => match eval(meshopt::Options {
-            rotation_bits: None,
-            ..start
-        })? {
+        None => match eval(
+            meshopt::Options {
+                rotation_bits: None,
+                ..start
+            },
+            tried,
+        )? {
             Some(c) => c,
             None => return Ok(None),
         },
@@ -352,14 +365,17 @@ fn best_for_fit(
         let before = best.glb.len();
         for axis in &axes {
             let from = best.options;
-            for cand in axis(from) {
-                if cand == from {
-                    continue;
-                }
-                if let Some(c) = eval(cand)? {
-                    if c.glb.len() < best.glb.len() {
-                        best = c;
-                    }
+            let cands: Vec<meshopt::Options> =
+                axis(from).into_iter().filter(|c| *c != from).collect();
+            *tried += cands.len();
+            // measured in parallel, chosen in order (first of the smallest): deterministic
+            let measured = cands
+                .par_iter()
+                .map(|o| ctx.measure(root, bin, o))
+                .collect::<Result<Vec<_>>>()?;
+            for c in measured {
+                if ctx.fits(&c) && c.glb.len() < best.glb.len() {
+                    best = c;
                 }
             }
         }
@@ -435,7 +451,8 @@ pub fn meshopt_within(
         )));
     };
     // The final check, on the returned bytes, by the converter's own measurement.
-    let report = crate::convert::measure_glb(bvh, &c.glb, conversion, height, Path::new("out.glb"))?;
+    let report =
+        crate::convert::measure_glb(bvh, &c.glb, conversion, height, Path::new("out.glb"))?;
     let got = units(report.sampler.max_pct, height, conversion.scale);
     if got > tolerance || c.raw > tolerance {
         return Err(Error::Compress(format!(
@@ -460,4 +477,249 @@ pub fn meshopt_within(
         max_err_raw: c.raw,
         candidates: tried,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::units::UpAxis;
+    use bvh2gltf_bvh::{parse, ParseOptions};
+    use serde_json::Value;
+
+    /// A small walking-like skeleton (root travel, a spine chain, two legs), 150 frames at
+    /// 120 fps, with a little deterministic jitter.
+    fn clip() -> Bvh {
+        let mut t = String::from(
+            "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n\
+             JOINT Spine\n{\nOFFSET 0 10 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n\
+             JOINT Head\n{\nOFFSET 0 12 0\nCHANNELS 3 Zrotation Xrotation Yrotation\nEnd Site\n{\nOFFSET 0 6 0\n}\n}\n}\n\
+             JOINT LeftLeg\n{\nOFFSET 3 -2 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n\
+             JOINT LeftFoot\n{\nOFFSET 0 -18 0\nCHANNELS 3 Zrotation Xrotation Yrotation\nEnd Site\n{\nOFFSET 0 -18 2\n}\n}\n}\n\
+             JOINT RightLeg\n{\nOFFSET -3 -2 0\nCHANNELS 3 Zrotation Xrotation Yrotation\nEnd Site\n{\nOFFSET 0 -36 0\n}\n}\n}\nMOTION\n",
+        );
+        let frames = 150;
+        t.push_str(&format!("Frames: {frames}\nFrame Time: 0.0083333\n"));
+        let mut seed = 987654321u64;
+        let mut noise = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 0.2
+        };
+        for i in 0..frames {
+            let x = i as f64 * 0.06;
+            let v = [
+                2.0 * x.sin(),
+                36.0 + 0.5 * (2.0 * x).cos() + noise(),
+                3.0 * x,
+                5.0 * x.sin() + noise(),
+                3.0 + noise(),
+                30.0 * (0.4 * x).sin(),
+                8.0 * x.cos() + noise(),
+                noise(),
+                2.0 + noise(),
+                10.0 * (1.3 * x).sin() + noise(),
+                noise(),
+                noise(),
+                noise(),
+                35.0 * x.sin() + noise(),
+                noise(),
+                20.0 * (x + 1.0).sin().max(0.0) + noise(),
+                noise(),
+                noise(),
+                -35.0 * x.sin() + noise(),
+                noise(),
+                noise(),
+            ];
+            let line: Vec<String> = v.iter().map(|a| format!("{a:.4}")).collect();
+            t.push_str(&line.join(" "));
+            t.push('\n');
+        }
+        parse(t.as_bytes(), &ParseOptions::default()).unwrap()
+    }
+
+    fn run(bvh: &Bvh, conv: &Conversion, share_of_height: f64) -> (Compressed, f64, f64) {
+        let height = skeleton::height(bvh);
+        let tol = share_of_height * height * conv.scale;
+        let c = meshopt_within(bvh, conv, height, "t", tol, &Search::default()).unwrap();
+        (c, tol, height)
+    }
+
+    /// meshoptimizer's scalar QUATERNION decode filter (`vertexfilter.cpp`), in Rust.
+    fn quat_filter(d: &mut [i16]) {
+        let scale = 1.0f32 / 2.0f32.sqrt();
+        for q in d.chunks_exact_mut(4) {
+            let sf = (q[3] as i32) | 3;
+            let ss = scale / sf as f32;
+            let x = q[0] as f32 * ss;
+            let y = q[1] as f32 * ss;
+            let z = q[2] as f32 * ss;
+            let ww = 1.0f32 - x * x - y * y - z * z;
+            let w = if ww >= 0.0 { ww } else { 0.0 }.sqrt();
+            let r = |v: f32| (v * 32767.0 + if v >= 0.0 { 0.5 } else { -0.5 }) as i32 as i16;
+            let (xf, yf, zf, wf) = (r(x), r(y), r(z), (w * 32767.0 + 0.5) as i32 as i16);
+            let qc = (q[3] & 3) as usize;
+            q[(qc + 1) & 3] = xf;
+            q[(qc + 2) & 3] = yf;
+            q[(qc + 3) & 3] = zf;
+            q[qc] = wf;
+        }
+    }
+
+    /// meshoptimizer's scalar EXPONENTIAL decode filter, in Rust.
+    fn exp_filter(d: &mut [u32]) {
+        for v in d {
+            let m = ((*v << 8) as i32) >> 8;
+            let e = (*v as i32) >> 24;
+            let p = f32::from_bits(((e + 127) as u32) << 23);
+            *v = (p * m as f32).to_bits();
+        }
+    }
+
+    /// The decoded buffer views of a GLB (one byte vector per view).
+    fn views(glb: &[u8]) -> Vec<Vec<u8>> {
+        let d = meshopt::decode(glb).unwrap();
+        d.root
+            .buffer_views
+            .iter()
+            .map(|v| {
+                let at = v.byte_offset.map_or(0, |o| o.0 as usize);
+                d.bin[at..at + v.byte_length.0 as usize].to_vec()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn decoding_gives_exactly_the_buffers_the_stored_values_imply() {
+        let bvh = clip();
+        let (c, _, _) = run(&bvh, &Conversion::new(0.01, UpAxis::Y), 0.001);
+        let (json_bytes, bin) = meshopt::read_glb(&c.glb).unwrap();
+        let mut doc: Value = serde_json::from_slice(json_bytes).unwrap();
+        let decoded = views(&c.glb);
+        // The same file with every filter taken off: the attribute codec's output, i.e. the
+        // stored quantized values.
+        let mut filters = Vec::new();
+        for v in doc["bufferViews"].as_array_mut().unwrap() {
+            let ext = v
+                .get_mut("extensions")
+                .and_then(|e| e.get_mut(meshopt::EXT))
+                .and_then(|e| e.as_object_mut());
+            filters.push(ext.and_then(|e| e.remove("filter")));
+        }
+        assert!(
+            filters.iter().any(|f| f.is_some()),
+            "the lossy filters are used"
+        );
+        let unfiltered = meshopt::write_glb(
+            &json::Root::from_slice(&serde_json::to_vec(&doc).unwrap()).unwrap(),
+            bin.unwrap(),
+        )
+        .unwrap();
+        let stored = views(&unfiltered);
+        assert_eq!(stored.len(), decoded.len());
+        for ((s, d), f) in stored.iter().zip(&decoded).zip(&filters) {
+            assert_eq!(s.len(), d.len());
+            let i16s = |b: &[u8]| -> Vec<i16> {
+                b.chunks_exact(2)
+                    .map(|b| i16::from_le_bytes([b[0], b[1]]))
+                    .collect()
+            };
+            match f.as_ref().and_then(|f| f.as_str()) {
+                // lossless views: the stored bytes themselves
+                None => assert!(s == d, "a lossless view decodes to other bytes"),
+                Some("QUATERNION") => {
+                    let mut want = i16s(s);
+                    quat_filter(&mut want);
+                    let got = i16s(d);
+                    // Our decoder is meshoptimizer's SIMD one, which rounds a component now and
+                    // then one unit away from the scalar reference (the extension allows 1 ulp).
+                    let mut off = 0;
+                    for (w, g) in want.iter().zip(&got) {
+                        assert!((*w as i32 - *g as i32).abs() <= 1, "{w} vs {g}");
+                        off += usize::from(w != g);
+                    }
+                    assert!(
+                        off * 100 <= got.len(),
+                        "{off} of {} components off",
+                        got.len()
+                    );
+                }
+                Some("EXPONENTIAL") => {
+                    let mut want: Vec<u32> = s
+                        .chunks_exact(4)
+                        .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                        .collect();
+                    exp_filter(&mut want);
+                    let want: Vec<u8> = want.iter().flat_map(|v| v.to_le_bytes()).collect();
+                    assert!(&want == d, "an EXPONENTIAL view decodes to other bytes");
+                }
+                Some(other) => panic!("unexpected filter {other}"),
+            }
+        }
+        // The twin is exactly the decoded document, and plays exactly like the compressed file.
+        assert_eq!(meshopt::decode(&c.glb).unwrap().to_glb().unwrap(), c.twin);
+        let rig = Rig::from_slice(&c.twin, Path::new("twin.glb")).unwrap();
+        let keys: usize = rig.channels.iter().map(|ch| ch.times.len()).sum();
+        assert_eq!(keys, c.bounded.stats.keys, "same keys as the fit");
+    }
+
+    #[test]
+    fn the_decoded_file_stays_within_the_bound() {
+        let bvh = clip();
+        for conv in [
+            Conversion::new(0.01, UpAxis::Y),
+            Conversion::new(1.0, UpAxis::Z),
+        ] {
+            for share in [0.001, 0.0003, 0.005] {
+                let (c, tol, height) = run(&bvh, &conv, share);
+                for bytes in [&c.glb, &c.twin] {
+                    let e =
+                        crate::convert::measure_glb(&bvh, bytes, &conv, height, Path::new("t.glb"))
+                            .unwrap();
+                    let got = units(e.sampler.max_pct, height, conv.scale);
+                    assert!(got <= tol, "{share}: {got} > {tol}");
+                    assert!((got - c.max_err_normalized).abs() <= 1e-12 * tol.max(1.0));
+                }
+                assert!(
+                    c.max_err_raw <= tol,
+                    "three.js model {} > {tol}",
+                    c.max_err_raw
+                );
+                assert!(
+                    c.glb.len() < c.plain_bytes,
+                    "compression pays: {} vs {}",
+                    c.glb.len(),
+                    c.plain_bytes
+                );
+                let (json_bytes, _) = meshopt::read_glb(&c.glb).unwrap();
+                let doc: Value = serde_json::from_slice(json_bytes).unwrap();
+                assert_eq!(doc["extensionsRequired"][0], meshopt::EXT);
+            }
+        }
+    }
+
+    #[test]
+    fn the_same_input_gives_the_same_bytes() {
+        let bvh = clip();
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        let (a, _, _) = run(&bvh, &conv, 0.001);
+        let (b, _, _) = run(&bvh, &conv, 0.001);
+        assert!(a.glb == b.glb && a.twin == b.twin);
+        assert_eq!(a.choice, b.choice);
+    }
+
+    #[test]
+    fn an_unreachable_bound_is_an_error() {
+        let bvh = clip();
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        let height = skeleton::height(&bvh);
+        let search = Search {
+            shares: vec![0.9],
+            ..Search::default()
+        };
+        let r = meshopt_within(&bvh, &conv, height, "t", 1e-9, &search);
+        assert!(matches!(r, Err(Error::Compress(_))), "{r:?}");
+        let r = meshopt_within(&bvh, &conv, height, "t", -1.0, &search);
+        assert!(matches!(r, Err(Error::Settings(_))));
+    }
 }
