@@ -309,8 +309,16 @@ fn interrupted_builds(fill: fn(&Project) -> usize) {
         Kill::MidWrite,
     ];
     for when in moments {
-        let (before, after) = build_killed(&p, when);
-        let temps = p.outputs("tmp").len();
+        let (mut before, mut after) = build_killed(&p, when);
+        let mut temps = p.outputs("tmp").len();
+        // A temporary file lives for the length of one write: the kill can land just after its
+        // rename. Try again while there are outputs left to write.
+        let mut tries = 1;
+        while matches!(when, Kill::MidWrite) && temps == 0 && tries < 5 && after + 1 < total {
+            (before, after) = build_killed(&p, when);
+            temps = p.outputs("tmp").len();
+            tries += 1;
+        }
         eprintln!(
             "killed at {when:?}: {before} -> {after} of {total} outputs, {temps} temporary files"
         );

@@ -479,6 +479,22 @@ pub fn meshopt_within(
     })
 }
 
+/// Re-encodes a GLB of our writer with `EXT_meshopt_compression`, every filter off: the values
+/// stay exactly as they are.
+pub fn lossless(glb: &[u8]) -> Result<Vec<u8>> {
+    let options = meshopt::Options {
+        rotation_bits: None,
+        vector_bits: None,
+        time_bits: None,
+        ..meshopt::Options::default()
+    };
+    let (json_bytes, bin) = meshopt::read_glb(glb).map_err(codec_err)?;
+    let mut root = json::Root::from_slice(json_bytes)
+        .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
+    let enc = meshopt::encode(&mut root, bin.unwrap_or(&[]), &options).map_err(codec_err)?;
+    meshopt::write_glb(&root, &enc.bin).map_err(codec_err)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -6,12 +6,12 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::animation::{self, Model};
+use crate::animation::{self, Model, Property};
 use crate::bounded;
 use crate::effectors::{self, Effector};
 use crate::error::{Error, Result};
 use crate::keys::{self, KeyMode, Space};
-use crate::measure::{self, ErrorStats};
+use crate::measure::{self, BytesByKind, ErrorStats};
 use crate::settings::{Compress, Settings};
 use crate::units::{choose_scale, Conversion, ScaleChoice, UpAxis};
 use crate::write::{self, Format};
@@ -89,6 +89,72 @@ pub struct Report {
     pub tolerance_units: Option<f64>,
     /// Figures of the bounded fit (keys per kind, tracks, fit rounds); null in the other modes.
     pub bounded: Option<bounded::Stats>,
+    /// How the file stores its data.
+    pub compress: Compress,
+    /// What `compress: meshopt` chose; null without compression.
+    pub meshopt: Option<MeshoptReport>,
+    /// Keys stored per animated joint (rotation and translation), in node order.
+    pub keys_per_joint: Vec<JointKeys>,
+    /// The file's bytes by what they hold (for `.gltf`, as the same document in one GLB).
+    pub bytes_by_kind: BytesByKind,
+}
+
+/// Keys stored for one joint.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+#[non_exhaustive]
+pub struct JointKeys {
+    /// The node name.
+    pub joint: String,
+    /// Rotation keys (0: not animated).
+    pub rotation: usize,
+    /// Translation keys (0: not animated).
+    pub translation: usize,
+}
+
+/// The settings `compress: meshopt` chose.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[non_exhaustive]
+pub struct MeshoptReport {
+    /// True when every value is stored exactly (modes other than bounded keys).
+    pub lossless: bool,
+    /// Share of the tolerance given to the key fit (the rest went to the filters).
+    pub tolerance_share: Option<f64>,
+    /// Bits per component of the QUATERNION filter for rotations (null: lossless).
+    pub rotation_bits: Option<u8>,
+    /// Mantissa bits of the EXPONENTIAL filter for translations (null: lossless).
+    pub translation_bits: Option<u8>,
+    /// Mantissa bits of the EXPONENTIAL filter for key times (null: lossless).
+    pub time_bits: Option<u8>,
+    /// Size of the same file without compression (decoded), in bytes.
+    pub uncompressed_bytes: u64,
+}
+
+/// Keys per animated joint of a model, in node order.
+pub fn keys_per_joint(model: &Model) -> Vec<JointKeys> {
+    let mut out: Vec<JointKeys> = Vec::new();
+    let Some(clip) = &model.clip else {
+        return out;
+    };
+    let mut at: Vec<Option<usize>> = vec![None; model.nodes.len()];
+    for t in &clip.tracks {
+        let Some(node) = model.nodes.get(t.node) else {
+            continue;
+        };
+        let k = *at[t.node].get_or_insert_with(|| {
+            out.push(JointKeys {
+                joint: node.name.clone(),
+                rotation: 0,
+                translation: 0,
+            });
+            out.len() - 1
+        });
+        let keys = t.values.len() / t.property.width();
+        match t.property {
+            Property::Rotation => out[k].rotation += keys,
+            Property::Translation => out[k].translation += keys,
+        }
+    }
+    out
 }
 
 impl Report {
@@ -167,8 +233,15 @@ pub struct Prepared {
     pub bounded: Option<bounded::Stats>,
 }
 
-/// Converts a parsed BVH into an output model (no I/O); fails only on unknown `--effectors` names.
-pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Prepared> {
+/// What every conversion decides first.
+struct Setup {
+    height: f64,
+    scale: ScaleChoice,
+    conversion: Conversion,
+    effectors: Vec<Effector>,
+}
+
+fn setup(bvh: &Bvh, settings: &Settings) -> Result<Setup> {
     let height = skeleton::height(bvh);
     let scale = choose_scale(settings.scale, skeleton::body_size(bvh));
     let conversion = Conversion::new(scale.factor, settings.up);
@@ -176,12 +249,28 @@ pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Prepare
         Some(names) => effectors::from_names(bvh, names).map_err(Error::Usage)?,
         None => effectors::detect(bvh),
     };
+    if settings.keys == KeyMode::Bounded && settings.ik_targets {
+        return Err(Error::Usage(
+            "--ik-targets cannot be combined with --keys bounded".to_string(),
+        ));
+    }
+    Ok(Setup {
+        height,
+        scale,
+        conversion,
+        effectors,
+    })
+}
+
+/// Converts a parsed BVH into an output model (no I/O); fails only on unknown `--effectors` names.
+pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Prepared> {
+    let Setup {
+        height,
+        scale,
+        conversion,
+        effectors,
+    } = setup(bvh, settings)?;
     if settings.keys == KeyMode::Bounded {
-        if settings.ik_targets {
-            return Err(Error::Usage(
-                "--ik-targets cannot be combined with --keys bounded".to_string(),
-            ));
-        }
         let opts = bounded::Options {
             tolerance: settings.tolerance.output_units(height, conversion.scale),
             seed: Vec::new(),
@@ -311,18 +400,87 @@ struct Measured {
     glb: Vec<u8>,
     error: ErrorReport,
     tolerance_units: Option<f64>,
+    meshopt: Option<MeshoptReport>,
+}
+
+/// `--compress meshopt`: bounded keys with the bound shared between the fit and the filters
+/// ([`crate::compress`]); the other modes keep their values exactly (lossless codec only).
+#[cfg(feature = "meshopt")]
+fn encode_meshopt(
+    bvh: &Bvh,
+    name: &str,
+    settings: &Settings,
+) -> Result<(Prepared, Vec<u8>, Option<MeshoptReport>)> {
+    if settings.keys != KeyMode::Bounded {
+        let c = convert_bvh(bvh, name, settings)?;
+        let plain = write::glb_bytes(&write::encode(&c.model, None)?)?;
+        let glb = crate::compress::lossless(&plain)?;
+        let report = MeshoptReport {
+            lossless: true,
+            tolerance_share: None,
+            rotation_bits: None,
+            translation_bits: None,
+            time_bits: None,
+            uncompressed_bytes: plain.len() as u64,
+        };
+        return Ok((c, glb, Some(report)));
+    }
+    let Setup {
+        height,
+        scale,
+        conversion,
+        effectors,
+    } = setup(bvh, settings)?;
+    let tolerance = settings.tolerance.output_units(height, conversion.scale);
+    let out = crate::compress::meshopt_within(
+        bvh,
+        &conversion,
+        height,
+        name,
+        tolerance,
+        &crate::compress::Search::default(),
+    )?;
+    let report = MeshoptReport {
+        lossless: false,
+        tolerance_share: Some(out.choice.share),
+        rotation_bits: out.choice.options.rotation_bits,
+        translation_bits: out.choice.options.vector_bits,
+        time_bits: out.choice.options.time_bits,
+        uncompressed_bytes: out.twin.len() as u64,
+    };
+    let c = Prepared {
+        model: out.bounded.model,
+        kept: out.bounded.key_frames,
+        conversion,
+        scale,
+        height,
+        effectors,
+        bounded: Some(out.bounded.stats),
+    };
+    Ok((c, out.glb, Some(report)))
+}
+
+#[cfg(not(feature = "meshopt"))]
+fn encode_meshopt(
+    _bvh: &Bvh,
+    _name: &str,
+    _settings: &Settings,
+) -> Result<(Prepared, Vec<u8>, Option<MeshoptReport>)> {
+    Err(Error::Usage(
+        "this build has no meshopt support (the `meshopt` feature of bvh2gltf-convert)".to_string(),
+    ))
 }
 
 /// Selects keys, encodes a GLB and measures it; a bounded file over its bound is an error.
 fn encode_measured(bvh: &Bvh, name: &str, settings: &Settings, output: &Path) -> Result<Measured> {
-    if settings.compress != Compress::None {
-        return Err(Error::Usage(format!(
-            "--compress {} is not available yet",
-            settings.compress.name()
-        )));
-    }
-    let c = convert_bvh(bvh, name, settings)?;
-    let glb = write::glb_bytes(&write::encode(&c.model, None)?)?;
+    let (c, glb, meshopt) = match settings.compress {
+        Compress::None => {
+            let c = convert_bvh(bvh, name, settings)?;
+            let glb = write::glb_bytes(&write::encode(&c.model, None)?)?;
+            (c, glb, None)
+        }
+        Compress::Meshopt => encode_meshopt(bvh, name, settings)?,
+    };
     let error = measure_glb(bvh, &glb, &c.conversion, c.height, output)?;
     let tolerance_units = (settings.keys == KeyMode::Bounded).then(|| {
         settings
@@ -345,6 +503,7 @@ fn encode_measured(bvh: &Bvh, name: &str, settings: &Settings, output: &Path) ->
         glb,
         error,
         tolerance_units,
+        meshopt,
     })
 }
 
@@ -373,8 +532,9 @@ impl Measured {
             frames,
             kept_frames: kept,
             removed_pct: match &c.bounded {
-                // Per-track keys: the share of (frames x animated tracks) not stored.
-                Some(b) => removed_pct(frames * (b.tracks + b.folded), b.keys),
+                // Per-track keys: the share of (frames x written tracks) not stored (tracks
+                // folded into a constant are not counted; `check` counts the same from the file).
+                Some(b) => removed_pct(frames * b.tracks, b.keys),
                 None => removed_pct(frames, kept),
             },
             fps: 1.0 / bvh.frame_time,
@@ -404,6 +564,10 @@ impl Measured {
             tolerance: self.tolerance_units.map(|_| settings.tolerance.to_string()),
             tolerance_units: self.tolerance_units,
             bounded: c.bounded.clone(),
+            compress: settings.compress,
+            meshopt: self.meshopt.clone(),
+            keys_per_joint: keys_per_joint(&c.model),
+            bytes_by_kind: measure::bytes_by_kind(&self.glb).unwrap_or_default(),
         }
     }
 }
@@ -436,6 +600,7 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
             write::write_atomic(output, &done.glb)?;
             done.glb.len() as u64
         }
+        Format::Gltf if done.meshopt.is_some() => write::write_glb_as_gltf(&done.glb, output)?,
         Format::Gltf => write::write_model(&done.prepared.model, output)?,
     };
     let input = input.display().to_string();

@@ -140,3 +140,96 @@ pub fn compare_with(
     }
     Ok(acc.finish(height, conv.scale, &names))
 }
+
+/// Bytes of a written file by what they hold.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[non_exhaustive]
+pub struct BytesByKind {
+    /// The JSON chunk (scene, accessors, animation description).
+    pub json: u64,
+    /// Key times (sampler inputs).
+    pub times: u64,
+    /// Rotation key values.
+    pub rotations: u64,
+    /// Translation key values.
+    pub translations: u64,
+    /// Scale key values.
+    pub scales: u64,
+    /// Everything else: inverse bind matrices, padding, GLB headers.
+    pub other: u64,
+}
+
+/// Splits a GLB file's bytes by kind. A compressed view (`EXT_meshopt_compression`) counts
+/// its stored size; a plain view counts the bytes of the accessors in it.
+pub fn bytes_by_kind(glb: &[u8]) -> Result<BytesByKind, String> {
+    use gltf_json::validation::Checked;
+    let file = gltf::binary::Glb::from_slice(glb).map_err(|e| e.to_string())?;
+    let json = &file.json[..];
+    let root = gltf_json::Root::from_slice(json).map_err(|e| e.to_string())?;
+    // Accessor -> kind (1 times, 2 rotations, 3 translations, 4 scales).
+    let mut kind = vec![0u8; root.accessors.len()];
+    for anim in &root.animations {
+        for ch in &anim.channels {
+            let Some(s) = anim.samplers.get(ch.sampler.value()) else {
+                continue;
+            };
+            if let Some(k) = kind.get_mut(s.input.value()) {
+                *k = 1;
+            }
+            let out = match ch.target.path {
+                Checked::Valid(gltf_json::animation::Property::Rotation) => 2,
+                Checked::Valid(gltf_json::animation::Property::Translation) => 3,
+                Checked::Valid(gltf_json::animation::Property::Scale) => 4,
+                _ => 0,
+            };
+            if let Some(k) = kind.get_mut(s.output.value()) {
+                *k = out;
+            }
+        }
+    }
+    let mut by = [0u64; 5];
+    for (vi, view) in root.buffer_views.iter().enumerate() {
+        let users: Vec<(usize, &gltf_json::Accessor)> = root
+            .accessors
+            .iter()
+            .enumerate()
+            .filter(|(_, a)| a.buffer_view.map(|v| v.value()) == Some(vi))
+            .collect();
+        let compressed = view
+            .extensions
+            .as_ref()
+            .and_then(|e| e.others.get("EXT_meshopt_compression"))
+            .and_then(|e| e.get("byteLength"))
+            .and_then(|b| b.as_u64());
+        match compressed {
+            Some(stored) => {
+                let k = users.first().map_or(0, |(i, _)| kind[*i]);
+                by[k as usize] += stored;
+            }
+            None => {
+                for (i, a) in users {
+                    let comp = match a.component_type {
+                        Checked::Valid(c) => c.0.size(),
+                        _ => 0,
+                    };
+                    let width = match a.type_ {
+                        Checked::Valid(t) => t.multiplicity(),
+                        _ => 0,
+                    };
+                    by[kind[i] as usize] += (a.count.0 as usize * comp * width) as u64;
+                }
+            }
+        }
+    }
+    let json_bytes = json.len() as u64;
+    let total = glb.len() as u64;
+    let [_, times, rotations, translations, scales] = by;
+    Ok(BytesByKind {
+        json: json_bytes,
+        times,
+        rotations,
+        translations,
+        scales,
+        other: total.saturating_sub(json_bytes + times + rotations + translations + scales),
+    })
+}

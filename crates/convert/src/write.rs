@@ -401,22 +401,52 @@ pub fn write_model(model: &Model, path: &Path) -> Result<u64> {
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_else(|| "buffer.bin".to_string());
             let enc = encode(model, Some(&percent_encode(&uri)))?;
-            let tmp_bin = write_temp(&bin, &enc.bin)?;
-            let tmp_json = match write_temp(path, &enc.json) {
-                Ok(t) => t,
-                Err(e) => {
-                    let _ = std::fs::remove_file(&tmp_bin);
-                    return Err(e);
-                }
-            };
-            if let Err(e) = commit(&tmp_bin, &bin) {
-                let _ = std::fs::remove_file(&tmp_json);
-                return Err(e);
-            }
-            commit(&tmp_json, path)?;
-            Ok((enc.json.len() + enc.bin.len()) as u64)
+            write_pair(path, &enc.json, &enc.bin)
         }
     }
+}
+
+/// Writes a GLB file's document as `.gltf` + `.bin` (the binary chunk in the `.bin` beside it,
+/// buffer 0 pointing there); returns bytes written.
+pub fn write_glb_as_gltf(glb: &[u8], path: &Path) -> Result<u64> {
+    let file = gltf::binary::Glb::from_slice(glb)
+        .map_err(|e| Error::Encode(format!("GLB container: {e}")))?;
+    let mut doc: serde_json::Value = serde_json::from_slice(&file.json)
+        .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
+    let bin = bin_path(path);
+    let uri = bin
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "buffer.bin".to_string());
+    let bin_bytes = file.bin.as_deref().unwrap_or(&[]);
+    if let Some(b0) = doc
+        .get_mut("buffers")
+        .and_then(|b| b.get_mut(0))
+        .and_then(|b| b.as_object_mut())
+    {
+        b0.insert("uri".into(), percent_encode(&uri).into());
+    }
+    let json = serde_json::to_vec(&doc).map_err(|e| Error::Encode(format!("glTF JSON: {e}")))?;
+    write_pair(path, &json, bin_bytes)
+}
+
+/// Writes `.gltf` JSON and its `.bin`: both completely to temporary names first, then renamed.
+fn write_pair(path: &Path, json: &[u8], bin_bytes: &[u8]) -> Result<u64> {
+    let bin = bin_path(path);
+    let tmp_bin = write_temp(&bin, bin_bytes)?;
+    let tmp_json = match write_temp(path, json) {
+        Ok(t) => t,
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp_bin);
+            return Err(e);
+        }
+    };
+    if let Err(e) = commit(&tmp_bin, &bin) {
+        let _ = std::fs::remove_file(&tmp_json);
+        return Err(e);
+    }
+    commit(&tmp_json, path)?;
+    Ok((json.len() + bin_bytes.len()) as u64)
 }
 
 /// Percent-encodes the characters a relative URI cannot hold as they are.

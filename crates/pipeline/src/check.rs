@@ -5,7 +5,8 @@
 //!
 //! The restoration error is measured as `convert` measures it ([`bvh2gltf_convert::convert::measure_output`]):
 //! the written file is played back by the runtime and compared with the BVH forward kinematics at
-//! every frame; the removed share counts the key times in the file; bytes per second divide the
+//! every frame; the removed share counts the keys of every channel in the file against frames x
+//! channels (`kept_frames` is the number of distinct key times); bytes per second divide the
 //! output size by the clip length (first to last frame; one frame time for a one-frame clip). An
 //! asset made with bounded keys also fails when its error exceeds the tolerance it was made for.
 
@@ -26,9 +27,10 @@ use bvh2gltf_convert::convert::{measure_output, parse_bvh, removed_pct, ErrorRep
 pub struct Measured {
     /// BVH frames.
     pub frames: usize,
-    /// Key times in the output.
+    /// Distinct key times in the output.
     pub kept_frames: usize,
-    /// `100 * (frames - kept_frames) / frames`.
+    /// Share of (frames x animated channels) not stored as keys, in %; with keys at the same
+    /// times on every channel, `100 * (frames - kept_frames) / frames`.
     pub removed_pct: f64,
     /// Clip length in seconds (first to last frame).
     pub duration: f64,
@@ -317,13 +319,14 @@ fn inspect(
         }
     }
     let frames = bvh.frames;
-    if structure.keys > frames {
+    if structure.distinct_times > frames {
         reasons.push(format!(
             "invalid output: {} key times for {frames} frames",
-            structure.keys
+            structure.distinct_times
         ));
     }
-    let kept = structure.keys.min(frames);
+    let kept = structure.distinct_times.min(frames);
+    let slots = frames * structure.channels;
     let duration = bvh.duration();
     let length = if duration > 0.0 {
         duration
@@ -333,7 +336,7 @@ fn inspect(
     Some(Measured {
         frames,
         kept_frames: kept,
-        removed_pct: removed_pct(frames, kept),
+        removed_pct: removed_pct(slots, structure.stored_keys.min(slots)),
         duration,
         bytes,
         bytes_per_second: if length > 0.0 {

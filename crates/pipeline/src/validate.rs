@@ -13,7 +13,7 @@ use gltf::animation::util::ReadOutputs;
 use gltf::animation::{Interpolation, Property};
 
 use bvh2gltf_bvh::Bvh;
-use bvh2gltf_runtime::load_buffers;
+use bvh2gltf_runtime::{decompressed, load_buffers};
 
 /// How far a rotation's length may be from 1.
 pub const UNIT_TOLERANCE: f32 = 1e-3;
@@ -23,6 +23,10 @@ pub const UNIT_TOLERANCE: f32 = 1e-3;
 pub struct Structure {
     /// Key times of the animation (the longest sampler input).
     pub keys: usize,
+    /// Distinct key times over all samplers.
+    pub distinct_times: usize,
+    /// Keys stored over all channels (each channel's key count, summed).
+    pub stored_keys: usize,
     /// Time of the last key, in seconds.
     pub duration: f64,
     /// Nodes in the file.
@@ -109,20 +113,26 @@ fn bound_value(v: Option<gltf::json::Value>) -> Option<f32> {
     v?.as_array()?.first()?.as_f64().map(|x| x as f32)
 }
 
-/// Checks the animations' samplers; returns (keys, duration, channels).
-fn animation(
-    doc: &gltf::Document,
-    data: &[Vec<u8>],
-    problems: &mut Vec<String>,
-) -> (usize, f64, usize) {
-    let (mut keys, mut duration, mut channels) = (0usize, 0f64, 0usize);
+/// What [`animation`] counts.
+#[derive(Default)]
+struct Counts {
+    keys: usize,
+    duration: f64,
+    channels: usize,
+    stored_keys: usize,
+    times: std::collections::BTreeSet<u32>,
+}
+
+/// Checks the animations' samplers.
+fn animation(doc: &gltf::Document, data: &[Vec<u8>], problems: &mut Vec<String>) -> Counts {
+    let mut n = Counts::default();
     if doc.animations().next().is_none() {
         problems.push("the file has no animation".into());
     }
     for anim in doc.animations() {
         let aname = anim.name().unwrap_or("").to_string();
         for ch in anim.channels() {
-            channels += 1;
+            n.channels += 1;
             let node = ch.target().node();
             let what = format!(
                 "animation `{aname}` channel {} ({:?} of node `{}`)",
@@ -193,8 +203,10 @@ fn animation(
                     "{what}: key time min/max are missing or differ from the first and last key ({first}, {last})"
                 ));
             }
-            keys = keys.max(times.len());
-            duration = duration.max(last as f64);
+            n.keys = n.keys.max(times.len());
+            n.duration = n.duration.max(last as f64);
+            n.stored_keys += times.len();
+            n.times.extend(times.iter().map(|t| t.to_bits()));
             match reader.read_outputs() {
                 Some(ReadOutputs::Rotations(r)) => {
                     for (k, q) in r.into_f32().enumerate() {
@@ -218,7 +230,7 @@ fn animation(
             }
         }
     }
-    (keys, duration, channels)
+    n
 }
 
 /// Checks that every BVH joint and End Site has a node of its name under the same parent, in a skin.
@@ -267,8 +279,11 @@ fn skeleton(doc: &gltf::Document, bvh: &Bvh, problems: &mut Vec<String>) {
 }
 
 /// Checks an output's bytes (`path` anchors a `.gltf`'s buffer files) against its BVH.
+///
+/// A file with `EXT_meshopt_compression` is checked as it decodes.
 pub fn validate(path: &Path, bytes: &[u8], bvh: &Bvh) -> Result<Structure, Vec<String>> {
-    let doc = gltf::Gltf::from_slice(bytes).map_err(|e| vec![format!("not valid glTF: {e}")])?;
+    let bytes = decompressed(bytes, path).map_err(|e| vec![format!("not valid glTF: {e}")])?;
+    let doc = gltf::Gltf::from_slice(&bytes).map_err(|e| vec![format!("not valid glTF: {e}")])?;
     let mut problems = Vec::new();
     // The runtime's loader: the same URI rule (plain relative names beside the file, strict
     // percent-decoding) and the same size check as what an engine will read.
@@ -281,14 +296,16 @@ pub fn validate(path: &Path, bytes: &[u8], bvh: &Bvh) -> Result<Structure, Vec<S
     if !problems.is_empty() {
         return Err(problems);
     }
-    let (keys, duration, channels) = animation(&doc.document, &data, &mut problems);
+    let n = animation(&doc.document, &data, &mut problems);
     skeleton(&doc.document, bvh, &mut problems);
     if problems.is_empty() {
         Ok(Structure {
-            keys,
-            duration,
+            keys: n.keys,
+            distinct_times: n.times.len(),
+            stored_keys: n.stored_keys,
+            duration: n.duration,
             nodes: doc.document.nodes().len(),
-            channels,
+            channels: n.channels,
         })
     } else {
         Err(problems)

@@ -26,5 +26,5 @@ pub mod sample;
 
 pub use error::LoadError;
 pub use extras::{IkChain, Solver};
-pub use load::{load_buffers, strictly_increasing, Channel, Rig, RigNode, Target};
+pub use load::{decompressed, load_buffers, strictly_increasing, Channel, Rig, RigNode, Target};
 pub use sample::{slerp_quat, NodePose, Pose};

@@ -303,16 +303,34 @@ fn names_meshopt(bytes: &[u8]) -> bool {
 }
 
 /// The file with its `EXT_meshopt_compression` buffer views decoded (the `gltf` crate refuses
-/// unknown required extensions), or the bytes as they are when it uses none.
-fn decompressed<'a>(bytes: &'a [u8], path: &Path) -> Result<std::borrow::Cow<'a, [u8]>, LoadError> {
+/// unknown required extensions), or the bytes as they are when it uses none. A compressed
+/// `.gltf` becomes one GLB: its buffer 0 is read from the file its URI names (beside `path`,
+/// under the rule of [`load_buffers`]).
+pub fn decompressed<'a>(
+    bytes: &'a [u8],
+    path: &Path,
+) -> Result<std::borrow::Cow<'a, [u8]>, LoadError> {
     if !names_meshopt(bytes) {
         return Ok(std::borrow::Cow::Borrowed(bytes));
     }
     #[cfg(feature = "meshopt")]
     {
-        let decoded = crate::meshopt::decode(bytes)
-            .and_then(|d| d.to_glb())
-            .map_err(|e| gltf_err(path, format!("EXT_meshopt_compression: {e}")))?;
+        let codec =
+            |e: crate::meshopt::Error| gltf_err(path, format!("EXT_meshopt_compression: {e}"));
+        let decoded = if bytes.starts_with(b"glTF") {
+            crate::meshopt::decode(bytes)
+                .and_then(|d| d.to_glb())
+                .map_err(codec)?
+        } else {
+            let mut root = gltf::json::Root::from_slice(bytes)
+                .map_err(|e| gltf_err(path, format!("invalid glTF JSON: {e}")))?;
+            let bin = match root.buffers.first_mut().and_then(|b| b.uri.take()) {
+                Some(uri) => Some(read_beside(&uri, 0, path).map_err(|m| gltf_err(path, m))?),
+                None => None,
+            };
+            let bin = crate::meshopt::decode_root(&mut root, bin.as_deref()).map_err(codec)?;
+            crate::meshopt::write_glb(&root, &bin).map_err(codec)?
+        };
         Ok(std::borrow::Cow::Owned(decoded))
     }
     #[cfg(not(feature = "meshopt"))]
@@ -320,6 +338,17 @@ fn decompressed<'a>(bytes: &'a [u8], path: &Path) -> Result<std::borrow::Cow<'a,
         path,
         "the file uses EXT_meshopt_compression; build bvh2gltf-runtime with the `meshopt` feature to read it",
     ))
+}
+
+/// Reads the file a buffer URI names, beside `path`: only a plain relative name (no `..`, no
+/// absolute path, no `data:`).
+fn read_beside(uri: &str, buffer: usize, path: &Path) -> Result<Vec<u8>, String> {
+    let rel = uri::percent_decode(uri)
+        .filter(|u| is_plain_relative(u))
+        .ok_or_else(|| format!("buffer {buffer}: uri `{uri}` is not a file beside the glTF"))?;
+    let file = path.parent().unwrap_or(Path::new(".")).join(rel);
+    std::fs::read(&file)
+        .map_err(|e| format!("buffer {buffer}: cannot read {}: {e}", file.display()))
 }
 
 /// The bytes of every buffer of a loaded glTF: the GLB BIN chunk, or a file beside `path` named
@@ -332,20 +361,7 @@ pub fn load_buffers(gltf: &gltf::Gltf, path: &Path) -> Result<Vec<Vec<u8>>, Stri
             gltf::buffer::Source::Bin => gltf.blob.clone().ok_or_else(|| {
                 format!("buffer {} uses a GLB BIN chunk that is missing", b.index())
             })?,
-            gltf::buffer::Source::Uri(uri) => {
-                let rel = uri::percent_decode(uri)
-                    .filter(|u| is_plain_relative(u))
-                    .ok_or_else(|| {
-                        format!(
-                            "buffer {}: uri `{uri}` is not a file beside the glTF",
-                            b.index()
-                        )
-                    })?;
-                let file = path.parent().unwrap_or(Path::new(".")).join(rel);
-                std::fs::read(&file).map_err(|e| {
-                    format!("buffer {}: cannot read {}: {e}", b.index(), file.display())
-                })?
-            }
+            gltf::buffer::Source::Uri(uri) => read_beside(uri, b.index(), path)?,
         };
         if data.len() < b.length() {
             return Err(format!(
