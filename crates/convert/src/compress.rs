@@ -57,7 +57,7 @@ pub struct Search {
 impl Default for Search {
     fn default() -> Search {
         Search {
-            shares: vec![0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.6],
+            shares: vec![0.9, 0.75, 0.6],
             rotation_bits: 6..=16,
             vector_bits: vec![8, 10, 12, 14, 16, 18, 20],
             vector_modes: vec![
@@ -227,9 +227,19 @@ impl Context<'_> {
         bin: &[u8],
         options: &meshopt::Options,
     ) -> Result<Candidate> {
+        let glb = self.encode(root, bin, options)?;
+        self.candidate(glb, options)
+    }
+
+    /// The plain document encoded with `options`.
+    fn encode(&self, root: &json::Root, bin: &[u8], options: &meshopt::Options) -> Result<Vec<u8>> {
         let mut root = root.clone();
         let enc = meshopt::encode(&mut root, bin, options).map_err(codec_err)?;
-        let glb = meshopt::write_glb(&root, &enc.bin).map_err(codec_err)?;
+        meshopt::write_glb(&root, &enc.bin).map_err(codec_err)
+    }
+
+    /// Measures encoded bytes made with `options`.
+    fn candidate(&self, glb: Vec<u8>, options: &meshopt::Options) -> Result<Candidate> {
         let (normalized, raw) = self.errors(&glb)?;
         Ok(Candidate {
             glb,
@@ -367,15 +377,30 @@ fn best_for_fit(
             let from = best.options;
             let cands: Vec<meshopt::Options> =
                 axis(from).into_iter().filter(|c| *c != from).collect();
-            *tried += cands.len();
-            // measured in parallel, chosen in order (first of the smallest): deterministic
-            let measured = cands
+            // Encoding is cheap, measuring is not: encode every candidate, then measure only
+            // those smaller than the best so far, smallest first (ties in axis order), until
+            // one fits. That is the candidate a full measurement of all would choose.
+            let mut sized = cands
                 .par_iter()
-                .map(|o| ctx.measure(root, bin, o))
-                .collect::<Result<Vec<_>>>()?;
-            for c in measured {
-                if ctx.fits(&c) && c.glb.len() < best.glb.len() {
-                    best = c;
+                .map(|o| ctx.encode(root, bin, o).map(|glb| (glb, *o)))
+                .collect::<Result<Vec<_>>>()?
+                .into_iter()
+                .enumerate()
+                .filter(|(_, (glb, _))| glb.len() < best.glb.len())
+                .collect::<Vec<_>>();
+            sized.sort_by_key(|(k, (glb, _))| (glb.len(), *k));
+            // Two at a time (one per core); the first fitting one in order wins.
+            'axis: for pair in sized.chunks(2) {
+                *tried += pair.len();
+                let measured = pair
+                    .par_iter()
+                    .map(|(_, (glb, o))| ctx.candidate(glb.clone(), o))
+                    .collect::<Result<Vec<_>>>()?;
+                for c in measured {
+                    if ctx.fits(&c) {
+                        best = c;
+                        break 'axis;
+                    }
                 }
             }
         }
