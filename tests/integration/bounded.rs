@@ -9,6 +9,7 @@ use bvh2gltf_convert::bounded::Tolerance;
 use bvh2gltf_convert::convert::{convert_file, read_bvh};
 use bvh2gltf_convert::keys::KeyMode;
 use bvh2gltf_convert::measure;
+use bvh2gltf_convert::settings::Compress;
 use bvh2gltf_convert::units::{Conversion, ScaleSetting, UpAxis};
 use bvh2gltf_convert::Settings;
 use bvh2gltf_runtime::Rig;
@@ -44,8 +45,11 @@ fn check_bound(input: &Path, output: &Path, settings: &Settings) -> (u64, f64) {
         stats.max_frame,
         stats.max_joint
     );
-    // Rotations are stored as normalized int16 (the core-glTF compact form).
-    let doc = gltf::Gltf::open(output).unwrap();
+    // Rotations are stored as normalized int16 (the core-glTF compact form); a compressed file
+    // decodes to the same form.
+    let bytes = std::fs::read(output).unwrap();
+    let plain = bvh2gltf_runtime::decompressed(&bytes, output).unwrap();
+    let doc = gltf::Gltf::from_slice(&plain).unwrap();
     for a in doc.animations() {
         for ch in a.channels() {
             if ch.target().property() == gltf::animation::Property::Rotation {
@@ -77,12 +81,37 @@ fn samples_stay_within_the_bound_and_are_smaller_than_all_keys() {
             f.display(),
             all.bytes
         );
+        let packed = dir.path().join("m.glb");
+        let (meshopt_bytes, _) = check_bound(
+            &f,
+            &packed,
+            &bounded("0.1%").with_compress(Compress::Meshopt),
+        );
+        assert!(
+            meshopt_bytes < bytes,
+            "{}: meshopt {meshopt_bytes} >= core {bytes}",
+            f.display()
+        );
+        let text = String::from_utf8_lossy(&std::fs::read(&packed).unwrap()).into_owned();
+        assert!(text.contains("\"extensionsRequired\":[\"EXT_meshopt_compression\"]"));
     }
 }
 
 #[test]
 #[ignore = "needs ../shared"]
 fn every_corpus_file_stays_within_0_1_and_0_03_percent() {
+    every_corpus_file_within(Compress::None);
+}
+
+/// The same with `--compress meshopt`, measured on what the written file decodes to (slow in a
+/// debug build: .ci/run runs it in the release step).
+#[test]
+#[ignore = "needs ../shared"]
+fn meshopt_every_corpus_file_stays_within_0_1_and_0_03_percent() {
+    every_corpus_file_within(Compress::Meshopt);
+}
+
+fn every_corpus_file_within(compress: Compress) {
     let files = util::corpus();
     assert_eq!(files.len(), 47, "the corpus README lists 47 files");
     let dir = tempfile::tempdir().unwrap();
@@ -92,14 +121,15 @@ fn every_corpus_file_stays_within_0_1_and_0_03_percent() {
             let out = dir
                 .path()
                 .join(format!("{}.glb", util::short(f).replace('/', "__")));
-            let (bytes, e) = check_bound(f, &out, &bounded(tol));
+            let (bytes, e) = check_bound(f, &out, &bounded(tol).with_compress(compress));
             total += bytes;
             if e > worst.0 {
                 worst = (e, util::short(f));
             }
         }
         eprintln!(
-            "bounded {tol}: {} files, {total} bytes, worst max error {:.4}% ({})",
+            "bounded {tol}, compress {}: {} files, {total} bytes, worst max error {:.4}% ({})",
+            compress.name(),
             files.len(),
             worst.0,
             worst.1

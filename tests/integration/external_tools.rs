@@ -206,6 +206,63 @@ fn feature_keys_are_valid_and_our_error_matches_three_js() {
     });
 }
 
+/// `--keys bounded --tolerance 0.1%`, core and `--compress meshopt`, on every third corpus file:
+/// the validator reports 0 errors and 0 warnings on both files and on the compressed file's
+/// decoded twin (it cannot look inside compressed views), and three.js (with its own meshopt
+/// decoder) measures at most the tolerance.
+#[test]
+#[ignore = "needs ../shared"]
+fn bounded_keys_core_and_meshopt_are_valid_and_within_the_bound_in_three_js() {
+    let tools = tools();
+    let files: Vec<PathBuf> = util::corpus().into_iter().step_by(3).collect();
+    let dir = tempfile::tempdir().unwrap();
+    let failures = parallel(&files, |f| {
+        let stem = util::short(f).replace('/', "__");
+        let mut line = format!("{:<50}", util::short(f));
+        for compress in ["none", "meshopt"] {
+            let out = dir.path().join(format!("{stem}.{compress}.glb"));
+            let r = convert(
+                f,
+                &out,
+                &[
+                    "--keys",
+                    "bounded",
+                    "--tolerance",
+                    "0.1%",
+                    "--compress",
+                    compress,
+                ],
+            );
+            tools.validate_clean(&out)?;
+            if compress == "meshopt" {
+                let bytes = std::fs::read(&out).unwrap();
+                let twin = bvh2gltf_runtime::meshopt::decode(&bytes)
+                    .and_then(|d| d.to_glb())
+                    .map_err(|e| format!("{}: cannot decode: {e}", out.display()))?;
+                let twin_path = dir.path().join(format!("{stem}.twin.glb"));
+                std::fs::write(&twin_path, twin).unwrap();
+                tools.validate_clean(&twin_path)?;
+            }
+            let o = tools.oracle(f, &out, r["scale"].as_f64());
+            let max = last_line_field(&o, "max_err_pct")
+                .and_then(|s| s.parse::<f64>().ok())
+                .unwrap_or(f64::NAN);
+            if !(max <= 0.1) {
+                return Err(format!(
+                    "{} ({compress}): three.js max error {max}% > 0.1%",
+                    util::short(f)
+                ));
+            }
+            line.push_str(&format!(
+                "  {compress}: {} B, three.js max {max:.4}%",
+                r["bytes"]
+            ));
+        }
+        Ok(line)
+    });
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
 #[test]
 #[ignore = "needs ../shared"]
 fn validator_accepts_gltf_with_bin_and_samples() {

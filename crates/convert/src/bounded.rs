@@ -1091,13 +1091,8 @@ mod tests {
              JOINT Leg\n{\nOFFSET 3 -2 0\nCHANNELS 3 Zrotation Xrotation Yrotation\nEnd Site\n{\nOFFSET 0 -20 0\n}\n}\n}\nMOTION\n",
         );
         t.push_str(&format!("Frames: {frames}\nFrame Time: 0.0083333\n"));
-        let mut seed = 12345u64;
-        let mut noise = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((seed >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 0.6
-        };
+        let mut rng = bvh2gltf_core::rng::Rng::new(12345u64);
+        let mut noise = || rng.signed_unit() * 0.3;
         for i in 0..frames {
             if i == 0 {
                 t.push_str(&["0"; 15].join(" "));

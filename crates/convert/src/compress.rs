@@ -540,13 +540,8 @@ mod tests {
         );
         let frames = 150;
         t.push_str(&format!("Frames: {frames}\nFrame Time: 0.0083333\n"));
-        let mut seed = 987654321u64;
-        let mut noise = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((seed >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 0.2
-        };
+        let mut rng = bvh2gltf_core::rng::Rng::new(987654321u64);
+        let mut noise = || rng.signed_unit() * 0.1;
         for i in 0..frames {
             let x = i as f64 * 0.06;
             let v = [

@@ -359,23 +359,15 @@ mod tests {
     const HEIGHT: f64 = 1.7;
 
     /// Fixed-seed linear congruential generator (Knuth MMIX constants).
-    struct Lcg(u64);
+    use bvh2gltf_core::rng::Rng;
 
-    impl Lcg {
-        fn next_f64(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (self.0 >> 11) as f64 / (1u64 << 53) as f64
-        }
-        /// Uniform in [-a, a).
-        fn sym(&mut self, a: f64) -> f64 {
-            (self.next_f64() * 2.0 - 1.0) * a
-        }
-        fn vec(&mut self, a: f64) -> DVec3 {
-            DVec3::new(self.sym(a), self.sym(a), self.sym(a))
-        }
+    /// A vector with components uniform in [-a, a).
+    fn jitter(rng: &mut Rng, a: f64) -> DVec3 {
+        DVec3::new(
+            rng.signed_unit() * a,
+            rng.signed_unit() * a,
+            rng.signed_unit() * a,
+        )
     }
 
     fn settings(detector: Detector, threshold_deg: f64) -> FeatureSettings {
@@ -418,9 +410,9 @@ mod tests {
     }
 
     fn noisy_rest(n: usize, seed: u64, amp: f64) -> Vec<DVec3> {
-        let mut rng = Lcg(seed);
+        let mut rng = Rng::new(seed);
         let base = DVec3::new(0.2, 1.5, 0.1);
-        (0..n).map(|_| base + rng.vec(amp)).collect()
+        (0..n).map(|_| base + jitter(&mut rng, amp)).collect()
     }
 
     /// Rests for `rest` frames, moves in a straight line for `moving` frames, rests for `rest` frames.
@@ -478,9 +470,9 @@ mod tests {
     #[test]
     fn near_vertical_motion_breaks_paper_azimuth() {
         // Straight vertical motion with 10 um lateral noise: phi is noise.
-        let mut rng = Lcg(7);
+        let mut rng = Rng::new(7);
         let t = vec![(0..60)
-            .map(|i| DVec3::new(0.0, 0.01 * i as f64, 0.0) + rng.vec(1e-5))
+            .map(|i| DVec3::new(0.0, 0.01 * i as f64, 0.0) + jitter(&mut rng, 1e-5))
             .collect::<Vec<_>>()];
         assert_eq!(frames(&t, Detector::Angle, 30.0), vec![0, 59]);
         assert_eq!(frames(&t, Detector::AngleSinceKey, 30.0), vec![0, 59]);
@@ -605,13 +597,13 @@ mod tests {
 
     #[test]
     fn threshold_sweep_is_monotone_on_random_walk() {
-        let mut rng = Lcg(42);
+        let mut rng = Rng::new(42);
         let walks: Vec<Vec<DVec3>> = (0..3)
             .map(|_| {
                 let mut p = DVec3::ZERO;
                 (0..500)
                     .map(|_| {
-                        p += rng.vec(0.01);
+                        p += jitter(&mut rng, 0.01);
                         p
                     })
                     .collect()
@@ -670,8 +662,8 @@ mod tests {
 
     #[test]
     fn hostile_inputs_do_not_panic() {
-        let mut rng = Lcg(3);
-        let walk: Vec<DVec3> = (0..50).map(|_| rng.vec(1.0)).collect();
+        let mut rng = Rng::new(3);
+        let walk: Vec<DVec3> = (0..50).map(|_| jitter(&mut rng, 1.0)).collect();
         let huge: Vec<DVec3> = (0..10)
             .map(|i| DVec3::splat(if i % 2 == 0 { f64::MAX } else { -f64::MAX }))
             .collect();
@@ -704,9 +696,9 @@ mod tests {
 
     #[test]
     fn deterministic() {
-        let mut rng = Lcg(11);
+        let mut rng = Rng::new(11);
         let t: Vec<Vec<DVec3>> = (0..5)
-            .map(|_| (0..200).map(|_| rng.vec(0.05)).collect())
+            .map(|_| (0..200).map(|_| jitter(&mut rng, 0.05)).collect())
             .collect();
         for d in Detector::ALL {
             let s = settings(d, 30.0);

@@ -487,21 +487,16 @@ fn triangle_angle(a: f64, b: f64, c: f64) -> f64 {
 mod tests {
     use super::*;
 
-    /// Tiny deterministic generator for fixed "random" poses.
-    struct Lcg(u64);
+    use bvh2gltf_core::rng::Rng;
 
-    impl Lcg {
-        fn next(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (self.0 >> 11) as f64 / (1u64 << 53) as f64
-        }
-        fn range(&mut self, lo: f64, hi: f64) -> f64 {
-            lo + (hi - lo) * self.next()
-        }
-        fn unit(&mut self) -> DVec3 {
+    /// Random directions and rotations drawn from the tests' generator.
+    trait Draw {
+        fn direction(&mut self) -> DVec3;
+        fn quat(&mut self, max_angle: f64) -> DQuat;
+    }
+
+    impl Draw for Rng {
+        fn direction(&mut self) -> DVec3 {
             loop {
                 let v = DVec3::new(
                     self.range(-1.0, 1.0),
@@ -516,9 +511,9 @@ mod tests {
         }
         /// Random rotation, in either hemisphere (so sign handling is exercised).
         fn quat(&mut self, max_angle: f64) -> DQuat {
-            let axis = self.unit();
+            let axis = self.direction();
             let q = DQuat::from_axis_angle(axis, self.range(-max_angle, max_angle));
-            if self.next() < 0.5 {
+            if self.unit() < 0.5 {
                 -q
             } else {
                 q
@@ -544,12 +539,12 @@ mod tests {
 
     type Chain3 = (Transform, [Transform; 3]);
 
-    fn random_limb(rng: &mut Lcg) -> Chain3 {
-        let parent = frame(rng.quat(PI), rng.unit() * rng.range(0.0, 3.0));
+    fn random_limb(rng: &mut Rng) -> Chain3 {
+        let parent = frame(rng.quat(PI), rng.direction() * rng.range(0.0, 3.0));
         let locals = [
-            local(rng.unit() * rng.range(0.0, 0.5), rng.quat(PI)),
-            local(rng.unit() * rng.range(0.3, 0.7), rng.quat(2.5)),
-            local(rng.unit() * rng.range(0.3, 0.7), rng.quat(PI)),
+            local(rng.direction() * rng.range(0.0, 0.5), rng.quat(PI)),
+            local(rng.direction() * rng.range(0.3, 0.7), rng.quat(2.5)),
+            local(rng.direction() * rng.range(0.3, 0.7), rng.quat(PI)),
         ];
         (parent, locals)
     }
@@ -612,7 +607,7 @@ mod tests {
 
     #[test]
     fn two_bone_reaches_reachable_targets() {
-        let mut rng = Lcg(0x5eed);
+        let mut rng = Rng::new(0x5eed);
         for case in 0..200 {
             let (parent, locals) = random_limb(&mut rng);
             let (l1, l2) = (
@@ -623,7 +618,7 @@ mod tests {
             let lo = (l1 - l2).abs();
             let hi = l1 + l2;
             let dist = rng.range(lo + 0.02 * (hi - lo), hi - 0.02 * (hi - lo));
-            let target = a + rng.unit() * dist;
+            let target = a + rng.direction() * dist;
             let sol = two_bone(parent, &locals, target, None);
             assert_sane(&sol, &locals);
             let end = solved_world(parent, &locals, &sol)[2].translation;
@@ -637,7 +632,7 @@ mod tests {
 
     #[test]
     fn two_bone_is_a_no_op_at_the_current_effector() {
-        let mut rng = Lcg(42);
+        let mut rng = Rng::new(42);
         for _ in 0..100 {
             let (parent, locals) = random_limb(&mut rng);
             let world = chain_world(parent, &locals);
@@ -663,11 +658,11 @@ mod tests {
 
     #[test]
     fn two_bone_small_target_moves_give_small_rotation_changes() {
-        let mut rng = Lcg(7);
+        let mut rng = Rng::new(7);
         for _ in 0..100 {
             let (parent, locals) = random_limb(&mut rng);
             let end = chain_world(parent, &locals)[2].translation;
-            let target = end + rng.unit() * 1e-9;
+            let target = end + rng.direction() * 1e-9;
             let sol = two_bone(parent, &locals, target, None);
             let end_after = solved_world(parent, &locals, &sol)[2].translation;
             assert!((end_after - target).length() <= 1e-12);
@@ -683,7 +678,7 @@ mod tests {
 
     #[test]
     fn two_bone_unreachable_target_stretches_toward_it() {
-        let mut rng = Lcg(99);
+        let mut rng = Rng::new(99);
         for case in 0..100 {
             let (parent, locals) = random_limb(&mut rng);
             let (l1, l2) = (
@@ -691,7 +686,7 @@ mod tests {
                 locals[2].translation.length(),
             );
             let a = chain_world(parent, &locals)[0].translation;
-            let dir = rng.unit();
+            let dir = rng.direction();
             let dist = (l1 + l2) * rng.range(1.01, 3.0);
             let target = a + dir * dist;
             let sol = two_bone(parent, &locals, target, None);
@@ -766,7 +761,7 @@ mod tests {
 
     #[test]
     fn two_bone_matches_target_rotation() {
-        let mut rng = Lcg(2024);
+        let mut rng = Rng::new(2024);
         for _ in 0..100 {
             let (parent, locals) = random_limb(&mut rng);
             let (l1, l2) = (
@@ -774,7 +769,7 @@ mod tests {
                 locals[2].translation.length(),
             );
             let a = chain_world(parent, &locals)[0].translation;
-            let target = a + rng.unit() * rng.range((l1 - l2).abs() + 0.01, l1 + l2 - 0.01);
+            let target = a + rng.direction() * rng.range((l1 - l2).abs() + 0.01, l1 + l2 - 0.01);
             let target_rot = rng.quat(PI);
             let sol = two_bone(parent, &locals, target, Some(target_rot));
             assert_sane(&sol, &locals);
@@ -790,7 +785,7 @@ mod tests {
 
     #[test]
     fn two_bone_keeps_the_bend_plane_for_in_plane_targets() {
-        let mut rng = Lcg(31337);
+        let mut rng = Rng::new(31337);
         let mut checked = 0;
         for _ in 0..100 {
             let (parent, locals) = random_limb(&mut rng);
@@ -823,7 +818,7 @@ mod tests {
 
     #[test]
     fn two_bone_keeps_the_mid_joint_on_its_side() {
-        let mut rng = Lcg(8);
+        let mut rng = Rng::new(8);
         let mut checked = 0;
         for _ in 0..100 {
             let (parent, locals) = random_limb(&mut rng);
@@ -834,7 +829,7 @@ mod tests {
                 ab - axis * axis.dot(ab)
             };
             let before = pole(a, b, c);
-            let target = c + rng.unit() * 0.1;
+            let target = c + rng.direction() * 0.1;
             let (l1, l2) = (
                 locals[1].translation.length(),
                 locals[2].translation.length(),
@@ -931,12 +926,12 @@ mod tests {
 
     #[test]
     fn two_bone_is_a_no_op_far_from_the_origin_and_deterministic() {
-        let mut rng = Lcg(4096);
+        let mut rng = Rng::new(4096);
         let mut rounding_seen = false;
         for case in 0..60 {
             let (mut parent, locals) = random_limb(&mut rng);
             let far = if case % 2 == 0 { 1.0e4 } else { 1.0e6 };
-            parent.translation = DVec3::new(1.0, -0.3, 2.5) * far + rng.unit() * 100.0;
+            parent.translation = DVec3::new(1.0, -0.3, 2.5) * far + rng.direction() * 100.0;
             // The target comes from a differently ordered (nested) composition, so it differs
             // from the effector by world-coordinate rounding only.
             let (t0, t1, t2) = (
@@ -952,7 +947,7 @@ mod tests {
             let sol = two_bone(parent, &locals, target, None);
             assert_same_rotations(&sol, &locals, 1e-12);
             // A real move far from the origin is still solved, and solving is deterministic.
-            let moved = target + rng.unit() * 0.05;
+            let moved = target + rng.direction() * 0.05;
             let sol = two_bone(parent, &locals, moved, None);
             assert_eq!(sol, two_bone(parent, &locals, moved, None));
             let end = solved_world(parent, &locals, &sol)[2].translation;
@@ -971,7 +966,7 @@ mod tests {
     fn two_bone_is_frame_independent_including_straight_limbs() {
         // Turning and moving the whole chain (its parent) must not change the local solution:
         // the bend plane, also the fallback one of a straight limb, comes from the chain itself.
-        let mut rng = Lcg(555);
+        let mut rng = Rng::new(555);
         let straight = [
             local(DVec3::new(0.0, 0.1, 0.0), rng.quat(PI)),
             local(DVec3::new(0.0, -0.45, 0.0), DQuat::IDENTITY),
@@ -979,7 +974,7 @@ mod tests {
         ];
         for case in 0..40 {
             let (parent, locals) = if case % 2 == 0 {
-                (frame(rng.quat(PI), rng.unit()), straight)
+                (frame(rng.quat(PI), rng.direction()), straight)
             } else {
                 random_limb(&mut rng)
             };
@@ -989,9 +984,9 @@ mod tests {
             let target = if case % 2 == 0 {
                 a + (w[2].translation - a) * 0.7
             } else {
-                a + rng.unit() * 0.5
+                a + rng.direction() * 0.5
             };
-            let g = frame(rng.quat(PI), rng.unit() * 2.0);
+            let g = frame(rng.quat(PI), rng.direction() * 2.0);
             let moved_parent = frame(
                 g.rotation * parent.rotation,
                 g.rotation * parent.translation + g.translation,
@@ -1013,7 +1008,7 @@ mod tests {
         }
     }
 
-    fn spine(rng: &mut Lcg) -> (Transform, Vec<Transform>) {
+    fn spine(rng: &mut Rng) -> (Transform, Vec<Transform>) {
         let parent = frame(rng.quat(0.5), DVec3::new(0.0, 1.0, 0.0));
         let locals = (0..4)
             .map(|i| {
@@ -1030,7 +1025,7 @@ mod tests {
 
     #[test]
     fn ccd_reaches_reachable_targets_on_a_spine() {
-        let mut rng = Lcg(12345);
+        let mut rng = Rng::new(12345);
         for case in 0..50 {
             let (parent, locals) = spine(&mut rng);
             // A target reachable by construction: the effector of another pose of the chain.
@@ -1057,7 +1052,7 @@ mod tests {
 
     #[test]
     fn ccd_is_a_no_op_at_the_current_effector() {
-        let mut rng = Lcg(5);
+        let mut rng = Rng::new(5);
         for _ in 0..20 {
             let (parent, locals) = spine(&mut rng);
             let Transform {
@@ -1073,7 +1068,7 @@ mod tests {
 
     #[test]
     fn ccd_matches_target_rotation_and_handles_edge_cases() {
-        let mut rng = Lcg(77);
+        let mut rng = Rng::new(77);
         let (parent, locals) = spine(&mut rng);
         let target = DVec3::new(0.2, 1.6, 0.1);
         let target_rot = rng.quat(PI);
@@ -1171,10 +1166,10 @@ mod tests {
 
     #[test]
     fn chain_world_matches_manual_composition() {
-        let mut rng = Lcg(1);
+        let mut rng = Rng::new(1);
         let parent = frame(rng.quat(PI), DVec3::new(1.0, -2.0, 0.5));
         let locals: Vec<Transform> = (0..4)
-            .map(|_| local(rng.unit() * 0.7, rng.quat(PI)))
+            .map(|_| local(rng.direction() * 0.7, rng.quat(PI)))
             .collect();
         let world = chain_world(parent, &locals);
         assert_eq!(world.len(), 4);

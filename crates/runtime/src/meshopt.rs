@@ -1288,22 +1288,7 @@ mod tests {
     use super::*;
     use json::validation::Checked::Valid;
 
-    /// xorshift64*: deterministic test randomness without a dependency.
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 ^= self.0 >> 12;
-            self.0 ^= self.0 << 25;
-            self.0 ^= self.0 >> 27;
-            self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-        }
-        fn below(&mut self, n: usize) -> usize {
-            (self.next() % n.max(1) as u64) as usize
-        }
-        fn unit(&mut self) -> f32 {
-            (self.next() >> 40) as f32 / (1u64 << 24) as f32
-        }
-    }
+    use bvh2gltf_core::rng::Rng;
 
     fn push_view(
         root: &mut json::Root,
@@ -1360,7 +1345,7 @@ mod tests {
 
     /// As [`sample`]; `short` stores rotations as SHORT normalized (8 bytes per key).
     fn sample_with(keys: usize, tracks: usize, seed: u64, short: bool) -> (json::Root, Vec<u8>) {
-        let mut rng = Rng(seed | 1);
+        let mut rng = Rng::new(seed);
         let mut root = json::Root::default();
         let mut bin = Vec::new();
         let nodes = tracks.max(1);
@@ -1418,10 +1403,10 @@ mod tests {
         for tr in 0..tracks {
             let n = if tr % 3 == 2 { t_half.len() } else { keys };
             let rotation = tr % 4 != 3;
-            let phase = rng.unit() * 6.0;
+            let phase = rng.unit() as f32 * 6.0;
             let at = values.len();
             for i in 0..n {
-                let a = phase + i as f32 * 0.01 + rng.unit() * 1e-3;
+                let a = phase + i as f32 * 0.01 + rng.unit() as f32 * 1e-3;
                 if rotation {
                     let (s, c) = (a * 0.5).sin_cos();
                     let ax = [0.6f32, 0.0, 0.8];
@@ -1983,7 +1968,7 @@ mod tests {
         let (j, b) = read_glb(&glb).unwrap();
         let root = json::Root::from_slice(j).unwrap();
         let bin_start = glb.len() - b.unwrap().len();
-        let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+        let mut rng = Rng::new(0x9e37_79b9_7f4a_7c15);
         let mut errors = 0;
         // Random byte changes in the binary chunk, and anywhere in the file.
         // MESHOPT_FUZZ_ROUNDS raises the count for a longer local run.
@@ -2000,7 +1985,7 @@ mod tests {
                 } else {
                     bin_start + rng.below(g.len() - bin_start)
                 };
-                g[at] = rng.next() as u8;
+                g[at] = rng.byte();
             }
             if let Ok(d) = decode(&g) {
                 assert_eq!(
