@@ -247,7 +247,7 @@ fn bounded_keys_core_and_meshopt_are_valid_and_within_the_bound_in_three_js() {
             let max = last_line_field(&o, "max_err_pct")
                 .and_then(|s| s.parse::<f64>().ok())
                 .unwrap_or(f64::NAN);
-            if !(max <= 0.1) {
+            if max.is_nan() || max > 0.1 {
                 return Err(format!(
                     "{} ({compress}): three.js max error {max}% > 0.1%",
                     util::short(f)
