@@ -56,7 +56,12 @@ fn damaged_glb_files_give_errors_not_panics() {
         match unguarded {
             Ok(Ok(rig)) => {
                 ok += 1;
-                assert_eq!(guarded.as_ref().ok(), Some(&rig), "mutation {i}");
+                // (compared as text: a mutated number can be NaN, which is not equal to itself)
+                assert_eq!(
+                    format!("{:?}", guarded.as_ref().ok()),
+                    format!("{:?}", Some(&rig)),
+                    "mutation {i}"
+                );
                 // a rig that loads must also sample without panicking
                 let (mut pose, mut world) = (Vec::new(), Vec::new());
                 for t in [0.0, 0.37, 1.0, 99.0] {

@@ -235,7 +235,8 @@ impl Context<'_> {
     fn encode(&self, root: &json::Root, bin: &[u8], options: &meshopt::Options) -> Result<Vec<u8>> {
         let mut root = root.clone();
         let enc = meshopt::encode(&mut root, bin, options).map_err(codec_err)?;
-        meshopt::write_glb(&root, &enc.bin).map_err(codec_err)
+        let glb = meshopt::write_glb(&root, &enc.bin).map_err(codec_err)?;
+        write::glb_without_defaults(&glb)
     }
 
     /// Measures encoded bytes made with `options`.
@@ -517,7 +518,8 @@ pub fn lossless(glb: &[u8]) -> Result<Vec<u8>> {
     let mut root = json::Root::from_slice(json_bytes)
         .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
     let enc = meshopt::encode(&mut root, bin.unwrap_or(&[]), &options).map_err(codec_err)?;
-    meshopt::write_glb(&root, &enc.bin).map_err(codec_err)
+    let glb = meshopt::write_glb(&root, &enc.bin).map_err(codec_err)?;
+    write::glb_without_defaults(&glb)
 }
 
 #[cfg(test)]

@@ -299,7 +299,47 @@ pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
     let json = root
         .to_vec()
         .map_err(|e| Error::Encode(format!("JSON: {e}")))?;
-    Ok(Encoded { json, bin })
+    Ok(Encoded {
+        json: without_defaults(&json)?,
+        bin,
+    })
+}
+
+/// glTF JSON without the properties that only repeat the specification's default: a sampler's
+/// `"interpolation": "LINEAR"`, a view's or accessor's `"byteOffset": 0` (a short clip's file is
+/// mostly JSON).
+pub fn without_defaults(json: &[u8]) -> Result<Vec<u8>> {
+    let mut doc: serde_json::Value = serde_json::from_slice(json)
+        .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
+    let drop_if = |list: Option<&mut serde_json::Value>, key: &str, default: serde_json::Value| {
+        for item in list.and_then(|l| l.as_array_mut()).into_iter().flatten() {
+            if let Some(o) = item.as_object_mut() {
+                if o.get(key) == Some(&default) {
+                    o.remove(key);
+                }
+            }
+        }
+    };
+    drop_if(doc.get_mut("accessors"), "byteOffset", 0.into());
+    drop_if(doc.get_mut("bufferViews"), "byteOffset", 0.into());
+    for anim in doc
+        .get_mut("animations")
+        .and_then(|a| a.as_array_mut())
+        .into_iter()
+        .flatten()
+    {
+        drop_if(anim.get_mut("samplers"), "interpolation", "LINEAR".into());
+    }
+    serde_json::to_vec(&doc).map_err(|e| Error::Encode(format!("JSON: {e}")))
+}
+
+/// A GLB file with [`without_defaults`] applied to its JSON chunk.
+pub fn glb_without_defaults(glb: &[u8]) -> Result<Vec<u8>> {
+    let file = gltf::binary::Glb::from_slice(glb)
+        .map_err(|e| Error::Encode(format!("GLB container: {e}")))?;
+    let json = without_defaults(&file.json)?;
+    let bin = file.bin.map(|b| b.into_owned()).unwrap_or_default();
+    glb_bytes(&Encoded { json, bin })
 }
 
 /// True when every number the model would write is a finite 32-bit float.
