@@ -44,10 +44,11 @@ pub enum Command {
   bvh2gltf convert walk.bvh -o walk.glb --threshold 40 --ik-targets
   bvh2gltf convert walk.bvh -o walk.gltf --keys all --scale 0.01 --report json")]
     Convert(ConvertArgs),
-    /// Measure removed frames and restoration error per threshold and detector (the paper's Tables 1 and 2).
+    /// Measure removed frames and restoration error per threshold and detector (the paper's Tables 1 and 2), and bytes and error of bounded keys per tolerance.
     #[command(after_help = "Examples:
   bvh2gltf sweep ../shared/corpus --thresholds 10,20,30,40,50,60,70,80,90
-  bvh2gltf sweep samples --detectors angle --spaces world,root --csv sweep.csv --svg sweep.svg")]
+  bvh2gltf sweep samples --detectors angle --spaces world,root --csv sweep.csv --svg sweep.svg
+  bvh2gltf sweep ../shared/corpus --tolerances 0.03%,0.1%,0.5% --compress none,meshopt")]
     Sweep(SweepArgs),
     /// Show a BVH file's skeleton tree, channels, frames, frame rate and detected units.
     #[command(after_help = "Examples:
@@ -111,15 +112,25 @@ pub struct SweepArgs {
     /// BVH files or folders (searched recursively for .bvh).
     #[arg(required = true)]
     pub paths: Vec<PathBuf>,
-    /// Thresholds in degrees, comma-separated.
+    /// Thresholds in degrees, comma-separated [default: 10,20,...,90, unless only --tolerances
+    /// is given].
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "10,20,30,40,50,60,70,80,90",
         value_parser = parse_non_negative,
         allow_hyphen_values = true
     )]
-    pub thresholds: Vec<f64>,
+    pub thresholds: Option<Vec<f64>>,
+    /// Tolerances of bounded keys, comma-separated (0.03%,0.1%,0.5% or lengths such as 2mm):
+    /// adds the bounded table (bytes, keys, measured error per tolerance).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub tolerances: Vec<bvh2gltf_convert::settings::Tolerance>,
+    /// Storages for the bounded table, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "none")]
+    pub compress: Vec<bvh2gltf_convert::settings::Compress>,
+    /// Write every per-file figure of the bounded table as CSV.
+    #[arg(long)]
+    pub bounded_csv: Option<PathBuf>,
     /// Detectors, comma-separated.
     #[arg(
         long,
@@ -429,21 +440,48 @@ fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
     }
     let mut base = Settings::default().with_scale(a.scale);
     base.detection.speed_floor = a.speed_floor;
-    let (samples, failures) =
-        bvh2gltf_pipeline::sweep::run(&files, &base, &a.detectors, &a.spaces, &a.thresholds);
+    let thresholds = match &a.thresholds {
+        Some(t) => t.clone(),
+        None if !a.tolerances.is_empty() => Vec::new(),
+        None => vec![10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0],
+    };
+    let mut failures = Vec::new();
+    if !thresholds.is_empty() {
+        let (samples, failed) =
+            bvh2gltf_pipeline::sweep::run(&files, &base, &a.detectors, &a.spaces, &thresholds);
+        failures.extend(failed);
+        let rows = bvh2gltf_pipeline::sweep::summarize(&samples);
+        print!("{}", bvh2gltf_pipeline::sweep::table(&rows));
+        if let Some(p) = &a.csv {
+            bvh2gltf_convert::write::write_atomic(
+                p,
+                bvh2gltf_pipeline::sweep::csv(&samples).as_bytes(),
+            )?;
+        }
+        if let Some(p) = &a.svg {
+            bvh2gltf_convert::write::write_atomic(
+                p,
+                bvh2gltf_pipeline::sweep::svg(&rows).as_bytes(),
+            )?;
+        }
+    }
+    if !a.tolerances.is_empty() {
+        let (samples, failed) =
+            bvh2gltf_pipeline::sweep::run_bounded(&files, &base, &a.tolerances, &a.compress);
+        failures.extend(failed);
+        if !thresholds.is_empty() {
+            println!();
+        }
+        print!("{}", bvh2gltf_pipeline::sweep::bounded_table(&samples));
+        if let Some(p) = &a.bounded_csv {
+            bvh2gltf_convert::write::write_atomic(
+                p,
+                bvh2gltf_pipeline::sweep::bounded_csv(&samples).as_bytes(),
+            )?;
+        }
+    }
     for f in &failures {
         eprintln!("bvh2gltf: error: {f}");
-    }
-    let rows = bvh2gltf_pipeline::sweep::summarize(&samples);
-    print!("{}", bvh2gltf_pipeline::sweep::table(&rows));
-    if let Some(p) = &a.csv {
-        bvh2gltf_convert::write::write_atomic(
-            p,
-            bvh2gltf_pipeline::sweep::csv(&samples).as_bytes(),
-        )?;
-    }
-    if let Some(p) = &a.svg {
-        bvh2gltf_convert::write::write_atomic(p, bvh2gltf_pipeline::sweep::svg(&rows).as_bytes())?;
     }
     if !failures.is_empty() {
         anyhow::bail!("{} file(s) failed", failures.len());

@@ -312,3 +312,49 @@ fn z_up_sample_matches_the_y_up_walk() {
         "Z-up walk differs from Y-up walk by {worst} m"
     );
 }
+
+#[test]
+fn sweep_over_tolerances_keeps_every_bound_and_meshopt_is_smaller() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("bounded.csv");
+    let out = bin()
+        .args(["sweep", "samples", "--tolerances", "0.1%,0.5%"])
+        .args(["--compress", "none,meshopt", "--bounded-csv"])
+        .arg(&csv)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains("| 0.5% | meshopt |"), "{table}");
+    // No threshold sweep without --thresholds when tolerances are asked for.
+    assert!(!table.contains("angle-since-key"), "{table}");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let samples = crate::util::samples().len();
+    assert_eq!(rows.len(), samples * 4, "{text}");
+    let bytes_of = |file: &str, tol: &str, c: &str| -> u64 {
+        rows.iter()
+            .find(|r| r[0] == file && r[1] == tol && r[3] == c)
+            .map(|r| r[10].parse().unwrap())
+            .unwrap()
+    };
+    for r in &rows {
+        let (tol_pct, max_pct): (f64, f64) = (r[2].parse().unwrap(), r[9].parse().unwrap());
+        assert!(max_pct <= tol_pct, "{r:?}");
+        if r[3] == "meshopt" {
+            assert!(
+                bytes_of(r[0], r[1], "meshopt") < bytes_of(r[0], r[1], "none"),
+                "{r:?}"
+            );
+        }
+    }
+}

@@ -1,15 +1,19 @@
 //! The paper's experiment: removed frames and restoration error per threshold and detector, over
-//! many files, with and without the IK pass (its Tables 1 and 2), as text, CSV and an SVG chart.
+//! many files, with and without the IK pass (its Tables 1 and 2), as text, CSV and an SVG chart;
+//! and the error-bounded keys per tolerance (and storage): bytes, keys and measured error.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 
-use bvh2gltf_convert::convert::{clip_name, convert_bvh, measure_glb, read_bvh, removed_pct};
+use bvh2gltf_convert::convert::{
+    self as conversion, clip_name, convert_bvh, measure_glb, read_bvh, removed_pct,
+};
 use bvh2gltf_convert::error::Result;
 use bvh2gltf_convert::features::Detector;
 use bvh2gltf_convert::keys::{KeyMode, Space};
+use bvh2gltf_convert::settings::{Compress, Tolerance};
 use bvh2gltf_convert::write;
 use bvh2gltf_convert::Settings;
 
@@ -378,5 +382,154 @@ pub fn svg(rows: &[Row]) -> String {
         let _ = writeln!(s, "<line x1=\"{}\" y1=\"{:.1}\" x2=\"{}\" y2=\"{:.1}\" stroke=\"{c}\" stroke-width=\"2\" stroke-dasharray=\"{dash}\"/><text x=\"{}\" y=\"{:.1}\">{label}</text>", m + 8.0, ly + 5.0, m + 28.0, ly + 5.0, m + 33.0, ly + 9.0);
     }
     s.push_str("</svg>\n");
+    s
+}
+
+/// One bounded conversion of the sweep: a file at one tolerance and storage.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct BoundedSample {
+    /// Input file.
+    pub file: String,
+    /// The tolerance as given (`0.1%`, `2mm`).
+    pub tolerance: String,
+    /// The tolerance in % of the skeleton height.
+    pub tolerance_pct: f64,
+    /// Storage.
+    pub compress: Compress,
+    /// BVH frames.
+    pub frames: usize,
+    /// Keys stored over all tracks.
+    pub keys: usize,
+    /// Distinct key times.
+    pub kept_frames: usize,
+    /// Share of (frames x written tracks) not stored, %.
+    pub removed_pct: f64,
+    /// Mean sampler error, % of height.
+    pub mean_pct: f64,
+    /// Max sampler error, % of height (at most `tolerance_pct`).
+    pub max_pct: f64,
+    /// Output bytes (GLB).
+    pub bytes: usize,
+}
+
+/// Runs every file at every (tolerance, storage) with bounded keys, in parallel; failures are
+/// returned apart.
+pub fn run_bounded(
+    files: &[PathBuf],
+    base: &Settings,
+    tolerances: &[Tolerance],
+    compress: &[Compress],
+) -> (Vec<BoundedSample>, Vec<String>) {
+    let mut jobs = Vec::new();
+    for f in files {
+        for &t in tolerances {
+            for &c in compress {
+                jobs.push((f.clone(), t, c));
+            }
+        }
+    }
+    let results: Vec<std::result::Result<BoundedSample, String>> = jobs
+        .par_iter()
+        .map(|(f, t, c)| {
+            let s = base
+                .clone()
+                .with_keys(KeyMode::Bounded)
+                .with_tolerance(*t)
+                .with_compress(*c)
+                .with_ik_targets(false);
+            let bytes =
+                std::fs::read(f).map_err(|e| format!("cannot read {}: {e}", f.display()))?;
+            let out = conversion::convert(&bytes, &f.display().to_string(), &s)
+                .map_err(|e| e.to_string())?;
+            let r = &out.report;
+            let units = r.tolerance_units.unwrap_or(f64::NAN);
+            Ok(BoundedSample {
+                file: f.display().to_string(),
+                tolerance: t.to_string(),
+                tolerance_pct: 100.0 * units / (r.height * r.scale),
+                compress: *c,
+                frames: r.frames,
+                keys: r.bounded.as_ref().map_or(0, |b| b.keys),
+                kept_frames: r.kept_frames,
+                removed_pct: r.removed_pct,
+                mean_pct: r.error.sampler.mean_pct,
+                max_pct: r.error.sampler.max_pct,
+                bytes: out.glb.len(),
+            })
+        })
+        .collect();
+    let mut samples = Vec::new();
+    let mut failures = Vec::new();
+    for r in results {
+        match r {
+            Ok(s) => samples.push(s),
+            Err(e) if !failures.contains(&e) => failures.push(e),
+            Err(_) => {}
+        }
+    }
+    (samples, failures)
+}
+
+/// The bounded samples per (tolerance, storage) as a Markdown table: files, total bytes, keys,
+/// mean removed %, mean of the per-file max error, the worst file's max error.
+pub fn bounded_table(samples: &[BoundedSample]) -> String {
+    let mut groups: Vec<(&str, Compress, Vec<&BoundedSample>)> = Vec::new();
+    for x in samples {
+        match groups
+            .iter_mut()
+            .find(|g| g.0 == x.tolerance && g.1 == x.compress)
+        {
+            Some(g) => g.2.push(x),
+            None => groups.push((&x.tolerance, x.compress, vec![x])),
+        }
+    }
+    let mut s = String::from(
+        "| tolerance | compress | files | bytes | keys | removed % (mean) | max error % (mean over files) | worst file max % |\n\
+         |---|---|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for (t, c, xs) in &groups {
+        let n = xs.len().max(1) as f64;
+        let sum = |f: fn(&BoundedSample) -> f64| xs.iter().map(|x| f(x)).sum::<f64>();
+        let _ = writeln!(
+            s,
+            "| {t} | {} | {} | {} | {} | {:.1} | {:.4} | {:.4} |",
+            c.name(),
+            xs.len(),
+            xs.iter().map(|x| x.bytes).sum::<usize>(),
+            xs.iter().map(|x| x.keys).sum::<usize>(),
+            sum(|x| x.removed_pct) / n,
+            sum(|x| x.max_pct) / n,
+            xs.iter().map(|x| x.max_pct).fold(0.0, f64::max)
+        );
+    }
+    s
+}
+
+/// Per-file bounded samples as CSV.
+pub fn bounded_csv(samples: &[BoundedSample]) -> String {
+    let mut s = String::from(
+        "file,tolerance,tolerance_pct,compress,frames,keys,kept_frames,removed_pct,mean_pct,max_pct,bytes\n",
+    );
+    for x in samples {
+        let file = if x.file.contains([',', '"']) {
+            format!("\"{}\"", x.file.replace('"', "\"\""))
+        } else {
+            x.file.clone()
+        };
+        let _ = writeln!(
+            s,
+            "{file},{},{:.6},{},{},{},{},{:.4},{:.6},{:.6},{}",
+            x.tolerance,
+            x.tolerance_pct,
+            x.compress.name(),
+            x.frames,
+            x.keys,
+            x.kept_frames,
+            x.removed_pct,
+            x.mean_pct,
+            x.max_pct,
+            x.bytes
+        );
+    }
     s
 }
