@@ -931,3 +931,56 @@ fn the_repository_pipeline_builds_the_samples() {
     assert_eq!(m["entries"]["zup_walk.glb"]["report"]["up"], "z");
     assert_eq!(m["entries"]["walk.glb"]["report"]["up"], "y");
 }
+
+/// A bounded asset carries its contract: `check` fails one whose file plays back with more error
+/// than the tolerance it was built for, even when the manifest vouches for the bytes (here a
+/// feature-key file slipped in under the bounded asset's name, with its hash recorded).
+#[test]
+fn check_fails_a_bounded_asset_over_its_own_tolerance() {
+    let p = tree();
+    p.config(&format!(
+        "{}\n[convert]\nkeys = \"bounded\"\ntolerance = \"0.5%\"\ncompress = \"meshopt\"\n",
+        project::CONFIG
+    ));
+    assert_code(&p.run(&["build"]), 0);
+    assert_code(&p.run(&["check"]), 0);
+    let out = p.path("out/walk.glb");
+    let o = util::bin()
+        .args([
+            "convert",
+            "in/walk.bvh",
+            "-o",
+            "features.glb",
+            "--keys",
+            "features",
+        ])
+        .current_dir(p.root())
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let bytes = std::fs::read(p.path("features.glb")).unwrap();
+    std::fs::write(&out, &bytes).unwrap();
+    let manifest = p.path("out/.bvh2gltf-manifest.json");
+    let mut m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&manifest).unwrap()).unwrap();
+    m["entries"]["walk.glb"]["files"]["walk.glb"] =
+        bvh2gltf_pipeline::manifest::sha256(&bytes).into();
+    std::fs::write(&manifest, serde_json::to_vec(&m).unwrap()).unwrap();
+    let o = p.run(&["check"]);
+    assert_code(&o, 1);
+    let (stdout, _) = text(&o);
+    let line = stdout
+        .lines()
+        .find(|l| l.contains("in/walk.bvh"))
+        .unwrap_or_default();
+    assert!(
+        line.starts_with("FAIL") && line.contains("exceeds its tolerance 0.5%"),
+        "{stdout}"
+    );
+    assert!(!line.contains("out of date"), "{line}");
+    // The other bounded, compressed assets still pass.
+    assert!(
+        stdout.contains("ok   in/a/wave.bvh") && stdout.contains("ok   in/a/b/jump.bvh"),
+        "{stdout}"
+    );
+}
