@@ -891,7 +891,7 @@ fn fit_all(
 /// the fits above that point are tightened at that frame and all is refit (after 12 rounds,
 /// everything is tightened). Fails, rather than return a model breaking the bound, when 24
 /// rounds do not pass (e.g. a tolerance below the int16 rotation step).
-pub fn build(bvh: &Bvh, conv: &Conversion, name: &str, opts: &Options) -> Result<Outcome, String> {
+pub fn build(bvh: &Bvh, conv: &Conversion, name: &str, opts: &Options) -> crate::Result<Outcome> {
     let base = animation::build(bvh, conv, &[0], name, &[]);
     if bvh.frames == 0 {
         let model = animation::build(bvh, conv, &[], name, &[]);
@@ -969,10 +969,10 @@ pub fn build(bvh: &Bvh, conv: &Conversion, name: &str, opts: &Options) -> Result
             cap *= 0.8;
         }
     }
-    Err(format!(
+    Err(crate::Error::ToleranceUnreachable(format!(
         "no key set meets the tolerance {:.3e} (output units) with int16 rotations",
         opts.tolerance
-    ))
+    )))
 }
 
 #[allow(clippy::too_many_arguments)]

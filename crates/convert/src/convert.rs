@@ -276,7 +276,7 @@ pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Prepare
             seed: Vec::new(),
             margin: bounded::DEFAULT_MARGIN,
         };
-        let out = bounded::build(bvh, &conversion, name, &opts).map_err(Error::Encode)?;
+        let out = bounded::build(bvh, &conversion, name, &opts)?;
         return Ok(Prepared {
             model: out.model,
             kept: out.key_frames,

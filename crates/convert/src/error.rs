@@ -58,6 +58,9 @@ pub enum Error {
         /// The tolerance.
         tolerance: f64,
     },
+    /// No key set with int16 rotations meets a tolerance that small (`--keys bounded`).
+    #[error("{0}")]
+    ToleranceUnreachable(String),
     /// No compressed file meets the tolerance (`--compress meshopt`), or the chosen one broke it
     /// (an internal error); nothing is written.
     #[error("cannot compress within the tolerance: {0}")]

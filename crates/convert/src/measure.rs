@@ -161,11 +161,12 @@ pub struct BytesByKind {
 
 /// Splits a GLB file's bytes by kind. A compressed view (`EXT_meshopt_compression`) counts
 /// its stored size; a plain view counts the bytes of the accessors in it.
-pub fn bytes_by_kind(glb: &[u8]) -> Result<BytesByKind, String> {
+pub fn bytes_by_kind(glb: &[u8]) -> crate::Result<BytesByKind> {
+    let bad = |e: String| crate::Error::Encode(format!("re-reading our own glTF: {e}"));
     use gltf_json::validation::Checked;
-    let file = gltf::binary::Glb::from_slice(glb).map_err(|e| e.to_string())?;
+    let file = gltf::binary::Glb::from_slice(glb).map_err(|e| bad(e.to_string()))?;
     let json = &file.json[..];
-    let root = gltf_json::Root::from_slice(json).map_err(|e| e.to_string())?;
+    let root = gltf_json::Root::from_slice(json).map_err(|e| bad(e.to_string()))?;
     // Accessor -> kind (1 times, 2 rotations, 3 translations, 4 scales).
     let mut kind = vec![0u8; root.accessors.len()];
     for anim in &root.animations {

@@ -182,7 +182,8 @@ impl<'a> Builder<'a> {
         let root = &config.output_root;
         std::fs::create_dir_all(root).map_err(|e| PipelineError::Io {
             path: root.clone(),
-            message: format!("cannot create the output root: {e}"),
+            what: "cannot create the output root".into(),
+            source: e.into(),
         })?;
         let jobs = jobs
             .filter(|&j| j > 0)
@@ -192,7 +193,8 @@ impl<'a> Builder<'a> {
             .build()
             .map_err(|e| PipelineError::Io {
                 path: root.clone(),
-                message: format!("cannot start {jobs} worker threads: {e}"),
+                what: format!("cannot start {jobs} worker threads"),
+                source: e.into(),
             })?;
         let (manifest, warning) = Manifest::load(root);
         if let Some(w) = warning {

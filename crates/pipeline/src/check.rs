@@ -162,7 +162,8 @@ pub fn check(config: &Config, jobs: Option<usize>) -> Result<CheckReport> {
     }
     let pool = builder.build().map_err(|e| PipelineError::Io {
         path: config.output_root.clone(),
-        message: format!("cannot start worker threads: {e}"),
+        what: "cannot start worker threads".into(),
+        source: e.into(),
     })?;
     let mut assets: Vec<Asset> = pool.install(|| {
         plan.inputs

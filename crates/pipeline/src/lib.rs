@@ -52,12 +52,14 @@ pub enum PipelineError {
         source: std::io::Error,
     },
     /// A file or folder of the pipeline (output root, manifest) cannot be read or written.
-    #[error("{}: {message}", path.display())]
+    #[error("{}: {what}: {source}", path.display())]
     Io {
         /// The path concerned.
         path: PathBuf,
-        /// What went wrong.
-        message: String,
+        /// What was being done (`cannot create the output root`).
+        what: String,
+        /// The underlying error.
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
     /// The file watcher could not be started or failed.
     #[error("file watcher: {0}")]

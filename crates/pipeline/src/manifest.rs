@@ -212,12 +212,14 @@ impl Manifest {
         let path = Manifest::path(output_root);
         let mut text = serde_json::to_vec_pretty(self).map_err(|e| PipelineError::Io {
             path: path.clone(),
-            message: e.to_string(),
+            what: "cannot encode the manifest".into(),
+            source: e.into(),
         })?;
         text.push(b'\n');
         bvh2gltf_convert::write::write_atomic(&path, &text).map_err(|e| PipelineError::Io {
             path,
-            message: e.to_string(),
+            what: "manifest not saved".into(),
+            source: e.into(),
         })
     }
 }

@@ -301,7 +301,8 @@ pub fn watch(config: &Config, opts: &WatchOptions, log: &Log, stop: &AtomicBool)
     for (index, r) in config.roots.iter().enumerate() {
         let real = r.path.canonicalize().map_err(|e| PipelineError::Io {
             path: r.path.clone(),
-            message: e.to_string(),
+            what: "cannot resolve the input root".into(),
+            source: e.into(),
         })?;
         debouncer
             .watch(&real, RecursiveMode::Recursive)
