@@ -1,15 +1,13 @@
 //! End-effectors (head, hands, feet) found from joint names and the hierarchy, and their IK chains.
 //!
-//! A joint's name is reduced to a *base*: the namespace before the last `:` or `|` is dropped
-//! (`mixamorig:LeftHand`), a Second Life `m` prefix before a capital is dropped (`mWristLeft`),
-//! a side cue is taken off (`Left`/`Right` at either end, `L`/`R`/`l`/`r` before a capital or with
-//! `_`/`.`/`-` at either end: `lHand`, `Hand_L`, `L_Foot`), and what is left is lower-cased without
-//! separators. The effectors are the joints whose base is exactly:
-//! - head: `head`;
-//! - hands: `hand` or `wrist` (so `LeftHandThumb1` and `LeftHand_End` are not hands: on a
-//!   skeleton with fingers the effector is the wrist-level joint, and the fingers follow it);
-//! - feet: `foot` or `ankle` (the ankle-level joint; toes follow it).
-//!
+//! A joint's name is split into lower-case words (at separators and case changes, after any
+//! `namespace:`) and matched against a small table (see [`classify`]): the head is a name ending
+//! in `head` with no side; a hand ends in `hand` or `wrist`, a foot in `foot` or `ankle`, with a
+//! side word (`l`, `left`, `r`, `right`) next to it (`LeftHand`, `Hand_L`, `hand.L`, `L_Wrist`,
+//! `CC_Base_L_Hand`, `Bip01 L Foot`, `mWristLeft`, `lhand`), so on a skeleton with fingers the
+//! effector is the wrist-level joint (`LeftHandThumb1` and `LeftHand_End` are not hands) and toes
+//! follow the ankle. IK, twist and helper bones (`ik_hand_l`, `hand_twist_01_l`) and chain tips
+//! (`HeadTop_End`) are never effectors. Case does not matter.
 //! When several joints qualify for one slot, the one nearest the root wins (then file order).
 //! End Sites are never effectors. A skeleton may lack some (a legs-only clip has only feet).
 //! A skeleton where no name matches falls back to its topology: every leaf joint is watched.
@@ -71,67 +69,99 @@ pub struct Effector {
 enum Side {
     Left,
     Right,
-    None,
 }
 
-/// Splits a side cue off a name: returns the side and the rest.
-fn side_of(name: &str) -> (Side, String) {
-    let lower = name.to_ascii_lowercase();
-    for (cue, side) in [("left", Side::Left), ("right", Side::Right)] {
-        if lower.starts_with(cue) {
-            return (side, name[cue.len()..].to_string());
+/// The words of a joint name, lower-case: split at separators and at case changes
+/// (`CC_Base_L_Hand` -> cc base l hand, `mWristLeft` -> m wrist left, `LHand` -> l hand).
+fn tokens(name: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for word in name.split(|c: char| !c.is_ascii_alphanumeric()) {
+        let cs: Vec<char> = word.chars().collect();
+        let mut start = 0;
+        for i in 1..cs.len() {
+            let lower_upper = cs[i - 1].is_ascii_lowercase() && cs[i].is_ascii_uppercase();
+            let acronym_end = cs[i - 1].is_ascii_uppercase()
+                && cs[i].is_ascii_uppercase()
+                && cs.get(i + 1).is_some_and(|c| c.is_ascii_lowercase());
+            if lower_upper || acronym_end {
+                out.push(cs[start..i].iter().collect::<String>().to_ascii_lowercase());
+                start = i;
+            }
         }
-        if lower.ends_with(cue) {
-            return (side, name[..name.len() - cue.len()].to_string());
-        }
-    }
-    let b = name.as_bytes();
-    let sep = |c: u8| matches!(c, b'_' | b'.' | b'-' | b' ');
-    let side = |c: u8| match c {
-        b'l' | b'L' => Side::Left,
-        b'r' | b'R' => Side::Right,
-        _ => Side::None,
-    };
-    if b.len() >= 2 {
-        // lHand, LHand (L/R before a capital), L_Hand
-        let s = side(b[0]);
-        if s != Side::None
-            && (sep(b[1])
-                || (b[1].is_ascii_uppercase()
-                    && (b[0].is_ascii_lowercase() || b.len() > 2 && b[2].is_ascii_lowercase())))
-        {
-            return (s, name[1..].to_string());
-        }
-        // Hand_L, Hand.l
-        let s = side(b[b.len() - 1]);
-        if s != Side::None && sep(b[b.len() - 2]) {
-            return (s, name[..name.len() - 1].to_string());
+        if start < cs.len() {
+            out.push(cs[start..].iter().collect::<String>().to_ascii_lowercase());
         }
     }
-    (Side::None, name.to_string())
+    out
 }
 
-fn base(rest: &str) -> String {
-    rest.chars()
-        .filter(|c| c.is_ascii_alphanumeric())
-        .collect::<String>()
-        .to_ascii_lowercase()
+fn side_word(t: &str) -> Option<Side> {
+    match t {
+        "l" | "left" => Some(Side::Left),
+        "r" | "right" => Some(Side::Right),
+        _ => None,
+    }
 }
+
+/// Which effector a word names: 0 head, 1 hand, 2 foot.
+fn part_word(t: &str) -> Option<u8> {
+    match t {
+        "head" => Some(0),
+        "hand" | "wrist" => Some(1),
+        "foot" | "ankle" => Some(2),
+        _ => None,
+    }
+}
+
+/// Words that make a joint something other than the body part: IK and helper bones, twist
+/// bones, the tip of a chain.
+const NOT_A_BODY_PART: [&str; 11] = [
+    "ik", "twist", "roll", "end", "nub", "top", "target", "pole", "ctrl", "helper", "site",
+];
 
 /// The body part a joint name denotes, if it is an effector name.
+///
+/// The name (after any `namespace:` or `path|`) is split into lower-case words. It names a part
+/// when its last word is the part (`head`; `hand`/`wrist`; `foot`/`ankle`), or its last word is a
+/// side and the one before it the part, with the side (`l`, `left`, `r`, `right`) next to the part
+/// for hands and feet, and no side for the head; any words may come before (`CC_Base_L_Hand`,
+/// `Bip01 L Foot`, `Skeleton_LHand`). A single word may join side and part (`lhand`, `rfoot`).
+/// A name with a word of [`NOT_A_BODY_PART`] (`ik_hand_l`, `HeadTop_End`) is not an effector.
 pub fn classify(name: &str) -> Option<Part> {
-    let mut n = name.rsplit([':', '|']).next().unwrap_or(name);
-    let b = n.as_bytes();
-    if b.len() > 2 && b[0] == b'm' && b[1].is_ascii_uppercase() {
-        n = &n[1..];
+    let n = name.rsplit([':', '|']).next().unwrap_or(name);
+    let mut t = tokens(n);
+    if t.iter().any(|w| NOT_A_BODY_PART.contains(&w.as_str())) {
+        return None;
     }
-    let (side, rest) = side_of(n);
-    match (side, base(&rest).as_str()) {
-        (Side::None, "head") => Some(Part::Head),
-        (Side::Left, "hand" | "wrist") => Some(Part::LeftHand),
-        (Side::Right, "hand" | "wrist") => Some(Part::RightHand),
-        (Side::Left, "foot" | "ankle") => Some(Part::LeftFoot),
-        (Side::Right, "foot" | "ankle") => Some(Part::RightFoot),
+    // `lhand`, `righthand`: a side glued to the part in one word.
+    if let Some(last) = t.last().cloned() {
+        for cue in ["left", "right", "l", "r"] {
+            if let Some(rest) = last.strip_prefix(cue) {
+                if matches!(part_word(rest), Some(1 | 2)) {
+                    t.pop();
+                    t.push(cue.to_string());
+                    t.push(rest.to_string());
+                    break;
+                }
+            }
+        }
+    }
+    let (part, side) = match t.as_slice() {
+        [.., p, s] if part_word(p).is_some() && side_word(s).is_some() => {
+            (part_word(p)?, side_word(s))
+        }
+        [.., s, p] if part_word(p).is_some() && side_word(s).is_some() => {
+            (part_word(p)?, side_word(s))
+        }
+        [.., p] if part_word(p).is_some() => (part_word(p)?, None),
+        _ => return None,
+    };
+    match (part, side) {
+        (0, None) => Some(Part::Head),
+        (1, Some(Side::Left)) => Some(Part::LeftHand),
+        (1, Some(Side::Right)) => Some(Part::RightHand),
+        (2, Some(Side::Left)) => Some(Part::LeftFoot),
+        (2, Some(Side::Right)) => Some(Part::RightFoot),
         _ => None,
     }
 }
@@ -339,5 +369,322 @@ mod tests {
         for (name, want) in cases {
             assert_eq!(classify(name), want, "{name}");
         }
+    }
+
+    /// Head, left hand, right hand, left foot, right foot, then joints that are none of them,
+    /// in the naming schemes of the tools that write BVH.
+    const SCHEMES: [(&str, [&str; 5], &[&str]); 16] = [
+        (
+            "CMU",
+            ["Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot"],
+            &["LeftHandIndex1", "LThumb", "LeftToeBase", "LeftUpLeg"],
+        ),
+        (
+            "Mixamo",
+            [
+                "mixamorig:Head",
+                "mixamorig:LeftHand",
+                "mixamorig:RightHand",
+                "mixamorig:LeftFoot",
+                "mixamorig:RightFoot",
+            ],
+            &[
+                "mixamorig:HeadTop_End",
+                "mixamorig:LeftHandThumb1",
+                "mixamorig:LeftToe_End",
+            ],
+        ),
+        (
+            "Bandai Namco",
+            ["Head", "Hand_L", "Hand_R", "Foot_L", "Foot_R"],
+            &["Toes_L", "LowerArm_L", "UpperLeg_R"],
+        ),
+        (
+            "Second Life",
+            [
+                "mHead",
+                "mWristLeft",
+                "mWristRight",
+                "mAnkleLeft",
+                "mAnkleRight",
+            ],
+            &[
+                "mHandMiddle1Left",
+                "mToeLeft",
+                "mFaceForeheadLeft",
+                "mShoulderRight",
+            ],
+        ),
+        (
+            "MakeHuman",
+            ["head", "hand.L", "hand.R", "foot.L", "foot.R"],
+            &["finger1-1.L", "toe1-1.R", "lowerarm01.L"],
+        ),
+        (
+            "Reallusion CC3/CC4",
+            [
+                "CC_Base_Head",
+                "CC_Base_L_Hand",
+                "CC_Base_R_Hand",
+                "CC_Base_L_Foot",
+                "CC_Base_R_Foot",
+            ],
+            &[
+                "CC_Base_L_ForearmTwist01",
+                "CC_Base_L_CalfTwist02",
+                "CC_Base_L_ToeBase",
+                "CC_Base_R_Thumb1",
+                "CC_Base_FacialBone",
+                "CC_Base_L_Eye",
+            ],
+        ),
+        (
+            "Rokoko",
+            ["Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot"],
+            &["LeftFinger1Tip", "LeftToe", "HeadTop_End"],
+        ),
+        (
+            "Xsens MVN",
+            ["Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot"],
+            &["LeftToe", "LeftForeArm", "LeftLowerLeg"],
+        ),
+        (
+            "Perception Neuron",
+            ["Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot"],
+            &["LeftInHandIndex", "LeftHandIndex1", "RightHandThumb3"],
+        ),
+        (
+            "OptiTrack Motive",
+            [
+                "Skeleton_Head",
+                "Skeleton_LHand",
+                "Skeleton_RHand",
+                "Skeleton_LFoot",
+                "Skeleton_RFoot",
+            ],
+            &[
+                "Skeleton_LUArm",
+                "Skeleton_LFArm",
+                "Skeleton_LToe",
+                "Skeleton_RShin",
+            ],
+        ),
+        (
+            "Vicon Shogun",
+            [
+                "Actor1:Head",
+                "Actor1:LeftHand",
+                "Actor1:RightHand",
+                "Actor1:LeftFoot",
+                "Actor1:RightFoot",
+            ],
+            &["Actor1:LeftHandIndex1", "Actor1:LeftToeBase"],
+        ),
+        (
+            "Unreal mannequin",
+            ["head", "hand_l", "hand_r", "foot_l", "foot_r"],
+            &[
+                "ik_hand_l",
+                "ik_hand_gun",
+                "ik_foot_r",
+                "lowerarm_twist_01_l",
+                "ball_l",
+                "thumb_01_l",
+            ],
+        ),
+        (
+            "SMPL",
+            [
+                "head",
+                "left_wrist",
+                "right_wrist",
+                "left_ankle",
+                "right_ankle",
+            ],
+            &["left_collar", "left_knee", "jaw"],
+        ),
+        (
+            "3ds Max Biped",
+            [
+                "Bip01 Head",
+                "Bip01 L Hand",
+                "Bip01 R Hand",
+                "Bip01 L Foot",
+                "Bip01 R Foot",
+            ],
+            &[
+                "Bip01 HeadNub",
+                "Bip01 L Finger0",
+                "Bip01 L Toe0",
+                "Bip01 L Forearm",
+            ],
+        ),
+        (
+            "lower-case research code",
+            ["head", "lhand", "rhand", "lfoot", "rfoot"],
+            &["lshoulder", "ltoe", "lelbow"],
+        ),
+        (
+            "upper-case",
+            ["HEAD", "L_WRIST", "R_WRIST", "L_ANKLE", "R_ANKLE"],
+            &["L_ELBOW", "R_KNEE", "L_TOE"],
+        ),
+    ];
+
+    #[test]
+    fn names_from_every_naming_scheme() {
+        let parts = [
+            Part::Head,
+            Part::LeftHand,
+            Part::RightHand,
+            Part::LeftFoot,
+            Part::RightFoot,
+        ];
+        for (scheme, names, others) in SCHEMES {
+            for (name, part) in names.iter().zip(parts) {
+                assert_eq!(classify(name), Some(part), "{scheme}: {name}");
+            }
+            for name in others {
+                assert_eq!(classify(name), None, "{scheme}: {name}");
+            }
+        }
+    }
+
+    /// A BVH of the given joints (name, parent index), every joint with 3 rotation channels,
+    /// spread out so every bone has a length; one frame.
+    fn skeleton(joints: &[(&str, Option<usize>)]) -> Bvh {
+        fn write(joints: &[(&str, Option<usize>)], j: usize, depth: usize, out: &mut String) {
+            let pad = " ".repeat(depth);
+            let (kw, name) = (if j == 0 { "ROOT" } else { "JOINT" }, joints[j].0);
+            out.push_str(&format!(
+                "{pad}{kw} {name}\n{pad}{{\n{pad} OFFSET {} 1 0\n{pad} CHANNELS 3 Zrotation Xrotation Yrotation\n",
+                j % 3
+            ));
+            let kids: Vec<usize> = (0..joints.len())
+                .filter(|&k| joints[k].1 == Some(j))
+                .collect();
+            if kids.is_empty() {
+                out.push_str(&format!(
+                    "{pad} End Site\n{pad} {{\n{pad}  OFFSET 0 1 0\n{pad} }}\n"
+                ));
+            }
+            for k in kids {
+                write(joints, k, depth + 1, out);
+            }
+            out.push_str(&format!("{pad}}}\n"));
+        }
+        let mut t = String::from("HIERARCHY\n");
+        write(joints, 0, 0, &mut t);
+        t.push_str(&format!(
+            "MOTION\nFrames: 1\nFrame Time: 0.1\n{}\n",
+            vec!["0"; 3 * joints.len()].join(" ")
+        ));
+        bvh2gltf_bvh::parse(t.as_bytes(), &Default::default()).unwrap()
+    }
+
+    fn found(bvh: &Bvh) -> Vec<(Part, &str)> {
+        detect(bvh)
+            .iter()
+            .map(|e| (e.part, bvh.joints[e.joint].name.as_str()))
+            .collect()
+    }
+
+    #[test]
+    fn unreal_ik_bones_near_the_root_are_not_the_hands() {
+        // root > ik_hand_root > ik_hand_l (depth 2), root > pelvis > spine > clavicle_l >
+        // upperarm_l > lowerarm_l > hand_l (depth 6): the nearest candidate would be the IK bone.
+        let bvh = skeleton(&[
+            ("root", None),
+            ("ik_hand_root", Some(0)),
+            ("ik_hand_l", Some(1)),
+            ("ik_foot_l", Some(1)),
+            ("pelvis", Some(0)),
+            ("spine_01", Some(4)),
+            ("head", Some(5)),
+            ("clavicle_l", Some(5)),
+            ("upperarm_l", Some(7)),
+            ("lowerarm_l", Some(8)),
+            ("hand_l", Some(9)),
+            ("thigh_l", Some(4)),
+            ("calf_l", Some(11)),
+            ("foot_l", Some(12)),
+        ]);
+        assert_eq!(
+            found(&bvh),
+            [
+                (Part::Head, "head"),
+                (Part::LeftHand, "hand_l"),
+                (Part::LeftFoot, "foot_l")
+            ]
+        );
+    }
+
+    #[test]
+    fn reallusion_skeletons_with_twist_bones_get_five_effectors() {
+        let bvh = skeleton(&[
+            ("CC_Base_BoneRoot", None),
+            ("CC_Base_Hip", Some(0)),
+            ("CC_Base_Spine01", Some(1)),
+            ("CC_Base_NeckTwist01", Some(2)),
+            ("CC_Base_Head", Some(3)),
+            ("CC_Base_L_Upperarm", Some(2)),
+            ("CC_Base_L_Forearm", Some(5)),
+            ("CC_Base_L_ForearmTwist01", Some(6)),
+            ("CC_Base_L_Hand", Some(6)),
+            ("CC_Base_R_Upperarm", Some(2)),
+            ("CC_Base_R_Forearm", Some(9)),
+            ("CC_Base_R_Hand", Some(10)),
+            ("CC_Base_L_Thigh", Some(1)),
+            ("CC_Base_L_Calf", Some(12)),
+            ("CC_Base_L_CalfTwist01", Some(13)),
+            ("CC_Base_L_Foot", Some(13)),
+            ("CC_Base_L_ToeBase", Some(15)),
+            ("CC_Base_R_Thigh", Some(1)),
+            ("CC_Base_R_Calf", Some(17)),
+            ("CC_Base_R_Foot", Some(18)),
+        ]);
+        let e = detect(&bvh);
+        assert_eq!(
+            found(&bvh),
+            [
+                (Part::Head, "CC_Base_Head"),
+                (Part::LeftHand, "CC_Base_L_Hand"),
+                (Part::RightHand, "CC_Base_R_Hand"),
+                (Part::LeftFoot, "CC_Base_L_Foot"),
+                (Part::RightFoot, "CC_Base_R_Foot")
+            ]
+        );
+        // Hands and feet are two-bone chains: upper arm > forearm > hand.
+        let names = |c: &[usize]| {
+            c.iter()
+                .map(|&j| bvh.joints[j].name.clone())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            names(&e[1].chain),
+            ["CC_Base_L_Upperarm", "CC_Base_L_Forearm", "CC_Base_L_Hand"]
+        );
+    }
+
+    #[test]
+    fn lower_case_names_are_found_too() {
+        let bvh = skeleton(&[
+            ("hips", None),
+            ("chest", Some(0)),
+            ("head", Some(1)),
+            ("lshoulder", Some(1)),
+            ("lelbow", Some(3)),
+            ("lhand", Some(4)),
+            ("rshoulder", Some(1)),
+            ("relbow", Some(6)),
+            ("rhand", Some(7)),
+            ("lhip", Some(0)),
+            ("lknee", Some(9)),
+            ("lfoot", Some(10)),
+            ("rhip", Some(0)),
+            ("rknee", Some(12)),
+            ("rfoot", Some(13)),
+        ]);
+        assert_eq!(found(&bvh).len(), 5, "{:?}", found(&bvh));
     }
 }
