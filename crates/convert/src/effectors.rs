@@ -221,20 +221,15 @@ pub fn chain_for(
 
 /// Detects the effectors of a skeleton by name (see the module docs), in part order.
 ///
-/// When no joint has an effector name, falls back to the topology: every leaf joint (a joint
-/// whose only children are End Sites, or that has none) becomes a [`Part::Custom`] effector, so
-/// feature detection still watches the ends of every limb.
+/// When no joint has an effector name, falls back to the topology: the ends of the (at most
+/// five) longest limbs become [`Part::Custom`] effectors (see [`extremities`]), so feature
+/// detection watches the limbs, not every finger and toe.
 pub fn detect(bvh: &Bvh) -> Vec<Effector> {
     let by_name = detect_by_name(bvh);
     if !by_name.is_empty() {
         return by_name;
     }
-    let children = bvh.child_lists();
-    let leaves: Vec<usize> = (0..bvh.joints.len())
-        .filter(|&j| !bvh.joints[j].end_site && bvh.joints[j].parent.is_some())
-        .filter(|&j| children[j].iter().all(|&c| bvh.joints[c].end_site))
-        .collect();
-    leaves
+    extremities(bvh, 5)
         .into_iter()
         .map(|joint| {
             let (chain, solver) = chain_for(bvh, joint, Part::Custom, &[]);
@@ -246,6 +241,61 @@ pub fn detect(bvh: &Bvh) -> Vec<Effector> {
             }
         })
         .collect()
+}
+
+/// The ends of the `n` longest limbs of the rest pose, in joint order: leaf joints (whose only
+/// children are End Sites, or none) picked one at a time, each time the one whose branch (the
+/// bone length from it up to the nearest joint already on a picked limb, the root at first) is
+/// longest. Fingers and toes branch off a picked arm or leg a few centimetres from its end, so
+/// they come last.
+pub fn extremities(bvh: &Bvh, n: usize) -> Vec<usize> {
+    let children = bvh.child_lists();
+    let leaves: Vec<usize> = (0..bvh.joints.len())
+        .filter(|&j| !bvh.joints[j].end_site && bvh.joints[j].parent.is_some())
+        .filter(|&j| children[j].iter().all(|&c| bvh.joints[c].end_site))
+        .collect();
+    let length = |j: usize| {
+        let o = bvh.joints[j].offset;
+        (o[0] * o[0] + o[1] * o[1] + o[2] * o[2]).sqrt()
+    };
+    let mut covered = vec![false; bvh.joints.len()];
+    for (j, joint) in bvh.joints.iter().enumerate() {
+        covered[j] = joint.parent.is_none();
+    }
+    let mut picked = Vec::new();
+    while picked.len() < n {
+        let branch = |leaf: usize| {
+            let (mut j, mut len) = (leaf, 0.0);
+            while !covered[j] {
+                len += length(j);
+                match bvh.joints[j].parent {
+                    Some(p) => j = p,
+                    None => break,
+                }
+            }
+            len
+        };
+        let best = leaves
+            .iter()
+            .filter(|l| !picked.contains(*l))
+            .map(|&l| (branch(l), l))
+            .fold(None, |b: Option<(f64, usize)>, c| match b {
+                Some(b) if b.0 >= c.0 => Some(b),
+                _ => Some(c),
+            });
+        let Some((_, leaf)) = best else { break };
+        picked.push(leaf);
+        let mut j = leaf;
+        while !covered[j] {
+            covered[j] = true;
+            match bvh.joints[j].parent {
+                Some(p) => j = p,
+                None => break,
+            }
+        }
+    }
+    picked.sort_unstable();
+    picked
 }
 
 fn detect_by_name(bvh: &Bvh) -> Vec<Effector> {
@@ -686,5 +736,51 @@ mod tests {
             ("rfoot", Some(13)),
         ]);
         assert_eq!(found(&bvh).len(), 5, "{:?}", found(&bvh));
+    }
+
+    #[test]
+    fn unnamed_skeletons_watch_their_five_longest_limbs() {
+        // A human shape with anonymous names: two legs with a toe, two arms with three fingers
+        // each, a neck and head. 10 leaves; the fallback keeps the ends of the five limbs.
+        let mut j: Vec<(&str, Option<usize>)> = vec![("j0", None), ("j1", Some(0))];
+        // legs: j2 j3 j4 (+ toe j5), j6 j7 j8 (+ toe j9)
+        j.extend([
+            ("j2", Some(0)),
+            ("j3", Some(2)),
+            ("j4", Some(3)),
+            ("j5", Some(4)),
+        ]);
+        j.extend([
+            ("j6", Some(0)),
+            ("j7", Some(6)),
+            ("j8", Some(7)),
+            ("j9", Some(8)),
+        ]);
+        // neck, head: j10 j11
+        j.extend([("j10", Some(1)), ("j11", Some(10))]);
+        // arms: j12 j13 j14 and fingers j15 j16 j17; j18 j19 j20 and fingers j21 j22 j23
+        j.extend([("j12", Some(1)), ("j13", Some(12)), ("j14", Some(13))]);
+        j.extend([("j15", Some(14)), ("j16", Some(14)), ("j17", Some(14))]);
+        j.extend([("j18", Some(1)), ("j19", Some(18)), ("j20", Some(19))]);
+        j.extend([("j21", Some(20)), ("j22", Some(20)), ("j23", Some(20))]);
+        let bvh = skeleton(&j);
+        let e = detect(&bvh);
+        assert_eq!(e.len(), 5, "{:?}", found(&bvh));
+        assert!(e.iter().all(|e| e.part == Part::Custom));
+        let ends: Vec<&str> = e
+            .iter()
+            .map(|e| bvh.joints[e.joint].name.as_str())
+            .collect();
+        // one end per limb: a toe of each leg, the head, a finger of each hand
+        assert!(
+            ends.contains(&"j5") && ends.contains(&"j9") && ends.contains(&"j11"),
+            "{ends:?}"
+        );
+        let on_arm = |lo: usize, hi: usize| {
+            ends.iter()
+                .filter(|n| (lo..=hi).contains(&n[1..].parse::<usize>().unwrap()))
+                .count()
+        };
+        assert_eq!((on_arm(15, 17), on_arm(21, 23)), (1, 1), "{ends:?}");
     }
 }
