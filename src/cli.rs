@@ -367,11 +367,22 @@ fn write_check(a: &CheckArgs, r: &bvh2gltf_pipeline::check::CheckReport) -> anyh
         if json_to_stdout {
             std::io::stdout().lock().write_all(&j)?;
         } else {
+            create_parent(p)?;
             bvh2gltf_convert::write::write_atomic(p, &j)?;
         }
     }
     if let Some(p) = &a.junit {
+        create_parent(p)?;
         bvh2gltf_convert::write::write_atomic(p, bvh2gltf_pipeline::junit::junit(r).as_bytes())?;
+    }
+    Ok(())
+}
+
+/// Creates the folder a report file goes into (as `convert` does for its output).
+fn create_parent(p: &std::path::Path) -> anyhow::Result<()> {
+    if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
     }
     Ok(())
 }

@@ -358,3 +358,49 @@ fn sweep_over_tolerances_keeps_every_bound_and_meshopt_is_smaller() {
         }
     }
 }
+
+#[test]
+fn an_output_that_is_a_folder_or_not_gltf_is_a_usage_error_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = write_small(dir.path());
+    let folder = format!("{}/", dir.path().display());
+    let txt = dir.path().join("out.txt");
+    for (out, want) in [
+        (folder.as_str(), "is a folder: name the file, e.g."),
+        (
+            txt.to_str().unwrap(),
+            "has neither a .glb nor a .gltf extension",
+        ),
+    ] {
+        let a = bin()
+            .arg("convert")
+            .arg(&input)
+            .args(["-o", out])
+            .assert()
+            .code(2);
+        let stderr = String::from_utf8(a.get_output().stderr.clone()).unwrap();
+        assert!(
+            stderr.contains(want) && stderr.lines().count() == 1,
+            "{stderr}"
+        );
+    }
+    assert!(!txt.exists());
+}
+
+#[test]
+fn check_creates_the_folders_of_its_report_files() {
+    let p = crate::util::project::Project::new();
+    p.sample("walk", "in/walk.bvh");
+    p.config(crate::util::project::CONFIG);
+    assert!(p.run(&["build"]).status.success());
+    let o = p.run(&[
+        "check",
+        "--junit",
+        "reports/ci/check.xml",
+        "--json",
+        "reports/check.json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(p.path("reports/ci/check.xml").is_file());
+    assert!(p.path("reports/check.json").is_file());
+}

@@ -166,7 +166,7 @@ impl Report {
             None => String::new(),
         };
         format!(
-            "{} -> {}: {} joints, {}/{} frames kept ({:.1}% removed), {} bytes; error max {} ({:.3} cm) mean {} of height{ik}; scale {} ({}); {:.3}s",
+            "{} -> {}: {} joints, {}/{} frames kept ({:.1}% removed), {} bytes; error max {} ({:.3} cm) mean {} of height{ik}; {}; {:.3}s",
             r.input,
             r.output,
             r.joints,
@@ -177,7 +177,6 @@ impl Report {
             pct(r.error.sampler.max_pct),
             r.error.sampler.max_cm,
             pct(r.error.sampler.mean_pct),
-            r.scale,
             r.scale_reason,
             r.seconds
         )
@@ -585,6 +584,7 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
             output.display()
         )));
     }
+    check_output_path(input, output)?;
     let bvh = read_bvh(input, settings.strict)?;
     let name = clip_name(input);
     let done = encode_measured(&bvh, &name, settings, output)?;
@@ -605,6 +605,30 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
     };
     let input = input.display().to_string();
     Ok(done.report(&bvh, settings, &input, output, format, bytes, start))
+}
+
+/// An output path must name a `.glb` or `.gltf` file, not a folder.
+fn check_output_path(input: &Path, output: &Path) -> Result<()> {
+    let would = output.join(default_output(Path::new(
+        input
+            .file_name()
+            .unwrap_or(std::ffi::OsStr::new("clip.bvh")),
+    )));
+    let text = output.to_string_lossy();
+    if output.is_dir() || text.ends_with('/') || text.ends_with(std::path::MAIN_SEPARATOR) {
+        return Err(Error::Usage(format!(
+            "output {} is a folder: name the file, e.g. {}",
+            output.display(),
+            would.display()
+        )));
+    }
+    match output.extension().and_then(|e| e.to_str()) {
+        Some(e) if e.eq_ignore_ascii_case("glb") || e.eq_ignore_ascii_case("gltf") => Ok(()),
+        _ => Err(Error::Usage(format!(
+            "output {} has neither a .glb nor a .gltf extension (binary glTF or JSON + .bin)",
+            output.display()
+        ))),
+    }
 }
 
 /// Re-measures a written file (GLB bytes) against its BVH under the settings it was made with.
