@@ -6,8 +6,9 @@
 use std::path::Path;
 
 use bvh2gltf_bvh::{parse, ParseOptions};
-use bvh2gltf_convert::convert::{convert_bvh, measure_glb};
+use bvh2gltf_convert::convert::convert_bvh;
 use bvh2gltf_convert::keys::KeyMode;
+use bvh2gltf_convert::measure::measure_glb;
 use bvh2gltf_convert::write;
 use bvh2gltf_convert::Settings;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};

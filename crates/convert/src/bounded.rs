@@ -1144,7 +1144,7 @@ mod tests {
                 let out = build(&bvh, &conv, "t", &opts).unwrap();
                 let enc = crate::write::encode(&out.model, None).unwrap();
                 let glb = crate::write::glb_bytes(&enc).unwrap();
-                let err = crate::convert::measure_glb(
+                let err = crate::measure::measure_glb(
                     &bvh,
                     &glb,
                     &conv,

@@ -8,9 +8,9 @@
 //! time bits, repeated while something improves); a candidate is accepted only when the file
 //! *as decoded* (by the runtime's meshopt decoder, then [`Rig`]) plays within `T * (1 - guard)`
 //! under both runtime models of [`crate::playback`]: the spec sampler (what
-//! [`measure_glb`](crate::convert::measure_glb) measures) and three.js (raw slerp, non-unit
+//! [`measure_glb`](crate::measure::measure_glb) measures) and three.js (raw slerp, non-unit
 //! quaternions used as they are). The smallest accepted file over all shares wins; the winner is
-//! measured once more with [`measure_glb`](crate::convert::measure_glb) itself, and nothing over
+//! measured once more with [`measure_glb`](crate::measure::measure_glb) itself, and nothing over
 //! `T` is ever returned.
 //!
 //! Everything is deterministic: the same input and settings give the same bytes.
@@ -113,7 +113,7 @@ pub struct Compressed {
     pub bounded: bounded::Outcome,
     /// Size of the chosen fit written uncompressed (our plain writer), in bytes.
     pub plain_bytes: usize,
-    /// The decoded file's error as [`measure_glb`](crate::convert::measure_glb) reports it.
+    /// The decoded file's error as [`measure_glb`](crate::measure::measure_glb) reports it.
     pub error: measure::ErrorStats,
     /// Largest error of the decoded file, output units, spec sampler.
     pub max_err_normalized: f64,
@@ -478,7 +478,7 @@ pub fn meshopt_within(
     };
     // The final check, on the returned bytes, by the converter's own measurement.
     let report =
-        crate::convert::measure_glb(bvh, &c.glb, conversion, height, Path::new("out.glb"))?;
+        crate::measure::measure_glb(bvh, &c.glb, conversion, height, Path::new("out.glb"))?;
     let got = units(report.sampler.max_pct, height, conversion.scale);
     if got > tolerance || c.raw > tolerance {
         return Err(Error::Compress(format!(
@@ -712,7 +712,7 @@ mod tests {
                 let (c, tol, height) = run(&bvh, &conv, share);
                 for bytes in [&c.glb, &c.twin] {
                     let e =
-                        crate::convert::measure_glb(&bvh, bytes, &conv, height, Path::new("t.glb"))
+                        crate::measure::measure_glb(&bvh, bytes, &conv, height, Path::new("t.glb"))
                             .unwrap();
                     let got = units(e.sampler.max_pct, height, conv.scale);
                     assert!(got <= tol, "{share}: {got} > {tol}");

@@ -11,24 +11,13 @@ use crate::bounded;
 use crate::effectors::{self, Effector};
 use crate::error::{Error, Result};
 use crate::keys::{self, KeyMode, Space};
-use crate::measure::{self, BytesByKind, ErrorStats};
+use crate::measure::{self, measure_glb, BytesByKind, ErrorReport};
 use crate::settings::{Compress, Settings};
 use crate::units::{choose_scale, Conversion, ScaleChoice, UpAxis};
 use crate::write::{self, Format};
 use bvh2gltf_bvh::fk as skeleton;
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_bvh::{parse, ParseOptions};
-use bvh2gltf_runtime::Rig;
-
-/// Restoration error figures of a conversion report.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-#[non_exhaustive]
-pub struct ErrorReport {
-    /// Error of the runtime's LINEAR sampler alone, against the BVH forward kinematics.
-    pub sampler: ErrorStats,
-    /// Error after the IK pass (null when the file has no IK targets).
-    pub ik: Option<ErrorStats>,
-}
 
 /// What a conversion did and measured (`--report json` prints this).
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -305,30 +294,6 @@ pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Prepare
         effectors,
         bounded: None,
     })
-}
-
-/// Measures encoded GLB bytes against the BVH forward kinematics: the sampler alone, and with the
-/// IK pass when the file has IK chains.
-pub fn measure_glb(
-    bvh: &Bvh,
-    glb: &[u8],
-    conv: &Conversion,
-    height: f64,
-    path: &Path,
-) -> Result<ErrorReport> {
-    let rig = Rig::from_slice(glb, path)?;
-    let reference = skeleton::world_positions(bvh);
-    let err = |message| Error::Gltf {
-        path: path.to_path_buf(),
-        message,
-    };
-    let sampler = measure::compare_with(bvh, &reference, &rig, conv, height, false).map_err(err)?;
-    let ik = if rig.ik.is_empty() {
-        None
-    } else {
-        Some(measure::compare_with(bvh, &reference, &rig, conv, height, true).map_err(err)?)
-    };
-    Ok(ErrorReport { sampler, ik })
 }
 
 fn same_file(a: &Path, b: &Path) -> bool {

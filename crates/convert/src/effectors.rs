@@ -126,7 +126,8 @@ const NOT_A_BODY_PART: [&str; 11] = [
 /// side and the one before it the part, with the side (`l`, `left`, `r`, `right`) next to the part
 /// for hands and feet, and no side for the head; any words may come before (`CC_Base_L_Hand`,
 /// `Bip01 L Foot`, `Skeleton_LHand`). A single word may join side and part (`lhand`, `rfoot`).
-/// A name with a word of [`NOT_A_BODY_PART`] (`ik_hand_l`, `HeadTop_End`) is not an effector.
+/// A name with a word such as `ik`, `twist`, `end` or `nub` (`ik_hand_l`, `HeadTop_End`) is not
+/// an effector.
 pub fn classify(name: &str) -> Option<Part> {
     let n = name.rsplit([':', '|']).next().unwrap_or(name);
     let mut t = tokens(n);

@@ -7,8 +7,12 @@
 
 use glam::DVec3;
 
+use std::path::Path;
+
 use crate::animation::key_time;
+use crate::error::{Error, Result};
 use crate::units::Conversion;
+use bvh2gltf_bvh::fk as skeleton;
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_runtime::Rig;
 
@@ -233,4 +237,38 @@ pub fn bytes_by_kind(glb: &[u8]) -> crate::Result<BytesByKind> {
         scales,
         other: total.saturating_sub(json_bytes + times + rotations + translations + scales),
     })
+}
+
+/// Restoration error figures of a conversion report.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[non_exhaustive]
+pub struct ErrorReport {
+    /// Error of the runtime's LINEAR sampler alone, against the BVH forward kinematics.
+    pub sampler: ErrorStats,
+    /// Error after the IK pass (null when the file has no IK targets).
+    pub ik: Option<ErrorStats>,
+}
+
+/// Measures encoded GLB bytes against the BVH forward kinematics: the sampler alone, and with the
+/// IK pass when the file has IK chains.
+pub fn measure_glb(
+    bvh: &Bvh,
+    glb: &[u8],
+    conv: &Conversion,
+    height: f64,
+    path: &Path,
+) -> Result<ErrorReport> {
+    let rig = Rig::from_slice(glb, path)?;
+    let reference = skeleton::world_positions(bvh);
+    let err = |message| Error::Gltf {
+        path: path.to_path_buf(),
+        message,
+    };
+    let sampler = compare_with(bvh, &reference, &rig, conv, height, false).map_err(err)?;
+    let ik = if rig.ik.is_empty() {
+        None
+    } else {
+        Some(compare_with(bvh, &reference, &rig, conv, height, true).map_err(err)?)
+    };
+    Ok(ErrorReport { sampler, ik })
 }

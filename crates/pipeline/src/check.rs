@@ -20,7 +20,8 @@ use super::inputs::{self, Input};
 use super::manifest::{self, Manifest};
 use super::validate;
 use super::{paths, PipelineError, Result};
-use bvh2gltf_convert::convert::{measure_output, parse_bvh, removed_pct, ErrorReport};
+use bvh2gltf_convert::convert::{measure_output, parse_bvh, removed_pct};
+use bvh2gltf_convert::measure::ErrorReport;
 
 /// Figures re-measured from an input and its output file.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]

@@ -8,11 +8,12 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 
 use bvh2gltf_convert::convert::{
-    self as conversion, clip_name, convert_bvh, measure_glb, read_bvh, removed_pct,
+    self as conversion, clip_name, convert_bvh, read_bvh, removed_pct,
 };
 use bvh2gltf_convert::error::Result;
 use bvh2gltf_convert::features::Detector;
 use bvh2gltf_convert::keys::{KeyMode, Space};
+use bvh2gltf_convert::measure::measure_glb;
 use bvh2gltf_convert::settings::{Compress, Tolerance};
 use bvh2gltf_convert::write;
 use bvh2gltf_convert::Settings;

@@ -369,7 +369,7 @@ mod tests {
                     tried += 1;
                     if let Ok(s) = validate(Path::new("x.glb"), &bad, &bvh) {
                         // Still valid: then measuring it must work too.
-                        let _ = bvh2gltf_convert::convert::measure_glb(
+                        let _ = bvh2gltf_convert::measure::measure_glb(
                             &bvh,
                             &bad,
                             &conv,
