@@ -37,8 +37,11 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 /// Error bounds (in % of the skeleton height) of the `--keys bounded` variants and the summary.
 const BOUNDS: [&str; 3] = ["0.03", "0.1", "0.5"];
 /// Bumped when the layout of a cache entry or the way it is measured changes.
-const CACHE_VERSION: &str = "size-table-cache-v1";
+const CACHE_VERSION: &str = "size-table-cache-v2";
 const MESHOPT_EXTS: [&str; 2] = ["EXT_meshopt_compression", "KHR_meshopt_compression"];
+/// Only widens the component types allowed for *mesh* attributes: in a file without meshes
+/// (gltfpack declares it on every output) the data is core glTF.
+const MESH_QUANTIZATION: &str = "KHR_mesh_quantization";
 
 const HELP: &str = "\
 size-table: regenerate docs/SIZE.md and docs/size.csv (bvh2gltf vs glTF-Transform and gltfpack,
@@ -269,6 +272,8 @@ struct Meas {
     bytes: Option<u64>,
     ext_required: Vec<String>,
     ext_used: Vec<String>,
+    /// Number of meshes in the file (decides whether `KHR_mesh_quantization` matters).
+    meshes: u64,
     /// The oracle's final `key=value` line.
     oracle: BTreeMap<String, String>,
     /// Validator errors, warnings, infos, hints.
@@ -284,6 +289,7 @@ impl Meas {
             bytes: None,
             ext_required: Vec::new(),
             ext_used: Vec::new(),
+            meshes: 0,
             oracle: BTreeMap::new(),
             val: None,
             cached: false,
@@ -304,8 +310,12 @@ impl Meas {
     fn size(&self) -> Option<u64> {
         self.bytes.filter(|_| self.ok())
     }
+    /// Playable as core glTF: nothing required, or only `KHR_mesh_quantization` in a file
+    /// without meshes (where it changes nothing).
     fn core(&self) -> bool {
-        self.ext_required.is_empty()
+        self.ext_required
+            .iter()
+            .all(|e| e == MESH_QUANTIZATION && self.meshes == 0)
     }
     fn meshopt(&self) -> bool {
         self.ext_required
@@ -315,7 +325,7 @@ impl Meas {
     fn to_json(&self) -> Value {
         json!({
             "bytes": self.bytes, "ext_required": self.ext_required, "ext_used": self.ext_used,
-            "oracle": self.oracle, "val": self.val, "reason": self.reason,
+            "meshes": self.meshes, "oracle": self.oracle, "val": self.val, "reason": self.reason,
         })
     }
     fn from_json(v: &Value) -> Option<Meas> {
@@ -344,6 +354,7 @@ impl Meas {
             bytes: Some(v.get("bytes")?.as_u64()?),
             ext_required: list("ext_required")?,
             ext_used: list("ext_used")?,
+            meshes: v.get("meshes")?.as_u64()?,
             oracle,
             val: Some(val.try_into().ok()?),
             cached: true,
@@ -506,7 +517,11 @@ fn json_strings(v: &Value, key: &str) -> Vec<String> {
 }
 
 fn utc_now() -> String {
-    let secs = SystemTime::now()
+    utc(SystemTime::now())
+}
+
+fn utc(t: SystemTime) -> String {
+    let secs = t
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_secs() as i64)
         .unwrap_or(0);
@@ -645,6 +660,10 @@ impl Ctx {
             Ok(j) => {
                 m.ext_required = json_strings(&j, "extensionsRequired");
                 m.ext_used = json_strings(&j, "extensionsUsed");
+                m.meshes = j
+                    .get("meshes")
+                    .and_then(Value::as_array)
+                    .map_or(0, |a| a.len() as u64);
             }
             Err(e) => {
                 return Meas {
@@ -898,6 +917,50 @@ fn tool_versions(o: &Opts) -> (Vec<(String, String)>, String) {
     (v, sig.hex())
 }
 
+/// "commit X (clean|with local changes: ...), binary PATH (N bytes, built T, hash H)".
+fn provenance(o: &Opts) -> String {
+    let git = |args: &[&str]| -> Option<String> {
+        let r = run(Path::new("git"), &strs(args), Duration::from_secs(60)).ok()?;
+        r.success().then(|| r.stdout.trim_end().to_string())
+    };
+    let generated = [o.out.join("SIZE.md"), o.out.join("size.csv")]
+        .map(|p| p.display().to_string().trim_start_matches("./").to_string());
+    let commit = match git(&["rev-parse", "HEAD"]) {
+        Some(head) => {
+            let changed: Vec<String> = git(&["status", "--porcelain", "--untracked-files=no"])
+                .unwrap_or_default()
+                .lines()
+                .filter_map(|l| l.get(3..))
+                .filter(|p| !generated.iter().any(|g| g == p))
+                .map(|p| format!("`{p}`"))
+                .collect();
+            let state = if changed.is_empty() {
+                "clean tree".to_string()
+            } else {
+                format!("local changes in {}", changed.join(", "))
+            };
+            format!("commit `{head}` ({state})")
+        }
+        None => "no git commit found".to_string(),
+    };
+    let bin = match fs::read(&o.bin) {
+        Ok(b) => {
+            let built = fs::metadata(&o.bin)
+                .and_then(|m| m.modified())
+                .map(utc)
+                .unwrap_or_else(|_| "?".into());
+            format!(
+                "binary `{}` ({} bytes, built {built}, FNV-1a-128 `{}`)",
+                o.bin.display(),
+                b.len(),
+                hash_of(&b)
+            )
+        }
+        Err(e) => format!("binary `{}` unreadable: {e}", o.bin.display()),
+    };
+    format!("{commit}, {bin}")
+}
+
 fn main() {
     if let Err(e) = real_main() {
         eprintln!("error: {e:#}");
@@ -941,6 +1004,8 @@ fn real_main() -> Result<()> {
     fs::create_dir_all(&tmp.0)?;
 
     let (versions, toolsig) = tool_versions(&opts);
+    let provenance = provenance(&opts);
+    eprintln!("size-table: {provenance}");
     let ctx = Ctx {
         bin: opts.bin.clone(),
         tools: opts.tools.clone(),
@@ -1081,6 +1146,7 @@ fn real_main() -> Result<()> {
         cached,
         only: opts.only.clone(),
         corpus: opts.corpus.display().to_string(),
+        provenance,
     };
     let md = render_md(&info, &files, &vars, &grid);
     let csv = render_csv(&files, &vars, &grid);
@@ -1114,6 +1180,8 @@ struct RunInfo {
     cached: usize,
     only: Vec<String>,
     corpus: String,
+    /// Commit and binary the table was made with.
+    provenance: String,
 }
 
 fn fmt_err(v: f64) -> String {
@@ -1205,40 +1273,142 @@ fn ext_label(grid: &[Vec<Meas>], vi: usize) -> (String, bool) {
     (label, core && !sets.is_empty())
 }
 
-/// Summary of one "ours vs best peer within a bound" column.
+/// Like-for-like classes of the summary: core glTF files against core glTF files, meshopt
+/// against meshopt.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Core,
+    Meshopt,
+}
+
+impl Kind {
+    const ALL: [Kind; 2] = [Kind::Core, Kind::Meshopt];
+    fn name(self) -> &'static str {
+        match self {
+            Kind::Core => "core",
+            Kind::Meshopt => "meshopt",
+        }
+    }
+    fn of(self, m: &Meas) -> bool {
+        match self {
+            Kind::Core => m.core(),
+            Kind::Meshopt => m.meshopt(),
+        }
+    }
+    /// Our `--keys bounded` variant of this kind at a bound.
+    fn ours(self, bound: &str) -> String {
+        match self {
+            Kind::Core => format!("b{bound}"),
+            Kind::Meshopt => format!("b{bound}+mo"),
+        }
+    }
+}
+
+/// One file at one bound and kind: our bounded output vs the smallest peer output of the same
+/// kind whose oracle max error is within the bound.
+struct Duel<'a> {
+    ours: Option<&'a Meas>,
+    best: Option<(&'a Variant, &'a Meas)>,
+    /// Our output exists, is of the right kind and within the bound.
+    ours_valid: bool,
+}
+
+impl Duel<'_> {
+    /// Our bytes / the best peer's bytes.
+    fn ratio(&self) -> Option<f64> {
+        let o = self.ours.and_then(Meas::size)?;
+        let p = self.best.and_then(|(_, m)| m.size())?;
+        (o > 0 && p > 0).then(|| o as f64 / p as f64)
+    }
+    /// Ours is valid and smaller than every peer output of its kind within the bound (also
+    /// when no peer output meets the bound).
+    fn win(&self) -> bool {
+        self.ours_valid && self.ratio().map_or(self.best.is_none(), |r| r < 1.0)
+    }
+}
+
+fn duel<'a>(vars: &'a [Variant], row: &'a [Meas], bound: &str, kind: Kind) -> Duel<'a> {
+    let limit: f64 = bound.parse().unwrap_or(0.0);
+    let within = |m: &Meas| m.max_err().is_some_and(|e| e <= limit);
+    let ours = vars
+        .iter()
+        .position(|v| v.id == kind.ours(bound))
+        .map(|vi| &row[vi]);
+    let best = vars
+        .iter()
+        .zip(row)
+        .filter(|(v, m)| v.is_peer() && within(m) && kind.of(m))
+        .min_by_key(|(_, m)| m.size().unwrap_or(u64::MAX));
+    Duel {
+        ours,
+        best,
+        ours_valid: ours.is_some_and(|m| within(m) && kind.of(m)),
+    }
+}
+
+/// Summary of one bound and kind over all files.
 #[derive(Default)]
 struct Agg {
-    log_sum: f64,
+    files: usize,
+    wins: usize,
+    /// Ours valid, and no peer output of the kind meets the bound.
+    no_peer: usize,
+    /// Ours valid and a peer output meets the bound: the ratio counts.
     compared: usize,
     smaller: usize,
-    over: usize,
+    /// Ours missing, failed, over the bound or of the wrong kind (never a win).
+    invalid: usize,
+    log_sum: f64,
     ours_bytes: u64,
     peer_bytes: u64,
-    no_peer: usize,
 }
 
 impl Agg {
+    fn add(&mut self, d: &Duel) {
+        self.files += 1;
+        self.wins += usize::from(d.win());
+        if !d.ours_valid {
+            self.invalid += 1;
+            return;
+        }
+        match d.ratio() {
+            Some(r) => {
+                self.compared += 1;
+                self.smaller += usize::from(r < 1.0);
+                self.log_sum += r.ln();
+                self.ours_bytes += d.ours.and_then(Meas::size).unwrap_or(0);
+                self.peer_bytes += d.best.and_then(|(_, m)| m.size()).unwrap_or(0);
+            }
+            None => self.no_peer += 1,
+        }
+    }
     fn geomean(&self) -> String {
         if self.compared == 0 {
             "–".into()
         } else {
-            format!("**{:.3}**", (self.log_sum / self.compared as f64).exp())
-        }
-    }
-    fn of(&self, k: usize) -> String {
-        if self.compared == 0 {
-            "–".into()
-        } else {
-            format!("{k} of {}", self.compared)
+            format!("{:.3}", (self.log_sum / self.compared as f64).exp())
         }
     }
     fn sums(&self) -> String {
         if self.compared == 0 {
             "– | –".into()
         } else {
-            format!("{} | {}", self.ours_bytes, self.peer_bytes)
+            format!(
+                "{} | {} ({:.3})",
+                self.ours_bytes,
+                self.peer_bytes,
+                self.ours_bytes as f64 / self.peer_bytes.max(1) as f64
+            )
         }
     }
+}
+
+fn meas_brief(m: &Meas) -> String {
+    format!(
+        "{} B ({} %)",
+        m.bytes.unwrap_or(0),
+        fmt_err(m.max_err().unwrap_or(f64::NAN))
+    )
 }
 
 fn render_md(info: &RunInfo, files: &[FileCtx], vars: &[Variant], grid: &[Vec<Meas>]) -> String {
@@ -1270,6 +1440,7 @@ fn render_md(info: &RunInfo, files: &[FileCtx], vars: &[Variant], grid: &[Vec<Me
         "Regenerated on {} by (from the project root):\n\n    {}\n",
         info.date, info.command
     );
+    let _ = writeln!(s, "Made with {}.\n", info.provenance);
     let vers: Vec<String> = info
         .versions
         .iter()
@@ -1307,9 +1478,135 @@ fn render_md(info: &RunInfo, files: &[FileCtx], vars: &[Variant], grid: &[Vec<Me
          Every measurement, including validator results, is in `size.csv` beside this file.\n"
     );
 
+    // Headline summary.
+    let summary: Vec<[Agg; 2]> = BOUNDS
+        .iter()
+        .map(|b| {
+            Kind::ALL.map(|kind| {
+                let mut a = Agg::default();
+                for row in grid {
+                    a.add(&duel(vars, row, b, kind));
+                }
+                a
+            })
+        })
+        .collect();
+    let peers_of = |kind: Kind| -> String {
+        let ids: Vec<String> = vars
+            .iter()
+            .enumerate()
+            .filter(|(vi, v)| v.is_peer() && grid.iter().any(|r| r[*vi].ok() && kind.of(&r[*vi])))
+            .map(|(_, v)| format!("`{}`", v.id))
+            .collect();
+        if ids.is_empty() {
+            "none".into()
+        } else {
+            ids.join(", ")
+        }
+    };
+    let _ = writeln!(s, "## Summary\n");
+    let _ = writeln!(
+        s,
+        "Per bound and kind, like for like: our `--keys bounded --tolerance B%` output (core) and \
+         the same with `--compress meshopt` (meshopt) against every peer output of the same kind \
+         whose oracle max error is ≤ B %. **core** = no extension needed to play it: \
+         `extensionsRequired` empty, or only `KHR_mesh_quantization` in a file without meshes \
+         (gltfpack declares it on every output; it only concerns mesh attributes, and the \
+         animation data it writes, normalized-short rotations, is core glTF); **meshopt** = \
+         requires `EXT_meshopt_compression`. Peer variants of each kind in this run: core {}; \
+         meshopt {}. **Ours smaller** = our file is \
+         within the bound, of the kind, and smaller than every peer output of the kind within \
+         the bound (including files where none is). Bytes and geomean ratio ours / smallest such \
+         peer are over the files where a peer output meets the bound.\n",
+        peers_of(Kind::Core),
+        peers_of(Kind::Meshopt)
+    );
+    let _ = writeln!(
+        s,
+        "| bound | kind | ours smaller (of {n}) | no peer within the bound | ours over the bound / failed | compared files | bytes ours \\| best peer (ratio) | geomean ratio |"
+    );
+    let _ = writeln!(s, "|--:|---|--:|--:|--:|--:|--:|--:|");
+    for (b, aggs) in BOUNDS.iter().zip(&summary) {
+        for (kind, a) in Kind::ALL.iter().zip(aggs) {
+            let _ = writeln!(
+                s,
+                "| {b} % | {} | **{}** | {} | {} | {} | {} | **{}** |",
+                kind.name(),
+                a.wins,
+                a.no_peer,
+                a.invalid,
+                a.compared,
+                a.sums().replace(" | ", " \\| "),
+                a.geomean()
+            );
+        }
+    }
+    let _ = writeln!(s, "\nFiles where ours is **not** smaller (ratio ≥ 1: ours is as big or bigger; + % = how much bigger):\n");
+    let mut losses = 0;
+    for b in BOUNDS {
+        for kind in Kind::ALL {
+            for (fi, f) in files.iter().enumerate() {
+                let d = duel(vars, &grid[fi], b, kind);
+                if d.win() {
+                    continue;
+                }
+                losses += 1;
+                let id = kind.ours(b);
+                let ours = match d.ours {
+                    Some(m) if m.ok() && !d.ours_valid => {
+                        format!(
+                            "`{id}` {} is over the bound or not {}",
+                            meas_brief(m),
+                            kind.name()
+                        )
+                    }
+                    Some(m) if m.ok() => format!("`{id}` {}", meas_brief(m)),
+                    Some(m) => format!("`{id}` {}: {}", cell(m, |_| String::new()), m.reason),
+                    None => format!("`{id}` not run"),
+                };
+                let peer = match (d.best, d.ratio()) {
+                    (Some((v, m)), Some(r)) => format!(
+                        " vs `{}` {}: ratio {r:.3} ({:+.1} %)",
+                        v.id,
+                        meas_brief(m),
+                        (r - 1.0) * 100.0
+                    ),
+                    (Some((v, m)), None) => format!(" vs `{}` {}", v.id, meas_brief(m)),
+                    (None, _) => " (no peer within the bound)".into(),
+                };
+                let _ = writeln!(s, "- ≤ {b} % {}: {} — {ours}{peer}", kind.name(), f.rel);
+            }
+        }
+    }
+    if losses == 0 {
+        let _ = writeln!(s, "None.");
+    }
+    let ours_issues = files
+        .iter()
+        .enumerate()
+        .flat_map(|(fi, _)| vars.iter().zip(&grid[fi]))
+        .filter(|(v, m)| !v.is_peer() && m.ok())
+        .filter(|(_, m)| m.val.is_none_or(|[e, w, _, _]| e > 0 || w > 0))
+        .count();
+    let ours_ok = files
+        .iter()
+        .enumerate()
+        .flat_map(|(fi, _)| vars.iter().zip(&grid[fi]))
+        .filter(|(v, m)| !v.is_peer() && m.ok())
+        .count();
+    let _ = writeln!(
+        s,
+        "\nValidator on our {ours_ok} outputs: {}.\n",
+        if ours_issues == 0 {
+            "all errors=0 warnings=0".to_string()
+        } else {
+            format!("{ours_issues} with errors or warnings or not validated (listed below)")
+        }
+    );
+
     // Variants and totals.
     let _ = writeln!(s, "## Variants and totals\n");
-    let _ = writeln!(s, "Variants marked \\* need a glTF extension (`extensionsRequired` of the output), so compare them with each other, not with core glTF files. Totals: sum of bytes, max over files of max error, mean over files of mean error.\n");
+    let _ = writeln!(s, "Variants marked \\* declare `extensionsRequired` in their output (which of them still count as core glTF is explained in the summary). Totals: sum of bytes, max over files of max error, mean over files of mean error.\n");
     let _ = writeln!(
         s,
         "| id | by | command | extensionsRequired | files | total bytes | max err % | mean err % |"
@@ -1344,113 +1641,65 @@ fn render_md(info: &RunInfo, files: &[FileCtx], vars: &[Variant], grid: &[Vec<Me
         "\n† over the files that variant produced only (see the files column).\n"
     );
 
-    // Summary per bound.
-    let _ = writeln!(s, "## Summary: smallest file within an error bound\n");
+    // Per bound: one table of files.
+    let _ = writeln!(s, "## Per bound: smallest file within the error bound\n");
     let _ = writeln!(
         s,
-        "For each bound, per file: our `--keys bounded --tolerance` output vs the smallest **peer** output \
-         whose oracle max error is within the bound — core glTF against core glTF (peer variants \
-         with no `extensionsRequired` for that file), and meshopt against meshopt (peer outputs \
-         requiring `EXT_meshopt_compression`, i.e. `gp-af0-cc`). Ratio = our bytes / peer bytes \
-         (< 1: ours is smaller). ✗ marks our file when its oracle max error exceeds the bound (it still counts in the ratios). \
-         `none` = no peer output meets the bound.\n"
+        "Per file: our output, the smallest peer output of the same kind within the bound (id, bytes, \
+         oracle max error %) and the ratio ours / peer. ✗ marks our file when it is over the bound \
+         or not of its column's kind (never a win, left out of the ratios). `none` = no peer output \
+         of that kind meets the bound.\n"
     );
-    let vid = |id: &str| vars.iter().position(|v| v.id == id);
-    for b in BOUNDS {
-        let bound: f64 = b.parse().unwrap_or(0.0);
+    for (b, aggs) in BOUNDS.iter().zip(&summary) {
         let _ = writeln!(s, "### max error ≤ {b} %\n");
         let _ = writeln!(s, "| file | ours core `b{b}` | best core peer | ratio | ours meshopt `b{b}+mo` | best meshopt peer | ratio |");
         let _ = writeln!(s, "|---|--:|--:|--:|--:|--:|--:|");
-        let mut agg = [Agg::default(), Agg::default()];
-        let mut rows = String::new();
         for (fi, f) in files.iter().enumerate() {
-            let _ = write!(rows, "| {} ", f.rel);
-            for (k, (ours_id, want_meshopt)) in
-                [(format!("b{b}"), false), (format!("b{b}+mo"), true)]
-                    .into_iter()
-                    .enumerate()
-            {
-                let ours = vid(&ours_id).map(|vi| &grid[fi][vi]);
-                let best = vars
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, v)| v.is_peer())
-                    .map(|(vi, v)| (v, &grid[fi][vi]))
-                    .filter(|(_, m)| m.ok() && m.max_err().is_some_and(|e| e <= bound))
-                    .filter(|(_, m)| if want_meshopt { m.meshopt() } else { m.core() })
-                    .min_by_key(|(_, m)| m.size().unwrap_or(u64::MAX));
-                let ours_cell = match ours {
+            let _ = write!(s, "| {} ", f.rel);
+            for kind in Kind::ALL {
+                let d = duel(vars, &grid[fi], b, kind);
+                let ours_cell = match d.ours {
                     Some(m) if m.ok() => {
-                        let over = if m.max_err().is_some_and(|e| e > bound) {
-                            " ✗"
-                        } else {
-                            ""
-                        };
-                        let kind = if want_meshopt && !m.meshopt() {
-                            " (not meshopt)"
-                        } else if !want_meshopt && !m.core() {
-                            " (needs ext.)"
-                        } else {
-                            ""
-                        };
-                        format!(
-                            "{} ({}){over}{kind}",
-                            m.bytes.unwrap_or(0),
-                            fmt_err(m.max_err().unwrap_or(f64::NAN))
-                        )
+                        let flag = if d.ours_valid { "" } else { " ✗" };
+                        let kind_note = if kind.of(m) { "" } else { " (other kind)" };
+                        format!("{}{flag}{kind_note}", meas_brief(m))
                     }
                     Some(m) => cell(m, |_| String::new()),
                     None => "n/a".into(),
                 };
-                let peer_cell = match best {
-                    Some((v, m)) => format!(
-                        "{} {} ({})",
-                        v.id,
-                        m.bytes.unwrap_or(0),
-                        fmt_err(m.max_err().unwrap_or(f64::NAN))
-                    ),
+                let peer_cell = match d.best {
+                    Some((v, m)) => format!("{} {}", v.id, meas_brief(m)),
                     None => "none".into(),
                 };
-                let ratio = match (ours.and_then(Meas::size), best.and_then(|(_, m)| m.size())) {
-                    (Some(o), Some(p)) if p > 0 && o > 0 => {
-                        let r = o as f64 / p as f64;
-                        let a = &mut agg[k];
-                        a.log_sum += r.ln();
-                        a.compared += 1;
-                        a.smaller += usize::from(o < p);
-                        a.over +=
-                            usize::from(ours.and_then(Meas::max_err).is_some_and(|e| e > bound));
-                        a.ours_bytes += o;
-                        a.peer_bytes += p;
-                        format!("{r:.3}")
-                    }
-                    _ => "–".into(),
+                let ratio = match d.ratio() {
+                    Some(r) if d.ours_valid => format!("{r:.3}"),
+                    Some(r) => format!("({r:.3})"),
+                    None => "–".into(),
                 };
-                if best.is_none() {
-                    agg[k].no_peer += 1;
-                }
-                let _ = write!(rows, "| {ours_cell} | {peer_cell} | {ratio} ");
+                let _ = write!(s, "| {ours_cell} | {peer_cell} | {ratio} ");
             }
-            rows.push_str("|\n");
+            s.push_str("|\n");
         }
-        s.push_str(&rows);
-        let [a0, a1] = &agg;
+        let [a0, a1] = aggs;
         let row = |label: &str, f: &dyn Fn(&Agg) -> String| {
             format!("| **{label}** | | | {} | | | {} |\n", f(a0), f(a1))
         };
-        s.push_str(&row("geomean ratio", &|a| a.geomean()));
-        s.push_str(&row("ours smaller", &|a| a.of(a.smaller)));
-        s.push_str(&row("ours over the bound (✗)", &|a| a.of(a.over)));
+        s.push_str(&row("geomean ratio (compared files)", &|a| a.geomean()));
+        s.push_str(&row(
+            "ours smaller than every peer within the bound",
+            &|a| format!("{} of {}", a.wins, a.files),
+        ));
+        s.push_str(&row("… of which no peer within the bound", &|a| {
+            a.no_peer.to_string()
+        }));
+        s.push_str(&row("ours over the bound / failed (✗)", &|a| {
+            a.invalid.to_string()
+        }));
         let _ = writeln!(
             s,
-            "| **bytes summed over compared files** | {} | | {} | |",
+            "| **bytes summed over compared files: ours, peer** | {} | | {} | |\n",
             a0.sums(),
             a1.sums()
-        );
-        let _ = writeln!(
-            s,
-            "| **files with no peer within the bound** | | {} | | | {} | |\n",
-            a0.no_peer, a1.no_peer
         );
     }
 
@@ -1709,6 +1958,18 @@ mod tests {
     #[test]
     fn utc_date_is_sane() {
         assert!(utc_now().starts_with("20"));
+    }
+
+    #[test]
+    fn mesh_quantization_without_meshes_is_core() {
+        let mut m = Meas::fail(Status::Ok, "");
+        m.ext_required = vec![MESH_QUANTIZATION.into()];
+        assert!(m.core() && !m.meshopt());
+        m.meshes = 1;
+        assert!(!m.core());
+        m.meshes = 0;
+        m.ext_required.push("EXT_meshopt_compression".into());
+        assert!(!m.core() && m.meshopt());
     }
 
     #[test]
