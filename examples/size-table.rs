@@ -630,7 +630,10 @@ impl Ctx {
         if !m.ok() || m.val.is_none() {
             return;
         }
-        let tmp = dir.join(format!(".{key}.{}.tmp", std::process::id()));
+        // Unique per write: two jobs whose outputs are byte-identical share the key.
+        static WRITES: AtomicUsize = AtomicUsize::new(0);
+        let n = WRITES.fetch_add(1, Ordering::SeqCst);
+        let tmp = dir.join(format!(".{key}.{}.{n}.tmp", std::process::id()));
         let res = fs::write(&tmp, serde_json::to_vec(&m.to_json()).unwrap_or_default())
             .and_then(|_| fs::rename(&tmp, dir.join(format!("{key}.json"))));
         if let Err(e) = res {
