@@ -446,14 +446,10 @@ fn encode_measured(bvh: &Bvh, name: &str, settings: &Settings, output: &Path) ->
         Compress::Meshopt => encode_meshopt(bvh, name, settings)?,
     };
     let error = measure_glb(bvh, &glb, &c.conversion, c.height, output)?;
-    let tolerance_units = (settings.keys == KeyMode::Bounded).then(|| {
-        settings
-            .tolerance
-            .output_units(c.height, c.conversion.scale)
-    });
-    if let Some(bound) = tolerance_units {
+    let m = Measurement::new(error, c.height, c.conversion.scale, settings);
+    if let Some(bound) = m.tolerance_units {
         // The final check, on the encoded bytes: a file breaking the bound is never emitted.
-        let got = error.sampler.max_pct / 100.0 * c.height * c.conversion.scale;
+        let got = m.max_error_units();
         if got.is_nan() || got > bound {
             return Err(Error::BoundBroken {
                 path: output.to_path_buf(),
@@ -465,8 +461,8 @@ fn encode_measured(bvh: &Bvh, name: &str, settings: &Settings, output: &Path) ->
     Ok(Measured {
         prepared: c,
         glb,
-        error,
-        tolerance_units,
+        error: m.error,
+        tolerance_units: m.tolerance_units,
         meshopt,
     })
 }
@@ -607,14 +603,7 @@ pub fn measure_output(
     let scale = choose_scale(settings.scale, skeleton::body_size(bvh)).factor;
     let conversion = Conversion::new(scale, settings.up);
     let error = measure_glb(bvh, glb, &conversion, height, path)?;
-    let tolerance_units =
-        (settings.keys == KeyMode::Bounded).then(|| settings.tolerance.output_units(height, scale));
-    Ok(Measurement {
-        height,
-        scale,
-        error,
-        tolerance_units,
-    })
+    Ok(Measurement::new(error, height, scale, settings))
 }
 
 /// The figures [`measure_output`] finds.
@@ -632,6 +621,18 @@ pub struct Measurement {
 }
 
 impl Measurement {
+    /// The figures of a measured file, with its bound (bounded keys) from the settings.
+    fn new(error: ErrorReport, height: f64, scale: f64, settings: &Settings) -> Measurement {
+        let tolerance_units = (settings.keys == KeyMode::Bounded)
+            .then(|| settings.tolerance.output_units(height, scale));
+        Measurement {
+            height,
+            scale,
+            error,
+            tolerance_units,
+        }
+    }
+
     /// The largest error in output units.
     pub fn max_error_units(&self) -> f64 {
         self.error.sampler.max_pct / 100.0 * self.height * self.scale

@@ -152,6 +152,11 @@ pub fn run(
         .par_iter()
         .map(|(f, d, sp, t)| run_one(f, base, *d, *sp, *t).map_err(|e| e.to_string()))
         .collect();
+    split(results)
+}
+
+/// The successes in order, and each distinct failure once.
+fn split<T>(results: Vec<std::result::Result<T, String>>) -> (Vec<T>, Vec<String>) {
     let mut samples = Vec::new();
     let mut failures = Vec::new();
     for r in results {
@@ -162,6 +167,15 @@ pub fn run(
         }
     }
     (samples, failures)
+}
+
+/// A CSV field: quoted (with doubled quotes) when it holds a comma or a quote.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
 }
 
 /// Averages samples per (detector, space, threshold), in the order of first appearance.
@@ -266,11 +280,7 @@ pub fn table(rows: &[Row]) -> String {
 pub fn csv(samples: &[Sample]) -> String {
     let mut s = String::from("file,detector,space,threshold_deg,frames,kept_frames,removed_pct,sampler_mean_pct,sampler_max_pct,ik_mean_pct,ik_max_pct,bytes\n");
     for x in samples {
-        let file = if x.file.contains([',', '"']) {
-            format!("\"{}\"", x.file.replace('"', "\"\""))
-        } else {
-            x.file.clone()
-        };
+        let file = csv_field(&x.file);
         let _ = writeln!(
             s,
             "{file},{},{},{},{},{},{:.4},{:.6},{:.6},{:.6},{:.6},{}",
@@ -459,16 +469,7 @@ pub fn run_bounded(
             })
         })
         .collect();
-    let mut samples = Vec::new();
-    let mut failures = Vec::new();
-    for r in results {
-        match r {
-            Ok(s) => samples.push(s),
-            Err(e) if !failures.contains(&e) => failures.push(e),
-            Err(_) => {}
-        }
-    }
-    (samples, failures)
+    split(results)
 }
 
 /// The bounded samples per (tolerance, storage) as a Markdown table: files, total bytes, keys,
@@ -512,11 +513,7 @@ pub fn bounded_csv(samples: &[BoundedSample]) -> String {
         "file,tolerance,tolerance_pct,compress,frames,keys,kept_frames,removed_pct,mean_pct,max_pct,bytes\n",
     );
     for x in samples {
-        let file = if x.file.contains([',', '"']) {
-            format!("\"{}\"", x.file.replace('"', "\"\""))
-        } else {
-            x.file.clone()
-        };
+        let file = csv_field(&x.file);
         let _ = writeln!(
             s,
             "{file},{},{:.6},{},{},{},{},{:.4},{:.6},{:.6},{}",
