@@ -166,6 +166,8 @@ pub struct Stats {
     pub max_err_raw: f64,
     /// Fit rounds (full refits after local repairs).
     pub fits: usize,
+    /// Joints whose barely moving rotation was folded into a constant before fitting.
+    pub prefolded: usize,
 }
 
 /// A bounded fit: the model to write, the union of key frames, and figures.
@@ -180,6 +182,7 @@ pub struct Outcome {
 }
 
 /// The source motion in glTF space.
+#[derive(Clone)]
 struct Source {
     n: usize,
     frames: usize,
@@ -199,6 +202,73 @@ struct Source {
     ctrl: Vec<Vec<usize>>,
     rot_anim: Vec<bool>,
     pos_anim: Vec<bool>,
+    children: Vec<Vec<usize>>,
+}
+
+/// Per joint, the points its rotation places: descendants reached through joints without an
+/// animated rotation (the first joint with one, and End Sites, end a path).
+fn placed(children: &[Vec<usize>], rot_anim: &[bool]) -> Vec<Vec<usize>> {
+    let mut ctrl = vec![Vec::new(); children.len()];
+    for (j, c) in ctrl.iter_mut().enumerate() {
+        let mut stack: Vec<usize> = children[j].iter().rev().copied().collect();
+        while let Some(d) = stack.pop() {
+            c.push(d);
+            if !rot_anim[d] {
+                stack.extend(children[d].iter().rev());
+            }
+        }
+    }
+    ctrl
+}
+
+impl Source {
+    /// Folds joints whose rotation barely moves into a constant (their mean), when the points
+    /// below them, with every folded joint on the way constant too, stay within `limit` of the
+    /// source with the ancestors exact; their parents' fits then place those points directly.
+    /// Returns the folded joints and their constants.
+    fn prefold(&mut self, limit: f64) -> Vec<(usize, [f32; 4])> {
+        let n = self.n;
+        // reach: farthest descendant at the first frame
+        let mut reach = vec![0.0f64; n];
+        for d in (0..n).rev() {
+            let mut a = self.parent[d];
+            while let Some(j) = a {
+                let r = (self.world[d] - self.world[j]).length();
+                reach[j] = reach[j].max(r);
+                a = self.parent[j];
+            }
+        }
+        let mut acc = vec![0.0f64; n];
+        let mut folded = Vec::new();
+        for j in (0..n).rev() {
+            let below = self.children[j].iter().fold(0.0f64, |a, &c| a.max(acc[c]));
+            if !self.rot_anim[j] {
+                acc[j] = below;
+                continue;
+            }
+            let mean = self.rot[j]
+                .iter()
+                .fold(DQuat::from_xyzw(0.0, 0.0, 0.0, 0.0), |a, &q| a + q);
+            let c = quat32(mean);
+            let cq = dq(c).normalize();
+            if !cq.is_finite() {
+                continue;
+            }
+            let angle = self.rot[j]
+                .iter()
+                .fold(0.0f64, |a, q| a.max(cq.angle_between(*q)));
+            let dev = angle * reach[j] + below;
+            if dev <= limit {
+                acc[j] = dev;
+                self.rot_anim[j] = false;
+                folded.push((j, c));
+            }
+        }
+        if !folded.is_empty() {
+            self.ctrl = placed(&self.children, &self.rot_anim);
+        }
+        folded
+    }
 }
 
 impl Source {
@@ -248,16 +318,7 @@ impl Source {
             }
             levels[depth[j]].push(j);
         }
-        let mut ctrl = vec![Vec::new(); n];
-        for (j, c) in ctrl.iter_mut().enumerate() {
-            let mut stack: Vec<usize> = children[j].iter().rev().copied().collect();
-            while let Some(d) = stack.pop() {
-                c.push(d);
-                if !rot_anim[d] {
-                    stack.extend(children[d].iter().rev());
-                }
-            }
-        }
+        let ctrl = placed(&children, &rot_anim);
         Source {
             n,
             frames,
@@ -270,6 +331,7 @@ impl Source {
             levels,
             ctrl,
             rot_anim,
+            children,
             pos_anim,
         }
     }
@@ -903,6 +965,40 @@ pub fn build(bvh: &Bvh, conv: &Conversion, name: &str, opts: &Options) -> crate:
     }
     let src = Source::new(bvh, conv);
     let target = opts.tolerance * (1.0 - opts.margin);
+    let rest = animation::build(bvh, conv, &[], name, &[]).nodes;
+    // First with the barely moving joints folded (their parents then place their points); if
+    // that cannot meet the bound, without.
+    let mut folded_src = src.clone();
+    let folded = folded_src.prefold(target * PREFOLD);
+    if !folded.is_empty() {
+        let mut base = base.clone();
+        for &(j, c) in &folded {
+            base.nodes[j].rotation = c;
+        }
+        match fit(&folded_src, base, &rest, name, opts, target) {
+            Ok(mut o) => {
+                o.stats.prefolded = folded.len();
+                return Ok(o);
+            }
+            Err(crate::Error::ToleranceUnreachable(_)) => {}
+            Err(e) => return Err(e),
+        }
+    }
+    fit(&src, base, &rest, name, opts, target)
+}
+
+/// Share of the bound the joints folded before fitting may use up ([`Source::prefold`]).
+const PREFOLD: f64 = 1.0;
+
+/// The fit-and-verify rounds of [`build`] on one source.
+fn fit(
+    src: &Source,
+    base: Model,
+    rest: &[animation::Node],
+    name: &str,
+    opts: &Options,
+    target: f64,
+) -> crate::Result<Outcome> {
     let mut forced = vec![false; src.frames];
     for &s in &opts.seed {
         if s < src.frames {
@@ -921,11 +1017,11 @@ pub fn build(bvh: &Bvh, conv: &Conversion, name: &str, opts: &Options) -> crate:
     for round in 0..24 {
         fits += 1;
         let t0 = std::time::Instant::now();
-        let plans = fit_all(&src, &base.nodes, &budget, cap, &forced);
+        let plans = fit_all(src, &base.nodes, &budget, cap, &forced);
         let t1 = t0.elapsed().as_secs_f64();
-        let pose = Pose::new(&src, &base.nodes, &plans);
-        let (en, mut over) = pose.max_error(&src, Runtime::Normalized, target);
-        let (er, over_raw) = pose.max_error(&src, Runtime::Raw, target);
+        let pose = Pose::new(src, &base.nodes, &plans);
+        let (en, mut over) = pose.max_error(src, Runtime::Normalized, target);
+        let (er, over_raw) = pose.max_error(src, Runtime::Raw, target);
         over.extend(over_raw);
         if debug {
             let keys: Vec<String> = plans
@@ -944,7 +1040,7 @@ pub fn build(bvh: &Bvh, conv: &Conversion, name: &str, opts: &Options) -> crate:
             );
         }
         if over.is_empty() && en <= target && er <= target {
-            return Ok(assemble(&src, base, plans, name, 1.0, 1, en, er, fits));
+            return Ok(assemble(src, base, rest, plans, name, [en, er], fits));
         }
         over.sort_unstable();
         over.dedup();
@@ -975,21 +1071,18 @@ pub fn build(bvh: &Bvh, conv: &Conversion, name: &str, opts: &Options) -> crate:
     )))
 }
 
-#[allow(clippy::too_many_arguments)]
 fn assemble(
     src: &Source,
     mut model: Model,
+    rest: &[animation::Node],
     plans: Vec<Plan>,
     name: &str,
-    scale: f64,
-    chain: usize,
-    en: f64,
-    er: f64,
+    [en, er]: [f64; 2],
     fits: usize,
 ) -> Outcome {
     let mut stats = Stats {
-        budget_scale: scale,
-        chain_tracks: chain,
+        budget_scale: 1.0,
+        chain_tracks: 1,
         max_err_normalized: en,
         max_err_raw: er,
         fits,
@@ -1020,6 +1113,9 @@ fn assemble(
                 stats.folded += 1;
             }
             Plan::Rot(j, fr, keys) => {
+                // the track sets the node's rotation: the node keeps the rest pose (as with
+                // every other key mode), not a value nothing plays
+                model.nodes[*j].rotation = rest[*j].rotation;
                 let times = set_of(fr, &mut time_sets);
                 stats.rotation_keys += keys.len();
                 tracks.push(Track {
@@ -1030,6 +1126,7 @@ fn assemble(
                 });
             }
             Plan::Pos(j, fr, keys) => {
+                model.nodes[*j].translation = rest[*j].translation;
                 let times = set_of(fr, &mut time_sets);
                 stats.translation_keys += keys.len();
                 tracks.push(Track {

@@ -41,6 +41,9 @@ pub struct Search {
     /// Shares of the tolerance given to the key fit (the rest is left to the filters); each is
     /// tried and the smallest file wins.
     pub shares: Vec<f64>,
+    /// Shares tried with every frame kept on every animated track (one shared time set: what
+    /// the filters' delta coding packs best on short or noisy clips).
+    pub dense_shares: Vec<f64>,
     /// QUATERNION filter bits per component tried for rotations (within 4..=16).
     pub rotation_bits: RangeInclusive<u8>,
     /// EXPONENTIAL mantissa bits tried for translations (lossless storage is always a candidate).
@@ -58,6 +61,7 @@ impl Default for Search {
     fn default() -> Search {
         Search {
             shares: vec![0.9, 0.75, 0.6],
+            dense_shares: vec![0.5],
             rotation_bits: 6..=16,
             vector_bits: vec![8, 10, 12, 14, 16, 18, 20],
             vector_modes: vec![
@@ -76,6 +80,8 @@ impl Default for Search {
 pub struct Choice {
     /// Share of the tolerance given to the key fit.
     pub share: f64,
+    /// True when the fit kept every frame on every animated track.
+    pub dense: bool,
     /// Meshopt encoder settings.
     pub options: meshopt::Options,
 }
@@ -90,8 +96,9 @@ impl std::fmt::Display for Choice {
         };
         write!(
             f,
-            "share {}, rotations {}, translations {} ({mode}), times {}",
+            "share {}{}, rotations {}, translations {} ({mode}), times {}",
             self.share,
+            if self.dense { " (every frame)" } else { "" },
             bits(self.options.rotation_bits),
             bits(self.options.vector_bits),
             bits(self.options.time_bits)
@@ -444,8 +451,13 @@ pub fn meshopt_within(
         limit: tolerance * (1.0 - search.guard),
     };
     let mut tried = 0;
-    let mut best: Option<(Candidate, f64, bounded::Outcome, usize)> = None;
-    for &share in &search.shares {
+    let mut best: Option<(Candidate, (f64, bool), bounded::Outcome, usize)> = None;
+    let fits = search
+        .shares
+        .iter()
+        .map(|&s| (s, false))
+        .chain(search.dense_shares.iter().map(|&s| (s, true)));
+    for (share, dense) in fits {
         if !(share > 0.0 && share <= 1.0) {
             return Err(Error::Settings(format!(
                 "a tolerance share must be in (0, 1], not {share}"
@@ -453,7 +465,11 @@ pub fn meshopt_within(
         }
         let opts = bounded::Options {
             tolerance: tolerance * share,
-            seed: Vec::new(),
+            seed: if dense {
+                (0..bvh.frames).collect()
+            } else {
+                Vec::new()
+            },
             margin: bounded::DEFAULT_MARGIN,
         };
         // A share too small for int16 rotations: try the next one.
@@ -467,11 +483,11 @@ pub fn meshopt_within(
         let bin = bin.unwrap_or(&[]);
         if let Some(c) = best_for_fit(&ctx, search, &root, bin, &mut tried)? {
             if best.as_ref().is_none_or(|b| c.glb.len() < b.0.glb.len()) {
-                best = Some((c, share, fit, plain.len()));
+                best = Some((c, (share, dense), fit, plain.len()));
             }
         }
     }
-    let Some((c, share, fit, plain_bytes)) = best else {
+    let Some((c, (share, dense), fit, plain_bytes)) = best else {
         return Err(Error::Compress(format!(
             "no key fit and meshopt setting plays back within {tolerance:.4e} (output units)"
         )));
@@ -494,6 +510,7 @@ pub fn meshopt_within(
         twin,
         choice: Choice {
             share,
+            dense,
             options: c.options,
         },
         bounded: fit,

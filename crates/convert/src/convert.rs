@@ -108,6 +108,8 @@ pub struct MeshoptReport {
     pub lossless: bool,
     /// Share of the tolerance given to the key fit (the rest went to the filters).
     pub tolerance_share: Option<f64>,
+    /// True when the fit kept every frame on every animated track (one shared time set).
+    pub dense: bool,
     /// Bits per component of the QUATERNION filter for rotations (null: lossless).
     pub rotation_bits: Option<u8>,
     /// Mantissa bits of the EXPONENTIAL filter for translations (null: lossless).
@@ -382,6 +384,7 @@ fn encode_meshopt(
         let report = MeshoptReport {
             lossless: true,
             tolerance_share: None,
+            dense: false,
             rotation_bits: None,
             translation_bits: None,
             time_bits: None,
@@ -407,6 +410,7 @@ fn encode_meshopt(
     let report = MeshoptReport {
         lossless: false,
         tolerance_share: Some(out.choice.share),
+        dense: out.choice.dense,
         rotation_bits: out.choice.options.rotation_bits,
         translation_bits: out.choice.options.vector_bits,
         time_bits: out.choice.options.time_bits,

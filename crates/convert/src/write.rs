@@ -1,9 +1,9 @@
 //! [`Model`] -> glTF 2.0 bytes (gltf-json), and atomic writing of `.glb` or `.gltf` + `.bin`.
 //!
 //! Buffer layout: inverse bind matrices, then every key-time set, then every track's float values,
-//! then (with [`RotationEncoding::Int16`]) the int16 rotations, each accessor 4-byte aligned in its
-//! own region (one buffer view per kind, no stride). Key-time accessors
-//! carry min/max as the spec requires. Output is deterministic: no timestamps, no map ordering.
+//! then (with [`RotationEncoding::Int16`]) the int16 rotations, each accessor 4-byte aligned; two
+//! unnamed buffer views without stride, one for the matrices and one for all animation data
+//! (every more view or name only adds JSON; the meshopt encoder regroups by kind). Key-time accessors carry min/max as the spec requires. Output is deterministic: no timestamps, no map ordering.
 
 use std::path::{Path, PathBuf};
 
@@ -86,24 +86,6 @@ fn push_f32(bin: &mut Vec<u8>, values: &[f32]) -> usize {
     at
 }
 
-fn view(
-    root: &mut json::Root,
-    start: usize,
-    end: usize,
-    name: &str,
-) -> json::Index<json::buffer::View> {
-    root.push(json::buffer::View {
-        buffer: json::Index::new(0),
-        byte_length: USize64::from(end - start),
-        byte_offset: Some(USize64::from(start)),
-        byte_stride: None,
-        name: Some(name.to_string()),
-        target: None,
-        extensions: None,
-        extras: Default::default(),
-    })
-}
-
 /// Encodes a model as a glTF document with one binary buffer (`uri` None for GLB).
 pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
     if !all_finite(model) {
@@ -124,6 +106,20 @@ pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
         ..Default::default()
     };
     let mut bin = Vec::new();
+    // Two unnamed views: the inverse bind matrices (the validator wants a view used as IBM to
+    // hold nothing else) and every animation accessor (each more view or name adds only JSON);
+    // their lengths are set once the data is in.
+    let plain_view = || json::buffer::View {
+        buffer: json::Index::new(0),
+        byte_length: USize64::from(0u64),
+        byte_offset: None,
+        byte_stride: None,
+        name: None,
+        target: None,
+        extensions: None,
+        extras: Default::default(),
+    };
+    let ibm_view = root.push(plain_view());
 
     // Nodes
     let mut child_lists: Vec<Vec<json::Index<json::Node>>> = vec![Vec::new(); model.nodes.len()];
@@ -152,11 +148,9 @@ pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
         .collect();
 
     // Skin
-    let ibm_view = {
-        let flat: Vec<f32> = model.inverse_bind.iter().flatten().copied().collect();
-        let at = push_f32(&mut bin, &flat);
-        view(&mut root, at, bin.len(), "inverseBindMatrices")
-    };
+    let flat: Vec<f32> = model.inverse_bind.iter().flatten().copied().collect();
+    push_f32(&mut bin, &flat);
+    root.buffer_views[ibm_view.value()].byte_length = USize64::from(bin.len());
     let ibm = root.push(accessor(
         ibm_view,
         0,
@@ -173,13 +167,16 @@ pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
             .iter()
             .map(|&j| json::Index::new(j as u32))
             .collect(),
-        name: Some("skeleton".to_string()),
-        skeleton: (roots.len() == 1).then(|| roots[0]),
+        name: None,
+        // optional, and the scene's single root says the same: left out
+        skeleton: None,
     });
 
     // Animation
     if let Some(clip) = &model.clip {
+        let data = root.push(plain_view());
         let start = bin.len();
+        root.buffer_views[data.value()].byte_offset = Some(USize64::from(start));
         let mut time_accessors = Vec::with_capacity(clip.time_sets.len());
         let mut time_ranges = Vec::new();
         for times in &clip.time_sets {
@@ -192,34 +189,32 @@ pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
             let at = push_f32(&mut bin, times);
             time_ranges.push((at - start, times.len(), times[0], times[times.len() - 1]));
         }
-        let tv = view(&mut root, start, bin.len(), "keyTimes");
         for (off, count, lo, hi) in time_ranges {
             time_accessors.push(root.push(accessor(
-                tv,
+                data,
                 off,
                 count,
                 json::accessor::Type::Scalar,
                 Some((serde_json::json!([lo]), serde_json::json!([hi]))),
             )));
         }
-        // Float values in one view; int16 rotations (when asked) in a second one.
+        // Float values, then int16 rotations (when asked), each 4-byte aligned.
         let int16 = clip.rotations == RotationEncoding::Int16;
         let is_i16 = |t: &crate::animation::Track| int16 && t.property == Property::Rotation;
-        let start = bin.len();
         let mut outs = vec![0; clip.tracks.len()];
         for (k, t) in clip.tracks.iter().enumerate().filter(|(_, t)| !is_i16(t)) {
             outs[k] = push_f32(&mut bin, &t.values) - start;
         }
-        let ov = (bin.len() > start).then(|| view(&mut root, start, bin.len(), "keyValues"));
-        let start = bin.len();
         for (k, t) in clip.tracks.iter().enumerate().filter(|(_, t)| is_i16(t)) {
             outs[k] = bin.len() - start;
             for v in &t.values {
                 let c = (*v as f64 * 32767.0).round().clamp(-32767.0, 32767.0) as i16;
                 bin.extend_from_slice(&c.to_le_bytes());
             }
+            while bin.len() % 4 != 0 {
+                bin.push(0);
+            }
         }
-        let rv = (bin.len() > start).then(|| view(&mut root, start, bin.len(), "rotationValues"));
         let mut channels = Vec::new();
         let mut samplers = Vec::new();
         for (t, off) in clip.tracks.iter().zip(outs) {
@@ -233,10 +228,7 @@ pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
                     json::animation::Property::Translation,
                 ),
             };
-            let Some(v) = (if is_i16(t) { rv } else { ov }) else {
-                return Err(Error::Encode("a track has no values".to_string()));
-            };
-            let mut acc = accessor(v, off, t.values.len() / t.property.width(), type_, None);
+            let mut acc = accessor(data, off, t.values.len() / t.property.width(), type_, None);
             if is_i16(t) {
                 acc.component_type = Valid(json::accessor::GenericComponentType(
                     json::accessor::ComponentType::I16,
@@ -270,6 +262,7 @@ pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
             ),
             None => None,
         };
+        root.buffer_views[data.value()].byte_length = USize64::from(bin.len() - start);
         root.push(json::Animation {
             extensions: None,
             extras,
@@ -305,9 +298,9 @@ pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
     })
 }
 
-/// glTF JSON without the properties that only repeat the specification's default: a sampler's
-/// `"interpolation": "LINEAR"`, a view's or accessor's `"byteOffset": 0` (a short clip's file is
-/// mostly JSON).
+/// glTF JSON without the properties that only repeat the specification's default (a sampler's
+/// `"interpolation": "LINEAR"`, a view's or accessor's `"byteOffset": 0`) and with whole numbers
+/// written without a fraction (a short clip's file is mostly JSON).
 pub fn without_defaults(json: &[u8]) -> Result<Vec<u8>> {
     let mut doc: serde_json::Value = serde_json::from_slice(json)
         .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
@@ -330,7 +323,24 @@ pub fn without_defaults(json: &[u8]) -> Result<Vec<u8>> {
     {
         drop_if(anim.get_mut("samplers"), "interpolation", "LINEAR".into());
     }
-    serde_json::to_vec(&doc).map_err(|e| Error::Encode(format!("JSON: {e}")))
+    let mut out = Vec::with_capacity(json.len());
+    let mut ser = serde_json::Serializer::with_formatter(&mut out, ShortNumbers);
+    serde::Serialize::serialize(&doc, &mut ser).map_err(|e| Error::Encode(format!("JSON: {e}")))?;
+    Ok(out)
+}
+
+/// Compact JSON that writes whole floating-point numbers without a fraction (`0` for `0.0`
+/// and `-0.0`, `42` for `42.0`): the same values, fewer bytes.
+struct ShortNumbers;
+
+impl serde_json::ser::Formatter for ShortNumbers {
+    fn write_f64<W: ?Sized + std::io::Write>(&mut self, w: &mut W, v: f64) -> std::io::Result<()> {
+        if v.fract() == 0.0 && v.abs() < 1e15 {
+            write!(w, "{}", v as i64)
+        } else {
+            serde_json::ser::CompactFormatter.write_f64(w, v)
+        }
+    }
 }
 
 /// A GLB file with [`without_defaults`] applied to its JSON chunk.

@@ -210,6 +210,13 @@ impl Rig {
                         ));
                     }
                 }
+                let node = c_json.target.node.value();
+                if node >= root.nodes.len() {
+                    return Err(gltf_err(
+                        path,
+                        format!("animation channel targets node {node}, which does not exist"),
+                    ));
+                }
                 let reader = ch.reader(|b| buffers.get(b.index()).map(|v| v.as_slice()));
                 let times: Vec<f32> = reader
                     .read_inputs()
@@ -231,8 +238,7 @@ impl Rig {
                     return Err(gltf_err(
                         path,
                         format!(
-                            "channel on node {} has {} key times but {} values",
-                            ch.target().node().index(),
+                            "channel on node {node} has {} key times but {} values",
                             times.len(),
                             values.len() / width
                         ),
@@ -245,7 +251,7 @@ impl Rig {
                     ));
                 }
                 channels.push(Channel {
-                    node: ch.target().node().index(),
+                    node,
                     target,
                     times,
                     values,

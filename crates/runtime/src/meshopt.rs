@@ -995,7 +995,8 @@ pub fn encode(root: &mut json::Root, bin: &[u8], options: &Options) -> Result<En
             byte_length: USize64::from(c.decoded.len()),
             byte_offset: Some(USize64::from(offset)),
             byte_stride: None,
-            name: g.name.clone(),
+            // names only in the report: in the file they would only add JSON
+            name: None,
             target: None,
             extensions: ext.map(|others| json::extensions::buffer::View { others }),
             extras: Default::default(),
@@ -1587,8 +1588,9 @@ mod tests {
             let (json_bytes, chunk) = read_glb(&glb).unwrap();
             let stored = json::Root::from_slice(json_bytes).unwrap();
             let dec = decode(&glb).unwrap();
-            let rot_view = stored
-                .buffer_views
+            // (the report lists the views in file order; the file itself names none)
+            let rot_view = enc
+                .views
                 .iter()
                 .position(|v| v.name.as_deref() == Some("rotations"))
                 .unwrap();
