@@ -12,11 +12,12 @@
 use std::fmt;
 use std::path::{Component, Path, PathBuf};
 
-use globset::{GlobBuilder, GlobMatcher, GlobSet, GlobSetBuilder};
+use globset::{Glob, GlobBuilder, GlobSet, GlobSetBuilder};
 use serde::de::{self, DeserializeSeed, Deserializer, MapAccess, Visitor};
 use serde::Deserialize;
 use toml::Spanned;
 
+use super::log::{capped, MAX_ECHO};
 use super::{PipelineError, Result};
 use bvh2gltf_convert::error::Location;
 use bvh2gltf_convert::settings::deserialize_non_negative;
@@ -154,7 +155,7 @@ pub struct Root {
 pub struct Patterns {
     /// The globs as written.
     pub globs: Vec<String>,
-    set: GlobSet,
+    set: GlobSets,
 }
 
 impl Patterns {
@@ -171,7 +172,6 @@ pub struct Rule {
     pub glob: String,
     /// Line of the rule in the file.
     pub line: usize,
-    matcher: GlobMatcher,
     layer: Layer,
 }
 
@@ -198,12 +198,15 @@ pub struct Config {
     pub convert: Settings,
     /// Per-path overrides, in file order.
     pub rules: Vec<Rule>,
+    /// The globs of `rules`, compiled once, in the same order.
+    rule_set: GlobSets,
     /// `[check]` budgets.
     pub budgets: Budgets,
 }
 
-/// Builds one glob matcher; a glob without `/` matches a file name at any depth (as in `.gitignore`).
-fn glob_matcher(pattern: &str) -> std::result::Result<GlobMatcher, String> {
+/// Parses one glob (syntax only; compiling is [`GlobSets::new`]'s); a glob without `/` matches a file
+/// name at any depth (as in `.gitignore`).
+fn parse_glob(pattern: &str) -> std::result::Result<Glob, String> {
     let full = if pattern.contains('/') {
         pattern.trim_start_matches("./").to_string()
     } else {
@@ -213,8 +216,74 @@ fn glob_matcher(pattern: &str) -> std::result::Result<GlobMatcher, String> {
         .literal_separator(true)
         .case_insensitive(true)
         .build()
-        .map(|g| g.compile_matcher())
-        .map_err(|e| format!("bad glob `{pattern}`: {}", e.kind()))
+        .map_err(|e| format!("bad glob `{}`: {}", capped(pattern, MAX_ECHO), e.kind()))
+}
+
+/// Globs compiled together per set: one set of thousands of globs exceeds the regex engine's
+/// size limit; sets of this many keep compiling linear in the number of globs.
+const GLOBS_PER_SET: usize = 256;
+
+/// Globs compiled once, in sets of [`GLOBS_PER_SET`], matched as one list.
+#[derive(Clone, Debug, Default)]
+struct GlobSets {
+    sets: Vec<GlobSet>,
+}
+
+impl GlobSets {
+    /// Compiles parsed globs. When a set cannot be compiled (a glob whose regex is too large or
+    /// too deeply nested), returns the index of the first glob that cannot be compiled on its own
+    /// (None when only several of them together are too large) and why.
+    fn new(globs: &[(Glob, &str)]) -> std::result::Result<GlobSets, (Option<usize>, String)> {
+        let build = |gs: &[(Glob, &str)]| {
+            let mut b = GlobSetBuilder::new();
+            for (g, _) in gs {
+                b.add(g.clone());
+            }
+            b.build()
+        };
+        let mut sets = Vec::with_capacity(globs.len().div_ceil(GLOBS_PER_SET));
+        for (c, chunk) in globs.chunks(GLOBS_PER_SET).enumerate() {
+            let set = build(chunk).map_err(|all| {
+                for (k, one) in chunk.iter().enumerate() {
+                    if let Err(e) = build(std::slice::from_ref(one)) {
+                        return (
+                            Some(c * GLOBS_PER_SET + k),
+                            format!(
+                                "glob `{}` cannot be compiled ({}); simplify it",
+                                capped(one.1, MAX_ECHO),
+                                capped(&e.kind().to_string(), MAX_ECHO)
+                            ),
+                        );
+                    }
+                }
+                (
+                    None,
+                    format!(
+                        "these globs together cannot be compiled ({}); use simpler globs",
+                        capped(&all.kind().to_string(), MAX_ECHO)
+                    ),
+                )
+            })?;
+            sets.push(set);
+        }
+        Ok(GlobSets { sets })
+    }
+
+    /// True when any glob matches.
+    fn is_match(&self, rel: &str) -> bool {
+        self.sets.iter().any(|s| s.is_match(rel))
+    }
+
+    /// The indices of the globs that match, in ascending order.
+    fn matches(&self, rel: &str) -> Vec<usize> {
+        let mut out = Vec::new();
+        for (c, s) in self.sets.iter().enumerate() {
+            let mut m = s.matches(rel);
+            m.sort_unstable();
+            out.extend(m.into_iter().map(|k| c * GLOBS_PER_SET + k));
+        }
+        out
+    }
 }
 
 /// `base/p`, without a leading `./` when `base` is the current folder (paths appear in messages).
@@ -311,8 +380,9 @@ impl Config {
                         return Err(err(
                             r.span().start,
                             format!(
-                                "[input] roots: `{written}` is not a folder ({} does not exist or is not a directory)",
-                                resolved.display()
+                                "[input] roots: `{}` is not a folder ({} does not exist or is not a directory)",
+                                capped(&written, MAX_ECHO),
+                                capped(&resolved.display().to_string(), MAX_ECHO)
                             ),
                         ));
                     }
@@ -321,8 +391,9 @@ impl Config {
                         return Err(err(
                             r.span().start,
                             format!(
-                                "[input] roots: `{written}` and `{}` overlap; list folders that do not contain each other",
-                                other.written
+                                "[input] roots: `{}` and `{}` overlap; list folders that do not contain each other",
+                                capped(&written, MAX_ECHO),
+                                capped(&other.written, MAX_ECHO)
                             ),
                         ));
                     }
@@ -349,17 +420,19 @@ impl Config {
                     .map(|s| Spanned::new(0..0, s.to_string()))
                     .collect()
             });
-            let mut b = GlobSetBuilder::new();
-            let mut globs = Vec::new();
+            let mut parsed = Vec::with_capacity(list.len());
             for g in &list {
-                let m = glob_matcher(g.get_ref())
+                let glob = parse_glob(g.get_ref())
                     .map_err(|m| err(g.span().start, format!("[input] {key}: {m}")))?;
-                b.add(m.glob().clone());
-                globs.push(g.get_ref().clone());
+                parsed.push((glob, g.get_ref().as_str()));
             }
-            let set = b
-                .build()
-                .map_err(|e| err(0, format!("[input] {key}: {e}")))?;
+            let set = GlobSets::new(&parsed).map_err(|(k, m)| {
+                let at = k.map_or_else(|| list.first().map_or(0, |g| g.span().start), |k| {
+                    list[k].span().start
+                });
+                err(at, format!("[input] {key}: {m}"))
+            })?;
+            let globs = list.iter().map(|g| g.get_ref().clone()).collect();
             Ok::<_, PipelineError>(Patterns { globs, set })
         };
         let include = patterns(raw.input.include, &["*.bvh"], "include")?;
@@ -391,17 +464,18 @@ impl Config {
                 } else {
                     continue;
                 };
+                let written = capped(&output_written, MAX_ECHO);
                 let shown = if output_at.is_some() {
-                    format!("`{output_written}`")
+                    format!("`{written}`")
                 } else {
-                    format!("`{output_written}` (the default)")
+                    format!("`{written}` (the default)")
                 };
                 return Err(err(
                     output_at.or(*at).unwrap_or(0),
                     format!(
                         "[output] root: {shown} {how} the input root `{}`; put outputs in a folder \
                          that is not an input root and does not contain one",
-                        r.written
+                        capped(&r.written, MAX_ECHO)
                     ),
                 ));
             }
@@ -416,25 +490,49 @@ impl Config {
         let mut convert = Settings::default();
         convert.apply(&raw.convert.patch);
 
-        let mut rules = Vec::new();
-        for r in raw.rules {
+        // One pass over the text for every rule's line (rules are in file order), and one
+        // compiled set for all their globs: loading is linear in the number of rules.
+        let mut rules = Vec::with_capacity(raw.rules.len());
+        let mut parsed = Vec::with_capacity(raw.rules.len());
+        let mut glob_at = Vec::with_capacity(raw.rules.len());
+        let (mut from, mut line) = (0usize, 1usize);
+        for r in &raw.rules {
             let start = r.span().start;
-            let layer = r.into_inner();
+            let layer = r.get_ref();
             let Some(glob) = &layer.glob else {
                 return Err(err(
                     start,
                     "[[rule]] has no `glob`: say which inputs it applies to".into(),
                 ));
             };
-            let matcher = glob_matcher(glob.get_ref())
+            let g = parse_glob(glob.get_ref())
                 .map_err(|m| err(glob.span().start, format!("[[rule]] glob: {m}")))?;
+            if start >= from {
+                line += Location::of_offset(&text.as_bytes()[from..], start - from).line - 1;
+                from = start;
+            } else {
+                line = Location::of_offset(text.as_bytes(), start).line;
+                from = start;
+            }
             rules.push(Rule {
                 glob: glob.get_ref().clone(),
-                line: Location::of_offset(text.as_bytes(), start).line,
-                matcher,
+                line,
                 layer: layer.clone(),
             });
+            parsed.push(g);
+            glob_at.push(glob.span().start);
         }
+        let parsed: Vec<(Glob, &str)> = parsed
+            .into_iter()
+            .zip(rules.iter().map(|r| r.glob.as_str()))
+            .collect();
+        let rule_set = GlobSets::new(&parsed).map_err(|(k, m)| {
+            let at = k
+                .and_then(|k| glob_at.get(k).copied())
+                .or_else(|| glob_at.first().copied())
+                .unwrap_or(0);
+            err(at, format!("[[rule]] glob: {m}"))
+        })?;
 
         Ok(Config {
             file: Some(path.to_path_buf()),
@@ -447,6 +545,7 @@ impl Config {
             format: raw.output.format.unwrap_or(Format::Glb),
             convert,
             rules,
+            rule_set,
             budgets: raw.check,
         })
     }
@@ -465,8 +564,8 @@ impl Config {
     /// The effective settings of an input, by its `/`-separated path relative to its root.
     pub fn settings_for(&self, rel: &str) -> Settings {
         let mut s = self.convert.clone();
-        for r in &self.rules {
-            if r.matcher.is_match(rel) {
+        for k in self.rule_set.matches(rel) {
+            if let Some(r) = self.rules.get(k) {
                 s.apply(&r.layer.patch);
             }
         }
@@ -508,19 +607,40 @@ pub fn settings_text(s: &Settings, format: Format) -> String {
     format!("{} format={format}", s.text())
 }
 
-/// Rewords serde's messages for a configuration file (keys, not fields; reserved names).
+/// Rewords serde's messages for a configuration file (keys, not fields; reserved names), with
+/// every value they echo cut to [`MAX_ECHO`] characters (see [`cap_quoted`]).
 fn toml_message(m: &str) -> String {
-    m.trim()
-        .replace('\n', "; ")
-        .replace("unknown field", "unknown key")
-        .replace("expected f64", "expected a number")
+    cap_quoted(
+        &m.trim()
+            .replace('\n', "; ")
+            .replace("unknown field", "unknown key")
+            .replace("expected f64", "expected a number"),
+    )
+}
+
+/// A message with every stretch between quotes (`` ` ``, `'`, `"`) that is longer than
+/// [`MAX_ECHO`] characters cut with [`capped`] (a 100 MB string value is not echoed whole).
+fn cap_quoted(m: &str) -> String {
+    let mut out = String::with_capacity(m.len().min(4 * MAX_ECHO));
+    let mut rest = m;
+    while !rest.is_empty() {
+        let end = rest.find(['`', '\'', '"']).unwrap_or(rest.len());
+        out.push_str(&capped(&rest[..end], MAX_ECHO));
+        if let Some(q) = rest[end..].chars().next() {
+            out.push(q);
+            rest = &rest[end + q.len_utf8()..];
+        } else {
+            rest = "";
+        }
+    }
+    out
 }
 
 /// A configuration error at byte `at`, with the key written there (`[convert] threshold: ...`).
 fn config_error(path: &Path, text: &str, at: usize, message: &str) -> PipelineError {
     let loc = Location::of_offset(text.as_bytes(), at);
     let message = match key_at(text, at) {
-        Some(key) if !message.starts_with('[') => format!("{key}: {message}"),
+        Some(key) if !message.starts_with('[') => format!("{}: {message}", capped(&key, MAX_ECHO)),
         _ => message.to_string(),
     };
     PipelineError::Config {
@@ -738,5 +858,86 @@ mod tests {
         assert!(!c.is_input("a/b/walk_wip.bvh"));
         assert!(!c.is_input("tmp/walk.bvh"));
         assert!(c.is_input("a/tmp/walk.bvh"));
+    }
+
+    #[test]
+    fn globs_that_cannot_be_compiled_are_located_config_errors() {
+        let nested = format!("{}b{}", "{a,".repeat(150), "}".repeat(150));
+        let stars = format!("{}.bvh", "*".repeat(100_000));
+        for (text, want_line, want) in [
+            (
+                format!("[input]\ninclude = [\"*.bvh\", \"{nested}\"]\n"),
+                2,
+                "[input] include: glob `{a,{a,",
+            ),
+            (
+                format!("[input]\nexclude = [\"{stars}\"]\n"),
+                2,
+                "[input] exclude: glob `****",
+            ),
+            (
+                format!("[[rule]]\nglob = \"*.bvh\"\nup = \"z\"\n\n[[rule]]\nglob = \"{stars}\"\nup = \"z\"\n"),
+                6,
+                "[[rule]] glob: glob `****",
+            ),
+            (
+                format!("[[rule]]\nglob = \"{nested}\"\n"),
+                2,
+                "cannot be compiled",
+            ),
+        ] {
+            let (line, m) = error_of(&text);
+            assert_eq!(line, want_line, "{m}");
+            assert!(m.contains(want), "{m}");
+            // The glob is echoed cut, not whole.
+            assert!(m.len() < 1000, "{} characters: {}", m.len(), &m[..300]);
+        }
+    }
+
+    #[test]
+    fn long_values_are_echoed_cut_and_on_one_line() {
+        let long = "x".repeat(1_000_000);
+        for text in [
+            format!("[input]\nroots = [\"{long}\"]\n"),
+            format!("[convert]\nthreshold = \"{long}\"\n"),
+            format!("[convert]\nscale = \"{long}\"\n"),
+            format!("[convert]\n{long} = 1\n"),
+            format!("[output]\nroot = \"a\\n{long}\"\nformat = 3\n"),
+        ] {
+            let (_, m) = error_of(&text);
+            assert!(m.len() < 1000, "{} characters: {}", m.len(), &m[..300]);
+            assert!(!m.contains('\n'), "{m}");
+        }
+        let (_, m) = error_of(&format!("[input]\nroots = [\"a\\nb{long}\"]\n"));
+        assert!(m.contains("`a\\nbxxx") && m.contains("… (1000003 characters)"), "{m}");
+    }
+
+    /// Config loading is linear in the number of `[[rule]]` tables (it was quadratic: 20k rules
+    /// took 14 s): eight times the rules take well under the 64 times a quadratic load would.
+    #[test]
+    fn loading_is_linear_in_the_number_of_rules() {
+        let text = |n: usize| {
+            (0..n)
+                .map(|k| format!("[[rule]]\nglob = \"d{k}/**/*_fast.bvh\"\nthreshold = {}\n", k % 90))
+                .collect::<String>()
+        };
+        let time = |n: usize| {
+            let t = text(n);
+            (0..3)
+                .map(|_| {
+                    let start = std::time::Instant::now();
+                    let c = parse(&t).unwrap();
+                    assert_eq!(c.rules.len(), n);
+                    start.elapsed().as_secs_f64()
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let (small, large) = (time(2_000), time(16_000));
+        eprintln!("2k rules {small:.3} s, 16k rules {large:.3} s");
+        assert!(large < 24.0 * small.max(0.01), "2k rules {small:.3} s, 16k rules {large:.3} s");
+        // The rules still apply in file order.
+        let c = parse(&text(100)).unwrap();
+        assert_eq!(c.settings_for("d7/x/a_fast.bvh").detection.threshold_deg, 7.0);
+        assert_eq!(c.rules[7].line, 22);
     }
 }

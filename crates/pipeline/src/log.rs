@@ -1,9 +1,39 @@
 //! What the pipeline commands print on stderr: a progress bar with counts and the current file
 //! on a terminal, plain lines otherwise (CI logs), less with `--quiet`, more with `--verbose`.
 
+use std::borrow::Cow;
 use std::sync::Mutex;
 
 use indicatif::{ProgressBar, ProgressStyle};
+
+/// Longest value from the user (a configuration value, a glob) echoed in a message, in characters.
+pub const MAX_ECHO: usize = 200;
+
+/// Text as printed on one line: control characters (a newline in a file name, an escape
+/// sequence) written as escapes (`\n`, `\u{1b}`), everything else as it is.
+pub fn shown(s: &str) -> Cow<'_, str> {
+    if !s.chars().any(char::is_control) {
+        return Cow::Borrowed(s);
+    }
+    let mut out = String::with_capacity(s.len() + 8);
+    for c in s.chars() {
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    Cow::Owned(out)
+}
+
+/// A value echoed in a message: [`shown`], cut after `max` characters with an ellipsis and the
+/// full length (`aaaa… (100000000 characters)`).
+pub fn capped(s: &str, max: usize) -> String {
+    match s.char_indices().nth(max) {
+        None => shown(s).into_owned(),
+        Some((cut, _)) => format!("{}… ({} characters)", shown(&s[..cut]), s.chars().count()),
+    }
+}
 
 /// How much to print.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -39,6 +69,8 @@ impl Log {
     }
 
     fn print(&self, line: &str) {
+        let line = shown(line);
+        let line = line.as_ref();
         match self.bar() {
             Some(b) => b.println(line),
             None => eprintln!("{line}"),
@@ -83,7 +115,7 @@ impl Log {
     /// Shows the file being converted on the bar.
     pub fn working_on(&self, name: &str) {
         if let Some(b) = self.bar() {
-            b.set_message(name.to_string());
+            b.set_message(shown(name).into_owned());
         }
     }
 
@@ -101,5 +133,20 @@ impl Log {
                 bar.finish_and_clear();
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn control_characters_are_escaped_and_long_values_cut() {
+        assert_eq!(shown("in/walk.bvh"), "in/walk.bvh");
+        assert_eq!(shown("in/a\nb\u{1b}[31m.bvh"), "in/a\\nb\\u{1b}[31m.bvh");
+        assert_eq!(capped("abc", 3), "abc");
+        assert_eq!(capped("abcd", 3), "abc… (4 characters)");
+        assert_eq!(capped("ééééé\n", 2), "éé… (6 characters)");
+        assert_eq!(capped("a\nb", 5), "a\\nb");
     }
 }
