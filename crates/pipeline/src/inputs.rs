@@ -219,13 +219,23 @@ pub fn discover(config: &Config) -> Plan {
             if entry.depth() == 0 || !entry.path().is_file() {
                 continue;
             }
-            let rel = match entry.path().strip_prefix(&root.path).map(rel_string) {
-                Ok(Ok(r)) => r,
-                Ok(Err(m)) => {
-                    plan.problems.push((entry.path().display().to_string(), m));
+            let Ok(rel_path) = entry.path().strip_prefix(&root.path) else {
+                continue;
+            };
+            let rel = match rel_string(rel_path) {
+                Ok(r) => r,
+                Err(m) => {
+                    // A name that is not UTF-8 is a problem only for a file that would be an
+                    // input (matched as its lossy form); any other file is none of ours.
+                    let lossy: Vec<String> = rel_path
+                        .iter()
+                        .map(|c| c.to_string_lossy().into_owned())
+                        .collect();
+                    if config.is_input(&lossy.join("/")) {
+                        plan.problems.push((entry.path().display().to_string(), m));
+                    }
                     continue;
                 }
-                Err(_) => continue,
             };
             if config.is_input(&rel) {
                 plan.inputs.push(input_at(config, i, &rel));
