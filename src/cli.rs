@@ -15,6 +15,7 @@ use bvh2gltf_convert::keys::Space;
 use bvh2gltf_convert::settings::parse_non_negative;
 use bvh2gltf_convert::units::{auto_scale, ScaleSetting};
 use bvh2gltf_convert::{Settings, SettingsPatch};
+use bvh2gltf_pipeline::log::shown;
 
 const EXAMPLES: &str = "\
 Examples:
@@ -229,6 +230,9 @@ pub struct BuildArgs {
     /// Keep (and list) outputs whose input is gone instead of removing them.
     #[arg(long)]
     pub keep_stale: bool,
+    /// Fail (exit 2) instead of waiting when another bvh2gltf is working on the output root.
+    #[arg(long)]
+    pub no_wait: bool,
 }
 
 /// Arguments of `watch`.
@@ -256,9 +260,13 @@ pub struct CheckArgs {
     pub junit: Option<PathBuf>,
 }
 
+/// The environment variable of the test hook that stops `build` at a named point
+/// ([`bvh2gltf_pipeline::build::TestStop`]: `outputs:N`, `saves:N`, `mid-write:N`). Read here only.
+const TEST_STOP_ENV: &str = "BVH2GLTF_TEST_STOP";
+
 /// Prints a pipeline error; returns its exit code (2 for configuration errors, 1 otherwise).
 fn pipeline_error(e: bvh2gltf_pipeline::PipelineError) -> i32 {
-    eprintln!("bvh2gltf: error: {e}");
+    eprintln!("bvh2gltf: error: {}", shown(&e.to_string()));
     if e.is_usage() {
         2
     } else {
@@ -272,10 +280,22 @@ fn run_build(a: BuildArgs) -> i32 {
         Ok(c) => c,
         Err(code) => return code,
     };
+    let test_stop = match std::env::var(TEST_STOP_ENV) {
+        Ok(v) => match v.parse() {
+            Ok(t) => Some(t),
+            Err(m) => {
+                eprintln!("bvh2gltf: error: {TEST_STOP_ENV}: {m}");
+                return 2;
+            }
+        },
+        Err(_) => None,
+    };
     let opts = bvh2gltf_pipeline::build::BuildOptions {
         jobs: a.common.jobs(),
         force: a.force,
         keep_stale: a.keep_stale,
+        no_wait: a.no_wait,
+        test_stop,
     };
     match bvh2gltf_pipeline::build::build(&config, &opts, &log) {
         Ok(summary) => {
@@ -330,7 +350,7 @@ fn run_check(a: CheckArgs) -> i32 {
     match write_check(&a, &report) {
         Ok(()) => i32::from(!report.ok()),
         Err(e) => {
-            eprintln!("bvh2gltf: error: {e}");
+            eprintln!("bvh2gltf: error: {}", shown(&e.to_string()));
             1
         }
     }
@@ -342,16 +362,17 @@ fn write_check(a: &CheckArgs, r: &bvh2gltf_pipeline::check::CheckReport) -> anyh
     let mut text = String::new();
     for asset in &r.assets {
         if !(a.common.quiet && asset.pass) {
-            text.push_str(&asset.line());
+            text.push_str(&shown(&asset.line()));
             text.push('\n');
         }
         if a.common.verbose {
-            text.push_str(&format!("     {}\n", asset.figures()));
+            text.push_str(&format!("     {}\n", shown(&asset.figures())));
         }
     }
     for s in &r.stale {
         eprintln!(
-            "bvh2gltf: warning: stale output {s}: its input is gone (`bvh2gltf build` removes it)"
+            "bvh2gltf: warning: stale output {}: its input is gone (`bvh2gltf build` removes it)",
+            shown(s)
         );
     }
     text.push_str(&r.summary());
@@ -413,8 +434,9 @@ pub fn main() -> i32 {
             {
                 return 0;
             }
-            // The library's errors carry their causes in their own message: print it once.
-            eprintln!("bvh2gltf: error: {e}");
+            // The library's errors carry their causes in their own message: print it once
+            // (on one line: a control character in a file name is escaped).
+            eprintln!("bvh2gltf: error: {}", shown(&e.to_string()));
             match e.downcast_ref::<bvh2gltf_convert::Error>() {
                 Some(bvh2gltf_convert::Error::Usage(_)) => 2,
                 _ => 1,

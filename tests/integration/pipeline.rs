@@ -183,11 +183,11 @@ fn changing_settings_rebuilds_the_files_they_apply_to() {
     assert_code(&p.run(&["check"]), 0);
 }
 
-/// Fills `in/` for the interrupted builds with 1600 of the project's samples (enough for a build
-/// to last past its first manifest save, a second in); returns the number of inputs.
-fn samples_tree(p: &Project) -> usize {
+/// Fills `in/` with `copies` of each of four of the project's samples, in nested folders;
+/// returns the number of inputs.
+fn samples_tree(p: &Project, copies: usize) -> usize {
     let mut n = 0;
-    for k in 0..400 {
+    for k in 0..copies {
         for name in ["walk", "wave", "jump", "mixed_channels"] {
             p.sample(name, &format!("in/d{}/e{}/{name}_{k}.bvh", k % 7, k % 3));
             n += 1;
@@ -213,21 +213,8 @@ fn large_tree(p: &Project) -> usize {
     n
 }
 
-/// When an interrupted build is killed.
-#[derive(Clone, Copy, Debug)]
-enum Kill {
-    /// This long after it started.
-    After(Duration),
-    /// As soon as this many `.glb` files more than at its start are there.
-    Outputs(usize),
-    /// As soon as the manifest lists more outputs than at its start (right after a save).
-    ManifestGrows,
-    /// As soon as a temporary file is there: in the middle of writing an output.
-    MidWrite,
-}
-
 /// Output names the manifest lists, with their recorded hashes (none when there is no manifest).
-fn recorded(p: &Project) -> std::collections::BTreeMap<String, String> {
+pub(crate) fn recorded(p: &Project) -> std::collections::BTreeMap<String, String> {
     let Ok(bytes) = std::fs::read(p.path("out/.bvh2gltf-manifest.json")) else {
         return Default::default();
     };
@@ -242,112 +229,31 @@ fn recorded(p: &Project) -> std::collections::BTreeMap<String, String> {
     out
 }
 
-/// Runs `build --jobs 1` and kills it (SIGKILL: no cleanup at all) at `when`; returns how many
-/// outputs there were at its start and after the kill. Panics if the build ended first.
-fn build_killed(p: &Project, when: Kill) -> (usize, usize) {
-    let before = p.outputs("glb").len();
+/// What an interrupted build must leave, wherever it stopped: every output whole and, when the
+/// manifest lists it, with the recorded hash; the manifest lists only files that are there.
+fn assert_whole(p: &Project, when: &str) {
+    let listed = recorded(p);
+    for f in p.outputs("glb") {
+        let path = p.path(&format!("out/{f}"));
+        assert!(loads(&path), "{when}: truncated or damaged output {f}");
+        if let Some(hash) = listed.get(&f) {
+            let bytes = std::fs::read(&path).unwrap();
+            assert_eq!(
+                &bvh2gltf_pipeline::manifest::sha256(&bytes),
+                hash,
+                "{when}: {f} is not what the manifest recorded"
+            );
+        }
+    }
+    for f in listed.keys() {
+        assert!(p.path(&format!("out/{f}")).is_file(), "{when}: {f}");
+    }
+}
+
+/// Repairs after interruptions: the next build converts exactly what the manifest does not list,
+/// removes the temporary files and leaves a complete, checked output tree; one more is a no-op.
+fn assert_repaired(p: &Project, total: usize) {
     let listed = recorded(p).len();
-    let start = std::time::Instant::now();
-    let mut child = util::bin()
-        .args(["build", "--jobs", "1", "--quiet"])
-        .current_dir(p.root())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    // Polled without sleeping, so the kill lands within a fraction of a millisecond of the
-    // moment: a writer that created its output before filling it would be caught half-way.
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            panic!("the build ended ({status}) before it could be killed at {when:?}");
-        }
-        let now = match when {
-            Kill::After(d) => start.elapsed() >= d,
-            Kill::Outputs(n) => p.outputs("glb").len() >= before + n,
-            Kill::ManifestGrows => {
-                std::fs::metadata(p.path("out/.bvh2gltf-manifest.json")).is_ok()
-                    && recorded(p).len() > listed
-            }
-            Kill::MidWrite => !p.outputs("tmp").is_empty(),
-        };
-        if now {
-            break;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(120),
-            "{when:?} never came"
-        );
-        std::thread::yield_now();
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
-    (before, p.outputs("glb").len())
-}
-
-#[test]
-fn interrupted_builds_leave_only_whole_outputs_and_the_next_build_repairs_them() {
-    interrupted_builds(samples_tree);
-}
-
-#[test]
-#[ignore = "needs ../shared"]
-fn interrupted_builds_of_large_corpus_files_leave_only_whole_outputs() {
-    interrupted_builds(large_tree);
-}
-
-/// Kills `build` at six moments over the inputs `fill` writes: only whole outputs and a manifest
-/// of files that are there are left, and the next build converts exactly what is missing.
-fn interrupted_builds(fill: fn(&Project) -> usize) {
-    let p = Project::new();
-    let total = fill(&p);
-    let moments = [
-        Kill::After(Duration::from_millis(150)),
-        Kill::Outputs(1),
-        Kill::Outputs(3),
-        Kill::Outputs(8),
-        Kill::ManifestGrows,
-        Kill::MidWrite,
-    ];
-    for when in moments {
-        let (mut before, mut after) = build_killed(&p, when);
-        let mut temps = p.outputs("tmp").len();
-        // A temporary file lives for the length of one write: the kill can land just after its
-        // rename. Try again while there are outputs left to write.
-        let mut tries = 1;
-        while matches!(when, Kill::MidWrite) && temps == 0 && tries < 5 && after + 1 < total {
-            (before, after) = build_killed(&p, when);
-            temps = p.outputs("tmp").len();
-            tries += 1;
-        }
-        eprintln!(
-            "killed at {when:?}: {before} -> {after} of {total} outputs, {temps} temporary files"
-        );
-        assert!(after < total, "{when:?}: the build was not interrupted");
-        if let Kill::MidWrite = when {
-            assert!(temps > 0, "the kill came after the write");
-        }
-        let listed = recorded(&p);
-        for f in p.outputs("glb") {
-            let path = p.path(&format!("out/{f}"));
-            assert!(loads(&path), "{when:?}: truncated or damaged output {f}");
-            if let Some(hash) = listed.get(&f) {
-                let bytes = std::fs::read(&path).unwrap();
-                assert_eq!(
-                    &bvh2gltf_pipeline::manifest::sha256(&bytes),
-                    hash,
-                    "{when:?}: {f} is not what the manifest recorded"
-                );
-            }
-        }
-        // The manifest lists only files that are there.
-        for f in listed.keys() {
-            assert!(p.path(&format!("out/{f}")).is_file(), "{when:?}: {f}");
-        }
-    }
-    let listed = recorded(&p).len();
-    assert!(listed > 0, "no kill came after a manifest save");
-    // The next build converts what the manifest does not list, and nothing else; it removes the
-    // temporary files.
     let o = p.run(&["build"]);
     assert_code(&o, 0);
     let (_, err) = text(&o);
@@ -358,8 +264,101 @@ fn interrupted_builds(fill: fn(&Project) -> usize) {
         assert!(loads(&p.path(&format!("out/{f}"))), "{f}");
     }
     assert!(p.outputs("tmp").is_empty(), "{:?}", p.outputs("tmp"));
-    assert_eq!(recorded(&p).len(), total);
+    assert_eq!(recorded(p).len(), total);
     assert_code(&p.run(&["check", "--quiet"]), 0);
+    let (_, err) = text(&p.run(&["build"]));
+    assert!(err.contains("nothing to do"), "{err}");
+}
+
+/// `build --jobs 1` stopped by the binary's test hook (`BVH2GLTF_TEST_STOP`) at a named point.
+fn build_stopped(p: &Project, at: &str) -> std::process::Output {
+    util::bin()
+        .args(["build", "--jobs", "1", "--quiet"])
+        .env("BVH2GLTF_TEST_STOP", at)
+        .current_dir(p.root())
+        .output()
+        .unwrap()
+}
+
+/// Interruptions at named points (no timing involved): after outputs whose entries are not
+/// saved, right after a manifest save, in the middle of writing an output. Each leaves exactly
+/// the files it must, and the next build converts exactly what is missing.
+#[test]
+fn interrupted_builds_leave_only_whole_outputs_and_the_next_build_repairs_them() {
+    let p = Project::new();
+    let total = samples_tree(&p, 3);
+    let stopped = bvh2gltf_pipeline::build::TEST_STOP_EXIT;
+    // After two outputs, before any save: two whole outputs that no manifest lists yet.
+    assert_code(&build_stopped(&p, "outputs:2"), stopped);
+    assert_eq!(p.outputs("glb").len(), 2);
+    assert!(!p.path("out/.bvh2gltf-manifest.json").exists());
+    assert_whole(&p, "outputs:2");
+    // Right after the third save (with the hook, one after every output): it lists the three
+    // outputs there are (the same order, so the first two are rewritten, not added to).
+    assert_code(&build_stopped(&p, "saves:3"), stopped);
+    assert_eq!(p.outputs("glb").len(), 3);
+    assert_eq!(recorded(&p).len(), 3);
+    assert_whole(&p, "saves:3");
+    // In the middle of the second output of the next build: its temporary file is written,
+    // not renamed; the first one is in place but not saved in the manifest.
+    assert_code(&build_stopped(&p, "mid-write:2"), stopped);
+    assert_eq!(p.outputs("tmp").len(), 1, "{:?}", p.outputs("tmp"));
+    assert_eq!(p.outputs("glb").len(), 4);
+    assert_eq!(recorded(&p).len(), 3);
+    assert_whole(&p, "mid-write:2");
+    assert_repaired(&p, total);
+    // A hook that does not parse is a usage error.
+    let o = build_stopped(&p, "after:lunch");
+    assert_code(&o, 2);
+    assert!(text(&o).1.contains("BVH2GLTF_TEST_STOP"), "{}", text(&o).1);
+}
+
+/// Kills a build (SIGKILL: no cleanup at all) at `rounds` pseudo-random moments in its first
+/// `span`, then repairs. Whenever each kill lands (even after the build ended), every output is
+/// whole and the next build repairs everything: a property, with no assertion on the timing.
+fn killed_at_random(p: &Project, total: usize, rounds: usize, span: Duration, seed: u64) {
+    let mut rng = util::rng::Rng::new(seed);
+    for round in 0..rounds {
+        let at = Duration::from_millis(rng.below(span.as_millis() as usize) as u64);
+        let start = std::time::Instant::now();
+        let mut child = util::bin()
+            .args(["build", "--jobs", "1", "--quiet"])
+            .current_dir(p.root())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        // Polled without sleeping, so the kill lands close to its moment.
+        while start.elapsed() < at && child.try_wait().unwrap().is_none() {
+            std::thread::yield_now();
+        }
+        let _ = child.kill();
+        child.wait().unwrap();
+        let when = format!("round {round}, killed at {at:?}");
+        eprintln!(
+            "{when}: {} of {total} outputs, {} listed, {} temporary files",
+            p.outputs("glb").len(),
+            recorded(p).len(),
+            p.outputs("tmp").len()
+        );
+        assert_whole(p, &when);
+    }
+    assert_repaired(p, total);
+}
+
+#[test]
+fn builds_killed_at_random_moments_leave_only_whole_outputs() {
+    let p = Project::new();
+    let total = samples_tree(&p, 100);
+    killed_at_random(&p, total, 8, Duration::from_millis(1500), 0x9e37_79b9_7f4a_7c15);
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn interrupted_builds_of_large_corpus_files_leave_only_whole_outputs() {
+    let p = Project::new();
+    let total = large_tree(&p);
+    killed_at_random(&p, total, 8, Duration::from_secs(20), 0x2545_f491_4f6c_dd1d);
 }
 
 #[test]
@@ -397,6 +396,12 @@ fn outputs_cannot_escape_the_output_root() {
     let o = p.run(&["build"]);
     let (_, err) = text(&o);
     assert!(err.contains("not a plain relative path"), "{err}");
+    // The summary says why they were kept: not --keep-stale, which was not given.
+    assert!(
+        err.contains("; kept 3 stale (could not remove them: see the warnings above)")
+            && !err.contains("--keep-stale"),
+        "{err}"
+    );
     assert_eq!(std::fs::read(p.path("victim.glb")).unwrap(), b"keep me");
     assert_eq!(
         std::fs::read(p.path("elsewhere/victim.glb")).unwrap(),
@@ -983,4 +988,221 @@ fn check_fails_a_bounded_asset_over_its_own_tolerance() {
         stdout.contains("ok   in/a/wave.bvh") && stdout.contains("ok   in/a/b/jump.bvh"),
         "{stdout}"
     );
+}
+
+/// A glob the regex engine cannot compile (nested 150 deep, or 100,000 `*`) is a configuration
+/// error at its line (exit 2), in `[input]` and in `[[rule]]` alike; it used to panic (exit 101).
+#[test]
+fn globs_that_cannot_be_compiled_are_configuration_errors() {
+    let p = tree();
+    let nested = format!("{}b{}", "{a,".repeat(150), "}".repeat(150));
+    let stars = format!("{}.bvh", "*".repeat(100_000));
+    for (extra, line) in [
+        (format!("include = [\"{nested}\"]\n"), 3),
+        (format!("exclude = [\"*.txt\", \"{stars}\"]\n"), 3),
+        (format!("\n[[rule]]\nglob = \"{stars}\"\nup = \"z\"\n"), 8),
+    ] {
+        let config = if extra.contains("[[rule]]") {
+            format!("{}{extra}", project::CONFIG)
+        } else {
+            project::CONFIG.replace("roots = [\"in\"]\n", &format!("roots = [\"in\"]\n{extra}"))
+        };
+        p.config(&config);
+        for cmd in ["build", "check"] {
+            let o = p.run(&[cmd]);
+            assert_code(&o, 2);
+            let (_, err) = text(&o);
+            assert!(
+                err.contains(&format!("pipeline.toml:{line}:")) && err.contains("cannot be compiled"),
+                "{cmd}: {}",
+                &err[..err.len().min(2000)]
+            );
+            assert!(err.len() < 2000, "the glob is echoed cut: {} bytes", err.len());
+        }
+    }
+}
+
+/// A file whose name is not UTF-8 is no concern of the pipeline unless it would be an input:
+/// `build` and `check` pass beside it; an input with such a name fails alone, for its name.
+#[cfg(unix)]
+#[test]
+fn files_with_non_utf8_names_fail_only_when_they_are_inputs() {
+    use std::os::unix::ffi::OsStrExt;
+    let p = tree();
+    let odd = |name: &[u8]| p.path("in/a").join(std::ffi::OsStr::from_bytes(name));
+    std::fs::write(odd(b"readme\xfe.txt"), b"notes").unwrap();
+    std::fs::create_dir_all(odd(b"folder\xff")).unwrap();
+    std::fs::write(odd(b"folder\xff/notes.txt"), b"notes").unwrap();
+    for config in [
+        project::CONFIG.to_string(),
+        project::CONFIG.replace("roots = [\"in\"]\n", "roots = [\"in\"]\nexclude = [\"*.txt\"]\n"),
+    ] {
+        p.config(&config);
+        let o = p.run(&["build"]);
+        assert_code(&o, 0);
+        assert_code(&p.run(&["check"]), 0);
+    }
+    // An input with such a name fails, and only it.
+    std::fs::write(odd(b"walk\xfe.bvh"), sample("walk")).unwrap();
+    let o = p.run(&["build"]);
+    assert_code(&o, 1);
+    let (_, err) = text(&o);
+    assert!(
+        err.contains("failed 1 of 4 inputs") && err.contains("is not valid UTF-8; rename it"),
+        "{err}"
+    );
+    assert_eq!(err.matches("not valid UTF-8").count(), 2, "{err}");
+}
+
+/// A control character in a file name (a newline, an escape sequence) is printed escaped, so
+/// every log line stays one line; a 1 MB value in the configuration is echoed cut, once.
+#[cfg(unix)]
+#[test]
+fn printed_paths_and_values_are_escaped_and_cut() {
+    let p = Project::new();
+    p.sample("walk", "in/new\nline\u{1b}[31m.bvh");
+    let o = p.run(&["build"]);
+    assert_code(&o, 0);
+    let (_, err) = text(&o);
+    assert!(
+        err.contains("built in/new\\nline\\u{1b}[31m.bvh -> out/new\\nline\\u{1b}[31m.glb"),
+        "{err}"
+    );
+    assert!(!err.contains('\u{1b}'), "{err:?}");
+    let o = p.run(&["check"]);
+    assert_code(&o, 0);
+    let (out, _) = text(&o);
+    assert!(out.contains("ok   in/new\\nline\\u{1b}[31m.bvh"), "{out}");
+    let long = "x".repeat(1 << 20);
+    for config in [
+        format!("[input]\nroots = [\"{long}\"]\n"),
+        format!("[convert]\nscale = \"{long}\"\n"),
+    ] {
+        p.config(&config);
+        let o = p.run(&["build"]);
+        assert_code(&o, 2);
+        let (_, err) = text(&o);
+        assert!(err.len() < 1500, "{} bytes: {}", err.len(), &err[..1500]);
+        assert!(err.contains("xxx… (1048576 characters)"), "{err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+    }
+}
+
+/// Holds the lock of `out/` in this process, as another bvh2gltf would.
+fn hold_lock(p: &Project) -> bvh2gltf_pipeline::lock::OutputLock {
+    std::fs::create_dir_all(p.path("out")).unwrap();
+    bvh2gltf_pipeline::lock::OutputLock::try_acquire(&p.path("out"))
+        .unwrap()
+        .expect("the lock is free")
+}
+
+/// A second process on one output root waits for the first, saying so, or with `--no-wait`
+/// fails with exit 2; the lock is released however a build ends.
+#[test]
+fn a_second_build_on_one_output_root_waits_or_fails_with_no_wait() {
+    let p = tree();
+    let lock = hold_lock(&p);
+    let o = p.run(&["build", "--no-wait"]);
+    assert_code(&o, 2);
+    let (_, err) = text(&o);
+    assert!(err.contains("another bvh2gltf is working on the output root"), "{err}");
+    assert!(p.outputs("glb").is_empty());
+    let log = p.path("build.log");
+    let mut child = util::bin()
+        .args(["build"])
+        .current_dir(p.root())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let said = project::wait_for(Duration::from_secs(20), || {
+        std::fs::read_to_string(&log).is_ok_and(|l| l.contains("waiting for another bvh2gltf"))
+    });
+    assert!(said, "{}", std::fs::read_to_string(&log).unwrap_or_default());
+    assert!(child.try_wait().unwrap().is_none(), "it waits");
+    assert!(p.outputs("glb").is_empty(), "nothing is written while it waits");
+    drop(lock);
+    assert!(child.wait().unwrap().success());
+    assert_eq!(p.outputs("glb").len(), 3);
+    // A build stopped half-way (no cleanup) does not leave the root locked.
+    p.sample("walk", "in/new.bvh");
+    assert_code(
+        &build_stopped(&p, "outputs:1"),
+        bvh2gltf_pipeline::build::TEST_STOP_EXIT,
+    );
+    assert_code(&p.run(&["build", "--no-wait"]), 0);
+}
+
+/// A long clip: the walk's motion repeated to 5400 frames (a large input next to the samples).
+pub(crate) fn big_clip() -> Vec<u8> {
+    let walk = String::from_utf8(sample("walk")).unwrap();
+    let (head, motion) = walk.split_once("MOTION").unwrap();
+    let mut lines = motion.lines().filter(|l| !l.trim().is_empty());
+    lines.next(); // Frames: 90
+    let frame_time = lines.next().unwrap().to_string();
+    let frames: Vec<&str> = lines.collect();
+    let n = frames.len() * 60;
+    format!(
+        "{head}MOTION\nFrames: {n}\n{frame_time}\n{}\n",
+        frames.iter().cycle().take(n).copied().collect::<Vec<_>>().join("\n")
+    )
+    .into_bytes()
+}
+
+/// Starts `build --force --jobs 1` and returns once it has converted its first file (so it has
+/// found its inputs and holds the lock); its log goes to `log`.
+pub(crate) fn forced_build_under_way(p: &Project, log: &Path) -> std::process::Child {
+    let child = util::bin()
+        .args(["build", "--force", "--jobs", "1"])
+        .current_dir(p.root())
+        .stderr(std::fs::File::create(log).unwrap())
+        .spawn()
+        .unwrap();
+    let started = project::wait_for(Duration::from_secs(60), || {
+        std::fs::read_to_string(log).is_ok_and(|l| l.contains("\nbuilt ") || l.starts_with("built "))
+    });
+    assert!(started, "{}", std::fs::read_to_string(log).unwrap_or_default());
+    child
+}
+
+/// Writes an input whole (renamed into place), so a build never reads half of it.
+pub(crate) fn put(p: &Project, rel: &str, bytes: &[u8]) {
+    let part = format!("{rel}.part");
+    let (dir, name) = part.rsplit_once('/').unwrap();
+    let hidden = format!("{dir}/.{name}");
+    p.write(&hidden, bytes);
+    std::fs::rename(p.path(&hidden), p.path(rel)).unwrap();
+}
+
+/// Two builds at once on one output root (a `--force` of many inputs and large ones, and one
+/// that converts a new file) end with a manifest that lists every output there is; one more
+/// build is a no-op. Without the lock, the last save won and the new output became an orphan.
+#[test]
+fn concurrent_builds_lose_no_manifest_entries() {
+    let p = Project::new();
+    let mut total = samples_tree(&p, 60);
+    let big = big_clip();
+    for k in 0..3 {
+        p.write(&format!("in/big/big_{k}.bvh"), &big);
+        total += 1;
+    }
+    assert_code(&p.run(&["build"]), 0);
+    for round in 0..2 {
+        let log = p.path("force.log");
+        let force = forced_build_under_way(&p, &log);
+        put(&p, &format!("in/new_{round}.bvh"), &sample("wave"));
+        let o = p.run(&["build", "--jobs", "1"]);
+        let force = force.wait_with_output().unwrap();
+        assert!(force.status.success(), "{}", std::fs::read_to_string(&log).unwrap());
+        assert_code(&o, 0);
+        let on_disk: Vec<String> = p.outputs("glb");
+        let listed: Vec<String> = recorded(&p).into_keys().collect();
+        assert_eq!(on_disk.len(), total + round + 1);
+        let unlisted: Vec<&String> = on_disk.iter().filter(|f| !listed.contains(f)).collect();
+        assert!(
+            unlisted.is_empty() && listed.len() == on_disk.len(),
+            "round {round}: outputs the manifest does not list: {unlisted:?}"
+        );
+        let (_, err) = text(&p.run(&["build"]));
+        assert!(err.contains("nothing to do"), "round {round}: {err}");
+    }
 }

@@ -250,3 +250,43 @@ fn an_input_never_overwrites_the_output_of_another_that_exists() {
     );
     assert_eq!(p.run(&["check"]).status.code(), Some(0));
 }
+
+/// `watch` takes the output root's lock per batch of work, never while idle, and works on the
+/// manifest as a `build` beside it left it: a file the watcher converts while a `build --force`
+/// runs stays in the manifest (the last save used to win and drop it), and a further build is a
+/// no-op.
+#[test]
+fn watch_beside_build_loses_no_manifest_entries_and_holds_no_lock_when_idle() {
+    let p = Project::new();
+    for k in 0..40 {
+        for name in ["walk", "wave", "jump", "mixed_channels"] {
+            p.sample(name, &format!("in/d{}/{name}_{k}.bvh", k % 5));
+        }
+    }
+    let big = crate::pipeline::big_clip();
+    for k in 0..3 {
+        p.write(&format!("in/big/big_{k}.bvh"), &big);
+    }
+    let mut w = Watcher::start(&p);
+    let out = p.path("out");
+    let idle = bvh2gltf_pipeline::lock::OutputLock::try_acquire(&out).unwrap();
+    assert!(idle.is_some(), "an idle watch holds the lock:\n{}", w.log());
+    drop(idle);
+    let force = crate::pipeline::forced_build_under_way(&p, &p.path("force.log"));
+    crate::pipeline::put(&p, "in/new.bvh", &sample("wave"));
+    assert!(force.wait_with_output().unwrap().status.success());
+    w.follows("the new file is converted and stays in the manifest", || {
+        loads(&p.path("out/new.glb"))
+            && crate::pipeline::recorded(&p).contains_key("new.glb")
+    });
+    assert!(w.alive());
+    drop(w);
+    let listed: Vec<String> = crate::pipeline::recorded(&p).into_keys().collect();
+    let on_disk = p.outputs("glb");
+    let unlisted: Vec<&String> = on_disk.iter().filter(|f| !listed.contains(f)).collect();
+    assert!(unlisted.is_empty(), "outputs the manifest does not list: {unlisted:?}");
+    assert_eq!((listed.len(), on_disk.len()), (164, 164));
+    let o = p.run(&["build"]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success() && err.contains("nothing to do"), "{err}");
+}

@@ -411,8 +411,21 @@ fn write_temp(path: &Path, bytes: &[u8]) -> Result<PathBuf> {
     }
 }
 
+/// A function called with each output path just before its finished temporary file is renamed
+/// over it. A test hook: `bvh2gltf build` with `BVH2GLTF_TEST_STOP=mid-write:N` stops there.
+static BEFORE_COMMIT: std::sync::OnceLock<fn(&Path)> = std::sync::OnceLock::new();
+
+/// Sets the hook called with each output path just before its temporary file is renamed over
+/// it (once per process; returns false when one was set already). For tests of interruption.
+pub fn set_before_commit(hook: fn(&Path)) -> bool {
+    BEFORE_COMMIT.set(hook).is_ok()
+}
+
 /// Renames a finished temporary file over `path` (removing the temporary file on failure).
 fn commit(tmp: &Path, path: &Path) -> Result<()> {
+    if let Some(hook) = BEFORE_COMMIT.get() {
+        hook(path);
+    }
     std::fs::rename(tmp, path).map_err(|source| {
         let _ = std::fs::remove_file(tmp);
         Error::Write {

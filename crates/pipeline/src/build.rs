@@ -10,7 +10,8 @@
 //! stops the others.
 
 use std::collections::BTreeSet;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -18,7 +19,8 @@ use rayon::prelude::*;
 
 use super::config::Config;
 use super::inputs::{self, Input, Plan};
-use super::log::Log;
+use super::lock::OutputLock;
+use super::log::{shown, Log};
 use super::manifest::{self, Entry, Manifest};
 use super::paths;
 use super::{PipelineError, Result};
@@ -33,6 +35,63 @@ pub struct BuildOptions {
     pub force: bool,
     /// List outputs whose input is gone instead of removing them.
     pub keep_stale: bool,
+    /// Fail at once when another process holds the output root's lock, instead of waiting.
+    pub no_wait: bool,
+    /// A test hook: stop the process at a named point (see [`TestStop`]).
+    pub test_stop: Option<TestStop>,
+}
+
+/// Exit code of a process stopped by a [`TestStop`].
+pub const TEST_STOP_EXIT: i32 = 86;
+
+/// A test hook that ends the process (exit code [`TEST_STOP_EXIT`], no cleanup: as a kill would)
+/// at a named point of a build, so tests of interrupted builds do not depend on timing. While
+/// one is set, the manifest is saved at fixed points instead of once a second: after every
+/// output with [`TestStop::AfterSaves`], otherwise only at the end.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TestStop {
+    /// Right after the Nth output of this run is in place (its manifest entry not saved).
+    AfterOutputs(usize),
+    /// Right after the Nth save of the manifest in this run.
+    AfterSaves(usize),
+    /// While writing the Nth output file of this run: written in full to its temporary file,
+    /// not yet renamed over the output.
+    MidWrite(usize),
+}
+
+impl std::str::FromStr for TestStop {
+    type Err = String;
+    /// `outputs:N`, `saves:N` or `mid-write:N` (N >= 1).
+    fn from_str(s: &str) -> std::result::Result<TestStop, String> {
+        let bad = || format!("`{}`: expected outputs:N, saves:N or mid-write:N with N >= 1", shown(s));
+        let (point, n) = s.split_once(':').ok_or_else(bad)?;
+        let n: usize = n.parse().ok().filter(|&n| n > 0).ok_or_else(bad)?;
+        match point {
+            "outputs" => Ok(TestStop::AfterOutputs(n)),
+            "saves" => Ok(TestStop::AfterSaves(n)),
+            "mid-write" => Ok(TestStop::MidWrite(n)),
+            _ => Err(bad()),
+        }
+    }
+}
+
+/// Output files a [`TestStop::MidWrite`] lets be written before it stops (0: none set).
+static MID_WRITE_AT: AtomicUsize = AtomicUsize::new(0);
+/// Output files written so far, for [`TestStop::MidWrite`].
+static WRITES: AtomicUsize = AtomicUsize::new(0);
+
+/// The write hook of [`TestStop::MidWrite`]: counts output files (not the manifest) and stops
+/// the process before the rename of the Nth.
+fn stop_mid_write(path: &Path) {
+    if path
+        .file_name()
+        .is_some_and(|n| n == std::ffi::OsStr::new(manifest::FILE_NAME))
+    {
+        return;
+    }
+    if WRITES.fetch_add(1, Ordering::SeqCst) + 1 == MID_WRITE_AT.load(Ordering::SeqCst) {
+        std::process::exit(TEST_STOP_EXIT);
+    }
 }
 
 /// One conversion done.
@@ -68,6 +127,8 @@ pub struct Stale {
     pub input: String,
     /// Whether its files were removed (false with `--keep-stale` or when removal failed).
     pub removed: bool,
+    /// Kept because `--keep-stale` asked for it (false when removal was tried and refused).
+    pub kept_by_option: bool,
 }
 
 /// What a set of inputs came to.
@@ -119,7 +180,8 @@ impl Summary {
     pub fn lines(&self) -> Vec<String> {
         let o = &self.outcome;
         let removed = self.stale.iter().filter(|s| s.removed).count();
-        let kept = self.stale.len() - removed;
+        let kept = self.stale.iter().filter(|s| s.kept_by_option).count();
+        let refused = self.stale.len() - removed - kept;
         let mut head = if o.converted.is_empty() && o.failures.is_empty() {
             format!(
                 "nothing to do: {} of {} outputs up to date",
@@ -144,6 +206,12 @@ impl Summary {
         if kept > 0 {
             head.push_str(&format!("; kept {kept} stale (--keep-stale)"));
         }
+        if refused > 0 {
+            head.push_str(&format!(
+                "; kept {refused} stale (could not remove {}: see the warnings above)",
+                if refused == 1 { "it" } else { "them" }
+            ));
+        }
         let mut lines = vec![head];
         if !o.failures.is_empty() {
             lines.push(format!("{} failed:", o.failures.len()));
@@ -167,6 +235,9 @@ pub struct Builder<'a> {
     manifest: Mutex<Manifest>,
     last_save: Mutex<Instant>,
     stop: Option<&'a AtomicBool>,
+    test_stop: Option<TestStop>,
+    outputs_done: AtomicUsize,
+    saves_done: AtomicUsize,
 }
 
 /// An input's hash, its length and why it must be converted (None: up to date), or why it
@@ -177,7 +248,8 @@ type Decision = std::result::Result<(String, u64, Option<String>), String>;
 const SAVE_EVERY: Duration = Duration::from_secs(1);
 
 impl<'a> Builder<'a> {
-    /// Creates the output root and reads its manifest.
+    /// Creates the output root. Its manifest is read by [`Builder::lock`], which every batch
+    /// of work starts with.
     pub fn new(config: &'a Config, log: &'a Log, jobs: Option<usize>) -> Result<Builder<'a>> {
         let root = &config.output_root;
         std::fs::create_dir_all(root).map_err(|e| PipelineError::Io {
@@ -196,19 +268,59 @@ impl<'a> Builder<'a> {
                 what: format!("cannot start {jobs} worker threads"),
                 source: e.into(),
             })?;
-        let (manifest, warning) = Manifest::load(root);
-        if let Some(w) = warning {
-            log.always(&format!("bvh2gltf: warning: {w}"));
-        }
         Ok(Builder {
             config,
             log,
             pool,
             jobs,
-            manifest: Mutex::new(manifest),
+            manifest: Mutex::new(Manifest::default()),
             last_save: Mutex::new(Instant::now()),
             stop: None,
+            test_stop: None,
+            outputs_done: AtomicUsize::new(0),
+            saves_done: AtomicUsize::new(0),
         })
+    }
+
+    /// Takes the lock of the output root (see [`super::lock`]), waiting for another process
+    /// that holds it (saying so once) unless `wait` is false, then reads the manifest as that
+    /// process left it. Everything that changes outputs or the manifest runs while the returned
+    /// lock is held.
+    pub fn lock(&self, wait: bool) -> Result<OutputLock> {
+        let root = &self.config.output_root;
+        let lock = OutputLock::acquire(root, wait, &|path| {
+            self.log.always(&format!(
+                "bvh2gltf: waiting for another bvh2gltf working on {} (it holds {})",
+                self.config.output_written,
+                path.display()
+            ));
+        })?;
+        let (manifest, warning) = Manifest::load(root);
+        if let Some(w) = warning {
+            self.log.always(&format!("bvh2gltf: warning: {w}"));
+        }
+        if let Ok(mut m) = self.manifest.lock() {
+            *m = manifest;
+        }
+        Ok(lock)
+    }
+
+    /// Sets a test hook that stops the process at a named point (see [`TestStop`]).
+    pub fn test_stop(mut self, at: Option<TestStop>) -> Builder<'a> {
+        if let Some(TestStop::MidWrite(n)) = at {
+            MID_WRITE_AT.store(n, Ordering::SeqCst);
+            bvh2gltf_convert::write::set_before_commit(stop_mid_write);
+        }
+        self.test_stop = at;
+        self
+    }
+
+    /// Counts one manifest save, and stops the process if a [`TestStop::AfterSaves`] says so.
+    fn saved(&self) {
+        let n = self.saves_done.fetch_add(1, Ordering::SeqCst) + 1;
+        if self.test_stop == Some(TestStop::AfterSaves(n)) {
+            std::process::exit(TEST_STOP_EXIT);
+        }
     }
 
     /// Makes [`Builder::update`] start no further conversion once `stop` is set (Ctrl-C in `watch`).
@@ -385,24 +497,36 @@ impl<'a> Builder<'a> {
         let Ok(mut m) = self.manifest.lock() else {
             return;
         };
+        let added = entry.is_some();
         match entry {
             Some(e) => m.entries.insert(key, e),
             None => m.entries.remove(&key),
         };
-        let due = self
-            .last_save
-            .lock()
-            .map(|mut t| {
-                let due = t.elapsed() >= SAVE_EVERY;
-                if due {
-                    *t = Instant::now();
-                }
-                due
-            })
-            .unwrap_or(false);
+        let due = match self.test_stop {
+            Some(TestStop::AfterSaves(_)) => true,
+            Some(_) => false,
+            None => self
+                .last_save
+                .lock()
+                .map(|mut t| {
+                    let due = t.elapsed() >= SAVE_EVERY;
+                    if due {
+                        *t = Instant::now();
+                    }
+                    due
+                })
+                .unwrap_or(false),
+        };
         if due {
-            if let Err(e) = m.save(&self.config.output_root) {
-                self.log.always(&format!("bvh2gltf: warning: {e}"));
+            match m.save(&self.config.output_root) {
+                Ok(()) => self.saved(),
+                Err(e) => self.log.always(&format!("bvh2gltf: warning: {e}")),
+            }
+        }
+        if added {
+            let n = self.outputs_done.fetch_add(1, Ordering::SeqCst) + 1;
+            if self.test_stop == Some(TestStop::AfterOutputs(n)) {
+                std::process::exit(TEST_STOP_EXIT);
             }
         }
     }
@@ -454,6 +578,7 @@ impl<'a> Builder<'a> {
                 output: key,
                 input: entry.input,
                 removed,
+                kept_by_option: keep,
             });
         }
         out
@@ -487,7 +612,9 @@ impl<'a> Builder<'a> {
         if let Ok(mut t) = self.last_save.lock() {
             *t = Instant::now();
         }
-        m.save(&self.config.output_root)
+        m.save(&self.config.output_root)?;
+        self.saved();
+        Ok(())
     }
 }
 
@@ -516,12 +643,14 @@ pub fn converted_line(c: &Converted) -> String {
 
 /// Runs a whole build: finds the inputs, converts what is not up to date, handles outputs whose
 /// input is gone, and saves the manifest.
+/// The output root is locked for the whole build ([`Builder::lock`]).
 pub fn build(config: &Config, opts: &BuildOptions, log: &Log) -> Result<Summary> {
-    let builder = Builder::new(config, log, opts.jobs)?;
+    let builder = Builder::new(config, log, opts.jobs)?.test_stop(opts.test_stop);
+    let _lock = builder.lock(!opts.no_wait)?;
     build_with(&builder, opts)
 }
 
-/// [`build`] with an existing [`Builder`] (the first step of `watch`).
+/// [`build`] with an existing [`Builder`] whose lock the caller holds (the first step of `watch`).
 pub fn build_with(builder: &Builder, opts: &BuildOptions) -> Result<Summary> {
     let (config, log) = (builder.config, builder.log);
     let start = Instant::now();

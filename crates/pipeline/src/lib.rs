@@ -6,7 +6,7 @@
 //! [`inputs`] (finding inputs with walkdir and globs, mapping them to outputs) ->
 //! [`paths`] (output paths that cannot leave the output root; leftover temporary files) ->
 //! [`manifest`] (hashes and reports of what was built, in the output root) ->
-//! [`log`] (progress bar or plain lines) -> [`build`] (incremental, parallel conversion) ->
+//! [`log`] (progress bar or plain lines) -> [`lock`] (one process per output root) -> [`build`] (incremental, parallel conversion) ->
 //! [`watch`] (file events, settling, re-conversion) -> [`validate`] (structural glTF checks) ->
 //! [`check`] (the CI gate: freshness, structure, budgets) -> [`junit`] (its JUnit XML);
 //! [`sweep`] runs many files at many settings (the measured trade-offs of the feature keys).
@@ -18,6 +18,7 @@ pub mod check;
 pub mod config;
 pub mod inputs;
 pub mod junit;
+pub mod lock;
 pub mod log;
 pub mod manifest;
 pub mod paths;
@@ -32,7 +33,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum PipelineError {
     /// The configuration is invalid: a syntax error, an unknown key or a bad value.
-    #[error("{}:{line}:{column}: {message}", path.display())]
+    #[error("{}:{line}:{column}: {message}", log::shown(&path.display().to_string()))]
     Config {
         /// The configuration file.
         path: PathBuf,
@@ -44,7 +45,7 @@ pub enum PipelineError {
         message: String,
     },
     /// The configuration file exists but cannot be read.
-    #[error("cannot read {}: {source}", path.display())]
+    #[error("cannot read {}: {source}", log::shown(&path.display().to_string()))]
     ConfigRead {
         /// The configuration file.
         path: PathBuf,
@@ -52,7 +53,7 @@ pub enum PipelineError {
         source: std::io::Error,
     },
     /// A file or folder of the pipeline (output root, manifest) cannot be read or written.
-    #[error("{}: {what}: {source}", path.display())]
+    #[error("{}: {what}: {source}", log::shown(&path.display().to_string()))]
     Io {
         /// The path concerned.
         path: PathBuf,
@@ -60,6 +61,18 @@ pub enum PipelineError {
         what: String,
         /// The underlying error.
         source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// Another process holds the lock of the output root, and `--no-wait` said not to wait.
+    #[error(
+        "another bvh2gltf is working on the output root {} (it holds {}); run again when it is done, or without --no-wait to wait for it",
+        log::shown(&root.display().to_string()),
+        log::shown(&lock.display().to_string())
+    )]
+    Locked {
+        /// The output root.
+        root: PathBuf,
+        /// Its lock file.
+        lock: PathBuf,
     },
     /// The file watcher could not be started or failed.
     #[error("file watcher: {0}")]
@@ -71,7 +84,9 @@ impl PipelineError {
     pub fn is_usage(&self) -> bool {
         matches!(
             self,
-            PipelineError::Config { .. } | PipelineError::ConfigRead { .. }
+            PipelineError::Config { .. }
+                | PipelineError::ConfigRead { .. }
+                | PipelineError::Locked { .. }
         )
     }
 }

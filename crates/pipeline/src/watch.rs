@@ -289,7 +289,9 @@ impl State<'_> {
 /// Builds, then watches the input roots until `stop` is set.
 pub fn watch(config: &Config, opts: &WatchOptions, log: &Log, stop: &AtomicBool) -> Result<()> {
     let builder = Builder::new(config, log, opts.jobs)?.stop_on(stop);
+    let lock = builder.lock(true)?;
     let summary = build_with(&builder, &BuildOptions::default())?;
+    drop(lock);
     for line in summary.lines() {
         log.always(&line);
     }
@@ -350,6 +352,14 @@ pub fn watch(config: &Config, opts: &WatchOptions, log: &Log, stop: &AtomicBool)
                 return Err(PipelineError::Watch("the event stream ended".into()));
             }
         }
+        let ready = state.settled(opts.settle);
+        let convert = !ready.is_empty() && !stop.load(Ordering::Relaxed);
+        if !(maybe_removed || convert) {
+            continue;
+        }
+        // One batch of work under the output root's lock, on the manifest as it is now (a
+        // `build` may have run meanwhile); an idle watcher holds no lock.
+        let _lock = builder.lock(true)?;
         let mut changed = false;
         if maybe_removed {
             let base = &config.base_dir;
@@ -357,8 +367,7 @@ pub fn watch(config: &Config, opts: &WatchOptions, log: &Log, stop: &AtomicBool)
             changed |= !stale.is_empty();
             state.retry_blocked();
         }
-        let ready = state.settled(opts.settle);
-        if !ready.is_empty() && !stop.load(Ordering::Relaxed) {
+        if convert {
             let ready = state.refuse_clashes(ready, &builder.manifest());
             let outcome = builder.update(&ready, false, false, &|f| state.report(f));
             if let Ok(mut seen) = state.reported.lock() {
@@ -374,7 +383,6 @@ pub fn watch(config: &Config, opts: &WatchOptions, log: &Log, stop: &AtomicBool)
             }
         }
     }
-    builder.save()?;
     log.always("stopped watching");
     Ok(())
 }
