@@ -290,3 +290,59 @@ fn watch_beside_build_loses_no_manifest_entries_and_holds_no_lock_when_idle() {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(o.status.success() && err.contains("nothing to do"), "{err}");
 }
+
+/// `watch` follows edits of pipeline.toml: a new rule rebuilds the files it applies to (and
+/// only those); a bad edit is reported, and the watcher goes on with the settings in force.
+#[test]
+fn watch_reloads_the_configuration_and_survives_a_bad_edit() {
+    let p = Project::new();
+    p.sample("walk", "in/walk.bvh");
+    p.sample("wave", "in/a/wave.bvh");
+    let mut w = Watcher::start(&p);
+    let keys = |rel: &str| {
+        bvh2gltf_runtime::Rig::load(&p.path(rel))
+            .ok()
+            .map(|r| r.channels[0].times.len())
+    };
+    assert!(keys("out/walk.glb").is_some_and(|k| k < 90), "{}", w.log());
+    let wave_before = std::fs::read(p.path("out/a/wave.glb")).unwrap();
+    p.config(&format!(
+        "{}\n[[rule]]\nglob = \"walk.bvh\"\nkeys = \"all\"\n",
+        project::CONFIG
+    ));
+    w.follows("the new rule applies", || keys("out/walk.glb") == Some(90));
+    assert!(w.log().contains("pipeline.toml changed: reloaded"), "{}", w.log());
+    assert!(w.log().contains("(settings changed: keys"), "{}", w.log());
+    assert_eq!(std::fs::read(p.path("out/a/wave.glb")).unwrap(), wave_before);
+    // A bad edit: reported, and the watcher goes on with the settings in force.
+    p.config(&format!("{}\n[convert]\nthreshhold = 3\n", project::CONFIG));
+    w.follows("the bad edit is reported", || {
+        w.log().contains("unknown key") && w.log().contains("going on with the settings in force")
+    });
+    p.sample("jump", "in/jump.bvh");
+    w.follows("a new input is still converted", || loads(&p.path("out/jump.glb")));
+    assert!(w.alive());
+    assert_eq!(keys("out/walk.glb"), Some(90), "the rule still holds");
+}
+
+/// A symbolic link that is an input is followed: when its target (outside the roots, where no
+/// event names the link) changes, the output follows.
+#[cfg(unix)]
+#[test]
+fn watch_follows_the_target_of_a_linked_input() {
+    let p = Project::new();
+    p.sample("walk", "elsewhere/clip.bvh");
+    std::os::unix::fs::symlink(p.path("elsewhere/clip.bvh"), p.path("in/linked.bvh")).unwrap();
+    let w = Watcher::start(&p);
+    assert!(near(duration(&p.path("out/linked.glb")), 90), "{}", w.log());
+    // Replaced as editors do (a new file renamed over the old one), and written in place.
+    p.sample("jump", "elsewhere/.clip.new");
+    std::fs::rename(p.path("elsewhere/.clip.new"), p.path("elsewhere/clip.bvh")).unwrap();
+    w.follows("the output follows the new target", || {
+        near(duration(&p.path("out/linked.glb")), 60)
+    });
+    std::fs::write(p.path("elsewhere/clip.bvh"), sample("walk")).unwrap();
+    w.follows("the output follows the target written in place", || {
+        near(duration(&p.path("out/linked.glb")), 90)
+    });
+}

@@ -10,6 +10,12 @@
 //! animation is named after the file, so the new name is converted again). A new folder is
 //! searched for inputs. Nothing here ever ends the loop but the stop flag.
 //!
+//! A symbolic link that is an input is followed: its target is looked at every tick (events
+//! name the link, not the target, which may lie outside the roots). The configuration file is
+//! looked at every tick too: once a change has settled and the file still loads, the watch
+//! starts over with the new settings (its build converts exactly what they change); a bad edit
+//! is reported once and the settings in force stay.
+//!
 //! Before settled files are converted, the input roots are searched again ([`inputs::discover`])
 //! and an input whose output another existing input also writes (`walk.bvh` and `walk.BVH`) is
 //! not converted, exactly as `build` refuses it: it is reported once, and looked at again when
@@ -26,9 +32,9 @@ use notify_debouncer_full::notify::{EventKind, RecursiveMode};
 use notify_debouncer_full::{new_debouncer, DebounceEventResult, DebouncedEvent};
 
 use super::build::{build_with, BuildOptions, Builder, Failure};
-use super::config::Config;
+use super::config::{Config, DEFAULT_PATH};
 use super::inputs::{self, Input, Plan};
-use super::log::Log;
+use super::log::{shown, Log};
 use super::manifest::Manifest;
 use super::{PipelineError, Result};
 
@@ -82,6 +88,21 @@ struct State<'a> {
     /// What the failure last printed for each input was about: the hash of the bytes that
     /// failed, or (when there is none) the message.
     reported: Mutex<HashMap<String, String>>,
+    /// Inputs that are symbolic links, by event path, with what their target was last seen as:
+    /// events name the link, not its target, so targets are looked at every tick.
+    links: BTreeMap<PathBuf, Option<(u64, Option<SystemTime>)>>,
+}
+
+/// Size and modification time of a file, following links (None when it cannot be read).
+fn file_state(path: &Path) -> Option<(u64, Option<SystemTime>)> {
+    std::fs::metadata(path)
+        .ok()
+        .map(|m| (m.len(), m.modified().ok()))
+}
+
+/// True when `path` is a symbolic link.
+fn is_link(path: &Path) -> bool {
+    std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink())
 }
 
 /// What a failure is about, to print it once: the bytes that failed, or else its message.
@@ -158,6 +179,10 @@ impl State<'_> {
             }
             Ok(m) => {
                 if self.config.is_input(&rel) {
+                    if is_link(path) {
+                        self.links
+                            .insert(path.to_path_buf(), Some((m.len(), m.modified().ok())));
+                    }
                     let seen = (m.len(), m.modified().ok());
                     let s = self.settling.entry(path.to_path_buf()).or_insert(Settling {
                         root,
@@ -275,6 +300,27 @@ impl State<'_> {
         ok
     }
 
+    /// Takes in the symbolic-link inputs whose target changed since the last look; returns true
+    /// when one may have been removed.
+    fn poll_links(&mut self) -> bool {
+        let mut changed = Vec::new();
+        for (path, seen) in self.links.iter_mut() {
+            let now = file_state(path);
+            if now != *seen {
+                *seen = now;
+                changed.push(path.clone());
+            }
+        }
+        let mut maybe_removed = false;
+        for path in changed {
+            if !is_link(&path) {
+                self.links.remove(&path);
+            }
+            maybe_removed |= self.touch(&path);
+        }
+        maybe_removed
+    }
+
     /// Puts the held-back inputs that still exist back to settle (something was removed: the
     /// input they clashed with may be gone).
     fn retry_blocked(&mut self) {
@@ -286,8 +332,84 @@ impl State<'_> {
     }
 }
 
-/// Builds, then watches the input roots until `stop` is set.
+/// Builds, then watches the input roots until `stop` is set. When the configuration file
+/// changes and still loads, starts over with the new settings (a build converts what they
+/// change); a bad edit is reported and the settings in force stay.
 pub fn watch(config: &Config, opts: &WatchOptions, log: &Log, stop: &AtomicBool) -> Result<()> {
+    let mut current = watch_with(config, opts, log, stop)?;
+    while let Some(next) = current {
+        log.always(&format!(
+            "bvh2gltf: {} changed: reloaded; building what the new settings change",
+            shown(&next.describe())
+        ));
+        current = watch_with(&next, opts, log, stop)?;
+    }
+    Ok(())
+}
+
+/// The configuration file a watch reloads, and what it was when last looked at.
+struct ConfigFile {
+    path: PathBuf,
+    explicit: bool,
+    seen: Option<(u64, Option<SystemTime>)>,
+    text: Option<Vec<u8>>,
+    changed_at: Option<Instant>,
+}
+
+impl ConfigFile {
+    fn new(config: &Config) -> ConfigFile {
+        let path = config
+            .file
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(DEFAULT_PATH));
+        ConfigFile {
+            seen: file_state(&path),
+            text: std::fs::read(&path).ok(),
+            explicit: config.file.is_some() && path != Path::new(DEFAULT_PATH),
+            path,
+            changed_at: None,
+        }
+    }
+
+    /// The new configuration once the file has changed and settled (its bytes differ from
+    /// those in force); None otherwise, and when the new text does not load (said on the log).
+    fn reload(&mut self, settle: Duration, log: &Log) -> Option<Config> {
+        let now = file_state(&self.path);
+        if now != self.seen {
+            self.seen = now;
+            self.changed_at = Some(Instant::now());
+        }
+        if self.changed_at.is_none_or(|t| t.elapsed() < settle) {
+            return None;
+        }
+        self.changed_at = None;
+        let text = std::fs::read(&self.path).ok();
+        if text == self.text {
+            return None;
+        }
+        self.text = text;
+        let explicit = (self.explicit || self.text.is_some()).then_some(self.path.as_path());
+        match Config::load(explicit) {
+            Ok(c) => Some(c),
+            Err(e) => {
+                log.always(&format!(
+                    "bvh2gltf: error: {e}; going on with the settings in force (fix the file and save it again)"
+                ));
+                None
+            }
+        }
+    }
+}
+
+/// One watch with one configuration: Ok(None) when stopped, Ok(Some(new)) when the
+/// configuration file changed to `new`.
+fn watch_with(
+    config: &Config,
+    opts: &WatchOptions,
+    log: &Log,
+    stop: &AtomicBool,
+) -> Result<Option<Config>> {
+    let mut config_file = ConfigFile::new(config);
     let builder = Builder::new(config, log, opts.jobs)?.stop_on(stop);
     let lock = builder.lock(true)?;
     let summary = build_with(&builder, &BuildOptions::default())?;
@@ -319,7 +441,13 @@ pub fn watch(config: &Config, opts: &WatchOptions, log: &Log, stop: &AtomicBool)
         settling: BTreeMap::new(),
         blocked: BTreeSet::new(),
         reported: Mutex::new(HashMap::new()),
+        links: BTreeMap::new(),
     };
+    for inp in inputs::discover(config).inputs {
+        if let Some(p) = state.event_path(&inp).filter(|p| is_link(p)) {
+            state.links.insert(p.clone(), file_state(&p));
+        }
+    }
     if let Ok(mut seen) = state.reported.lock() {
         for f in &summary.outcome.failures {
             seen.insert(f.input.clone(), fingerprint(f));
@@ -352,6 +480,10 @@ pub fn watch(config: &Config, opts: &WatchOptions, log: &Log, stop: &AtomicBool)
                 return Err(PipelineError::Watch("the event stream ended".into()));
             }
         }
+        if let Some(next) = config_file.reload(opts.settle, log) {
+            return Ok(Some(next));
+        }
+        maybe_removed |= state.poll_links();
         let ready = state.settled(opts.settle);
         let convert = !ready.is_empty() && !stop.load(Ordering::Relaxed);
         if !(maybe_removed || convert) {
@@ -384,5 +516,5 @@ pub fn watch(config: &Config, opts: &WatchOptions, log: &Log, stop: &AtomicBool)
         }
     }
     log.always("stopped watching");
-    Ok(())
+    Ok(None)
 }
