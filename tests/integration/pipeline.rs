@@ -350,7 +350,13 @@ fn killed_at_random(p: &Project, total: usize, rounds: usize, span: Duration, se
 fn builds_killed_at_random_moments_leave_only_whole_outputs() {
     let p = Project::new();
     let total = samples_tree(&p, 100);
-    killed_at_random(&p, total, 8, Duration::from_millis(1500), 0x9e37_79b9_7f4a_7c15);
+    killed_at_random(
+        &p,
+        total,
+        8,
+        Duration::from_millis(1500),
+        0x9e37_79b9_7f4a_7c15,
+    );
 }
 
 #[test]
@@ -1013,11 +1019,16 @@ fn globs_that_cannot_be_compiled_are_configuration_errors() {
             assert_code(&o, 2);
             let (_, err) = text(&o);
             assert!(
-                err.contains(&format!("pipeline.toml:{line}:")) && err.contains("cannot be compiled"),
+                err.contains(&format!("pipeline.toml:{line}:"))
+                    && err.contains("cannot be compiled"),
                 "{cmd}: {}",
                 &err[..err.len().min(2000)]
             );
-            assert!(err.len() < 2000, "the glob is echoed cut: {} bytes", err.len());
+            assert!(
+                err.len() < 2000,
+                "the glob is echoed cut: {} bytes",
+                err.len()
+            );
         }
     }
 }
@@ -1035,7 +1046,10 @@ fn files_with_non_utf8_names_fail_only_when_they_are_inputs() {
     std::fs::write(odd(b"folder\xff/notes.txt"), b"notes").unwrap();
     for config in [
         project::CONFIG.to_string(),
-        project::CONFIG.replace("roots = [\"in\"]\n", "roots = [\"in\"]\nexclude = [\"*.txt\"]\n"),
+        project::CONFIG.replace(
+            "roots = [\"in\"]\n",
+            "roots = [\"in\"]\nexclude = [\"*.txt\"]\n",
+        ),
     ] {
         p.config(&config);
         let o = p.run(&["build"]);
@@ -1105,7 +1119,10 @@ fn a_second_build_on_one_output_root_waits_or_fails_with_no_wait() {
     let o = p.run(&["build", "--no-wait"]);
     assert_code(&o, 2);
     let (_, err) = text(&o);
-    assert!(err.contains("another bvh2gltf is working on the output root"), "{err}");
+    assert!(
+        err.contains("another bvh2gltf is working on the output root"),
+        "{err}"
+    );
     assert!(p.outputs("glb").is_empty());
     let log = p.path("build.log");
     let mut child = util::bin()
@@ -1117,9 +1134,16 @@ fn a_second_build_on_one_output_root_waits_or_fails_with_no_wait() {
     let said = project::wait_for(Duration::from_secs(20), || {
         std::fs::read_to_string(&log).is_ok_and(|l| l.contains("waiting for another bvh2gltf"))
     });
-    assert!(said, "{}", std::fs::read_to_string(&log).unwrap_or_default());
+    assert!(
+        said,
+        "{}",
+        std::fs::read_to_string(&log).unwrap_or_default()
+    );
     assert!(child.try_wait().unwrap().is_none(), "it waits");
-    assert!(p.outputs("glb").is_empty(), "nothing is written while it waits");
+    assert!(
+        p.outputs("glb").is_empty(),
+        "nothing is written while it waits"
+    );
     drop(lock);
     assert!(child.wait().unwrap().success());
     assert_eq!(p.outputs("glb").len(), 3);
@@ -1143,7 +1167,13 @@ pub(crate) fn big_clip() -> Vec<u8> {
     let n = frames.len() * 60;
     format!(
         "{head}MOTION\nFrames: {n}\n{frame_time}\n{}\n",
-        frames.iter().cycle().take(n).copied().collect::<Vec<_>>().join("\n")
+        frames
+            .iter()
+            .cycle()
+            .take(n)
+            .copied()
+            .collect::<Vec<_>>()
+            .join("\n")
     )
     .into_bytes()
 }
@@ -1158,9 +1188,14 @@ pub(crate) fn forced_build_under_way(p: &Project, log: &Path) -> std::process::C
         .spawn()
         .unwrap();
     let started = project::wait_for(Duration::from_secs(60), || {
-        std::fs::read_to_string(log).is_ok_and(|l| l.contains("\nbuilt ") || l.starts_with("built "))
+        std::fs::read_to_string(log)
+            .is_ok_and(|l| l.contains("\nbuilt ") || l.starts_with("built "))
     });
-    assert!(started, "{}", std::fs::read_to_string(log).unwrap_or_default());
+    assert!(
+        started,
+        "{}",
+        std::fs::read_to_string(log).unwrap_or_default()
+    );
     child
 }
 
@@ -1192,7 +1227,11 @@ fn concurrent_builds_lose_no_manifest_entries() {
         put(&p, &format!("in/new_{round}.bvh"), &sample("wave"));
         let o = p.run(&["build", "--jobs", "1"]);
         let force = force.wait_with_output().unwrap();
-        assert!(force.status.success(), "{}", std::fs::read_to_string(&log).unwrap());
+        assert!(
+            force.status.success(),
+            "{}",
+            std::fs::read_to_string(&log).unwrap()
+        );
         assert_code(&o, 0);
         let on_disk: Vec<String> = p.outputs("glb");
         let listed: Vec<String> = recorded(&p).into_keys().collect();

@@ -275,16 +275,19 @@ fn watch_beside_build_loses_no_manifest_entries_and_holds_no_lock_when_idle() {
     let force = crate::pipeline::forced_build_under_way(&p, &p.path("force.log"));
     crate::pipeline::put(&p, "in/new.bvh", &sample("wave"));
     assert!(force.wait_with_output().unwrap().status.success());
-    w.follows("the new file is converted and stays in the manifest", || {
-        loads(&p.path("out/new.glb"))
-            && crate::pipeline::recorded(&p).contains_key("new.glb")
-    });
+    w.follows(
+        "the new file is converted and stays in the manifest",
+        || loads(&p.path("out/new.glb")) && crate::pipeline::recorded(&p).contains_key("new.glb"),
+    );
     assert!(w.alive());
     drop(w);
     let listed: Vec<String> = crate::pipeline::recorded(&p).into_keys().collect();
     let on_disk = p.outputs("glb");
     let unlisted: Vec<&String> = on_disk.iter().filter(|f| !listed.contains(f)).collect();
-    assert!(unlisted.is_empty(), "outputs the manifest does not list: {unlisted:?}");
+    assert!(
+        unlisted.is_empty(),
+        "outputs the manifest does not list: {unlisted:?}"
+    );
     assert_eq!((listed.len(), on_disk.len()), (164, 164));
     let o = p.run(&["build"]);
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
@@ -311,16 +314,25 @@ fn watch_reloads_the_configuration_and_survives_a_bad_edit() {
         project::CONFIG
     ));
     w.follows("the new rule applies", || keys("out/walk.glb") == Some(90));
-    assert!(w.log().contains("pipeline.toml changed: reloaded"), "{}", w.log());
+    assert!(
+        w.log().contains("pipeline.toml changed: reloaded"),
+        "{}",
+        w.log()
+    );
     assert!(w.log().contains("(settings changed: keys"), "{}", w.log());
-    assert_eq!(std::fs::read(p.path("out/a/wave.glb")).unwrap(), wave_before);
+    assert_eq!(
+        std::fs::read(p.path("out/a/wave.glb")).unwrap(),
+        wave_before
+    );
     // A bad edit: reported, and the watcher goes on with the settings in force.
     p.config(&format!("{}\n[convert]\nthreshhold = 3\n", project::CONFIG));
     w.follows("the bad edit is reported", || {
         w.log().contains("unknown key") && w.log().contains("going on with the settings in force")
     });
     p.sample("jump", "in/jump.bvh");
-    w.follows("a new input is still converted", || loads(&p.path("out/jump.glb")));
+    w.follows("a new input is still converted", || {
+        loads(&p.path("out/jump.glb"))
+    });
     assert!(w.alive());
     assert_eq!(keys("out/walk.glb"), Some(90), "the rule still holds");
 }

@@ -63,7 +63,12 @@ impl std::str::FromStr for TestStop {
     type Err = String;
     /// `outputs:N`, `saves:N` or `mid-write:N` (N >= 1).
     fn from_str(s: &str) -> std::result::Result<TestStop, String> {
-        let bad = || format!("`{}`: expected outputs:N, saves:N or mid-write:N with N >= 1", shown(s));
+        let bad = || {
+            format!(
+                "`{}`: expected outputs:N, saves:N or mid-write:N with N >= 1",
+                shown(s)
+            )
+        };
         let (point, n) = s.split_once(':').ok_or_else(bad)?;
         let n: usize = n.parse().ok().filter(|&n| n > 0).ok_or_else(bad)?;
         match point {

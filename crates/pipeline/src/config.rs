@@ -427,9 +427,10 @@ impl Config {
                 parsed.push((glob, g.get_ref().as_str()));
             }
             let set = GlobSets::new(&parsed).map_err(|(k, m)| {
-                let at = k.map_or_else(|| list.first().map_or(0, |g| g.span().start), |k| {
-                    list[k].span().start
-                });
+                let at = k.map_or_else(
+                    || list.first().map_or(0, |g| g.span().start),
+                    |k| list[k].span().start,
+                );
                 err(at, format!("[input] {key}: {m}"))
             })?;
             let globs = list.iter().map(|g| g.get_ref().clone()).collect();
@@ -909,7 +910,10 @@ mod tests {
             assert!(!m.contains('\n'), "{m}");
         }
         let (_, m) = error_of(&format!("[input]\nroots = [\"a\\nb{long}\"]\n"));
-        assert!(m.contains("`a\\nbxxx") && m.contains("… (1000003 characters)"), "{m}");
+        assert!(
+            m.contains("`a\\nbxxx") && m.contains("… (1000003 characters)"),
+            "{m}"
+        );
     }
 
     /// Config loading is linear in the number of `[[rule]]` tables (it was quadratic: 20k rules
@@ -918,7 +922,12 @@ mod tests {
     fn loading_is_linear_in_the_number_of_rules() {
         let text = |n: usize| {
             (0..n)
-                .map(|k| format!("[[rule]]\nglob = \"d{k}/**/*_fast.bvh\"\nthreshold = {}\n", k % 90))
+                .map(|k| {
+                    format!(
+                        "[[rule]]\nglob = \"d{k}/**/*_fast.bvh\"\nthreshold = {}\n",
+                        k % 90
+                    )
+                })
                 .collect::<String>()
         };
         let time = |n: usize| {
@@ -934,10 +943,16 @@ mod tests {
         };
         let (small, large) = (time(2_000), time(16_000));
         eprintln!("2k rules {small:.3} s, 16k rules {large:.3} s");
-        assert!(large < 24.0 * small.max(0.01), "2k rules {small:.3} s, 16k rules {large:.3} s");
+        assert!(
+            large < 24.0 * small.max(0.01),
+            "2k rules {small:.3} s, 16k rules {large:.3} s"
+        );
         // The rules still apply in file order.
         let c = parse(&text(100)).unwrap();
-        assert_eq!(c.settings_for("d7/x/a_fast.bvh").detection.threshold_deg, 7.0);
+        assert_eq!(
+            c.settings_for("d7/x/a_fast.bvh").detection.threshold_deg,
+            7.0
+        );
         assert_eq!(c.rules[7].line, 22);
     }
 }
