@@ -313,13 +313,15 @@ fn watch_reloads_the_configuration_and_survives_a_bad_edit() {
         "{}\n[[rule]]\nglob = \"walk.bvh\"\nkeys = \"all\"\n",
         project::CONFIG
     ));
-    w.follows("the new rule applies", || keys("out/walk.glb") == Some(90));
+    // The log line of a conversion comes after its output is in place: wait for both.
+    w.follows("the new rule applies", || {
+        keys("out/walk.glb") == Some(90) && w.log().contains("(settings changed: keys")
+    });
     assert!(
         w.log().contains("pipeline.toml changed: reloaded"),
         "{}",
         w.log()
     );
-    assert!(w.log().contains("(settings changed: keys"), "{}", w.log());
     assert_eq!(
         std::fs::read(p.path("out/a/wave.glb")).unwrap(),
         wave_before
