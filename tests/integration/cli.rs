@@ -108,9 +108,14 @@ fn text_report_goes_to_stderr_and_gltf_output_writes_a_bin() {
     let stderr = String::from_utf8(a.get_output().stderr.clone()).unwrap();
     assert!(stderr.contains("4/4 frames kept"), "{stderr}");
     assert!(out.is_file());
-    assert!(dir.path().join("small.bin").is_file());
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
-    assert_eq!(json["buffers"][0]["uri"], "small.bin");
+    // The .bin is named after its content: small.<16 hex digits>.bin.
+    let uri = json["buffers"][0]["uri"].as_str().unwrap();
+    assert!(
+        bvh2gltf_convert::write::is_bin_name_of("small", uri) && uri != "small.bin",
+        "{uri}"
+    );
+    assert!(dir.path().join(uri).is_file());
     assert_eq!(
         json["asset"]["generator"],
         format!("bvh2gltf {}", env!("CARGO_PKG_VERSION"))

@@ -60,8 +60,8 @@ fn check_exact(input: &Path, output: &Path, settings: &Settings) -> f64 {
     assert_eq!(
         report.bytes,
         std::fs::metadata(output).unwrap().len() + {
-            let bin = output.with_extension("bin");
             if output.extension().is_some_and(|e| e == "gltf") {
+                let bin = bvh2gltf_convert::write::bin_of_gltf(output).expect("a .bin");
                 std::fs::metadata(bin).unwrap().len()
             } else {
                 0
@@ -109,7 +109,7 @@ fn gltf_with_bin_is_exact_too() {
             f.file_stem().unwrap().to_string_lossy()
         ));
         check_exact(f, &out, &exact());
-        assert!(out.with_extension("bin").is_file());
+        assert!(bvh2gltf_convert::write::bin_of_gltf(&out).is_some_and(|b| b.is_file()));
     }
 }
 
@@ -164,11 +164,8 @@ fn output_is_byte_identical_across_runs() {
             let same = |x: &Path, y: &Path| std::fs::read(x).unwrap() == std::fs::read(y).unwrap();
             assert!(same(&a, &b), "{} ({ext}) differs between runs", f.display());
             if ext == "gltf" {
-                assert!(
-                    same(&a.with_extension("bin"), &b.with_extension("bin")),
-                    "{} .bin differs",
-                    f.display()
-                );
+                let bin = |g: &Path| bvh2gltf_convert::write::bin_of_gltf(g).expect("a .bin");
+                assert!(same(&bin(&a), &bin(&b)), "{} .bin differs", f.display());
             }
         }
     }

@@ -1181,11 +1181,19 @@ fn the_binary_writes_the_valid_test_file() {
             String::from_utf8_lossy(&run.stderr)
         );
         let mut expected = vec!["GOOD.bvh", out];
+        let mut listing = dir_listing(dir.path());
         if out.ends_with("gltf") {
+            // The .bin is named after its content.
             expected.push("OUT.bin");
+            for f in listing.iter_mut() {
+                if bvh2gltf_convert::write::is_bin_name_of("OUT", f) {
+                    *f = "OUT.bin".into();
+                }
+            }
         }
         expected.sort_unstable();
-        assert_eq!(dir_listing(dir.path()), expected);
+        listing.sort_unstable();
+        assert_eq!(listing, expected);
     }
 }
 

@@ -1245,3 +1245,47 @@ fn concurrent_builds_lose_no_manifest_entries() {
         assert!(err.contains("nothing to do"), "round {round}: {err}");
     }
 }
+
+/// A `.gltf` + `.bin` pair is replaced so that a reader never sees a new `.gltf` with an old
+/// `.bin`: the `.bin` is named after its content and written first, the `.gltf` replaces the
+/// old one in one rename, then the old `.bin` is removed. A build stopped between the two (the
+/// new `.bin` in place, the new `.gltf` not yet renamed) leaves the old pair whole.
+#[test]
+fn gltf_pairs_are_replaced_whole() {
+    let p = Project::new();
+    p.config(&project::CONFIG.replace("root = \"out\"", "root = \"out\"\nformat = \"gltf\""));
+    p.sample("walk", "in/clip.bvh");
+    assert_code(&p.run(&["build"]), 0);
+    let first = p.outputs("bin");
+    assert_eq!(first.len(), 1);
+    let seconds = |frames: usize| (frames - 1) as f64 / 30.0;
+    let length = || project::duration(&p.path("out/clip.gltf")).unwrap_or(-1.0);
+    assert!((length() - seconds(90)).abs() < 1e-3, "{}", length());
+    p.sample("jump", "in/clip.bvh");
+    assert_code(
+        &build_stopped(&p, "mid-write:2"),
+        bvh2gltf_pipeline::build::TEST_STOP_EXIT,
+    );
+    assert_eq!(p.outputs("bin").len(), 2, "the new .bin beside the old one");
+    assert!(
+        (length() - seconds(90)).abs() < 1e-3,
+        "the old pair: {}",
+        length()
+    );
+    // The next build completes the replacement: the new pair, the old .bin and the temporary
+    // file gone.
+    assert_code(&p.run(&["build"]), 0);
+    let second = p.outputs("bin");
+    assert_eq!(second.len(), 1);
+    assert_ne!(second, first);
+    assert!(
+        (length() - seconds(60)).abs() < 1e-3,
+        "the new pair: {}",
+        length()
+    );
+    assert!(p.outputs("tmp").is_empty(), "{:?}", p.outputs("tmp"));
+    assert_eq!(recorded(&p).len(), 2);
+    assert_code(&p.run(&["check"]), 0);
+    let (_, err) = text(&p.run(&["build"]));
+    assert!(err.contains("nothing to do"), "{err}");
+}

@@ -371,7 +371,8 @@ pub fn glb_bytes(enc: &Encoded) -> Result<Vec<u8>> {
         .map_err(|e| Error::Encode(format!("GLB container: {e}")))
 }
 
-/// The `.bin` path that belongs to a `.gltf` output.
+/// The `.bin` path earlier versions wrote beside a `.gltf` output (`walk.bin`; now the name
+/// also holds the content: [`versioned_bin_path`]).
 pub fn bin_path(gltf_path: &Path) -> PathBuf {
     gltf_path.with_extension("bin")
 }
@@ -437,9 +438,10 @@ fn commit(tmp: &Path, path: &Path) -> Result<()> {
 
 /// Encodes and writes a model to `path` (GLB, or `.gltf` + `.bin` by the extension); returns bytes written.
 ///
-/// For `.gltf` both files are written completely to temporary names before either replaces
-/// anything, so a failed write (a full disk) leaves the old pair as it was; only the two renames
-/// themselves are not one step.
+/// For `.gltf` the `.bin` is named after its content ([`versioned_bin_path`]) and written
+/// first, then the `.gltf` replaces the old one in one rename, then the `.bin` the old `.gltf`
+/// named is removed: a reader sees the old pair or the new pair, never a new `.gltf` with an old
+/// `.bin`; a failed write (a full disk) leaves the old pair as it was.
 pub fn write_model(model: &Model, path: &Path) -> Result<u64> {
     match Format::from_path(path) {
         Format::Glb => {
@@ -448,45 +450,103 @@ pub fn write_model(model: &Model, path: &Path) -> Result<u64> {
             Ok(bytes.len() as u64)
         }
         Format::Gltf => {
-            let bin = bin_path(path);
-            let uri = bin
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "buffer.bin".to_string());
-            let enc = encode(model, Some(&percent_encode(&uri)))?;
-            write_pair(path, &enc.json, &enc.bin)
+            // The buffer's bytes do not depend on its URI: encode once for the name, once with it.
+            let bin = versioned_bin_path(path, &encode(model, Some("buffer.bin"))?.bin);
+            let enc = encode(model, Some(&percent_encode(&file_name(&bin))))?;
+            write_pair(path, &enc.json, &enc.bin, &bin)
         }
     }
 }
 
-/// Writes a GLB file's document as `.gltf` + `.bin` (the binary chunk in the `.bin` beside it,
-/// buffer 0 pointing there); returns bytes written.
+/// A path's file name as text (empty when it has none).
+fn file_name(p: &Path) -> String {
+    p.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// FNV-1a (64 bits) of bytes: the content part of a `.bin` name.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// The `.bin` of a `.gltf` output whose buffer holds `bin`: beside it, named after the `.gltf`
+/// and the content (`walk.gltf` -> `walk.0123456789abcdef.bin`, 16 hex digits of FNV-1a).
+pub fn versioned_bin_path(gltf_path: &Path, bin: &[u8]) -> PathBuf {
+    let stem = gltf_path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    gltf_path.with_file_name(format!("{stem}.{:016x}.bin", fnv1a(bin)))
+}
+
+/// True when `name` is a `.bin` name this writer gives the `.gltf` named `stem`.gltf: `stem.bin`
+/// (as earlier versions named it) or `stem.<16 hex digits>.bin`.
+pub fn is_bin_name_of(stem: &str, name: &str) -> bool {
+    let Some(middle) = name
+        .strip_prefix(stem)
+        .and_then(|r| r.strip_prefix('.'))
+        .and_then(|r| r.strip_suffix("bin"))
+    else {
+        return false;
+    };
+    middle.is_empty()
+        || middle
+            .strip_suffix('.')
+            .is_some_and(|h| h.len() == 16 && h.bytes().all(|b| b.is_ascii_hexdigit()))
+}
+
+/// The `.bin` file a `.gltf` written by this crate names (buffer 0's URI, when it is one of
+/// [`is_bin_name_of`]'s names beside it); None when the file is absent, unreadable or names
+/// anything else.
+pub fn bin_of_gltf(gltf_path: &Path) -> Option<PathBuf> {
+    let bytes = std::fs::read(gltf_path).ok()?;
+    let doc: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
+    let uri = doc.get("buffers")?.get(0)?.get("uri")?.as_str()?;
+    let stem = gltf_path.file_stem()?.to_string_lossy().into_owned();
+    // Our URIs are percent-encoded file names: compare with the encoded forms.
+    let plain = format!("{stem}.bin");
+    let name = if uri == percent_encode(&plain) {
+        plain
+    } else {
+        let hex = uri
+            .strip_prefix(&percent_encode(&stem))?
+            .strip_prefix('.')?
+            .strip_suffix(".bin")?;
+        format!("{stem}.{hex}.bin")
+    };
+    is_bin_name_of(&stem, &name).then(|| gltf_path.with_file_name(name))
+}
+
+/// Writes a GLB file's document as `.gltf` + `.bin` (the binary chunk in a `.bin` beside it
+/// named after its content, buffer 0 pointing there, replaced as [`write_model`] replaces a
+/// pair); returns bytes written.
 pub fn write_glb_as_gltf(glb: &[u8], path: &Path) -> Result<u64> {
     let file = gltf::binary::Glb::from_slice(glb)
         .map_err(|e| Error::Encode(format!("GLB container: {e}")))?;
     let mut doc: serde_json::Value = serde_json::from_slice(&file.json)
         .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
-    let bin = bin_path(path);
-    let uri = bin
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "buffer.bin".to_string());
     let bin_bytes = file.bin.as_deref().unwrap_or(&[]);
+    let bin = versioned_bin_path(path, bin_bytes);
     if let Some(b0) = doc
         .get_mut("buffers")
         .and_then(|b| b.get_mut(0))
         .and_then(|b| b.as_object_mut())
     {
-        b0.insert("uri".into(), percent_encode(&uri).into());
+        b0.insert("uri".into(), percent_encode(&file_name(&bin)).into());
     }
     let json = serde_json::to_vec(&doc).map_err(|e| Error::Encode(format!("glTF JSON: {e}")))?;
-    write_pair(path, &json, bin_bytes)
+    write_pair(path, &json, bin_bytes, &bin)
 }
 
-/// Writes `.gltf` JSON and its `.bin`: both completely to temporary names first, then renamed.
-fn write_pair(path: &Path, json: &[u8], bin_bytes: &[u8]) -> Result<u64> {
-    let bin = bin_path(path);
-    let tmp_bin = write_temp(&bin, bin_bytes)?;
+/// Writes `.gltf` JSON and its `.bin` (at `bin`, a name no other content has): both completely
+/// to temporary names first; then the `.bin` is renamed into place, then the `.gltf`, and last
+/// the `.bin` the old `.gltf` named is removed.
+fn write_pair(path: &Path, json: &[u8], bin_bytes: &[u8], bin: &Path) -> Result<u64> {
+    let old_bin = bin_of_gltf(path).filter(|old| old != bin);
+    let tmp_bin = write_temp(bin, bin_bytes)?;
     let tmp_json = match write_temp(path, json) {
         Ok(t) => t,
         Err(e) => {
@@ -494,11 +554,14 @@ fn write_pair(path: &Path, json: &[u8], bin_bytes: &[u8]) -> Result<u64> {
             return Err(e);
         }
     };
-    if let Err(e) = commit(&tmp_bin, &bin) {
+    if let Err(e) = commit(&tmp_bin, bin) {
         let _ = std::fs::remove_file(&tmp_json);
         return Err(e);
     }
     commit(&tmp_json, path)?;
+    if let Some(old) = old_bin {
+        let _ = std::fs::remove_file(old);
+    }
     Ok((json.len() + bin_bytes.len()) as u64)
 }
 

@@ -473,11 +473,37 @@ impl<'a> Builder<'a> {
             .ok_or_else(|| fail("no output path".into(), Some(sha)))?;
         let report = convert_file(&inp.path, main, &inp.settings)
             .map_err(|e| fail(e.to_string(), Some(sha)))?;
+        // The files written: the main one, and for `.gltf` the `.bin` it names (named after its
+        // content, so read back from the `.gltf`).
+        let mut written = vec![(inp.output.clone(), main.clone())];
+        if self.config.format == bvh2gltf_convert::write::Format::Gltf {
+            let bin = bvh2gltf_convert::write::bin_of_gltf(main)
+                .ok_or_else(|| fail(format!("{} names no .bin beside it", main.display()), None))?;
+            let name = bin
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let rel = match inp.output.rsplit_once('/') {
+                Some((dir, _)) => format!("{dir}/{name}"),
+                None => name,
+            };
+            written.push((rel, bin));
+        }
         let mut hashes = std::collections::BTreeMap::new();
-        for (f, p) in files.iter().zip(&full) {
+        for (f, p) in &written {
             let bytes = std::fs::read(p)
                 .map_err(|e| fail(format!("cannot read back {}: {e}", p.display()), None))?;
             hashes.insert(f.clone(), manifest::sha256(&bytes));
+        }
+        // Files of the previous build of this output that are not part of it any more (an
+        // older `.bin` the writer could not find through the old `.gltf`).
+        let previous = self.manifest().entries.get(&inp.output).cloned();
+        for f in previous.iter().flat_map(|e| e.files.keys()) {
+            if !hashes.contains_key(f) {
+                if let Ok(p) = paths::existing(root, f) {
+                    let _ = std::fs::remove_file(p);
+                }
+            }
         }
         let entry = Entry {
             input: inp.name.clone(),

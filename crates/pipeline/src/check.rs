@@ -266,7 +266,11 @@ fn inspect(
             return None;
         }
     };
-    let files = inp.output_files(config.format);
+    // The files recorded (a `.bin` has a content-derived name), or else those expected.
+    let files: Vec<String> = match entry {
+        Some(e) => e.files.keys().cloned().collect(),
+        None => inp.output_files(config.format),
+    };
     let mut bytes = 0u64;
     for f in &files {
         match paths::existing(root, f).and_then(|p| {

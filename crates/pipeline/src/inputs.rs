@@ -33,7 +33,7 @@ pub struct Input {
 }
 
 impl Input {
-    /// The output file(s) relative to the output root: `x.glb`, or `x.gltf` and `x.bin`.
+    /// The output file(s) relative to the output root: `x.glb`, or `x.gltf` and `x.bin` (see [`output_files`]).
     pub fn output_files(&self, format: Format) -> Vec<String> {
         output_files(&self.output, format)
     }
@@ -113,7 +113,9 @@ pub fn output_rel(rel: &str, format: Format) -> String {
     }
 }
 
-/// Every file an output consists of: the main file, plus the `.bin` of a `.gltf`.
+/// Every file an output consists of: the main file, plus the `.bin` of a `.gltf` by its plain
+/// name (`x.bin`; the file written is named after its content, `x.<16 hex digits>.bin`, and
+/// compared as its plain name: [`super::manifest::plain_bin_name`]).
 pub fn output_files(output: &str, format: Format) -> Vec<String> {
     match format {
         Format::Glb => vec![output.to_string()],

@@ -156,11 +156,10 @@ pub fn remove_leftover_temps(root: &Path, outputs: &BTreeSet<String>) -> Vec<Pat
             };
             let path = e.path();
             let is_file = std::fs::symlink_metadata(&path).is_ok_and(|m| m.is_file());
-            if is_file
-                && names.contains(name)
-                && owner_gone(pid, &path)
-                && std::fs::remove_file(&path).is_ok()
-            {
+            // A `.bin` of a `.gltf` has a content-derived name: it belongs to its plain name.
+            let listed =
+                names.contains(name) || names.contains(&super::manifest::plain_bin_name(name));
+            if is_file && listed && owner_gone(pid, &path) && std::fs::remove_file(&path).is_ok() {
                 removed.push(path);
             }
         }
