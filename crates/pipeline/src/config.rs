@@ -917,7 +917,7 @@ mod tests {
     }
 
     /// Config loading is linear in the number of `[[rule]]` tables (it was quadratic: 20k rules
-    /// took 14 s): eight times the rules take well under the 64 times a quadratic load would.
+    /// took 14 s): sixteen times the rules take well under the 256 times a quadratic load would.
     #[test]
     fn loading_is_linear_in_the_number_of_rules() {
         let text = |n: usize| {
@@ -941,11 +941,13 @@ mod tests {
                 })
                 .fold(f64::INFINITY, f64::min)
         };
-        let (small, large) = (time(2_000), time(16_000));
-        eprintln!("2k rules {small:.3} s, 16k rules {large:.3} s");
+        // Linear: 16 times the time; the quadratic load took 40 times at 8 times the rules
+        // (2k 0.24 s, 16k 9.4 s). 48 leaves room for a busy machine either way.
+        let (small, large) = (time(2_000), time(32_000));
+        eprintln!("2k rules {small:.3} s, 32k rules {large:.3} s");
         assert!(
-            large < 24.0 * small.max(0.01),
-            "2k rules {small:.3} s, 16k rules {large:.3} s"
+            large < 48.0 * small.max(0.01),
+            "2k rules {small:.3} s, 32k rules {large:.3} s"
         );
         // The rules still apply in file order.
         let c = parse(&text(100)).unwrap();
