@@ -453,7 +453,7 @@ fn run_convert(a: ConvertArgs) -> anyhow::Result<()> {
     let settings = Settings::default().patched(&a.settings);
     let report = convert::convert_file(&a.input, &output, &settings)?;
     for w in &report.warnings {
-        eprintln!("bvh2gltf: warning: {w}");
+        eprintln!("bvh2gltf: warning: {}", shown(w));
     }
     match a.report {
         ReportFormat::Json => {
@@ -461,7 +461,7 @@ fn run_convert(a: ConvertArgs) -> anyhow::Result<()> {
             serde_json::to_writer(&mut out, &report)?;
             writeln!(out)?;
         }
-        ReportFormat::Text => eprintln!("{}", report.summary_line()),
+        ReportFormat::Text => eprintln!("{}", shown(&report.summary_line())),
     }
     Ok(())
 }
@@ -514,7 +514,7 @@ fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
         }
     }
     for f in &failures {
-        eprintln!("bvh2gltf: error: {f}");
+        eprintln!("bvh2gltf: error: {}", shown(&f.to_string()));
     }
     if !failures.is_empty() {
         anyhow::bail!("{} file(s) failed", failures.len());
@@ -527,9 +527,9 @@ fn run_info(a: InfoArgs) -> anyhow::Result<()> {
     for w in &bvh.warnings {
         eprintln!(
             "bvh2gltf: warning: {}:{}: {}",
-            a.input.display(),
+            shown(&a.input.display().to_string()),
             w.line,
-            w.message
+            shown(&w.message)
         );
     }
     let height = skeleton::height(&bvh);

@@ -1087,6 +1087,17 @@ fn printed_paths_and_values_are_escaped_and_cut() {
     assert_code(&o, 0);
     let (out, _) = text(&o);
     assert!(out.contains("ok   in/new\\nline\\u{1b}[31m.bvh"), "{out}");
+    // `convert` prints its report line the same way.
+    let o = p.run(&[
+        "convert",
+        "in/new\nline\u{1b}[31m.bvh",
+        "-o",
+        "one\nfile.glb",
+    ]);
+    assert_code(&o, 0);
+    let (_, err) = text(&o);
+    assert_eq!(err.lines().count(), 1, "{err:?}");
+    assert!(!err.contains('\u{1b}'), "{err:?}");
     let long = "x".repeat(1 << 20);
     for config in [
         format!("[input]\nroots = [\"{long}\"]\n"),
