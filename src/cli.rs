@@ -63,7 +63,8 @@ pub enum Command {
   bvh2gltf build --force --verbose
 
 Exit codes: 0 every input converted or up to date; 1 an input failed (all others are still
-built, and the summary lists every failure); 2 usage or configuration error.")]
+built, and the summary lists every failure); 2 usage or configuration error, or --no-wait while
+another bvh2gltf holds the output root.")]
     Build(BuildArgs),
     /// Build, then re-convert inputs as they are created, changed, renamed or deleted (Ctrl-C stops).
     #[command(after_help = "Examples:
