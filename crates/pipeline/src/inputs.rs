@@ -33,7 +33,7 @@ pub struct Input {
 }
 
 impl Input {
-    /// The output file(s) relative to the output root: `x.glb`, or `x.gltf` and `x.bin`.
+    /// The output file(s) relative to the output root: `x.glb`, or `x.gltf` and `x.bin` (see [`output_files`]).
     pub fn output_files(&self, format: Format) -> Vec<String> {
         output_files(&self.output, format)
     }
@@ -113,7 +113,9 @@ pub fn output_rel(rel: &str, format: Format) -> String {
     }
 }
 
-/// Every file an output consists of: the main file, plus the `.bin` of a `.gltf`.
+/// Every file an output consists of: the main file, plus the `.bin` of a `.gltf` by its plain
+/// name (`x.bin`; the file written is named after its content, `x.<16 hex digits>.bin`, and
+/// compared as its plain name: [`super::manifest::plain_bin_name`]).
 pub fn output_files(output: &str, format: Format) -> Vec<String> {
     match format {
         Format::Glb => vec![output.to_string()],
@@ -219,13 +221,23 @@ pub fn discover(config: &Config) -> Plan {
             if entry.depth() == 0 || !entry.path().is_file() {
                 continue;
             }
-            let rel = match entry.path().strip_prefix(&root.path).map(rel_string) {
-                Ok(Ok(r)) => r,
-                Ok(Err(m)) => {
-                    plan.problems.push((entry.path().display().to_string(), m));
+            let Ok(rel_path) = entry.path().strip_prefix(&root.path) else {
+                continue;
+            };
+            let rel = match rel_string(rel_path) {
+                Ok(r) => r,
+                Err(m) => {
+                    // A name that is not UTF-8 is a problem only for a file that would be an
+                    // input (matched as its lossy form); any other file is none of ours.
+                    let lossy: Vec<String> = rel_path
+                        .iter()
+                        .map(|c| c.to_string_lossy().into_owned())
+                        .collect();
+                    if config.is_input(&lossy.join("/")) {
+                        plan.problems.push((entry.path().display().to_string(), m));
+                    }
                     continue;
                 }
-                Err(_) => continue,
             };
             if config.is_input(&rel) {
                 plan.inputs.push(input_at(config, i, &rel));
