@@ -3,7 +3,10 @@
 //!
 //! The tolerance `T` is split in two: a share `s` goes to the key fit ([`bounded::build`] with
 //! tolerance `s * T`), the rest to the lossy meshopt filters (QUATERNION for rotations,
-//! EXPONENTIAL for translations and, optionally, key times). For each share the filter settings
+//! EXPONENTIAL for translations and, optionally, key times). Besides the per-track key fits, a
+//! fit that keeps every frame on every animated track ([`Search::dense_shares`]) is tried: one
+//! shared time set and regular steps, which the filters' delta coding packs best on short or
+//! noisy clips. For each share the filter settings
 //! are searched coordinate by coordinate (rotation bits, then vector bits and exponent mode, then
 //! time bits, repeated while something improves); a candidate is accepted only when the file
 //! *as decoded* (by the runtime's meshopt decoder, then [`Rig`]) plays within `T * (1 - guard)`
