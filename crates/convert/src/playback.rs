@@ -78,29 +78,31 @@ pub fn quantize(q: DQuat, near: Option<DQuat>) -> QKey {
         q = -q;
     }
     let comps = [q.x, q.y, q.z, q.w];
-    let mut lo = [0i16; 4];
+    // per component its two grid neighbours (code, decoded value): decoded once, not per mask
+    let mut grid = [[(0i16, 0.0f64); 2]; 4];
     for k in 0..4 {
-        lo[k] = (comps[k] * 32767.0).floor().clamp(-32767.0, 32767.0) as i16;
+        let lo = (comps[k] * 32767.0).floor().clamp(-32767.0, 32767.0) as i16;
+        let hi = lo.saturating_add(1);
+        grid[k] = [(lo, decode_i16(lo) as f64), (hi, decode_i16(hi) as f64)];
     }
-    let mut best: Option<(f64, QKey)> = None;
+    let mut best: Option<(f64, u32)> = None;
     for mask in 0..16u32 {
-        let mut code = lo;
-        for (k, c) in code.iter_mut().enumerate() {
-            if mask & (1 << k) != 0 {
-                *c = c.saturating_add(1);
-            }
-        }
-        let key = QKey::from_code(code);
-        let len2 = key.value.length_squared();
+        let v = |k: usize| grid[k][((mask >> k) & 1) as usize].1;
+        let value = DQuat::from_xyzw(v(0), v(1), v(2), v(3));
+        let len2 = value.length_squared();
         if len2 <= 0.0 {
             continue;
         }
-        let dir = key.value / len2.sqrt();
+        let dir = value / len2.sqrt();
         let cost = 2.0 * (dir - q).length() + (len2 - 1.0).abs();
         if best.as_ref().is_none_or(|(c, _)| cost < *c) {
-            best = Some((cost, key));
+            best = Some((cost, mask));
         }
     }
+    let best = best.map(|(c, mask)| {
+        let code = [0, 1, 2, 3].map(|k| grid[k][((mask >> k) & 1) as usize].0);
+        (c, QKey::from_code(code))
+    });
     let mut key = best.map_or(QKey::from_code([0, 0, 0, 32767]), |(_, k)| k);
     if let Some(n) = near {
         if n.dot(key.value) < 0.0 {
