@@ -166,6 +166,9 @@ pub struct InfoArgs {
     /// Reject lines after the declared frames instead of ignoring them with a warning.
     #[arg(long)]
     pub strict: bool,
+    /// The source's up axis (for the position-channel convention's floor test).
+    #[arg(long, value_enum, default_value = "y")]
+    pub up: bvh2gltf_convert::units::UpAxis,
 }
 
 /// Options every pipeline command takes.
@@ -512,6 +515,7 @@ fn run_info(a: InfoArgs) -> anyhow::Result<()> {
     }
     let height = skeleton::height(&bvh);
     let scale = auto_scale(skeleton::body_size(&bvh));
+    let positions = bvh2gltf_convert::clip::choose_positions(&bvh, a.up, height);
     let mut out = std::io::stdout().lock();
     if a.json {
         let joints: Vec<serde_json::Value> = bvh
@@ -539,6 +543,8 @@ fn run_info(a: InfoArgs) -> anyhow::Result<()> {
             "height": height,
             "scale_auto": scale.factor,
             "scale_reason": scale.reason,
+            "positions": positions.mode,
+            "positions_reason": positions.reason,
             "effectors": bvh2gltf_convert::effectors::detect(&bvh).iter().map(|e| serde_json::json!({
                 "part": e.part.name(),
                 "joint": bvh.joints[e.joint].name,
@@ -554,14 +560,26 @@ fn run_info(a: InfoArgs) -> anyhow::Result<()> {
         write!(
             out,
             "{}",
-            info_text(&a.input.display().to_string(), &bvh, height, &scale.reason)
+            info_text(
+                &a.input.display().to_string(),
+                &bvh,
+                height,
+                &scale.reason,
+                &positions
+            )
         )?;
     }
     Ok(())
 }
 
 /// The text form of `info`.
-pub fn info_text(name: &str, bvh: &Bvh, height: f64, scale_reason: &str) -> String {
+pub fn info_text(
+    name: &str,
+    bvh: &Bvh,
+    height: f64,
+    scale_reason: &str,
+    positions: &bvh2gltf_convert::clip::PositionsChoice,
+) -> String {
     let mut s = String::new();
     s.push_str(&format!("{name}\n"));
     s.push_str(&format!(
@@ -578,6 +596,11 @@ pub fn info_text(name: &str, bvh: &Bvh, height: f64, scale_reason: &str) -> Stri
         bvh.channels
     ));
     s.push_str(&format!("  height {height:.4} units; {scale_reason}\n"));
+    s.push_str(&format!(
+        "  position channels: {} ({})\n",
+        positions.mode.name(),
+        positions.reason
+    ));
     let effectors = bvh2gltf_convert::effectors::detect(bvh);
     if effectors.is_empty() {
         s.push_str("effectors: none detected (name them with --effectors)\n");

@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use crate::animation::{self, Model, Property};
 use crate::bounded;
+use crate::clip::{self, Positions, Source};
 use crate::effectors::{self, Effector};
 use crate::error::{Error, Result};
 use crate::keys::{self, KeyMode, Space};
@@ -15,7 +16,6 @@ use crate::measure::{self, measure_glb, BytesByKind, ErrorReport};
 use crate::settings::{Compress, Settings};
 use crate::units::{choose_scale, Conversion, ScaleChoice, UpAxis};
 use crate::write::{self, Format};
-use bvh2gltf_bvh::fk as skeleton;
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_bvh::{parse, ParseOptions};
 
@@ -64,6 +64,10 @@ pub struct Report {
     pub scale_reason: String,
     /// Source up axis.
     pub up: UpAxis,
+    /// How position channels were read: `replace` or `add`.
+    pub positions: Positions,
+    /// Why that convention.
+    pub positions_reason: String,
     /// Output size in bytes (both files for `.gltf` + `.bin`).
     pub bytes: u64,
     /// Wall time of the conversion in seconds.
@@ -229,9 +233,10 @@ struct Setup {
     effectors: Vec<Effector>,
 }
 
-fn setup(bvh: &Bvh, settings: &Settings) -> Result<Setup> {
-    let height = skeleton::height(bvh);
-    let scale = choose_scale(settings.scale, skeleton::body_size(bvh));
+fn setup(src: &Source, settings: &Settings) -> Result<Setup> {
+    let bvh: &Bvh = &src.bvh;
+    let height = src.height;
+    let scale = choose_scale(settings.scale, src.body_size);
     let conversion = Conversion::new(scale.factor, settings.up);
     let effectors = match &settings.effectors {
         Some(names) => effectors::from_names(bvh, names).map_err(Error::Usage)?,
@@ -250,14 +255,25 @@ fn setup(bvh: &Bvh, settings: &Settings) -> Result<Setup> {
     })
 }
 
+/// The clip of a parsed BVH under the settings (position convention; see [`clip::prepare`]).
+pub fn source<'a>(bvh: &'a Bvh, settings: &Settings) -> Result<Source<'a>> {
+    Ok(clip::prepare(bvh, settings.positions, settings.up))
+}
+
 /// Converts a parsed BVH into an output model (no I/O); fails only on unknown `--effectors` names.
 pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Prepared> {
+    convert_source(&source(bvh, settings)?, name, settings)
+}
+
+/// Converts a clip into an output model (no I/O).
+fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepared> {
     let Setup {
         height,
         scale,
         conversion,
         effectors,
-    } = setup(bvh, settings)?;
+    } = setup(src, settings)?;
+    let bvh: &Bvh = &src.bvh;
     if settings.keys == KeyMode::Bounded {
         let opts = bounded::Options {
             tolerance: settings.tolerance.output_units(height, conversion.scale),
@@ -349,9 +365,10 @@ pub fn convert(bvh: &[u8], name: &str, settings: &Settings) -> Result<Converted>
     let start = Instant::now();
     let output = PathBuf::from(format!("{name}.glb"));
     let parsed = parse_bvh(bvh, Path::new(name), settings.strict)?;
-    let done = encode_measured(&parsed, name, settings, &output)?;
+    let src = source(&parsed, settings)?;
+    let done = encode_measured(&src, name, settings, &output)?;
     let bytes = done.glb.len() as u64;
-    let report = done.report(&parsed, settings, name, &output, Format::Glb, bytes, start);
+    let report = done.report(&src, settings, name, &output, Format::Glb, bytes, start);
     Ok(Converted {
         glb: done.glb,
         report,
@@ -371,12 +388,12 @@ struct Measured {
 /// ([`crate::compress`]); the other modes keep their values exactly (lossless codec only).
 #[cfg(feature = "meshopt")]
 fn encode_meshopt(
-    bvh: &Bvh,
+    src: &Source,
     name: &str,
     settings: &Settings,
 ) -> Result<(Prepared, Vec<u8>, Option<MeshoptReport>)> {
     if settings.keys != KeyMode::Bounded {
-        let c = convert_bvh(bvh, name, settings)?;
+        let c = convert_source(src, name, settings)?;
         let plain = write::glb_bytes(&write::encode(&c.model, None)?)?;
         let glb = crate::compress::lossless(&plain)?;
         let report = MeshoptReport {
@@ -394,10 +411,10 @@ fn encode_meshopt(
         scale,
         conversion,
         effectors,
-    } = setup(bvh, settings)?;
+    } = setup(src, settings)?;
     let tolerance = settings.tolerance.output_units(height, conversion.scale);
     let out = crate::compress::meshopt_within(
-        bvh,
+        &src.bvh,
         &conversion,
         height,
         name,
@@ -426,7 +443,7 @@ fn encode_meshopt(
 
 #[cfg(not(feature = "meshopt"))]
 fn encode_meshopt(
-    _bvh: &Bvh,
+    _src: &Source,
     _name: &str,
     _settings: &Settings,
 ) -> Result<(Prepared, Vec<u8>, Option<MeshoptReport>)> {
@@ -436,16 +453,21 @@ fn encode_meshopt(
 }
 
 /// Selects keys, encodes a GLB and measures it; a bounded file over its bound is an error.
-fn encode_measured(bvh: &Bvh, name: &str, settings: &Settings, output: &Path) -> Result<Measured> {
+fn encode_measured(
+    src: &Source,
+    name: &str,
+    settings: &Settings,
+    output: &Path,
+) -> Result<Measured> {
     let (c, glb, meshopt) = match settings.compress {
         Compress::None => {
-            let c = convert_bvh(bvh, name, settings)?;
+            let c = convert_source(src, name, settings)?;
             let glb = write::glb_bytes(&write::encode(&c.model, None)?)?;
             (c, glb, None)
         }
-        Compress::Meshopt => encode_meshopt(bvh, name, settings)?,
+        Compress::Meshopt => encode_meshopt(src, name, settings)?,
     };
-    let error = measure_glb(bvh, &glb, &c.conversion, c.height, output)?;
+    let error = measure_glb(&src.bvh, &glb, &c.conversion, c.height, output)?;
     let m = Measurement::new(error, c.height, c.conversion.scale, settings);
     if let Some(bound) = m.tolerance_units {
         // The final check, on the encoded bytes: a file breaking the bound is never emitted.
@@ -472,7 +494,7 @@ impl Measured {
     #[allow(clippy::too_many_arguments)]
     fn report(
         &self,
-        bvh: &Bvh,
+        src: &Source,
         settings: &Settings,
         input: &str,
         output: &Path,
@@ -481,6 +503,7 @@ impl Measured {
         start: Instant,
     ) -> Report {
         let c = &self.prepared;
+        let bvh: &Bvh = &src.bvh;
         let frames = bvh.frames;
         let kept = c.kept.len();
         Report {
@@ -513,6 +536,8 @@ impl Measured {
             scale: c.conversion.scale,
             scale_reason: c.scale.reason.clone(),
             up: settings.up,
+            positions: src.positions.mode,
+            positions_reason: src.positions.reason.clone(),
             bytes,
             seconds: start.elapsed().as_secs_f64(),
             error: self.error.clone(),
@@ -547,8 +572,9 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
     }
     check_output_path(input, output)?;
     let bvh = read_bvh(input, settings.strict)?;
+    let src = source(&bvh, settings)?;
     let name = clip_name(input);
-    let done = encode_measured(&bvh, &name, settings, output)?;
+    let done = encode_measured(&src, &name, settings, output)?;
     let format = Format::from_path(output);
     if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|source| Error::Write {
@@ -565,7 +591,7 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
         Format::Gltf => write::write_model(&done.prepared.model, output)?,
     };
     let input = input.display().to_string();
-    Ok(done.report(&bvh, settings, &input, output, format, bytes, start))
+    Ok(done.report(&src, settings, &input, output, format, bytes, start))
 }
 
 /// An output path must name a `.glb` or `.gltf` file, not a folder.
@@ -592,17 +618,18 @@ fn check_output_path(input: &Path, output: &Path) -> Result<()> {
     }
 }
 
-/// Re-measures a written file (GLB bytes) against its BVH under the settings it was made with.
+/// Re-measures a written file (GLB bytes) against its clip (see [`source`]) under the settings it
+/// was made with.
 pub fn measure_output(
-    bvh: &Bvh,
+    src: &Source,
     glb: &[u8],
     settings: &Settings,
     path: &Path,
 ) -> Result<Measurement> {
-    let height = skeleton::height(bvh);
-    let scale = choose_scale(settings.scale, skeleton::body_size(bvh)).factor;
+    let height = src.height;
+    let scale = choose_scale(settings.scale, src.body_size).factor;
     let conversion = Conversion::new(scale, settings.up);
-    let error = measure_glb(bvh, glb, &conversion, height, path)?;
+    let error = measure_glb(&src.bvh, glb, &conversion, height, path)?;
     Ok(Measurement::new(error, height, scale, settings))
 }
 

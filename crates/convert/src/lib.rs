@@ -10,6 +10,7 @@
 
 pub mod animation;
 pub mod bounded;
+pub mod clip;
 #[cfg(feature = "meshopt")]
 pub mod compress;
 pub mod convert;

@@ -9,6 +9,7 @@ use serde::de::{self, DeserializeSeed, Deserializer, IntoDeserializer, MapAccess
 use serde::Deserialize;
 
 pub use crate::bounded::Tolerance;
+pub use crate::clip::Positions;
 use crate::features::{Detector, FeatureSettings};
 use crate::keys::{KeyMode, Space};
 use crate::units::{ScaleSetting, UpAxis};
@@ -135,6 +136,8 @@ pub struct Settings {
     pub tolerance: Tolerance,
     /// How the file stores its data.
     pub compress: Compress,
+    /// How position channels relate to the OFFSET.
+    pub positions: Positions,
 }
 
 impl Default for Settings {
@@ -150,6 +153,7 @@ impl Default for Settings {
             strict: false,
             tolerance: Tolerance::default(),
             compress: Compress::None,
+            positions: Positions::Auto,
         }
     }
 }
@@ -207,6 +211,7 @@ impl Settings {
             strict,
             tolerance,
             compress,
+            positions,
         } = p;
         if let Some(v) = keys {
             self.keys = v;
@@ -244,6 +249,9 @@ impl Settings {
         if let Some(v) = compress {
             self.compress = v;
         }
+        if let Some(v) = positions {
+            self.positions = v;
+        }
     }
 
     /// These settings with a patch applied.
@@ -269,6 +277,7 @@ impl Settings {
             strict,
             tolerance,
             compress,
+            positions,
         } = self;
         let FeatureSettings {
             detector,
@@ -297,6 +306,11 @@ impl Settings {
         }
         if *compress != Compress::None {
             t.push_str(&format!(" compress={}", compress.name()));
+        }
+        // Settings added later are named only when they differ from their default, so the
+        // texts (and manifests) of earlier builds stay valid.
+        if *positions != Positions::default() {
+            t.push_str(&format!(" positions={}", positions.name()));
         }
         t
     }
@@ -368,6 +382,11 @@ pub struct SettingsPatch {
     /// with --keys bounded) [default: none].
     #[cfg_attr(feature = "cli", arg(long, value_enum))]
     pub compress: Option<Compress>,
+    /// How root and joint position channels relate to the OFFSET: replace (the channels are the
+    /// translation), add (OFFSET + channels, as iClone writes) or auto (decided from the data;
+    /// the report says which and why) [default: auto].
+    #[cfg_attr(feature = "cli", arg(long, value_enum, value_name = "MODE"))]
+    pub positions: Option<Positions>,
 }
 
 impl SettingsPatch {
@@ -402,6 +421,7 @@ impl SettingsPatch {
             strict,
             tolerance,
             compress,
+            positions,
         } = later;
         fn take<T>(to: &mut Option<T>, v: Option<T>) {
             if v.is_some() {
@@ -420,6 +440,7 @@ impl SettingsPatch {
         take(&mut self.strict, strict);
         take(&mut self.tolerance, tolerance);
         take(&mut self.compress, compress);
+        take(&mut self.positions, positions);
     }
 }
 
@@ -526,6 +547,18 @@ mod tests {
         assert!(s.text().ends_with(" tolerance=0.1%"), "{}", s.text());
         s.compress = Compress::Meshopt;
         assert!(s.text().ends_with(" tolerance=0.1% compress=meshopt"));
+    }
+
+    #[test]
+    fn positions_are_read_by_key_and_named_only_when_not_auto() {
+        let mut p = SettingsPatch::default();
+        set(&mut p, "positions", "add".into()).unwrap();
+        let s = Settings::default().patched(&p);
+        assert_eq!(s.positions, Positions::Add);
+        assert!(s.text().ends_with(" positions=add"), "{}", s.text());
+        assert!(!Settings::default().text().contains("positions"));
+        let e = set(&mut p, "positions", "both".into()).unwrap_err();
+        assert!(e.contains("unknown variant `both`"), "{e}");
     }
 
     #[test]

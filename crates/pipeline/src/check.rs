@@ -20,7 +20,7 @@ use super::inputs::{self, Input};
 use super::manifest::{self, Manifest};
 use super::validate;
 use super::{paths, PipelineError, Result};
-use bvh2gltf_convert::convert::{measure_output, parse_bvh, removed_pct};
+use bvh2gltf_convert::convert::{self as conversion, measure_output, parse_bvh, removed_pct};
 use bvh2gltf_convert::measure::ErrorReport;
 
 /// Figures re-measured from an input and its output file.
@@ -259,13 +259,22 @@ fn inspect(
     if let Some(why) = entry.and_then(|e| manifest::output_staleness(e, inp, config.format, root)) {
         reasons.push(format!("out of date: {why}; run `bvh2gltf build`"));
     }
-    let bvh = match parse_bvh(&source, Path::new(&inp.name), inp.settings.strict) {
+    let parsed = match parse_bvh(&source, Path::new(&inp.name), inp.settings.strict) {
         Ok(b) => b,
         Err(e) => {
             reasons.push(e.to_string());
             return None;
         }
     };
+    // The output holds the clip the settings make of the source (position convention, ...).
+    let src = match conversion::source(&parsed, &inp.settings) {
+        Ok(s) => s,
+        Err(e) => {
+            reasons.push(e.to_string());
+            return None;
+        }
+    };
+    let bvh: &bvh2gltf_bvh::Bvh = &src.bvh;
     let files = inp.output_files(config.format);
     let mut bytes = 0u64;
     for f in &files {
@@ -293,14 +302,14 @@ fn inspect(
             return None;
         }
     };
-    let structure = match validate::validate(&out, &data, &bvh) {
+    let structure = match validate::validate(&out, &data, bvh) {
         Ok(s) => s,
         Err(problems) => {
             reasons.extend(problems.into_iter().map(|p| format!("invalid output: {p}")));
             return None;
         }
     };
-    let m = match measure_output(&bvh, &data, &inp.settings, Path::new(&out)) {
+    let m = match measure_output(&src, &data, &inp.settings, Path::new(&out)) {
         Ok(m) => m,
         Err(e) => {
             reasons.push(format!("cannot measure the output: {e}"));

@@ -1,0 +1,286 @@
+//! Clip controls and source conventions, end to end through [`convert`]: each test generates a
+//! small skeleton and motion, converts it, plays the GLB back with the runtime and compares the
+//! world positions with forward kinematics computed here from the BVH numbers.
+
+use std::path::Path;
+
+use glam::DVec3;
+
+use bvh2gltf_bvh::fk;
+use bvh2gltf_convert::clip::Positions;
+use bvh2gltf_convert::convert::convert;
+use bvh2gltf_convert::keys::KeyMode;
+use bvh2gltf_convert::Settings;
+use bvh2gltf_core::rng::Rng;
+use bvh2gltf_runtime::Rig;
+
+/// A humanoid: hips (root, 6 channels) with spine > head and two legs (hip > knee > foot) and
+/// two arms (shoulder > elbow > hand), in the units the offsets are given in (`unit` = 1 for cm).
+struct Body {
+    /// The root's OFFSET.
+    root_offset: [f64; 3],
+    /// Length multiplier of every OFFSET but the root's.
+    unit: f64,
+    /// Root position channel values per frame.
+    root: Vec<[f64; 3]>,
+    /// Seconds per frame.
+    frame_time: f64,
+    /// Seed of the joint rotations.
+    seed: u64,
+}
+
+const JOINTS: [(&str, Option<usize>, [f64; 3]); 11] = [
+    ("Hips", None, [0.0, 0.0, 0.0]),
+    ("Spine", Some(0), [0.0, 10.0, 0.0]),
+    ("Head", Some(1), [0.0, 50.0, 0.0]),
+    ("LeftUpLeg", Some(0), [10.0, -5.0, 0.0]),
+    ("LeftLeg", Some(3), [0.0, -45.0, 0.0]),
+    ("LeftFoot", Some(4), [0.0, -45.0, 0.0]),
+    ("RightUpLeg", Some(0), [-10.0, -5.0, 0.0]),
+    ("RightLeg", Some(6), [0.0, -45.0, 0.0]),
+    ("RightFoot", Some(7), [0.0, -45.0, 0.0]),
+    ("LeftArm", Some(1), [20.0, 40.0, 0.0]),
+    ("LeftHand", Some(9), [50.0, 0.0, 0.0]),
+];
+
+impl Body {
+    fn new(frames: usize) -> Body {
+        Body {
+            root_offset: [0.0, 0.0, 0.0],
+            unit: 1.0,
+            root: (0..frames)
+                .map(|i| {
+                    [
+                        i as f64 * 2.0,
+                        95.0 + (i as f64 * 0.7).sin() * 3.0,
+                        i as f64 * 0.5,
+                    ]
+                })
+                .collect(),
+            frame_time: 1.0 / 30.0,
+            seed: 7,
+        }
+    }
+
+    fn text(&self) -> String {
+        let mut s = String::from("HIERARCHY\n");
+        let children = |p: usize| {
+            JOINTS
+                .iter()
+                .enumerate()
+                .filter(move |(_, j)| j.1 == Some(p))
+        };
+        fn write(
+            b: &Body,
+            s: &mut String,
+            j: usize,
+            depth: usize,
+            children: &dyn Fn(usize) -> Vec<usize>,
+        ) {
+            let pad = "  ".repeat(depth);
+            let (name, parent, off) = JOINTS[j];
+            let off = if parent.is_none() {
+                b.root_offset
+            } else {
+                off.map(|x| x * b.unit)
+            };
+            let kw = if parent.is_none() { "ROOT" } else { "JOINT" };
+            s.push_str(&format!("{pad}{kw} {name}\n{pad}{{\n"));
+            s.push_str(&format!("{pad}  OFFSET {} {} {}\n", off[0], off[1], off[2]));
+            if parent.is_none() {
+                s.push_str(&format!(
+                    "{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
+                ));
+            } else {
+                s.push_str(&format!(
+                    "{pad}  CHANNELS 3 Zrotation Xrotation Yrotation\n"
+                ));
+            }
+            let kids = children(j);
+            if kids.is_empty() {
+                s.push_str(&format!(
+                    "{pad}  End Site\n{pad}  {{\n{pad}    OFFSET 0 {} 0\n{pad}  }}\n",
+                    -5.0 * b.unit
+                ));
+            }
+            for k in kids {
+                write(b, s, k, depth + 1, children);
+            }
+            s.push_str(&format!("{pad}}}\n"));
+        }
+        let kids = |p: usize| children(p).map(|(i, _)| i).collect::<Vec<_>>();
+        write(self, &mut s, 0, 0, &kids);
+        s.push_str(&format!(
+            "MOTION\nFrames: {}\nFrame Time: {}\n",
+            self.root.len(),
+            self.frame_time
+        ));
+        let mut rng = Rng::new(self.seed);
+        for r in &self.root {
+            let mut row: Vec<String> = r.iter().map(|x| format!("{x}")).collect();
+            for _ in 0..JOINTS.len() * 3 {
+                row.push(format!("{:.4}", rng.range(-40.0, 40.0)));
+            }
+            s.push_str(&row.join(" "));
+            s.push('\n');
+        }
+        s
+    }
+}
+
+fn exact() -> Settings {
+    let mut s = Settings::default();
+    s.keys = KeyMode::All;
+    s
+}
+
+/// World positions of every node named as a BVH joint, sampled from the GLB at time `t`, in
+/// glTF units.
+fn played(glb: &[u8], bvh: &bvh2gltf_bvh::Bvh, t: f64) -> Vec<DVec3> {
+    let rig = Rig::from_slice(glb, Path::new("test.glb")).unwrap();
+    let mut scratch = Vec::new();
+    let mut world = Vec::new();
+    rig.world_positions(t, &mut scratch, &mut world);
+    bvh.joints
+        .iter()
+        .map(|j| {
+            let n = rig
+                .nodes
+                .iter()
+                .position(|n| n.name == j.name)
+                .unwrap_or_else(|| panic!("no node {}", j.name));
+            world[n]
+        })
+        .collect()
+}
+
+fn parse(text: &str) -> bvh2gltf_bvh::Bvh {
+    bvh2gltf_bvh::parse(text.as_bytes(), &Default::default()).unwrap()
+}
+
+fn close(a: DVec3, b: DVec3, tol: f64) -> bool {
+    (a - b).length() <= tol
+}
+
+// ---- --positions ------------------------------------------------------------------------------
+
+/// An iClone-style file: the hips OFFSET holds the standing height and the position channels
+/// only the small motion around it.
+fn iclone() -> Body {
+    let mut b = Body::new(12);
+    b.root_offset = [0.0, 95.0, 0.0];
+    for (i, r) in b.root.iter_mut().enumerate() {
+        *r = [i as f64, 7.0 + (i as f64).sin(), 0.5 * i as f64];
+    }
+    b
+}
+
+#[test]
+fn auto_positions_add_the_offset_when_replacing_sinks_the_body() {
+    let b = iclone();
+    let text = b.text();
+    let out = convert(text.as_bytes(), "iclone", &exact()).unwrap();
+    assert_eq!(
+        out.report.positions,
+        Positions::Add,
+        "{}",
+        out.report.positions_reason
+    );
+    assert!(
+        out.report.positions_reason.contains("under the floor"),
+        "{}",
+        out.report.positions_reason
+    );
+    // Hips at OFFSET + channels, every frame; everything else follows (checked against FK of
+    // the same file with the channels rewritten to absolute values).
+    let bvh = parse(&text);
+    let mut absolute = b;
+    absolute.root_offset = [0.0, 0.0, 0.0];
+    for r in &mut absolute.root {
+        r[1] += 95.0;
+    }
+    let reference = fk::world_positions(&parse(&absolute.text()));
+    for (i, want) in reference.iter().enumerate() {
+        let got = played(
+            &out.glb,
+            &bvh,
+            bvh2gltf_convert::animation::key_time(i, bvh.frame_time) as f64,
+        );
+        for (g, w) in got.iter().zip(want) {
+            assert!(
+                close(*g, *w * 0.01, 1e-5),
+                "frame {i}: {g} vs {}",
+                *w * 0.01
+            );
+        }
+    }
+    assert!(out.report.error.sampler.max_pct < 1e-3);
+}
+
+#[test]
+fn positions_can_be_forced_either_way() {
+    let text = iclone().text();
+    let bvh = parse(&text);
+    let mut s = exact();
+    s.positions = Positions::Replace;
+    let out = convert(text.as_bytes(), "iclone", &s).unwrap();
+    assert_eq!(out.report.positions, Positions::Replace);
+    assert_eq!(out.report.positions_reason, "given: replace");
+    let hips = played(&out.glb, &bvh, 0.0)[0];
+    assert!(close(hips, DVec3::new(0.0, 0.07, 0.0), 1e-6), "{hips}");
+    // A CMU-style file (OFFSET 0, absolute channels) is the same both ways, and auto says so.
+    let cmu = Body::new(5).text();
+    let a = convert(cmu.as_bytes(), "cmu", &exact()).unwrap();
+    assert_eq!(a.report.positions, Positions::Replace);
+    assert!(a.report.positions_reason.contains("both conventions agree"));
+    s.positions = Positions::Add;
+    let b = convert(cmu.as_bytes(), "cmu", &s).unwrap();
+    assert_eq!(a.glb, b.glb);
+}
+
+#[test]
+fn auto_positions_keep_replace_when_channels_hold_the_offset() {
+    // Every joint with position channels holding its OFFSET (Bandai Namco style) reads as replace.
+    let text = "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n JOINT Spine\n {\n  OFFSET 0 10 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n  End Site\n  {\n   OFFSET 0 50 0\n  }\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.1\n0 90 0 0 0 0 0 10 0 0 0 0\n1 90 0 0 0 0 0 10 0 5 0 0\n";
+    let mut s = exact();
+    s.scale = bvh2gltf_convert::units::ScaleSetting::Factor(0.01);
+    let out = convert(text.as_bytes(), "b", &s).unwrap();
+    assert_eq!(
+        out.report.positions,
+        Positions::Replace,
+        "{}",
+        out.report.positions_reason
+    );
+    assert!(out
+        .report
+        .positions_reason
+        .contains("hold about their OFFSET"));
+    // And zero channels with a non-zero OFFSET on a child read as add.
+    let zeros = text
+        .replace("0 10 0 0 0 0\n", "0 0 0 0 0 0\n")
+        .replace("0 10 0 5 0 0\n", "0 0 0 5 0 0\n");
+    let out = convert(zeros.as_bytes(), "b", &s).unwrap();
+    assert_eq!(
+        out.report.positions,
+        Positions::Add,
+        "{}",
+        out.report.positions_reason
+    );
+    let bvh = parse(&zeros);
+    let spine = played(&out.glb, &bvh, 0.0)[1];
+    assert!(close(spine, DVec3::new(0.0, 1.0, 0.0), 1e-6), "{spine}");
+}
+
+#[test]
+fn a_missing_position_axis_holds_the_offset_when_adding() {
+    // Only Yposition: under add, x and z are the OFFSET's.
+    let text = "HIERARCHY\nROOT Hips\n{\n OFFSET 3 90 4\n CHANNELS 4 Yposition Zrotation Xrotation Yrotation\n End Site\n {\n  OFFSET 0 10 0\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.1\n1 0 0 0\n2 0 0 0\n";
+    let bvh = parse(text);
+    let mut s = exact();
+    s.positions = Positions::Add;
+    s.scale = bvh2gltf_convert::units::ScaleSetting::Factor(1.0);
+    let out = convert(text.as_bytes(), "y", &s).unwrap();
+    let t = bvh2gltf_convert::animation::key_time(1, 0.1) as f64;
+    let hips = played(&out.glb, &bvh, t)[0];
+    assert!(close(hips, DVec3::new(3.0, 92.0, 4.0), 1e-5), "{hips}");
+}
