@@ -344,6 +344,9 @@ fn write_check(a: &CheckArgs, r: &bvh2gltf_pipeline::check::CheckReport) -> anyh
     let json_to_stdout = a.json.as_deref() == Some(std::path::Path::new("-"));
     let mut text = String::new();
     for asset in &r.assets {
+        for w in &asset.warnings {
+            eprintln!("bvh2gltf: warning: {w}");
+        }
         if !(a.common.quiet && asset.pass) {
             text.push_str(&asset.line());
             text.push('\n');
@@ -514,7 +517,10 @@ fn run_info(a: InfoArgs) -> anyhow::Result<()> {
         );
     }
     let height = skeleton::height(&bvh);
-    let scale = auto_scale(skeleton::body_size(&bvh));
+    let scale = auto_scale(
+        skeleton::body_size(&bvh),
+        bvh2gltf_convert::clip::full_body(&bvh),
+    );
     let positions = bvh2gltf_convert::clip::choose_positions(&bvh, a.up, height);
     let mut out = std::io::stdout().lock();
     if a.json {

@@ -227,6 +227,8 @@ pub struct Source<'a> {
     pub height: f64,
     /// Body size of the source for guessing units ([`skeleton::body_size`]).
     pub body_size: f64,
+    /// True when the source has a head and a foot found by name ([`full_body`]).
+    pub full_body: bool,
     /// The position convention used.
     pub positions: PositionsChoice,
 }
@@ -235,6 +237,7 @@ pub struct Source<'a> {
 pub fn prepare<'a>(bvh: &'a Bvh, positions: Positions, up: UpAxis) -> Source<'a> {
     let height = skeleton::height(bvh);
     let body_size = skeleton::body_size(bvh);
+    let full_body = full_body(bvh);
     let choice = match positions {
         Positions::Auto => choose_positions(bvh, up, height),
         Positions::Replace => PositionsChoice {
@@ -255,6 +258,19 @@ pub fn prepare<'a>(bvh: &'a Bvh, positions: Positions, up: UpAxis) -> Source<'a>
         bvh: clip,
         height,
         body_size,
+        full_body,
         positions: choice,
     }
+}
+
+/// True when the skeleton has a head and at least one foot found by name: its height is a body
+/// height (for guessing units, see [`crate::units::auto_scale`]).
+pub fn full_body(bvh: &Bvh) -> bool {
+    use crate::effectors::Part;
+    let parts: Vec<Part> = crate::effectors::detect(bvh)
+        .iter()
+        .map(|e| e.part)
+        .collect();
+    parts.contains(&Part::Head)
+        && (parts.contains(&Part::LeftFoot) || parts.contains(&Part::RightFoot))
 }

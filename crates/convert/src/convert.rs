@@ -62,6 +62,9 @@ pub struct Report {
     pub scale: f64,
     /// Why that scale.
     pub scale_reason: String,
+    /// False when `auto` found no unit and kept scale 1: the `_cm` error figures are then
+    /// hundredths of BVH units, not centimetres, and the summary gives BVH units.
+    pub units_known: bool,
     /// Source up axis.
     pub up: UpAxis,
     /// How position channels were read: `replace` or `add`.
@@ -158,8 +161,14 @@ impl Report {
             Some(e) => format!(", with IK max {} mean {}", pct(e.max_pct), pct(e.mean_pct)),
             None => String::new(),
         };
+        let length = if r.units_known {
+            format!("{:.3} cm", r.error.sampler.max_cm)
+        } else {
+            // Unknown units: the error in BVH units (max_cm is 100 x BVH units x scale).
+            format!("{:.4} units", r.error.sampler.max_cm / 100.0 / r.scale)
+        };
         format!(
-            "{} -> {}: {} joints, {}/{} frames kept ({:.1}% removed), {} bytes; error max {} ({:.3} cm) mean {} of height{ik}; {}; {:.3}s",
+            "{} -> {}: {} joints, {}/{} frames kept ({:.1}% removed), {} bytes; error max {} ({length}) mean {} of height{ik}; {}; {:.3}s",
             r.input,
             r.output,
             r.joints,
@@ -168,12 +177,18 @@ impl Report {
             r.removed_pct,
             r.bytes,
             pct(r.error.sampler.max_pct),
-            r.error.sampler.max_cm,
             pct(r.error.sampler.mean_pct),
             r.scale_reason,
             r.seconds
         )
     }
+}
+
+/// The warning of a clip kept at scale 1 in unknown units.
+fn unknown_units_warning(height: f64) -> String {
+    format!(
+        "units unknown: no unit makes this skeleton ({height:.4} units) a human height, so scale 1 was kept and the output is {height:.4} m tall; set --scale (0.01 for cm, 0.0254 for inches)"
+    )
 }
 
 /// A percentage with 3 decimals, or in scientific notation when it is that small.
@@ -236,7 +251,7 @@ struct Setup {
 fn setup(src: &Source, settings: &Settings) -> Result<Setup> {
     let bvh: &Bvh = &src.bvh;
     let height = src.height;
-    let scale = choose_scale(settings.scale, src.body_size);
+    let scale = choose_scale(settings.scale, src.body_size, src.full_body);
     let conversion = Conversion::new(scale.factor, settings.up);
     let effectors = match &settings.effectors {
         Some(names) => effectors::from_names(bvh, names).map_err(Error::Usage)?,
@@ -535,6 +550,7 @@ impl Measured {
             height: c.height,
             scale: c.conversion.scale,
             scale_reason: c.scale.reason.clone(),
+            units_known: c.scale.known,
             up: settings.up,
             positions: src.positions.mode,
             positions_reason: src.positions.reason.clone(),
@@ -545,6 +561,10 @@ impl Measured {
                 .warnings
                 .iter()
                 .map(|w| format!("{input}:{}: {}", w.line, w.message))
+                .chain(
+                    (!c.scale.known)
+                        .then(|| format!("{input}: {}", unknown_units_warning(c.height))),
+                )
                 .collect(),
             tolerance: self.tolerance_units.map(|_| settings.tolerance.to_string()),
             tolerance_units: self.tolerance_units,
@@ -627,10 +647,13 @@ pub fn measure_output(
     path: &Path,
 ) -> Result<Measurement> {
     let height = src.height;
-    let scale = choose_scale(settings.scale, src.body_size).factor;
+    let choice = choose_scale(settings.scale, src.body_size, src.full_body);
+    let scale = choice.factor;
     let conversion = Conversion::new(scale, settings.up);
     let error = measure_glb(&src.bvh, glb, &conversion, height, path)?;
-    Ok(Measurement::new(error, height, scale, settings))
+    let mut m = Measurement::new(error, height, scale, settings);
+    m.units_known = choice.known;
+    Ok(m)
 }
 
 /// The figures [`measure_output`] finds.
@@ -645,6 +668,9 @@ pub struct Measurement {
     pub error: ErrorReport,
     /// The bound of bounded keys in output units (None in the other modes).
     pub tolerance_units: Option<f64>,
+    /// False when the output's units are unknown (`auto` kept scale 1): lengths in centimetres
+    /// mean nothing then.
+    pub units_known: bool,
 }
 
 impl Measurement {
@@ -657,6 +683,7 @@ impl Measurement {
             scale,
             error,
             tolerance_units,
+            units_known: true,
         }
     }
 

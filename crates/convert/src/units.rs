@@ -1,8 +1,9 @@
 //! Units and axes: the similarity transform from BVH space to glTF space (metres, +Y up).
 //!
-//! BVH has no unit. `--scale auto` looks at the skeleton height and picks centimetres -> metres
-//! only when the height is clearly that of a human in centimetres; it never guesses otherwise and
-//! always says what it chose and why. The up axis is never guessed: `--up z` rotates a Z-up source
+//! BVH has no unit. `--scale auto` looks at the skeleton height and picks the unit (m, cm, mm,
+//! inch, foot, or the CMU ASF unit) in which it is a plausible human height; when no unit or more
+//! than one fits it keeps scale 1 and says so (see [`auto_scale`]). It always says what it chose
+//! and why. The up axis is never guessed: `--up z` rotates a Z-up source
 //! by -90 degrees about X: `(x, y, z) -> (x, z, -y)`, so +Z up becomes +Y up and +Y becomes -Z.
 
 use glam::{DQuat, DVec3};
@@ -92,45 +93,150 @@ pub struct ScaleChoice {
     pub factor: f64,
     /// Why this factor: shown to the user.
     pub reason: String,
+    /// False when `auto` found no unit and kept scale 1: the output's units are unknown, so
+    /// lengths are reported in BVH units rather than centimetres.
+    pub known: bool,
 }
 
-/// Picks a scale from the body size (BVH units, see [`bvh2gltf_bvh::fk::body_size`]): cm -> m for a
-/// human-sized skeleton in cm.
+/// A unit `auto` recognises: its name, metres per unit, and whether only a full body (head and
+/// feet found by name) may be measured in it.
+struct Unit {
+    name: &'static str,
+    plural: &'static str,
+    metres: f64,
+    full_body_only: bool,
+}
+
+/// The units `auto` recognises. Metric sizes cannot be mistaken for each other; inches, feet
+/// and the CMU unit overlap with partial or toy skeletons, so they need a full body.
+const UNITS: [Unit; 6] = [
+    Unit {
+        name: "m",
+        plural: "metres",
+        metres: 1.0,
+        full_body_only: false,
+    },
+    Unit {
+        name: "cm",
+        plural: "centimetres",
+        metres: 0.01,
+        full_body_only: false,
+    },
+    Unit {
+        name: "mm",
+        plural: "millimetres",
+        metres: 0.001,
+        full_body_only: false,
+    },
+    Unit {
+        name: "inch",
+        plural: "inches",
+        metres: 0.0254,
+        full_body_only: true,
+    },
+    Unit {
+        name: "foot",
+        plural: "feet",
+        metres: 0.3048,
+        full_body_only: true,
+    },
+    // The CMU ASF unit: the lengths of the CMU database's ASF files (and of BVH files converted
+    // from them) are inches times 0.45, so one unit is 0.0254 / 0.45 m.
+    Unit {
+        name: "CMU ASF unit",
+        plural: "CMU ASF units",
+        metres: 0.0254 / 0.45,
+        full_body_only: true,
+    },
+];
+
+/// Heights (metres) `auto` takes for a person.
+pub const HUMAN_HEIGHT_M: std::ops::RangeInclusive<f64> = 1.0..=2.5;
+
+/// Picks a scale from the body size (BVH units, see [`bvh2gltf_bvh::fk::body_size`]): the unit in
+/// which the body is a plausible human height ([`HUMAN_HEIGHT_M`]).
 ///
-/// Sizes from 100 to 250 read as centimetres (a person 1.0-2.5 m tall); 1.0 to 2.5 as metres.
-/// Anything else (the CMU conversions are about 26 units tall; Second Life files are in inches)
-/// keeps the factor 1 and says so, because a wrong guess is worse than no guess.
-pub fn auto_scale(height: f64) -> ScaleChoice {
-    if (100.0..=250.0).contains(&height) {
-        ScaleChoice {
-            factor: 0.01,
-            reason: format!(
-                "auto: body is {height:.4} units tall, a human in centimetres; scale 0.01 (cm -> m)"
-            ),
+/// m (1-2.5), cm (100-250) and mm (1000-2500) are taken from the size alone; inch (39.4-98.4),
+/// foot (3.3-8.2) and the CMU ASF unit (17.7-44.3; the CMU conversions are about 26 units tall)
+/// only when `full_body` (a head and a foot were found by name), because partial and toy
+/// skeletons fall in those ranges too. When no unit fits, or two do (39.4-44.3 is inches and CMU
+/// units alike), the factor stays 1 and the reason says so: a wrong guess is worse than none.
+pub fn auto_scale(height: f64, full_body: bool) -> ScaleChoice {
+    let fits: Vec<&Unit> = UNITS
+        .iter()
+        .filter(|u| HUMAN_HEIGHT_M.contains(&(height * u.metres)))
+        .collect();
+    let usable: Vec<&&Unit> = fits
+        .iter()
+        .filter(|u| full_body || !u.full_body_only)
+        .collect();
+    match usable.as_slice() {
+        [u] => {
+            let factor = u.metres;
+            let name = u.name;
+            let metres = height * factor;
+            let plural = u.plural;
+            // The texts of metres and centimetres are those of earlier versions (reports of
+            // those files stay the same).
+            let reason = match name {
+                "m" => format!("auto: body is {height:.4} units tall, a human in metres; scale 1"),
+                "cm" => format!(
+                    "auto: body is {height:.4} units tall, a human in centimetres; scale 0.01 (cm -> m)"
+                ),
+                _ => format!(
+                    "auto: body is {height:.4} units tall, a human in {plural} ({metres:.2} m); scale {factor} ({name} -> m)"
+                ),
+            };
+            ScaleChoice {
+                factor,
+                reason,
+                known: true,
+            }
         }
-    } else if (1.0..=2.5).contains(&height) {
-        ScaleChoice {
-            factor: 1.0,
-            reason: format!("auto: body is {height:.4} units tall, a human in metres; scale 1"),
+        [] => {
+            let why = if fits.is_empty() {
+                "no human height in metres, centimetres, millimetres, inches, feet or CMU ASF units"
+                    .to_string()
+            } else {
+                let names: Vec<&str> = fits.iter().map(|u| u.plural).collect();
+                format!(
+                    "a human in {} only if it were a full body, but no head and foot were found by name",
+                    names.join(" or ")
+                )
+            };
+            ScaleChoice {
+                factor: 1.0,
+                reason: format!(
+                    "auto: body is {height:.4} units tall, {why}; kept scale 1, units unknown (set --scale)"
+                ),
+                known: false,
+            }
         }
-    } else {
-        ScaleChoice {
-            factor: 1.0,
-            reason: format!(
-                "auto: body is {height:.4} units tall, neither clearly centimetres (100-250) nor metres (1-2.5); \
-                 kept scale 1 (set --scale to convert)"
-            ),
+        many => {
+            let names: Vec<String> = many
+                .iter()
+                .map(|u| format!("{} ({:.2} m)", u.plural, height * u.metres))
+                .collect();
+            ScaleChoice {
+                factor: 1.0,
+                reason: format!(
+                    "auto: body is {height:.4} units tall, a human in {}; kept scale 1, units unknown (set --scale)",
+                    names.join(" or ")
+                ),
+                known: false,
+            }
         }
     }
 }
 
-/// Resolves a scale setting against a skeleton height.
-pub fn choose_scale(setting: ScaleSetting, height: f64) -> ScaleChoice {
+/// Resolves a scale setting against a body size (see [`auto_scale`]).
+pub fn choose_scale(setting: ScaleSetting, height: f64, full_body: bool) -> ScaleChoice {
     match setting {
-        ScaleSetting::Auto => auto_scale(height),
+        ScaleSetting::Auto => auto_scale(height, full_body),
         ScaleSetting::Factor(f) => ScaleChoice {
             factor: f,
             reason: format!("given: scale {f}"),
+            known: true,
         },
     }
 }
@@ -186,13 +292,58 @@ mod tests {
     use super::*;
 
     #[test]
-    fn auto_scale_only_converts_clear_centimetres() {
-        assert_eq!(auto_scale(170.0).factor, 0.01);
-        assert_eq!(auto_scale(1.7).factor, 1.0);
-        // CMU-style 26-unit skeletons are left alone, and the reason says so
-        let c = auto_scale(26.3);
-        assert_eq!(c.factor, 1.0);
-        assert!(c.reason.contains("neither"), "{}", c.reason);
+    fn auto_scale_recognises_each_unit_by_human_height() {
+        // (size in BVH units of a 1.75 m body, factor)
+        let cases = [
+            (1.75, 1.0),
+            (175.0, 0.01),
+            (1750.0, 0.001),
+            (1.75 / 0.0254, 0.0254),
+            (1.75 / 0.3048, 0.3048),
+            (26.0, 0.0254 / 0.45),
+        ];
+        for (h, f) in cases {
+            let c = auto_scale(h, true);
+            assert_eq!(c.factor, f, "{h}: {}", c.reason);
+            assert!(c.known, "{}", c.reason);
+            assert!((h * c.factor - 1.75).abs() < 0.3, "{h}: {}", c.reason);
+        }
+        assert_eq!(
+            auto_scale(26.0, true).reason,
+            "auto: body is 26.0000 units tall, a human in CMU ASF units (1.47 m); scale 0.05644444444444444 (CMU ASF unit -> m)"
+        );
+        assert_eq!(
+            auto_scale(170.0, true).reason,
+            "auto: body is 170.0000 units tall, a human in centimetres; scale 0.01 (cm -> m)"
+        );
+    }
+
+    #[test]
+    fn auto_scale_keeps_1_and_says_units_unknown_when_unsure() {
+        // Between metres and feet: nothing fits.
+        let c = auto_scale(2.9, true);
+        assert_eq!((c.factor, c.known), (1.0, false));
+        assert!(c.reason.contains("units unknown"), "{}", c.reason);
+        // Inches and CMU units both fit 42 units.
+        let c = auto_scale(42.0, true);
+        assert_eq!((c.factor, c.known), (1.0, false));
+        assert!(
+            c.reason
+                .contains("inches (1.07 m) or CMU ASF units (2.37 m)"),
+            "{}",
+            c.reason
+        );
+        // A partial skeleton (no head or feet by name) is not measured in inches or CMU units...
+        let c = auto_scale(66.0, false);
+        assert_eq!((c.factor, c.known), (1.0, false));
+        assert!(
+            c.reason.contains("only if it were a full body"),
+            "{}",
+            c.reason
+        );
+        // ...but centimetres need no full body (as before).
+        assert_eq!(auto_scale(170.0, false).factor, 0.01);
+        assert_eq!(auto_scale(66.0, true).factor, 0.0254);
     }
 
     #[test]

@@ -284,3 +284,77 @@ fn a_missing_position_axis_holds_the_offset_when_adding() {
     let hips = played(&out.glb, &bvh, t)[0];
     assert!(close(hips, DVec3::new(3.0, 92.0, 4.0), 1e-5), "{hips}");
 }
+
+// ---- --scale auto -----------------------------------------------------------------------------
+
+/// The body of [`Body::new`] (1.60 m tall, rest pose) in another unit: `per_cm` units per cm.
+fn body_in(per_cm: f64) -> String {
+    let mut b = Body::new(4);
+    b.unit = per_cm;
+    for r in &mut b.root {
+        *r = r.map(|x| x * per_cm);
+    }
+    b.text()
+}
+
+#[test]
+fn auto_scale_brings_every_unit_to_metres() {
+    // (units per cm, factor)
+    let cases = [
+        (0.01, 1.0),
+        (1.0, 0.01),
+        (10.0, 0.001),
+        (1.0 / 2.54, 0.0254),
+        (1.0 / 30.48, 0.3048),
+        (0.45 / 2.54, 0.0254 / 0.45),
+    ];
+    for (per_cm, factor) in cases {
+        let out = convert(body_in(per_cm).as_bytes(), "u", &exact()).unwrap();
+        let r = &out.report;
+        assert_eq!(r.scale, factor, "{per_cm}: {}", r.scale_reason);
+        assert!(r.units_known);
+        assert!(
+            (r.height * r.scale - 1.60).abs() < 1e-9,
+            "{per_cm}: {}",
+            r.height * r.scale
+        );
+        assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+        assert!(
+            r.summary_line().contains(" cm) mean"),
+            "{}",
+            r.summary_line()
+        );
+        // The played-back rest of frame 0 is in metres: the hips are 0.95 m up.
+        let bvh = parse(&body_in(per_cm));
+        let hips = played(&out.glb, &bvh, 0.0)[0];
+        assert!((hips.y - 0.95).abs() < 1e-5, "{per_cm}: {hips}");
+    }
+}
+
+#[test]
+fn unknown_units_keep_scale_1_warn_and_are_not_reported_in_centimetres() {
+    // In inches but no head or feet by name: not measured in inches.
+    let text = body_in(1.0 / 2.54)
+        .replace("Head", "Neck2")
+        .replace("LeftFoot", "LeftShin2")
+        .replace("RightFoot", "RightShin2");
+    let out = convert(text.as_bytes(), "partial", &exact()).unwrap();
+    let r = &out.report;
+    assert_eq!((r.scale, r.units_known), (1.0, false), "{}", r.scale_reason);
+    assert_eq!(r.warnings.len(), 1, "{:?}", r.warnings);
+    assert!(
+        r.warnings[0].starts_with("partial: units unknown"),
+        "{}",
+        r.warnings[0]
+    );
+    let line = r.summary_line();
+    assert!(
+        line.contains(" units) mean") && !line.contains(" cm)"),
+        "{line}"
+    );
+    // --scale stays the override, and then lengths are centimetres again.
+    let mut s = exact();
+    s.scale = bvh2gltf_convert::units::ScaleSetting::Factor(0.0254);
+    let out = convert(text.as_bytes(), "partial", &s).unwrap();
+    assert!(out.report.units_known && out.report.warnings.is_empty());
+}

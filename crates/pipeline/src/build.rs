@@ -307,6 +307,9 @@ impl<'a> Builder<'a> {
                         match &r {
                             Ok(c) => {
                                 self.log.info(&converted_line(c));
+                                for w in &c.report.warnings {
+                                    self.log.always(&format!("bvh2gltf: warning: {w}"));
+                                }
                                 self.log.detail(&format!("  {}", c.report.summary_line()));
                             }
                             Err(f) => on_failure(f),

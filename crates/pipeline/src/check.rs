@@ -43,8 +43,26 @@ pub struct Measured {
     pub height: f64,
     /// Output units per BVH unit.
     pub scale: f64,
+    /// False when the output's units are unknown (`scale = "auto"` kept 1): `max_cm` is then
+    /// not centimetres, and the text gives BVH units.
+    pub units_known: bool,
     /// Restoration error of the output file against the BVH.
     pub error: ErrorReport,
+}
+
+impl Measured {
+    /// The largest error as a length: centimetres, or BVH units when the units are unknown.
+    pub fn max_length(&self, decimals: usize) -> String {
+        if self.units_known {
+            format!("{:.*} cm", decimals, self.error.sampler.max_cm)
+        } else {
+            format!(
+                "{:.*} units",
+                decimals + 2,
+                self.error.sampler.max_cm / 100.0 / self.scale
+            )
+        }
+    }
 }
 
 /// The verdict on one asset.
@@ -58,6 +76,8 @@ pub struct Asset {
     pub pass: bool,
     /// Why it failed, one reason per check (empty when it passed).
     pub reasons: Vec<String>,
+    /// What passed but deserves a look (an output in unknown units), one line each.
+    pub warnings: Vec<String>,
     /// Seconds spent checking it.
     pub seconds: f64,
     /// The figures measured now (None when the output could not be measured).
@@ -72,9 +92,9 @@ impl Asset {
         let head = format!("{} -> {}", self.input, self.output);
         match (&self.measured, self.pass) {
             (Some(m), true) => format!(
-                "ok   {head}: error max {:.3}% of height ({:.2} cm), {}/{} frames kept ({:.1}% removed), {:.0} bytes/s",
+                "ok   {head}: error max {:.3}% of height ({}), {}/{} frames kept ({:.1}% removed), {:.0} bytes/s",
                 m.error.sampler.max_pct,
-                m.error.sampler.max_cm,
+                m.max_length(2),
                 m.kept_frames,
                 m.frames,
                 m.removed_pct,
@@ -91,7 +111,7 @@ impl Asset {
     pub fn figures(&self) -> String {
         match &self.measured {
             Some(m) => format!(
-                "output {}: {}/{} frames kept ({:.2}% removed), {} bytes ({:.0} bytes/s over {:.3} s), error max {:.4}% of height ({:.3} cm, frame {}, {}), mean {:.4}%",
+                "output {}: {}/{} frames kept ({:.2}% removed), {} bytes ({:.0} bytes/s over {:.3} s), error max {:.4}% of height ({}, frame {}, {}), mean {:.4}%",
                 self.output,
                 m.kept_frames,
                 m.frames,
@@ -100,7 +120,7 @@ impl Asset {
                 m.bytes_per_second,
                 m.duration,
                 m.error.sampler.max_pct,
-                m.error.sampler.max_cm,
+                m.max_length(3),
                 m.error.sampler.max_frame,
                 m.error.sampler.max_joint,
                 m.error.sampler.mean_pct
@@ -179,6 +199,7 @@ pub fn check(config: &Config, jobs: Option<usize>) -> Result<CheckReport> {
             output: String::new(),
             pass: false,
             reasons: vec![message.clone()],
+            warnings: Vec::new(),
             seconds: 0.0,
             measured: None,
             report: None,
@@ -218,11 +239,19 @@ fn check_one(config: &Config, manifest: &Manifest, warning: Option<&str>, inp: &
         }
         None => (None, entry.map(|e| e.report.clone())),
     };
+    let warnings = match &measured {
+        Some(m) if !m.units_known => vec![format!(
+            "{}: units unknown: scale 1 was kept (no unit makes the skeleton, {:.4} units, a human height), so lengths are BVH units; set scale in pipeline.toml",
+            inp.name, m.height
+        )],
+        _ => Vec::new(),
+    };
     Asset {
         input: inp.name.clone(),
         output: config.output_name(&inp.output),
         pass: reasons.is_empty(),
         reasons,
+        warnings,
         seconds: start.elapsed().as_secs_f64(),
         measured,
         report,
@@ -357,6 +386,7 @@ fn inspect(
         },
         height: m.height,
         scale: m.scale,
+        units_known: m.units_known,
         error: m.error,
     })
 }
