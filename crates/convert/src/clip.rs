@@ -231,10 +231,29 @@ pub struct Source<'a> {
     pub full_body: bool,
     /// The position convention used.
     pub positions: PositionsChoice,
+    /// Oddities of the source or of the clip made from it, one line each (no file name).
+    pub warnings: Vec<String>,
 }
 
-/// Makes the clip of `bvh` under the settings' position convention.
-pub fn prepare<'a>(bvh: &'a Bvh, positions: Positions, up: UpAxis) -> Source<'a> {
+/// The longest `Frame Time` taken without a warning, in seconds: slower clips are most likely a
+/// placeholder (some research tools write 1.0).
+pub const SLOWEST_FRAME_TIME: f64 = 0.5;
+
+/// What [`prepare`] makes of a source.
+#[derive(Clone, Debug, Default, PartialEq)]
+#[non_exhaustive]
+pub struct ClipSettings {
+    /// The position convention.
+    pub positions: Positions,
+    /// The source's up axis (for the floor test of [`choose_positions`]).
+    pub up: UpAxis,
+    /// The source's frame rate, replacing its `Frame Time`.
+    pub source_fps: Option<f64>,
+}
+
+/// Makes the clip of `bvh`: position convention, then frame rate.
+pub fn prepare<'a>(bvh: &'a Bvh, settings: &ClipSettings) -> Source<'a> {
+    let (positions, up) = (settings.positions, settings.up);
     let height = skeleton::height(bvh);
     let body_size = skeleton::body_size(bvh);
     let full_body = full_body(bvh);
@@ -249,17 +268,30 @@ pub fn prepare<'a>(bvh: &'a Bvh, positions: Positions, up: UpAxis) -> Source<'a>
             reason: "given: add".to_string(),
         },
     };
-    let clip = if choice.mode == Positions::Add && !ambiguous_joints(bvh).is_empty() {
+    let mut clip = if choice.mode == Positions::Add && !ambiguous_joints(bvh).is_empty() {
         Cow::Owned(to_replace(bvh))
     } else {
         Cow::Borrowed(bvh)
     };
+    let mut warnings = Vec::new();
+    match settings.source_fps {
+        Some(fps) => clip.to_mut().frame_time = 1.0 / fps,
+        None if bvh.frame_time > SLOWEST_FRAME_TIME && bvh.frames > 2 => warnings.push(format!(
+            "Frame Time {} s ({:.3} fps) makes the {} frames last {:.1} s: if that is not the capture rate, give it with --source-fps",
+            bvh.frame_time,
+            1.0 / bvh.frame_time,
+            bvh.frames,
+            bvh.duration()
+        )),
+        None => {}
+    }
     Source {
         bvh: clip,
         height,
         body_size,
         full_body,
         positions: choice,
+        warnings,
     }
 }
 

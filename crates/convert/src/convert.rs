@@ -272,7 +272,12 @@ fn setup(src: &Source, settings: &Settings) -> Result<Setup> {
 
 /// The clip of a parsed BVH under the settings (position convention; see [`clip::prepare`]).
 pub fn source<'a>(bvh: &'a Bvh, settings: &Settings) -> Result<Source<'a>> {
-    Ok(clip::prepare(bvh, settings.positions, settings.up))
+    let c = clip::ClipSettings {
+        positions: settings.positions,
+        up: settings.up,
+        source_fps: settings.source_fps,
+    };
+    Ok(clip::prepare(bvh, &c))
 }
 
 /// Converts a parsed BVH into an output model (no I/O); fails only on unknown `--effectors` names.
@@ -561,6 +566,7 @@ impl Measured {
                 .warnings
                 .iter()
                 .map(|w| format!("{input}:{}: {}", w.line, w.message))
+                .chain(src.warnings.iter().map(|w| format!("{input}: {w}")))
                 .chain(
                     (!c.scale.known)
                         .then(|| format!("{input}: {}", unknown_units_warning(c.height))),

@@ -138,6 +138,8 @@ pub struct Settings {
     pub compress: Compress,
     /// How position channels relate to the OFFSET.
     pub positions: Positions,
+    /// The source's frame rate, replacing its `Frame Time` (None: as declared).
+    pub source_fps: Option<f64>,
 }
 
 impl Default for Settings {
@@ -154,6 +156,7 @@ impl Default for Settings {
             tolerance: Tolerance::default(),
             compress: Compress::None,
             positions: Positions::Auto,
+            source_fps: None,
         }
     }
 }
@@ -212,6 +215,7 @@ impl Settings {
             tolerance,
             compress,
             positions,
+            source_fps,
         } = p;
         if let Some(v) = keys {
             self.keys = v;
@@ -252,6 +256,9 @@ impl Settings {
         if let Some(v) = positions {
             self.positions = v;
         }
+        if let Some(v) = source_fps {
+            self.source_fps = Some(v);
+        }
     }
 
     /// These settings with a patch applied.
@@ -278,6 +285,7 @@ impl Settings {
             tolerance,
             compress,
             positions,
+            source_fps,
         } = self;
         let FeatureSettings {
             detector,
@@ -311,6 +319,9 @@ impl Settings {
         // texts (and manifests) of earlier builds stay valid.
         if *positions != Positions::default() {
             t.push_str(&format!(" positions={}", positions.name()));
+        }
+        if let Some(f) = source_fps {
+            t.push_str(&format!(" source_fps={f}"));
         }
         t
     }
@@ -387,6 +398,14 @@ pub struct SettingsPatch {
     /// the report says which and why) [default: auto].
     #[cfg_attr(feature = "cli", arg(long, value_enum, value_name = "MODE"))]
     pub positions: Option<Positions>,
+    /// The source's frame rate in frames per second, replacing its `Frame Time` (for files
+    /// that declare a placeholder such as 1.0) [default: as declared].
+    #[serde(default, deserialize_with = "deserialize_positive")]
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, value_name = "FPS", value_parser = parse_positive, allow_hyphen_values = true)
+    )]
+    pub source_fps: Option<f64>,
 }
 
 impl SettingsPatch {
@@ -422,6 +441,7 @@ impl SettingsPatch {
             tolerance,
             compress,
             positions,
+            source_fps,
         } = later;
         fn take<T>(to: &mut Option<T>, v: Option<T>) {
             if v.is_some() {
@@ -441,6 +461,7 @@ impl SettingsPatch {
         take(&mut self.tolerance, tolerance);
         take(&mut self.compress, compress);
         take(&mut self.positions, positions);
+        take(&mut self.source_fps, source_fps);
     }
 }
 
@@ -495,6 +516,24 @@ pub fn parse_non_negative(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(v) => non_negative(v).map_err(|_| format!("must be a number >= 0, not '{s}'")),
         Err(_) => Err(format!("must be a number >= 0, not '{s}'")),
+    }
+}
+
+/// Parses a finite number > 0 from text (frame rates).
+pub fn parse_positive(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("must be a number > 0, not '{s}'")),
+    }
+}
+
+/// Deserializes an optional finite number > 0 (`#[serde(deserialize_with = ...)]`).
+pub fn deserialize_positive<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+    let x = f64::deserialize(d)?;
+    if x.is_finite() && x > 0.0 {
+        Ok(Some(x))
+    } else {
+        Err(de::Error::custom(format!("must be a number > 0, not {x}")))
     }
 }
 

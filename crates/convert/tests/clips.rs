@@ -358,3 +358,36 @@ fn unknown_units_keep_scale_1_warn_and_are_not_reported_in_centimetres() {
     let out = convert(text.as_bytes(), "partial", &s).unwrap();
     assert!(out.report.units_known && out.report.warnings.is_empty());
 }
+
+// ---- Frame Time and --source-fps ---------------------------------------------------------------
+
+#[test]
+fn a_placeholder_frame_time_warns_and_source_fps_replaces_it() {
+    let mut b = Body::new(600);
+    b.frame_time = 1.0;
+    let text = b.text();
+    let out = convert(text.as_bytes(), "slow", &exact()).unwrap();
+    assert_eq!(out.report.duration, 599.0);
+    assert_eq!(out.report.warnings.len(), 1, "{:?}", out.report.warnings);
+    let w = &out.report.warnings[0];
+    assert!(
+        w.starts_with("slow: Frame Time 1 s (1.000 fps) makes the 600 frames last 599.0 s"),
+        "{w}"
+    );
+    assert!(w.contains("--source-fps"), "{w}");
+    let mut s = exact();
+    s.source_fps = Some(30.0);
+    let out = convert(text.as_bytes(), "slow", &s).unwrap();
+    assert!(out.report.warnings.is_empty(), "{:?}", out.report.warnings);
+    assert_eq!(out.report.fps, 30.0);
+    assert!((out.report.duration - 599.0 / 30.0).abs() < 1e-12);
+    // Frame 10 plays at 10/30 s.
+    let bvh = parse(&text);
+    let reference = fk::world_positions(&bvh);
+    let t = bvh2gltf_convert::animation::key_time(10, 1.0 / 30.0) as f64;
+    for (g, w) in played(&out.glb, &bvh, t).iter().zip(&reference[10]) {
+        assert!(close(*g, *w * 0.01, 1e-5), "{g} vs {}", *w * 0.01);
+    }
+    assert!(out.report.error.sampler.max_pct < 1e-3);
+    assert!(s.text().ends_with(" source_fps=30"), "{}", s.text());
+}
