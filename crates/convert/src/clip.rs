@@ -1,5 +1,6 @@
 //! The clip a conversion writes, made from the parsed BVH before keys are chosen: the position
-//! convention (`--positions`). Every later stage (keys, model, measurement) reads the clip's
+//! convention (`--positions`), the frame rate (`--source-fps`), trimming (`--frames`, `--start`,
+//! `--end`), resampling (`--fps`) and root motion (`--root-motion`). Every later stage (keys, model, measurement) reads the clip's
 //! [`Bvh`], which always uses this crate's convention (position channels replace the OFFSET), so
 //! the measurement compares the file with the forward kinematics of the clip as the user asked
 //! for it.
@@ -11,6 +12,7 @@ use std::borrow::Cow;
 
 use glam::DVec3;
 
+use crate::error::{Error, Result};
 use crate::units::UpAxis;
 use bvh2gltf_bvh::fk as skeleton;
 use bvh2gltf_bvh::{Bvh, Channel};
@@ -233,11 +235,329 @@ pub struct Source<'a> {
     pub positions: PositionsChoice,
     /// Oddities of the source or of the clip made from it, one line each (no file name).
     pub warnings: Vec<String>,
+    /// What was done to the source (trim, resampling, root motion), one note each.
+    pub notes: Vec<String>,
+    /// The joint index `--root-motion extract` inserted (source joints from it on are one
+    /// further in the clip).
+    pub inserted_root: Option<usize>,
+}
+
+/// The frames `--frames` or `--start`/`--end` keep, both included; None to keep all.
+fn trim_range(bvh: &Bvh, s: &ClipSettings) -> Result<Option<(usize, usize)>> {
+    let n = bvh.frames;
+    if s.frames.is_some() && (s.start.is_some() || s.end.is_some()) {
+        return Err(Error::Usage(
+            "give --frames or --start/--end, not both".to_string(),
+        ));
+    }
+    if n == 0 {
+        return Ok(None);
+    }
+    let ft = bvh.frame_time;
+    let (first, last) = if let Some(r) = s.frames {
+        let last = r.last.unwrap_or(n - 1);
+        if last >= n || r.first >= n {
+            return Err(Error::Usage(format!(
+                "--frames {r}: the clip has {n} frames (0..{})",
+                n - 1
+            )));
+        }
+        (r.first, last)
+    } else if s.start.is_some() || s.end.is_some() {
+        let duration = bvh.duration();
+        let start = s.start.unwrap_or(0.0);
+        let end = s.end.unwrap_or(duration);
+        if end < start {
+            return Err(Error::Usage(format!(
+                "--end {end} is before --start {start}"
+            )));
+        }
+        // Frames at or after start and at or before end (a nanosecond of slack for rounding).
+        let first = ((start / ft) - 1e-9).ceil().max(0.0) as usize;
+        let last = (((end / ft) + 1e-9).floor() as usize).min(n - 1);
+        if first > last || start > duration + 1e-9 {
+            return Err(Error::Usage(format!(
+                "--start {start} --end {end} keeps no frame: the clip lasts {duration:.3} s ({n} frames at {:.4} fps)",
+                1.0 / ft
+            )));
+        }
+        (first, last)
+    } else {
+        return Ok(None);
+    };
+    Ok(Some((first, last)))
+}
+
+/// Rotation channels a resampled joint gets: `R = Rx * Ry * Rz`, as [`glam::DQuat::to_euler`] with
+/// [`glam::EulerRot::XYZ`] decomposes.
+const XYZ: [Channel; 3] = [Channel::Xrotation, Channel::Yrotation, Channel::Zrotation];
+
+/// The clip resampled at `fps`: frame `k` is the source at `k / fps` seconds as a LINEAR player
+/// shows it (translations interpolated linearly, local rotations by slerp along the shorter arc
+/// between the two source frames around it). Frames run to the last one within the source's
+/// duration. Rotating joints get `Xrotation Yrotation Zrotation` channels.
+pub fn resample(bvh: &Bvh, fps: f64) -> Bvh {
+    let n = bvh.frames;
+    let duration = bvh.duration();
+    let m = ((duration * fps) + 1e-9).floor() as usize + 1;
+    let layouts: Vec<Vec<Channel>> = bvh
+        .joints
+        .iter()
+        .map(|j| {
+            let mut c: Vec<Channel> = j
+                .channels
+                .iter()
+                .copied()
+                .filter(|c| c.is_position())
+                .collect();
+            if j.has_rotation() {
+                c.extend_from_slice(&XYZ);
+            }
+            c
+        })
+        .collect();
+    let mut out = relayout(bvh, layouts, |_, _, _, _| {});
+    out.frames = m;
+    out.frame_time = 1.0 / fps;
+    out.motion = vec![0.0; m * out.channels];
+    for k in 0..m {
+        let s = (k as f64 / fps) / bvh.frame_time;
+        let mut i = (s + 1e-9).floor() as usize;
+        let mut u = s - i as f64;
+        if i >= n - 1 {
+            i = n - 1;
+            u = 0.0;
+        }
+        let u = u.clamp(0.0, 1.0);
+        let a = bvh.frame(i);
+        let b = bvh.frame((i + 1).min(n - 1));
+        let row = &mut out.motion[k * out.channels..(k + 1) * out.channels];
+        for (oj, nj) in bvh.joints.iter().zip(&out.joints) {
+            let va = &a[oj.first_channel..oj.first_channel + oj.channels.len()];
+            let vb = &b[oj.first_channel..oj.first_channel + oj.channels.len()];
+            let mut w = nj.first_channel;
+            for (c, (&x, &y)) in oj.channels.iter().zip(va.iter().zip(vb)) {
+                if c.is_position() {
+                    row[w] = x + (y - x) * u;
+                    w += 1;
+                }
+            }
+            if oj.has_rotation() {
+                let qa = skeleton::rotation_of(&oj.channels, va);
+                let qb = skeleton::rotation_of(&oj.channels, vb);
+                let q = if u == 0.0 {
+                    qa
+                } else {
+                    bvh2gltf_runtime::slerp_quat(qa, qb, u)
+                };
+                let (x, y, z) = q.to_euler(glam::EulerRot::XYZ);
+                row[w] = x.to_degrees();
+                row[w + 1] = y.to_degrees();
+                row[w + 2] = z.to_degrees();
+            }
+        }
+    }
+    out
+}
+
+/// The horizontal axes (BVH space) of an up axis: glTF x and z.
+fn horizontal(up: UpAxis) -> [usize; 2] {
+    match up {
+        UpAxis::Y => [0, 2],
+        UpAxis::Z => [0, 1],
+    }
+}
+
+/// Removes the first root's horizontal travel (and with `Extract` puts it on a new root joint);
+/// returns the clip (None: unchanged), a note, and the inserted joint.
+fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis) -> (Option<Bvh>, String, Option<usize>) {
+    let Some(root) = bvh.roots().next() else {
+        return (None, "root motion: no root".to_string(), None);
+    };
+    let axes = horizontal(up);
+    let joint = &bvh.joints[root];
+    let travels = joint
+        .channels
+        .iter()
+        .any(|c| c.is_position() && axes.contains(&c.axis()));
+    if !travels {
+        return (
+            None,
+            format!(
+                "root motion {}: {} has no horizontal position channel, nothing to remove",
+                mode.name(),
+                joint.name
+            ),
+            None,
+        );
+    }
+    let mut out = bvh.clone();
+    // The horizontal part of the root's translation per frame, zeroed in the clip.
+    let mut travel = Vec::with_capacity(bvh.frames);
+    for i in 0..bvh.frames {
+        let row = &mut out.motion[i * bvh.channels..(i + 1) * bvh.channels];
+        let mut t = DVec3::ZERO;
+        for (k, c) in joint.channels.iter().enumerate() {
+            if c.is_position() && axes.contains(&c.axis()) {
+                t[c.axis()] = row[joint.first_channel + k];
+                row[joint.first_channel + k] = 0.0;
+            }
+        }
+        travel.push(t);
+    }
+    if mode == RootMotion::InPlace {
+        return (
+            Some(out),
+            format!(
+                "root motion in-place: the horizontal travel of {} is removed",
+                joint.name
+            ),
+            None,
+        );
+    }
+    // Extract: a new ROOT before the first root (joint 0: a parent comes before its children),
+    // with position channels holding the travel; its channels come first in every frame.
+    let mut name = ROOT_MOTION_NODE.to_string();
+    let mut k = 2;
+    while bvh.joints.iter().any(|j| j.name == name) {
+        name = format!("{ROOT_MOTION_NODE}{k}");
+        k += 1;
+    }
+    let node = bvh2gltf_bvh::Joint {
+        name: name.clone(),
+        parent: None,
+        offset: [0.0; 3],
+        channels: vec![Channel::Xposition, Channel::Yposition, Channel::Zposition],
+        first_channel: 0,
+        end_site: false,
+        line: joint.line,
+    };
+    let mut joints = Vec::with_capacity(bvh.joints.len() + 1);
+    for (j, mut x) in out.joints.into_iter().enumerate() {
+        if j == root {
+            joints.push(node.clone());
+        }
+        x.parent = match x.parent {
+            Some(p) if p >= root => Some(p + 1),
+            Some(p) => Some(p),
+            None if j == root => Some(root),
+            None => None,
+        };
+        x.first_channel += 3;
+        joints.push(x);
+    }
+    let channels = bvh.channels + 3;
+    let mut motion = Vec::with_capacity(channels * bvh.frames);
+    for (i, t) in travel.iter().enumerate() {
+        motion.extend_from_slice(&[t.x, t.y, t.z]);
+        motion.extend_from_slice(&out.motion[i * bvh.channels..(i + 1) * bvh.channels]);
+    }
+    let clip = Bvh {
+        joints,
+        channels,
+        motion,
+        ..out
+    };
+    (
+        Some(clip),
+        format!(
+            "root motion extract: the horizontal travel of {} is on node {name}",
+            joint.name
+        ),
+        Some(root),
+    )
 }
 
 /// The longest `Frame Time` taken without a warning, in seconds: slower clips are most likely a
 /// placeholder (some research tools write 1.0).
 pub const SLOWEST_FRAME_TIME: f64 = 0.5;
+
+/// What happens to the root's horizontal travel.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum RootMotion {
+    /// The root moves as captured.
+    #[default]
+    Keep,
+    /// The root's horizontal translation (glTF x and z) is removed: the hips stay above the
+    /// origin; the vertical motion and every rotation are kept.
+    InPlace,
+    /// As `in-place`, and the removed travel is written on a new root node
+    /// ([`ROOT_MOTION_NODE`]) above the hips, so node and hips together move exactly as captured.
+    Extract,
+}
+
+impl RootMotion {
+    /// The name used on the command line, in pipeline.toml and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            RootMotion::Keep => "keep",
+            RootMotion::InPlace => "in-place",
+            RootMotion::Extract => "extract",
+        }
+    }
+}
+
+/// The name of the node `--root-motion extract` adds (with a number appended if a joint has it).
+pub const ROOT_MOTION_NODE: &str = "root_motion";
+
+/// A range of frames, 0-based, both ends included (`10..250`, `10..`, `..250`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FrameRange {
+    /// The first frame kept.
+    pub first: usize,
+    /// The last frame kept (None: the clip's last).
+    pub last: Option<usize>,
+}
+
+impl std::fmt::Display for FrameRange {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.last {
+            Some(l) => write!(f, "{}..{l}", self.first),
+            None => write!(f, "{}..", self.first),
+        }
+    }
+}
+
+impl std::str::FromStr for FrameRange {
+    type Err = String;
+    /// `A..B` (frames A to B, both kept), `A..` or `..B`.
+    fn from_str(s: &str) -> std::result::Result<FrameRange, String> {
+        let bad = || {
+            format!("frames must be FIRST..LAST (0-based, both kept; either may be left out), not '{s}'")
+        };
+        let (a, b) = s.trim().split_once("..").ok_or_else(bad)?;
+        let num = |x: &str| -> std::result::Result<Option<usize>, String> {
+            let x = x.trim();
+            if x.is_empty() {
+                Ok(None)
+            } else {
+                x.parse::<usize>().map(Some).map_err(|_| bad())
+            }
+        };
+        let r = FrameRange {
+            first: num(a)?.unwrap_or(0),
+            last: num(b)?,
+        };
+        match r.last {
+            Some(l) if l < r.first => {
+                Err(format!("frames {s}: the last frame is before the first"))
+            }
+            _ => Ok(r),
+        }
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for FrameRange {
+    /// The text form (`"10..250"`).
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
 
 /// What [`prepare`] makes of a source.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -249,10 +569,21 @@ pub struct ClipSettings {
     pub up: UpAxis,
     /// The source's frame rate, replacing its `Frame Time`.
     pub source_fps: Option<f64>,
+    /// Frames to keep (source frames, after `source_fps`).
+    pub frames: Option<FrameRange>,
+    /// Seconds: keep frames at or after this time.
+    pub start: Option<f64>,
+    /// Seconds: keep frames at or before this time.
+    pub end: Option<f64>,
+    /// Resample to this frame rate.
+    pub fps: Option<f64>,
+    /// What happens to the root's travel.
+    pub root_motion: RootMotion,
 }
 
-/// Makes the clip of `bvh`: position convention, then frame rate.
-pub fn prepare<'a>(bvh: &'a Bvh, settings: &ClipSettings) -> Source<'a> {
+/// Makes the clip of `bvh`: position convention, frame rate, trim, resampling, root motion.
+/// Fails (a usage error) on a trim outside the clip.
+pub fn prepare<'a>(bvh: &'a Bvh, settings: &ClipSettings) -> Result<Source<'a>> {
     let (positions, up) = (settings.positions, settings.up);
     let height = skeleton::height(bvh);
     let body_size = skeleton::body_size(bvh);
@@ -285,14 +616,53 @@ pub fn prepare<'a>(bvh: &'a Bvh, settings: &ClipSettings) -> Source<'a> {
         )),
         None => {}
     }
-    Source {
+    let mut notes = Vec::new();
+    if let Some((first, last)) = trim_range(&clip, settings)? {
+        if (first, last) != (0, clip.frames.saturating_sub(1)) {
+            notes.push(format!(
+                "frames {first}..{last} of {} ({:.3} s to {:.3} s)",
+                clip.frames,
+                first as f64 * clip.frame_time,
+                last as f64 * clip.frame_time
+            ));
+            let c = clip.to_mut();
+            c.motion = c.motion[first * c.channels..(last + 1) * c.channels].to_vec();
+            c.frames = last + 1 - first;
+        }
+    }
+    if let Some(fps) = settings.fps {
+        let from = 1.0 / clip.frame_time;
+        if (from - fps).abs() > 1e-9 * fps && clip.frames > 0 {
+            let resampled = resample(&clip, fps);
+            notes.push(format!(
+                "resampled from {from:.4} fps ({} frames) to {fps} fps ({} frames)",
+                clip.frames, resampled.frames
+            ));
+            clip = Cow::Owned(resampled);
+        }
+    }
+    let mut inserted_root = None;
+    match settings.root_motion {
+        RootMotion::Keep => {}
+        mode => {
+            let (out, note, inserted) = root_motion(&clip, mode, up);
+            notes.push(note);
+            if let Some(b) = out {
+                clip = Cow::Owned(b);
+            }
+            inserted_root = inserted;
+        }
+    }
+    Ok(Source {
         bvh: clip,
         height,
         body_size,
         full_body,
         positions: choice,
         warnings,
-    }
+        notes,
+        inserted_root,
+    })
 }
 
 /// True when the skeleton has a head and at least one foot found by name: its height is a body

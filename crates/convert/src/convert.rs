@@ -67,6 +67,10 @@ pub struct Report {
     pub units_known: bool,
     /// Source up axis.
     pub up: UpAxis,
+    /// The animation's name.
+    pub name: String,
+    /// What was made of the source: trim, resampling, root motion (empty: written as is).
+    pub clip: Vec<String>,
     /// How position channels were read: `replace` or `add`.
     pub positions: Positions,
     /// Why that convention.
@@ -184,6 +188,14 @@ impl Report {
     }
 }
 
+/// The animation name of a conversion: `settings.name`, else the file stem of `input`.
+fn input_name_or(settings: &Settings, input: &str) -> String {
+    settings
+        .name
+        .clone()
+        .unwrap_or_else(|| clip_name(Path::new(input)))
+}
+
 /// The warning of a clip kept at scale 1 in unknown units.
 fn unknown_units_warning(height: f64) -> String {
     format!(
@@ -276,8 +288,13 @@ pub fn source<'a>(bvh: &'a Bvh, settings: &Settings) -> Result<Source<'a>> {
         positions: settings.positions,
         up: settings.up,
         source_fps: settings.source_fps,
+        frames: settings.frames,
+        start: settings.start,
+        end: settings.end,
+        fps: settings.fps,
+        root_motion: settings.root_motion,
     };
-    Ok(clip::prepare(bvh, &c))
+    clip::prepare(bvh, &c)
 }
 
 /// Converts a parsed BVH into an output model (no I/O); fails only on unknown `--effectors` names.
@@ -285,8 +302,9 @@ pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Prepare
     convert_source(&source(bvh, settings)?, name, settings)
 }
 
-/// Converts a clip into an output model (no I/O).
+/// Converts a clip into an output model (no I/O); `settings.name` overrides `name`.
 fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepared> {
+    let name = settings.name.as_deref().unwrap_or(name);
     let Setup {
         height,
         scale,
@@ -437,7 +455,7 @@ fn encode_meshopt(
         &src.bvh,
         &conversion,
         height,
-        name,
+        settings.name.as_deref().unwrap_or(name),
         tolerance,
         &crate::compress::Search::default(),
     )?;
@@ -557,6 +575,8 @@ impl Measured {
             scale_reason: c.scale.reason.clone(),
             units_known: c.scale.known,
             up: settings.up,
+            name: input_name_or(settings, input),
+            clip: src.notes.clone(),
             positions: src.positions.mode,
             positions_reason: src.positions.reason.clone(),
             bytes,

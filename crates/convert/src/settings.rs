@@ -9,7 +9,7 @@ use serde::de::{self, DeserializeSeed, Deserializer, IntoDeserializer, MapAccess
 use serde::Deserialize;
 
 pub use crate::bounded::Tolerance;
-pub use crate::clip::Positions;
+pub use crate::clip::{FrameRange, Positions, RootMotion};
 use crate::features::{Detector, FeatureSettings};
 use crate::keys::{KeyMode, Space};
 use crate::units::{ScaleSetting, UpAxis};
@@ -140,6 +140,18 @@ pub struct Settings {
     pub positions: Positions,
     /// The source's frame rate, replacing its `Frame Time` (None: as declared).
     pub source_fps: Option<f64>,
+    /// The animation's name (None: the input's file stem).
+    pub name: Option<String>,
+    /// Source frames to keep.
+    pub frames: Option<FrameRange>,
+    /// Keep frames at or after this time (seconds).
+    pub start: Option<f64>,
+    /// Keep frames at or before this time (seconds).
+    pub end: Option<f64>,
+    /// Resample to this frame rate (None: keep the source's).
+    pub fps: Option<f64>,
+    /// What happens to the root's horizontal travel.
+    pub root_motion: RootMotion,
 }
 
 impl Default for Settings {
@@ -157,6 +169,12 @@ impl Default for Settings {
             compress: Compress::None,
             positions: Positions::Auto,
             source_fps: None,
+            name: None,
+            frames: None,
+            start: None,
+            end: None,
+            fps: None,
+            root_motion: RootMotion::Keep,
         }
     }
 }
@@ -216,6 +234,12 @@ impl Settings {
             compress,
             positions,
             source_fps,
+            name,
+            frames,
+            start,
+            end,
+            fps,
+            root_motion,
         } = p;
         if let Some(v) = keys {
             self.keys = v;
@@ -259,6 +283,24 @@ impl Settings {
         if let Some(v) = source_fps {
             self.source_fps = Some(v);
         }
+        if let Some(v) = name {
+            self.name = Some(v);
+        }
+        if let Some(v) = frames {
+            self.frames = Some(v);
+        }
+        if let Some(v) = start {
+            self.start = Some(v);
+        }
+        if let Some(v) = end {
+            self.end = Some(v);
+        }
+        if let Some(v) = fps {
+            self.fps = Some(v);
+        }
+        if let Some(v) = root_motion {
+            self.root_motion = v;
+        }
     }
 
     /// These settings with a patch applied.
@@ -286,6 +328,12 @@ impl Settings {
             compress,
             positions,
             source_fps,
+            name,
+            frames,
+            start,
+            end,
+            fps,
+            root_motion,
         } = self;
         let FeatureSettings {
             detector,
@@ -322,6 +370,24 @@ impl Settings {
         }
         if let Some(f) = source_fps {
             t.push_str(&format!(" source_fps={f}"));
+        }
+        if let Some(n) = name {
+            t.push_str(&format!(" name={n:?}"));
+        }
+        if let Some(r) = frames {
+            t.push_str(&format!(" frames={r}"));
+        }
+        if let Some(x) = start {
+            t.push_str(&format!(" start={x}"));
+        }
+        if let Some(x) = end {
+            t.push_str(&format!(" end={x}"));
+        }
+        if let Some(x) = fps {
+            t.push_str(&format!(" fps={x}"));
+        }
+        if *root_motion != RootMotion::default() {
+            t.push_str(&format!(" root_motion={}", root_motion.name()));
         }
         t
     }
@@ -406,6 +472,49 @@ pub struct SettingsPatch {
         arg(long, value_name = "FPS", value_parser = parse_positive, allow_hyphen_values = true)
     )]
     pub source_fps: Option<f64>,
+    /// Name of the animation [default: the input's file stem].
+    #[cfg_attr(feature = "cli", arg(long, value_parser = parse_name))]
+    pub name: Option<String>,
+    /// Keep only these source frames: FIRST..LAST, 0-based, both kept (10..250, 10.., ..250);
+    /// key times start at 0 on the first kept frame.
+    #[cfg_attr(feature = "cli", arg(long, value_name = "FIRST..LAST", conflicts_with_all = ["start", "end"]))]
+    pub frames: Option<FrameRange>,
+    /// Keep only frames at or after this time, in seconds of the source.
+    #[serde(default, deserialize_with = "deserialize_non_negative")]
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, value_name = "SECONDS", value_parser = parse_non_negative, allow_hyphen_values = true)
+    )]
+    pub start: Option<f64>,
+    /// Keep only frames at or before this time, in seconds of the source.
+    #[serde(default, deserialize_with = "deserialize_non_negative")]
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, value_name = "SECONDS", value_parser = parse_non_negative, allow_hyphen_values = true)
+    )]
+    pub end: Option<f64>,
+    /// Resample to this frame rate: frame k is the source at k/FPS seconds as a LINEAR player
+    /// shows it (exact at those times) [default: the source's rate].
+    #[serde(default, deserialize_with = "deserialize_positive")]
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, value_name = "FPS", value_parser = parse_positive, allow_hyphen_values = true)
+    )]
+    pub fps: Option<f64>,
+    /// The root's horizontal travel: keep, in-place (removed; vertical motion and rotations
+    /// kept) or extract (removed from the hips and written on a root_motion node above them)
+    /// [default: keep].
+    #[cfg_attr(feature = "cli", arg(long, value_enum, value_name = "MODE"))]
+    pub root_motion: Option<RootMotion>,
+}
+
+/// A non-empty animation name (command-line values).
+pub fn parse_name(s: &str) -> Result<String, String> {
+    if s.trim().is_empty() {
+        Err("the animation name must not be empty".to_string())
+    } else {
+        Ok(s.to_string())
+    }
 }
 
 impl SettingsPatch {
@@ -442,6 +551,12 @@ impl SettingsPatch {
             compress,
             positions,
             source_fps,
+            name,
+            frames,
+            start,
+            end,
+            fps,
+            root_motion,
         } = later;
         fn take<T>(to: &mut Option<T>, v: Option<T>) {
             if v.is_some() {
@@ -462,6 +577,12 @@ impl SettingsPatch {
         take(&mut self.compress, compress);
         take(&mut self.positions, positions);
         take(&mut self.source_fps, source_fps);
+        take(&mut self.name, name);
+        take(&mut self.frames, frames);
+        take(&mut self.start, start);
+        take(&mut self.end, end);
+        take(&mut self.fps, fps);
+        take(&mut self.root_motion, root_motion);
     }
 }
 

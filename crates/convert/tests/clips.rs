@@ -391,3 +391,203 @@ fn a_placeholder_frame_time_warns_and_source_fps_replaces_it() {
     assert!(out.report.error.sampler.max_pct < 1e-3);
     assert!(s.text().ends_with(" source_fps=30"), "{}", s.text());
 }
+
+// ---- --name, --frames, --start/--end, --fps, --root-motion --------------------------------------
+
+use bvh2gltf_convert::clip::{FrameRange, RootMotion};
+
+/// World positions (BVH units) of the source at fractional frame `s`, as a LINEAR player shows
+/// it: local translations interpolated linearly, local rotations by slerp (shorter arc).
+fn pose_at(bvh: &bvh2gltf_bvh::Bvh, s: f64) -> Vec<DVec3> {
+    let i = (s.floor() as usize).min(bvh.frames - 1);
+    let u = s - i as f64;
+    let j1 = (i + 1).min(bvh.frames - 1);
+    let mut world: Vec<fk::Transform> = Vec::new();
+    for j in 0..bvh.joints.len() {
+        let a = fk::local_transform(bvh, j, bvh.frame(i));
+        let b = fk::local_transform(bvh, j, bvh.frame(j1));
+        let local = fk::Transform {
+            rotation: a.rotation.slerp(b.rotation, u),
+            translation: a.translation.lerp(b.translation, u),
+        };
+        let w = match bvh.joints[j].parent {
+            Some(p) => world[p].compose(&local),
+            None => local,
+        };
+        world.push(w);
+    }
+    world.iter().map(|t| t.translation).collect()
+}
+
+fn animation_name(glb: &[u8]) -> String {
+    let g = gltf::Gltf::from_slice(glb).unwrap();
+    let a = g.animations().next().unwrap();
+    a.name().unwrap_or_default().to_string()
+}
+
+#[test]
+fn name_names_the_animation() {
+    let text = Body::new(3).text();
+    let out = convert(text.as_bytes(), "walk", &exact()).unwrap();
+    assert_eq!(animation_name(&out.glb), "walk");
+    let mut s = exact();
+    s.name = Some("Run Forward".into());
+    let out = convert(text.as_bytes(), "walk", &s).unwrap();
+    assert_eq!(animation_name(&out.glb), "Run Forward");
+    assert_eq!(out.report.name, "Run Forward");
+    assert!(s.text().ends_with(" name=\"Run Forward\""), "{}", s.text());
+}
+
+#[test]
+fn frames_trim_exactly_and_start_end_select_the_same_frames() {
+    let text = Body::new(20).text();
+    let bvh = parse(&text);
+    let reference = fk::world_positions(&bvh);
+    let mut s = exact();
+    s.frames = Some("5..12".parse::<FrameRange>().unwrap());
+    let out = convert(text.as_bytes(), "t", &s).unwrap();
+    assert_eq!(out.report.frames, 8);
+    assert!(
+        out.report.clip[0].starts_with("frames 5..12 of 20"),
+        "{:?}",
+        out.report.clip
+    );
+    for k in 0..8 {
+        let t = bvh2gltf_convert::animation::key_time(k, bvh.frame_time) as f64;
+        for (g, w) in played(&out.glb, &bvh, t).iter().zip(&reference[5 + k]) {
+            assert!(
+                close(*g, *w * 0.01, 1e-5),
+                "frame {k}: {g} vs {}",
+                *w * 0.01
+            );
+        }
+    }
+    assert!(out.report.error.sampler.max_pct < 1e-3);
+    // The same frames by time (frame 5 is at 5/30 s, frame 12 at 12/30 s).
+    let mut t = exact();
+    t.start = Some(5.0 / 30.0 - 0.01);
+    t.end = Some(12.0 / 30.0 + 0.01);
+    assert_eq!(convert(text.as_bytes(), "t", &t).unwrap().glb, out.glb);
+    // Outside the clip: a usage error naming the clip's frames.
+    s.frames = Some("5..20".parse().unwrap());
+    let e = convert(text.as_bytes(), "t", &s).unwrap_err();
+    assert!(matches!(e, bvh2gltf_convert::Error::Usage(_)), "{e}");
+    assert_eq!(
+        e.to_string(),
+        "--frames 5..20: the clip has 20 frames (0..19)"
+    );
+    assert!("9..3".parse::<FrameRange>().is_err());
+    assert_eq!(
+        "..7".parse::<FrameRange>(),
+        Ok(FrameRange {
+            first: 0,
+            last: Some(7)
+        })
+    );
+}
+
+#[test]
+fn fps_resamples_exactly_as_a_linear_player_shows_the_source() {
+    let text = Body::new(13).text(); // 30 fps, 0.4 s
+    let bvh = parse(&text);
+    for fps in [20.0, 15.0, 45.0] {
+        let mut s = exact();
+        s.fps = Some(fps);
+        let out = convert(text.as_bytes(), "r", &s).unwrap();
+        let frames = (0.4f64 * fps + 1e-9).floor() as usize + 1;
+        assert_eq!(out.report.frames, frames, "{fps}");
+        assert_eq!(out.report.fps, fps);
+        for k in 0..frames {
+            let t = bvh2gltf_convert::animation::key_time(k, 1.0 / fps) as f64;
+            let want = pose_at(&bvh, k as f64 / fps * 30.0);
+            for (j, (g, w)) in played(&out.glb, &bvh, t).iter().zip(&want).enumerate() {
+                assert!(
+                    close(*g, *w * 0.01, 2e-6),
+                    "{fps} fps, frame {k}, joint {j}: {g} vs {}",
+                    *w * 0.01
+                );
+            }
+        }
+        assert!(out.report.error.sampler.max_pct < 1e-3, "{fps}");
+    }
+    // The source's own rate changes nothing.
+    let mut s = exact();
+    s.fps = Some(30.0);
+    let same = convert(text.as_bytes(), "r", &s).unwrap();
+    assert_eq!(
+        same.glb,
+        convert(text.as_bytes(), "r", &exact()).unwrap().glb
+    );
+}
+
+#[test]
+fn root_motion_in_place_removes_horizontal_travel_only() {
+    let text = Body::new(10).text();
+    let bvh = parse(&text);
+    let reference = fk::world_positions(&bvh);
+    let mut s = exact();
+    s.root_motion = RootMotion::InPlace;
+    let out = convert(text.as_bytes(), "ip", &s).unwrap();
+    for (i, want) in reference.iter().enumerate() {
+        let t = bvh2gltf_convert::animation::key_time(i, bvh.frame_time) as f64;
+        let got = played(&out.glb, &bvh, t);
+        // The hips' horizontal travel, removed from every joint alike.
+        let travel = DVec3::new(want[0].x, 0.0, want[0].z);
+        assert!(
+            close(got[0], DVec3::new(0.0, want[0].y, 0.0) * 0.01, 1e-6),
+            "{}",
+            got[0]
+        );
+        for (g, w) in got.iter().zip(want) {
+            assert!(close(*g, (*w - travel) * 0.01, 1e-5), "frame {i}: {g}");
+        }
+    }
+    // Z-up: the horizontal plane is BVH x/y.
+    s.up = bvh2gltf_convert::units::UpAxis::Z;
+    let out = convert(text.as_bytes(), "ip", &s).unwrap();
+    let t = bvh2gltf_convert::animation::key_time(9, bvh.frame_time) as f64;
+    let hips = played(&out.glb, &bvh, t)[0];
+    assert!(hips.x.abs() < 1e-6 && hips.z.abs() < 1e-6, "{hips}");
+    assert!((hips.y - reference[9][0].z * 0.01).abs() < 1e-6, "{hips}");
+}
+
+#[test]
+fn root_motion_extract_moves_a_root_node_and_plays_the_capture_exactly() {
+    let text = Body::new(10).text();
+    let bvh = parse(&text);
+    let reference = fk::world_positions(&bvh);
+    let mut s = exact();
+    s.root_motion = RootMotion::Extract;
+    let out = convert(text.as_bytes(), "ex", &s).unwrap();
+    let rig = Rig::from_slice(&out.glb, Path::new("ex.glb")).unwrap();
+    let node = rig
+        .nodes
+        .iter()
+        .position(|n| n.name == "root_motion")
+        .unwrap();
+    let hips = rig.nodes.iter().position(|n| n.name == "Hips").unwrap();
+    assert_eq!(rig.nodes[hips].parent, Some(node));
+    assert_eq!(rig.nodes[node].parent, None);
+    let mut scratch = Vec::new();
+    let mut world = Vec::new();
+    for (i, want) in reference.iter().enumerate() {
+        let t = bvh2gltf_convert::animation::key_time(i, bvh.frame_time) as f64;
+        rig.world_positions(t, &mut scratch, &mut world);
+        let travel = DVec3::new(want[0].x, 0.0, want[0].z) * 0.01;
+        assert!(
+            close(world[node], travel, 1e-6),
+            "frame {i}: {}",
+            world[node]
+        );
+        for (g, w) in played(&out.glb, &bvh, t).iter().zip(want) {
+            assert!(
+                close(*g, *w * 0.01, 1e-5),
+                "frame {i}: {g} vs {}",
+                *w * 0.01
+            );
+        }
+    }
+    assert!(out.report.error.sampler.max_pct < 1e-3);
+    assert_eq!(out.report.joints, 12);
+    assert!(s.text().ends_with(" root_motion=extract"), "{}", s.text());
+}
