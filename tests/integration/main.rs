@@ -9,6 +9,7 @@ mod util;
 
 mod bounded;
 mod cli;
+mod clips;
 mod corpus;
 mod edge;
 mod external_tools;

@@ -267,7 +267,7 @@ fn trim_range(bvh: &Bvh, s: &ClipSettings) -> Result<Option<(usize, usize)>> {
         let duration = bvh.duration();
         let start = s.start.unwrap_or(0.0);
         let end = s.end.unwrap_or(duration);
-        if end < start {
+        if s.end.is_some() && end < start {
             return Err(Error::Usage(format!(
                 "--end {end} is before --start {start}"
             )));

@@ -171,8 +171,17 @@ impl Report {
             // Unknown units: the error in BVH units (max_cm is 100 x BVH units x scale).
             format!("{:.4} units", r.error.sampler.max_cm / 100.0 / r.scale)
         };
+        // What was made of the source, named only when something was (default lines stay).
+        let mut made = String::new();
+        if r.positions == Positions::Add {
+            made.push_str("; positions add (OFFSET + channels)");
+        }
+        for n in &r.clip {
+            made.push_str("; ");
+            made.push_str(n);
+        }
         format!(
-            "{} -> {}: {} joints, {}/{} frames kept ({:.1}% removed), {} bytes; error max {} ({length}) mean {} of height{ik}; {}; {:.3}s",
+            "{} -> {}: {} joints, {}/{} frames kept ({:.1}% removed), {} bytes; error max {} ({length}) mean {} of height{ik}; {}{made}; {:.3}s",
             r.input,
             r.output,
             r.joints,
