@@ -237,10 +237,11 @@ pub struct Source<'a> {
     pub warnings: Vec<String>,
     /// What was done to the source (trim, resampling, root motion), one note each.
     pub notes: Vec<String>,
-    /// The joint index `--root-motion extract` inserted (source joints from it on are one
-    /// further in the clip).
-    pub inserted_root: Option<usize>,
 }
+
+/// The most channel values a resampled clip may hold (`--fps` far above the source's rate
+/// would otherwise fill the memory).
+pub const MAX_RESAMPLED_VALUES: usize = 200_000_000;
 
 /// The frames `--frames` or `--start`/`--end` keep, both included; None to keep all.
 fn trim_range(bvh: &Bvh, s: &ClipSettings) -> Result<Option<(usize, usize)>> {
@@ -299,7 +300,7 @@ const XYZ: [Channel; 3] = [Channel::Xrotation, Channel::Yrotation, Channel::Zrot
 pub fn resample(bvh: &Bvh, fps: f64) -> Bvh {
     let n = bvh.frames;
     let duration = bvh.duration();
-    let m = ((duration * fps) + 1e-9).floor() as usize + 1;
+    let m = resampled_frames(duration, fps);
     let layouts: Vec<Vec<Channel>> = bvh
         .joints
         .iter()
@@ -360,6 +361,11 @@ pub fn resample(bvh: &Bvh, fps: f64) -> Bvh {
     out
 }
 
+/// Frames of a clip of `duration` seconds resampled at `fps`: up to the last within the duration.
+fn resampled_frames(duration: f64, fps: f64) -> usize {
+    ((duration * fps) + 1e-9).floor() as usize + 1
+}
+
 /// The horizontal axes (BVH space) of an up axis: glTF x and z.
 fn horizontal(up: UpAxis) -> [usize; 2] {
     match up {
@@ -369,10 +375,10 @@ fn horizontal(up: UpAxis) -> [usize; 2] {
 }
 
 /// Removes the first root's horizontal travel (and with `Extract` puts it on a new root joint);
-/// returns the clip (None: unchanged), a note, and the inserted joint.
-fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis) -> (Option<Bvh>, String, Option<usize>) {
+/// returns the clip (None: unchanged) and a note.
+fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis) -> (Option<Bvh>, String) {
     let Some(root) = bvh.roots().next() else {
-        return (None, "root motion: no root".to_string(), None);
+        return (None, "root motion: no root".to_string());
     };
     let axes = horizontal(up);
     let joint = &bvh.joints[root];
@@ -388,7 +394,6 @@ fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis) -> (Option<Bvh>, String,
                 mode.name(),
                 joint.name
             ),
-            None,
         );
     }
     let mut out = bvh.clone();
@@ -412,7 +417,6 @@ fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis) -> (Option<Bvh>, String,
                 "root motion in-place: the horizontal travel of {} is removed",
                 joint.name
             ),
-            None,
         );
     }
     // Extract: a new ROOT before the first root (joint 0: a parent comes before its children),
@@ -464,7 +468,6 @@ fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis) -> (Option<Bvh>, String,
             "root motion extract: the horizontal travel of {} is on node {name}",
             joint.name
         ),
-        Some(root),
     )
 }
 
@@ -633,6 +636,13 @@ pub fn prepare<'a>(bvh: &'a Bvh, settings: &ClipSettings) -> Result<Source<'a>> 
     if let Some(fps) = settings.fps {
         let from = 1.0 / clip.frame_time;
         if (from - fps).abs() > 1e-9 * fps && clip.frames > 0 {
+            let frames = resampled_frames(clip.duration(), fps);
+            if frames.saturating_mul(clip.channels.max(1)) > MAX_RESAMPLED_VALUES {
+                return Err(Error::Usage(format!(
+                    "--fps {fps}: {frames} frames of {} channels is more than this tool holds ({MAX_RESAMPLED_VALUES} values)",
+                    clip.channels
+                )));
+            }
             let resampled = resample(&clip, fps);
             notes.push(format!(
                 "resampled from {from:.4} fps ({} frames) to {fps} fps ({} frames)",
@@ -641,16 +651,14 @@ pub fn prepare<'a>(bvh: &'a Bvh, settings: &ClipSettings) -> Result<Source<'a>> 
             clip = Cow::Owned(resampled);
         }
     }
-    let mut inserted_root = None;
     match settings.root_motion {
         RootMotion::Keep => {}
         mode => {
-            let (out, note, inserted) = root_motion(&clip, mode, up);
+            let (out, note) = root_motion(&clip, mode, up);
             notes.push(note);
             if let Some(b) = out {
                 clip = Cow::Owned(b);
             }
-            inserted_root = inserted;
         }
     }
     Ok(Source {
@@ -661,7 +669,6 @@ pub fn prepare<'a>(bvh: &'a Bvh, settings: &ClipSettings) -> Result<Source<'a>> 
         positions: choice,
         warnings,
         notes,
-        inserted_root,
     })
 }
 

@@ -591,3 +591,17 @@ fn root_motion_extract_moves_a_root_node_and_plays_the_capture_exactly() {
     assert_eq!(out.report.joints, 12);
     assert!(s.text().ends_with(" root_motion=extract"), "{}", s.text());
 }
+
+#[test]
+fn an_absurd_fps_is_a_usage_error_not_an_allocation() {
+    let text = Body::new(13).text();
+    let mut s = exact();
+    s.fps = Some(1e9);
+    let e = convert(text.as_bytes(), "r", &s).unwrap_err();
+    assert!(matches!(e, bvh2gltf_convert::Error::Usage(_)), "{e}");
+    assert!(
+        e.to_string()
+            .starts_with("--fps 1000000000: 400000001 frames"),
+        "{e}"
+    );
+}
