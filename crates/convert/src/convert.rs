@@ -205,10 +205,15 @@ fn input_name_or(settings: &Settings, input: &str) -> String {
         .unwrap_or_else(|| clip_name(Path::new(input)))
 }
 
-/// The warning of a clip kept at scale 1 in unknown units.
-fn unknown_units_warning(height: f64) -> String {
+/// The warning of a clip kept at scale 1 in unknown units (`reason`: the scale's).
+fn unknown_units_warning(height: f64, reason: &str) -> String {
+    let why = reason.strip_prefix("auto: ").unwrap_or(reason);
+    let why = why
+        .strip_suffix("; kept scale 1, units unknown (set --scale)")
+        .unwrap_or(why);
     format!(
-        "units unknown: no unit makes this skeleton ({height:.4} units) a human height, so scale 1 was kept and the output is {height:.4} m tall; set --scale (0.01 for cm, 0.0254 for inches)"
+        "units unknown ({why}): the output is {height:.4} m tall; set --scale (0.01 for cm, 0.0254 for inches, {} for CMU ASF units)",
+        0.0254 / 0.45
     )
 }
 
@@ -596,10 +601,12 @@ impl Measured {
                 .iter()
                 .map(|w| format!("{input}:{}: {}", w.line, w.message))
                 .chain(src.warnings.iter().map(|w| format!("{input}: {w}")))
-                .chain(
-                    (!c.scale.known)
-                        .then(|| format!("{input}: {}", unknown_units_warning(c.height))),
-                )
+                .chain((!c.scale.known).then(|| {
+                    format!(
+                        "{input}: {}",
+                        unknown_units_warning(c.height, &c.scale.reason)
+                    )
+                }))
                 .collect(),
             tolerance: self.tolerance_units.map(|_| settings.tolerance.to_string()),
             tolerance_units: self.tolerance_units,
