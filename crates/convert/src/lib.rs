@@ -1,4 +1,5 @@
 //! BVH to glTF 2.0 conversion, stage by stage:
+//! [`clip`] (position convention, frame rate, trim, resampling, root motion) ->
 //! [`units`] (scale, up axis) -> [`effectors`] (head, hands, feet) -> [`keys`] (which frames are
 //! kept: all, or the paper's [`features`]) -> [`animation`] (the glTF-shaped scene model) ->
 //! [`write`](mod@write) (glTF bytes) -> [`measure`] (the played-back file against the BVH forward
