@@ -33,14 +33,14 @@ pub struct Report {
     pub joints: usize,
     /// End Sites.
     pub end_sites: usize,
-    /// BVH frames.
+    /// Frames of the clip written (the BVH frames, after --frames/--fps).
     pub frames: usize,
     /// Frames kept as keys.
     pub kept_frames: usize,
     /// One human-readable line describing a conversion.
     /// Share of frames removed, in % (the paper's Table 1 measure).
     pub removed_pct: f64,
-    /// Frames per second of the source.
+    /// Frames per second of the clip written (the source's, or --source-fps/--fps).
     pub fps: f64,
     /// Clip duration in seconds.
     pub duration: f64,
