@@ -10,7 +10,7 @@
 
 use std::borrow::Cow;
 
-use glam::DVec3;
+use glam::{DQuat, DVec3};
 
 use crate::error::{Error, Result};
 use crate::units::UpAxis;
@@ -374,28 +374,113 @@ fn horizontal(up: UpAxis) -> [usize; 2] {
     }
 }
 
-/// Removes the first root's horizontal travel (and with `Extract` puts it on a new root joint);
-/// returns the clip (None: unchanged) and a note.
-fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis) -> (Option<Bvh>, String) {
+/// The up axis in BVH space.
+fn up_vector(up: UpAxis) -> DVec3 {
+    match up {
+        UpAxis::Y => DVec3::Y,
+        UpAxis::Z => DVec3::Z,
+    }
+}
+
+/// The angle (radians) of a rotation's twist about the unit axis `u` (swing-twist decomposition).
+pub fn twist_angle(q: DQuat, u: DVec3) -> f64 {
+    2.0 * DVec3::new(q.x, q.y, q.z).dot(u).atan2(q.w)
+}
+
+/// The clip with the root's heading turn since the first frame removed from its rotation
+/// (`R' = Rup(-delta) * R`, written as `Xrotation Yrotation Zrotation`), and that turn per frame
+/// in degrees; None when the root does not rotate.
+fn without_heading(bvh: &Bvh, root: usize, up: UpAxis) -> Option<(Bvh, Vec<f64>)> {
+    let joint = &bvh.joints[root];
+    if !joint.has_rotation() || bvh.frames == 0 {
+        return None;
+    }
+    let u = up_vector(up);
+    let rot = |i: usize| {
+        let f = bvh.frame(i);
+        skeleton::rotation_of(
+            &joint.channels,
+            &f[joint.first_channel..joint.first_channel + joint.channels.len()],
+        )
+    };
+    let first = twist_angle(rot(0), u);
+    let deltas: Vec<f64> = (0..bvh.frames)
+        .map(|i| twist_angle(rot(i), u) - first)
+        .collect();
+    let layouts: Vec<Vec<Channel>> = bvh
+        .joints
+        .iter()
+        .enumerate()
+        .map(|(j, x)| {
+            if j != root {
+                return x.channels.clone();
+            }
+            let mut c: Vec<Channel> = x
+                .channels
+                .iter()
+                .copied()
+                .filter(|c| c.is_position())
+                .collect();
+            c.extend_from_slice(&XYZ);
+            c
+        })
+        .collect();
+    let mut out = relayout(bvh, layouts, |j, old, new_channels, out| {
+        let old_channels = &bvh.joints[j].channels;
+        for (k, c) in new_channels.iter().enumerate() {
+            out[k] = match old_channels.iter().position(|x| x == c) {
+                Some(at) if j != root || c.is_position() => old[at],
+                _ => 0.0,
+            };
+        }
+    });
+    let at = out.joints[root].first_channel + out.joints[root].channels.len() - 3;
+    for (i, d) in deltas.iter().enumerate() {
+        let q = DQuat::from_axis_angle(u, -d) * rot(i);
+        let (x, y, z) = q.to_euler(glam::EulerRot::XYZ);
+        let row = &mut out.motion[i * out.channels..(i + 1) * out.channels];
+        row[at..at + 3].copy_from_slice(&[x.to_degrees(), y.to_degrees(), z.to_degrees()]);
+    }
+    Some((out, deltas.iter().map(|d| d.to_degrees()).collect()))
+}
+
+/// Removes the first root's horizontal travel (and with `heading` its turn about the up axis;
+/// with `Extract` both go on a new root joint); returns the clip (None: unchanged) and a note.
+fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis, heading: bool) -> (Option<Bvh>, String) {
     let Some(root) = bvh.roots().next() else {
         return (None, "root motion: no root".to_string());
     };
     let axes = horizontal(up);
+    let turned = if heading {
+        without_heading(bvh, root, up)
+    } else {
+        None
+    };
+    let (bvh, turns) = match &turned {
+        Some((b, t)) => (b, Some(t)),
+        None => (bvh, None),
+    };
     let joint = &bvh.joints[root];
     let travels = joint
         .channels
         .iter()
         .any(|c| c.is_position() && axes.contains(&c.axis()));
-    if !travels {
+    if !travels && turns.is_none() {
         return (
             None,
             format!(
-                "root motion {}: {} has no horizontal position channel, nothing to remove",
+                "root motion {}: {} has no horizontal position channel{}, nothing to remove",
                 mode.name(),
-                joint.name
+                joint.name,
+                if heading { " and no rotation" } else { "" }
             ),
         );
     }
+    let what = if turns.is_some() {
+        "horizontal travel and heading"
+    } else {
+        "horizontal travel"
+    };
     let mut out = bvh.clone();
     // The horizontal part of the root's translation per frame, zeroed in the clip.
     let mut travel = Vec::with_capacity(bvh.frames);
@@ -413,10 +498,7 @@ fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis) -> (Option<Bvh>, String)
     if mode == RootMotion::InPlace {
         return (
             Some(out),
-            format!(
-                "root motion in-place: the horizontal travel of {} is removed",
-                joint.name
-            ),
+            format!("root motion in-place: the {what} of {} removed", joint.name),
         );
     }
     // Extract: a new ROOT before the first root (joint 0: a parent comes before its children),
@@ -431,7 +513,16 @@ fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis) -> (Option<Bvh>, String)
         name: name.clone(),
         parent: None,
         offset: [0.0; 3],
-        channels: vec![Channel::Xposition, Channel::Yposition, Channel::Zposition],
+        channels: {
+            let mut c = vec![Channel::Xposition, Channel::Yposition, Channel::Zposition];
+            if turns.is_some() {
+                c.push(match up {
+                    UpAxis::Y => Channel::Yrotation,
+                    UpAxis::Z => Channel::Zrotation,
+                });
+            }
+            c
+        },
         first_channel: 0,
         end_site: false,
         line: joint.line,
@@ -447,13 +538,16 @@ fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis) -> (Option<Bvh>, String)
             None if j == root => Some(root),
             None => None,
         };
-        x.first_channel += 3;
+        x.first_channel += node.channels.len();
         joints.push(x);
     }
-    let channels = bvh.channels + 3;
+    let channels = bvh.channels + node.channels.len();
     let mut motion = Vec::with_capacity(channels * bvh.frames);
     for (i, t) in travel.iter().enumerate() {
         motion.extend_from_slice(&[t.x, t.y, t.z]);
+        if let Some(turns) = turns {
+            motion.push(turns[i]);
+        }
         motion.extend_from_slice(&out.motion[i * bvh.channels..(i + 1) * bvh.channels]);
     }
     let clip = Bvh {
@@ -465,7 +559,7 @@ fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis) -> (Option<Bvh>, String)
     (
         Some(clip),
         format!(
-            "root motion extract: the horizontal travel of {} is on node {name}",
+            "root motion extract: the {what} of {} on node {name}",
             joint.name
         ),
     )
@@ -582,6 +676,9 @@ pub struct ClipSettings {
     pub fps: Option<f64>,
     /// What happens to the root's travel.
     pub root_motion: RootMotion,
+    /// With `root_motion` in-place or extract, also remove the root's heading (its turn about
+    /// the up axis since the first frame).
+    pub remove_heading: bool,
 }
 
 /// Makes the clip of `bvh`: position convention, frame rate, trim, resampling, root motion.
@@ -652,9 +749,14 @@ pub fn prepare<'a>(bvh: &'a Bvh, settings: &ClipSettings) -> Result<Source<'a>> 
         }
     }
     match settings.root_motion {
+        RootMotion::Keep if settings.remove_heading => {
+            return Err(Error::Usage(
+                "--remove-heading needs --root-motion in-place or extract".to_string(),
+            ))
+        }
         RootMotion::Keep => {}
         mode => {
-            let (out, note) = root_motion(&clip, mode, up);
+            let (out, note) = root_motion(&clip, mode, up, settings.remove_heading);
             notes.push(note);
             if let Some(b) = out {
                 clip = Cow::Owned(b);

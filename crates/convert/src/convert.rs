@@ -307,6 +307,7 @@ pub fn source<'a>(bvh: &'a Bvh, settings: &Settings) -> Result<Source<'a>> {
         end: settings.end,
         fps: settings.fps,
         root_motion: settings.root_motion,
+        remove_heading: settings.remove_heading,
     };
     clip::prepare(bvh, &c)
 }

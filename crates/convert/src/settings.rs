@@ -152,6 +152,8 @@ pub struct Settings {
     pub fps: Option<f64>,
     /// What happens to the root's horizontal travel.
     pub root_motion: RootMotion,
+    /// With `root_motion` in-place or extract, remove the root's heading too.
+    pub remove_heading: bool,
 }
 
 impl Default for Settings {
@@ -175,6 +177,7 @@ impl Default for Settings {
             end: None,
             fps: None,
             root_motion: RootMotion::Keep,
+            remove_heading: false,
         }
     }
 }
@@ -240,6 +243,7 @@ impl Settings {
             end,
             fps,
             root_motion,
+            remove_heading,
         } = p;
         if let Some(v) = keys {
             self.keys = v;
@@ -301,6 +305,9 @@ impl Settings {
         if let Some(v) = root_motion {
             self.root_motion = v;
         }
+        if let Some(v) = remove_heading {
+            self.remove_heading = v;
+        }
     }
 
     /// These settings with a patch applied.
@@ -334,6 +341,7 @@ impl Settings {
             end,
             fps,
             root_motion,
+            remove_heading,
         } = self;
         let FeatureSettings {
             detector,
@@ -388,6 +396,9 @@ impl Settings {
         }
         if *root_motion != RootMotion::default() {
             t.push_str(&format!(" root_motion={}", root_motion.name()));
+        }
+        if *remove_heading {
+            t.push_str(" remove_heading=true");
         }
         t
     }
@@ -506,6 +517,13 @@ pub struct SettingsPatch {
     /// [default: keep].
     #[cfg_attr(feature = "cli", arg(long, value_enum, value_name = "MODE"))]
     pub root_motion: Option<RootMotion>,
+    /// With --root-motion in-place or extract, remove the root's heading too (its turn about
+    /// the up axis since the first frame; extract writes it on the root_motion node).
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, num_args = 0, default_missing_value = "true")
+    )]
+    pub remove_heading: Option<bool>,
 }
 
 /// A non-empty animation name (command-line values).
@@ -557,6 +575,7 @@ impl SettingsPatch {
             end,
             fps,
             root_motion,
+            remove_heading,
         } = later;
         fn take<T>(to: &mut Option<T>, v: Option<T>) {
             if v.is_some() {
@@ -583,6 +602,7 @@ impl SettingsPatch {
         take(&mut self.end, end);
         take(&mut self.fps, fps);
         take(&mut self.root_motion, root_motion);
+        take(&mut self.remove_heading, remove_heading);
     }
 }
 

@@ -605,3 +605,77 @@ fn an_absurd_fps_is_a_usage_error_not_an_allocation() {
         "{e}"
     );
 }
+
+/// The hips' turn about +Y since frame 0 (radians), from the BVH forward kinematics.
+fn heading(bvh: &bvh2gltf_bvh::Bvh, i: usize) -> f64 {
+    let mut w = Vec::new();
+    let yaw = |q: glam::DQuat| 2.0 * q.y.atan2(q.w);
+    fk::world_transforms(bvh, bvh.frame(0), &mut w);
+    let first = yaw(w[0].rotation);
+    fk::world_transforms(bvh, bvh.frame(i), &mut w);
+    yaw(w[0].rotation) - first
+}
+
+#[test]
+fn remove_heading_turns_the_body_back_about_the_hips_and_extract_keeps_the_turn() {
+    let text = Body::new(10).text();
+    let bvh = parse(&text);
+    let reference = fk::world_positions(&bvh);
+    let mut s = exact();
+    s.root_motion = RootMotion::InPlace;
+    s.remove_heading = true;
+    let out = convert(text.as_bytes(), "h", &s).unwrap();
+    let mut turned = 0;
+    for (i, want) in reference.iter().enumerate() {
+        let t = bvh2gltf_convert::animation::key_time(i, bvh.frame_time) as f64;
+        let d = heading(&bvh, i);
+        turned += usize::from(d.abs() > 0.01);
+        let back = glam::DQuat::from_rotation_y(-d);
+        let hips = want[0];
+        for (g, w) in played(&out.glb, &bvh, t).iter().zip(want) {
+            let expect = DVec3::new(0.0, hips.y, 0.0) + back * (*w - hips);
+            assert!(
+                close(*g, expect * 0.01, 1e-5),
+                "frame {i}: {g} vs {}",
+                expect * 0.01
+            );
+        }
+    }
+    assert!(
+        turned > 5,
+        "the generated motion must turn for this test to mean anything"
+    );
+    // Extract: the turn and the travel are on root_motion; the joints play the capture exactly.
+    s.root_motion = RootMotion::Extract;
+    let out = convert(text.as_bytes(), "h", &s).unwrap();
+    let rig = Rig::from_slice(&out.glb, Path::new("h.glb")).unwrap();
+    let node = rig
+        .nodes
+        .iter()
+        .position(|n| n.name == "root_motion")
+        .unwrap();
+    let mut pose = Vec::new();
+    for (i, want) in reference.iter().enumerate() {
+        let t = bvh2gltf_convert::animation::key_time(i, bvh.frame_time) as f64;
+        rig.local_pose(t, &mut pose);
+        let q = pose[node].transform.rotation;
+        let d = heading(&bvh, i);
+        assert!(
+            q.angle_between(glam::DQuat::from_rotation_y(d)) < 1e-5,
+            "frame {i}: {q} vs {d}"
+        );
+        for (g, w) in played(&out.glb, &bvh, t).iter().zip(want) {
+            assert!(
+                close(*g, *w * 0.01, 1e-5),
+                "frame {i}: {g} vs {}",
+                *w * 0.01
+            );
+        }
+    }
+    s.root_motion = RootMotion::Keep;
+    let e = convert(text.as_bytes(), "h", &s).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "--remove-heading needs --root-motion in-place or extract"
+    );
+}
