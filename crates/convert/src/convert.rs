@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use crate::animation::{self, Model, Property};
 use crate::bounded;
+use crate::clip::{self, Positions, Source};
 use crate::effectors::{self, Effector};
 use crate::error::{Error, Result};
 use crate::keys::{self, KeyMode, Space};
@@ -15,7 +16,6 @@ use crate::measure::{self, measure_glb, BytesByKind, ErrorReport};
 use crate::settings::{Compress, Settings};
 use crate::units::{choose_scale, Conversion, ScaleChoice, UpAxis};
 use crate::write::{self, Format};
-use bvh2gltf_bvh::fk as skeleton;
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_bvh::{parse, ParseOptions};
 
@@ -33,14 +33,14 @@ pub struct Report {
     pub joints: usize,
     /// End Sites.
     pub end_sites: usize,
-    /// BVH frames.
+    /// Frames of the clip written (the BVH frames, after --frames/--fps).
     pub frames: usize,
     /// Frames kept as keys.
     pub kept_frames: usize,
     /// One human-readable line describing a conversion.
     /// Share of frames removed, in % (the paper's Table 1 measure).
     pub removed_pct: f64,
-    /// Frames per second of the source.
+    /// Frames per second of the clip written (the source's, or --source-fps/--fps).
     pub fps: f64,
     /// Clip duration in seconds.
     pub duration: f64,
@@ -62,8 +62,19 @@ pub struct Report {
     pub scale: f64,
     /// Why that scale.
     pub scale_reason: String,
+    /// False when `auto` found no unit and kept scale 1: the `_cm` error figures are then
+    /// hundredths of BVH units, not centimetres, and the summary gives BVH units.
+    pub units_known: bool,
     /// Source up axis.
     pub up: UpAxis,
+    /// The animation's name.
+    pub name: String,
+    /// What was made of the source: trim, resampling, root motion (empty: written as is).
+    pub clip: Vec<String>,
+    /// How position channels were read: `replace` or `add`.
+    pub positions: Positions,
+    /// Why that convention.
+    pub positions_reason: String,
     /// Output size in bytes (both files for `.gltf` + `.bin`).
     pub bytes: u64,
     /// Wall time of the conversion in seconds.
@@ -156,8 +167,23 @@ impl Report {
             Some(e) => format!(", with IK max {} mean {}", pct(e.max_pct), pct(e.mean_pct)),
             None => String::new(),
         };
+        let length = if r.units_known {
+            format!("{:.3} cm", r.error.sampler.max_cm)
+        } else {
+            // Unknown units: the error in BVH units (max_cm is 100 x BVH units x scale).
+            format!("{:.4} units", r.error.sampler.max_cm / 100.0 / r.scale)
+        };
+        // What was made of the source, named only when something was (default lines stay).
+        let mut made = String::new();
+        if r.positions == Positions::Add {
+            made.push_str("; positions add (OFFSET + channels)");
+        }
+        for n in &r.clip {
+            made.push_str("; ");
+            made.push_str(n);
+        }
         format!(
-            "{} -> {}: {} joints, {}/{} frames kept ({:.1}% removed), {} bytes; error max {} ({:.3} cm) mean {} of height{ik}; {}; {:.3}s",
+            "{} -> {}: {} joints, {}/{} frames kept ({:.1}% removed), {} bytes; error max {} ({length}) mean {} of height{ik}; {}{made}; {:.3}s",
             r.input,
             r.output,
             r.joints,
@@ -166,12 +192,31 @@ impl Report {
             r.removed_pct,
             r.bytes,
             pct(r.error.sampler.max_pct),
-            r.error.sampler.max_cm,
             pct(r.error.sampler.mean_pct),
             r.scale_reason,
             r.seconds
         )
     }
+}
+
+/// The animation name of a conversion: `settings.name`, else the file stem of `input`.
+fn input_name_or(settings: &Settings, input: &str) -> String {
+    settings
+        .name
+        .clone()
+        .unwrap_or_else(|| clip_name(Path::new(input)))
+}
+
+/// The warning of a clip kept at scale 1 in unknown units (`reason`: the scale's).
+fn unknown_units_warning(height: f64, reason: &str) -> String {
+    let why = reason.strip_prefix("auto: ").unwrap_or(reason);
+    let why = why
+        .strip_suffix("; kept scale 1, units unknown (set --scale)")
+        .unwrap_or(why);
+    format!(
+        "units unknown ({why}): the output is {height:.4} m tall; set --scale (0.01 for cm, 0.0254 for inches, {} for CMU ASF units)",
+        0.0254 / 0.45
+    )
 }
 
 /// A percentage with 3 decimals, or in scientific notation when it is that small.
@@ -231,9 +276,10 @@ struct Setup {
     effectors: Vec<Effector>,
 }
 
-fn setup(bvh: &Bvh, settings: &Settings) -> Result<Setup> {
-    let height = skeleton::height(bvh);
-    let scale = choose_scale(settings.scale, skeleton::body_size(bvh));
+fn setup(src: &Source, settings: &Settings) -> Result<Setup> {
+    let bvh: &Bvh = &src.bvh;
+    let height = src.height;
+    let scale = choose_scale(settings.scale, src.body_size, src.full_body);
     let conversion = Conversion::new(scale.factor, settings.up);
     let effectors = match &settings.effectors {
         Some(names) => effectors::from_names(bvh, names).map_err(Error::Usage)?,
@@ -252,14 +298,37 @@ fn setup(bvh: &Bvh, settings: &Settings) -> Result<Setup> {
     })
 }
 
+/// The clip of a parsed BVH under the settings (position convention; see [`clip::prepare`]).
+pub fn source<'a>(bvh: &'a Bvh, settings: &Settings) -> Result<Source<'a>> {
+    let c = clip::ClipSettings {
+        positions: settings.positions,
+        up: settings.up,
+        source_fps: settings.source_fps,
+        frames: settings.frames,
+        start: settings.start,
+        end: settings.end,
+        fps: settings.fps,
+        root_motion: settings.root_motion,
+        remove_heading: settings.remove_heading,
+    };
+    clip::prepare(bvh, &c)
+}
+
 /// Converts a parsed BVH into an output model (no I/O); fails only on unknown `--effectors` names.
 pub fn convert_bvh(bvh: &Bvh, name: &str, settings: &Settings) -> Result<Prepared> {
+    convert_source(&source(bvh, settings)?, name, settings)
+}
+
+/// Converts a clip into an output model (no I/O); `settings.name` overrides `name`.
+fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepared> {
+    let name = settings.name.as_deref().unwrap_or(name);
     let Setup {
         height,
         scale,
         conversion,
         effectors,
-    } = setup(bvh, settings)?;
+    } = setup(src, settings)?;
+    let bvh: &Bvh = &src.bvh;
     if settings.keys == KeyMode::Bounded {
         let opts = bounded::Options {
             tolerance: settings.tolerance.output_units(height, conversion.scale),
@@ -351,9 +420,10 @@ pub fn convert(bvh: &[u8], name: &str, settings: &Settings) -> Result<Converted>
     let start = Instant::now();
     let output = PathBuf::from(format!("{name}.glb"));
     let parsed = parse_bvh(bvh, Path::new(name), settings.strict)?;
-    let done = encode_measured(&parsed, name, settings, &output)?;
+    let src = source(&parsed, settings)?;
+    let done = encode_measured(&src, name, settings, &output)?;
     let bytes = done.glb.len() as u64;
-    let report = done.report(&parsed, settings, name, &output, Format::Glb, bytes, start);
+    let report = done.report(&src, settings, name, &output, Format::Glb, bytes, start);
     Ok(Converted {
         glb: done.glb,
         report,
@@ -373,12 +443,12 @@ struct Measured {
 /// ([`crate::compress`]); the other modes keep their values exactly (lossless codec only).
 #[cfg(feature = "meshopt")]
 fn encode_meshopt(
-    bvh: &Bvh,
+    src: &Source,
     name: &str,
     settings: &Settings,
 ) -> Result<(Prepared, Vec<u8>, Option<MeshoptReport>)> {
     if settings.keys != KeyMode::Bounded {
-        let c = convert_bvh(bvh, name, settings)?;
+        let c = convert_source(src, name, settings)?;
         let plain = write::glb_bytes(&write::encode(&c.model, None)?)?;
         let glb = crate::compress::lossless(&plain)?;
         let report = MeshoptReport {
@@ -397,13 +467,13 @@ fn encode_meshopt(
         scale,
         conversion,
         effectors,
-    } = setup(bvh, settings)?;
+    } = setup(src, settings)?;
     let tolerance = settings.tolerance.output_units(height, conversion.scale);
     let out = crate::compress::meshopt_within(
-        bvh,
+        &src.bvh,
         &conversion,
         height,
-        name,
+        settings.name.as_deref().unwrap_or(name),
         tolerance,
         &crate::compress::Search::default(),
     )?;
@@ -430,7 +500,7 @@ fn encode_meshopt(
 
 #[cfg(not(feature = "meshopt"))]
 fn encode_meshopt(
-    _bvh: &Bvh,
+    _src: &Source,
     _name: &str,
     _settings: &Settings,
 ) -> Result<(Prepared, Vec<u8>, Option<MeshoptReport>)> {
@@ -440,16 +510,21 @@ fn encode_meshopt(
 }
 
 /// Selects keys, encodes a GLB and measures it; a bounded file over its bound is an error.
-fn encode_measured(bvh: &Bvh, name: &str, settings: &Settings, output: &Path) -> Result<Measured> {
+fn encode_measured(
+    src: &Source,
+    name: &str,
+    settings: &Settings,
+    output: &Path,
+) -> Result<Measured> {
     let (c, glb, meshopt) = match settings.compress {
         Compress::None => {
-            let c = convert_bvh(bvh, name, settings)?;
+            let c = convert_source(src, name, settings)?;
             let glb = write::glb_bytes(&write::encode(&c.model, None)?)?;
             (c, glb, None)
         }
-        Compress::Meshopt => encode_meshopt(bvh, name, settings)?,
+        Compress::Meshopt => encode_meshopt(src, name, settings)?,
     };
-    let error = measure_glb(bvh, &glb, &c.conversion, c.height, output)?;
+    let error = measure_glb(&src.bvh, &glb, &c.conversion, c.height, output)?;
     let m = Measurement::new(error, c.height, c.conversion.scale, settings);
     if let Some(bound) = m.tolerance_units {
         // The final check, on the encoded bytes: a file breaking the bound is never emitted.
@@ -476,7 +551,7 @@ impl Measured {
     #[allow(clippy::too_many_arguments)]
     fn report(
         &self,
-        bvh: &Bvh,
+        src: &Source,
         settings: &Settings,
         input: &str,
         output: &Path,
@@ -485,6 +560,7 @@ impl Measured {
         start: Instant,
     ) -> Report {
         let c = &self.prepared;
+        let bvh: &Bvh = &src.bvh;
         let frames = bvh.frames;
         let kept = c.kept.len();
         Report {
@@ -516,7 +592,12 @@ impl Measured {
             height: c.height,
             scale: c.conversion.scale,
             scale_reason: c.scale.reason.clone(),
+            units_known: c.scale.known,
             up: settings.up,
+            name: input_name_or(settings, input),
+            clip: src.notes.clone(),
+            positions: src.positions.mode,
+            positions_reason: src.positions.reason.clone(),
             bytes,
             seconds: start.elapsed().as_secs_f64(),
             error: self.error.clone(),
@@ -524,6 +605,13 @@ impl Measured {
                 .warnings
                 .iter()
                 .map(|w| format!("{input}:{}: {}", w.line, w.message))
+                .chain(src.warnings.iter().map(|w| format!("{input}: {w}")))
+                .chain((!c.scale.known).then(|| {
+                    format!(
+                        "{input}: {}",
+                        unknown_units_warning(c.height, &c.scale.reason)
+                    )
+                }))
                 .collect(),
             tolerance: self.tolerance_units.map(|_| settings.tolerance.to_string()),
             tolerance_units: self.tolerance_units,
@@ -551,8 +639,9 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
     }
     check_output_path(input, output)?;
     let bvh = read_bvh(input, settings.strict)?;
+    let src = source(&bvh, settings)?;
     let name = clip_name(input);
-    let done = encode_measured(&bvh, &name, settings, output)?;
+    let done = encode_measured(&src, &name, settings, output)?;
     let format = Format::from_path(output);
     if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|source| Error::Write {
@@ -569,7 +658,7 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
         Format::Gltf => write::write_model(&done.prepared.model, output)?,
     };
     let input = input.display().to_string();
-    Ok(done.report(&bvh, settings, &input, output, format, bytes, start))
+    Ok(done.report(&src, settings, &input, output, format, bytes, start))
 }
 
 /// An output path must name a `.glb` or `.gltf` file, not a folder.
@@ -596,18 +685,22 @@ fn check_output_path(input: &Path, output: &Path) -> Result<()> {
     }
 }
 
-/// Re-measures a written file (GLB bytes) against its BVH under the settings it was made with.
+/// Re-measures a written file (GLB bytes) against its clip (see [`source`]) under the settings it
+/// was made with.
 pub fn measure_output(
-    bvh: &Bvh,
+    src: &Source,
     glb: &[u8],
     settings: &Settings,
     path: &Path,
 ) -> Result<Measurement> {
-    let height = skeleton::height(bvh);
-    let scale = choose_scale(settings.scale, skeleton::body_size(bvh)).factor;
+    let height = src.height;
+    let choice = choose_scale(settings.scale, src.body_size, src.full_body);
+    let scale = choice.factor;
     let conversion = Conversion::new(scale, settings.up);
-    let error = measure_glb(bvh, glb, &conversion, height, path)?;
-    Ok(Measurement::new(error, height, scale, settings))
+    let error = measure_glb(&src.bvh, glb, &conversion, height, path)?;
+    let mut m = Measurement::new(error, height, scale, settings);
+    m.units_known = choice.known;
+    Ok(m)
 }
 
 /// The figures [`measure_output`] finds.
@@ -622,6 +715,9 @@ pub struct Measurement {
     pub error: ErrorReport,
     /// The bound of bounded keys in output units (None in the other modes).
     pub tolerance_units: Option<f64>,
+    /// False when the output's units are unknown (`auto` kept scale 1): lengths in centimetres
+    /// mean nothing then.
+    pub units_known: bool,
 }
 
 impl Measurement {
@@ -634,6 +730,7 @@ impl Measurement {
             scale,
             error,
             tolerance_units,
+            units_known: true,
         }
     }
 

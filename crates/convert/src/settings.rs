@@ -9,6 +9,7 @@ use serde::de::{self, DeserializeSeed, Deserializer, IntoDeserializer, MapAccess
 use serde::Deserialize;
 
 pub use crate::bounded::Tolerance;
+pub use crate::clip::{FrameRange, Positions, RootMotion};
 use crate::features::{Detector, FeatureSettings};
 use crate::keys::{KeyMode, Space};
 use crate::units::{ScaleSetting, UpAxis};
@@ -135,6 +136,24 @@ pub struct Settings {
     pub tolerance: Tolerance,
     /// How the file stores its data.
     pub compress: Compress,
+    /// How position channels relate to the OFFSET.
+    pub positions: Positions,
+    /// The source's frame rate, replacing its `Frame Time` (None: as declared).
+    pub source_fps: Option<f64>,
+    /// The animation's name (None: the input's file stem).
+    pub name: Option<String>,
+    /// Source frames to keep.
+    pub frames: Option<FrameRange>,
+    /// Keep frames at or after this time (seconds).
+    pub start: Option<f64>,
+    /// Keep frames at or before this time (seconds).
+    pub end: Option<f64>,
+    /// Resample to this frame rate (None: keep the source's).
+    pub fps: Option<f64>,
+    /// What happens to the root's horizontal travel.
+    pub root_motion: RootMotion,
+    /// With `root_motion` in-place or extract, remove the root's heading too.
+    pub remove_heading: bool,
 }
 
 impl Default for Settings {
@@ -150,6 +169,15 @@ impl Default for Settings {
             strict: false,
             tolerance: Tolerance::default(),
             compress: Compress::None,
+            positions: Positions::Auto,
+            source_fps: None,
+            name: None,
+            frames: None,
+            start: None,
+            end: None,
+            fps: None,
+            root_motion: RootMotion::Keep,
+            remove_heading: false,
         }
     }
 }
@@ -207,6 +235,15 @@ impl Settings {
             strict,
             tolerance,
             compress,
+            positions,
+            source_fps,
+            name,
+            frames,
+            start,
+            end,
+            fps,
+            root_motion,
+            remove_heading,
         } = p;
         if let Some(v) = keys {
             self.keys = v;
@@ -244,6 +281,33 @@ impl Settings {
         if let Some(v) = compress {
             self.compress = v;
         }
+        if let Some(v) = positions {
+            self.positions = v;
+        }
+        if let Some(v) = source_fps {
+            self.source_fps = Some(v);
+        }
+        if let Some(v) = name {
+            self.name = Some(v);
+        }
+        if let Some(v) = frames {
+            self.frames = Some(v);
+        }
+        if let Some(v) = start {
+            self.start = Some(v);
+        }
+        if let Some(v) = end {
+            self.end = Some(v);
+        }
+        if let Some(v) = fps {
+            self.fps = Some(v);
+        }
+        if let Some(v) = root_motion {
+            self.root_motion = v;
+        }
+        if let Some(v) = remove_heading {
+            self.remove_heading = v;
+        }
     }
 
     /// These settings with a patch applied.
@@ -269,6 +333,15 @@ impl Settings {
             strict,
             tolerance,
             compress,
+            positions,
+            source_fps,
+            name,
+            frames,
+            start,
+            end,
+            fps,
+            root_motion,
+            remove_heading,
         } = self;
         let FeatureSettings {
             detector,
@@ -297,6 +370,35 @@ impl Settings {
         }
         if *compress != Compress::None {
             t.push_str(&format!(" compress={}", compress.name()));
+        }
+        // Settings added later are named only when they differ from their default, so the
+        // texts (and manifests) of earlier builds stay valid.
+        if *positions != Positions::default() {
+            t.push_str(&format!(" positions={}", positions.name()));
+        }
+        if let Some(f) = source_fps {
+            t.push_str(&format!(" source_fps={f}"));
+        }
+        if let Some(n) = name {
+            t.push_str(&format!(" name={n:?}"));
+        }
+        if let Some(r) = frames {
+            t.push_str(&format!(" frames={r}"));
+        }
+        if let Some(x) = start {
+            t.push_str(&format!(" start={x}"));
+        }
+        if let Some(x) = end {
+            t.push_str(&format!(" end={x}"));
+        }
+        if let Some(x) = fps {
+            t.push_str(&format!(" fps={x}"));
+        }
+        if *root_motion != RootMotion::default() {
+            t.push_str(&format!(" root_motion={}", root_motion.name()));
+        }
+        if *remove_heading {
+            t.push_str(" remove_heading=true");
         }
         t
     }
@@ -368,6 +470,69 @@ pub struct SettingsPatch {
     /// with --keys bounded) [default: none].
     #[cfg_attr(feature = "cli", arg(long, value_enum))]
     pub compress: Option<Compress>,
+    /// How root and joint position channels relate to the OFFSET: replace (the channels are the
+    /// translation), add (OFFSET + channels, as iClone writes) or auto (decided from the data;
+    /// the report says which and why) [default: auto].
+    #[cfg_attr(feature = "cli", arg(long, value_enum, value_name = "MODE"))]
+    pub positions: Option<Positions>,
+    /// The source's frame rate in frames per second, replacing its `Frame Time` (for files
+    /// that declare a placeholder such as 1.0) [default: as declared].
+    #[serde(default, deserialize_with = "deserialize_positive")]
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, value_name = "FPS", value_parser = parse_positive, allow_hyphen_values = true)
+    )]
+    pub source_fps: Option<f64>,
+    /// Name of the animation [default: the input's file stem].
+    #[cfg_attr(feature = "cli", arg(long, value_parser = parse_name))]
+    pub name: Option<String>,
+    /// Keep only these source frames: FIRST..LAST, 0-based, both kept (10..250, 10.., ..250);
+    /// key times start at 0 on the first kept frame.
+    #[cfg_attr(feature = "cli", arg(long, value_name = "FIRST..LAST", conflicts_with_all = ["start", "end"]))]
+    pub frames: Option<FrameRange>,
+    /// Keep only frames at or after this time, in seconds of the source.
+    #[serde(default, deserialize_with = "deserialize_non_negative")]
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, value_name = "SECONDS", value_parser = parse_non_negative, allow_hyphen_values = true)
+    )]
+    pub start: Option<f64>,
+    /// Keep only frames at or before this time, in seconds of the source.
+    #[serde(default, deserialize_with = "deserialize_non_negative")]
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, value_name = "SECONDS", value_parser = parse_non_negative, allow_hyphen_values = true)
+    )]
+    pub end: Option<f64>,
+    /// Resample to this frame rate: frame k is the source at k/FPS seconds as a LINEAR player
+    /// shows it (exact at those times) [default: the source's rate].
+    #[serde(default, deserialize_with = "deserialize_positive")]
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, value_name = "FPS", value_parser = parse_positive, allow_hyphen_values = true)
+    )]
+    pub fps: Option<f64>,
+    /// The root's horizontal travel: keep, in-place (removed; vertical motion and rotations
+    /// kept) or extract (removed from the hips and written on a root_motion node above them)
+    /// [default: keep].
+    #[cfg_attr(feature = "cli", arg(long, value_enum, value_name = "MODE"))]
+    pub root_motion: Option<RootMotion>,
+    /// With --root-motion in-place or extract, remove the root's heading too (its turn about
+    /// the up axis since the first frame; extract writes it on the root_motion node).
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, num_args = 0, default_missing_value = "true")
+    )]
+    pub remove_heading: Option<bool>,
+}
+
+/// A non-empty animation name (command-line values).
+pub fn parse_name(s: &str) -> Result<String, String> {
+    if s.trim().is_empty() {
+        Err("the animation name must not be empty".to_string())
+    } else {
+        Ok(s.to_string())
+    }
 }
 
 impl SettingsPatch {
@@ -402,6 +567,15 @@ impl SettingsPatch {
             strict,
             tolerance,
             compress,
+            positions,
+            source_fps,
+            name,
+            frames,
+            start,
+            end,
+            fps,
+            root_motion,
+            remove_heading,
         } = later;
         fn take<T>(to: &mut Option<T>, v: Option<T>) {
             if v.is_some() {
@@ -420,6 +594,15 @@ impl SettingsPatch {
         take(&mut self.strict, strict);
         take(&mut self.tolerance, tolerance);
         take(&mut self.compress, compress);
+        take(&mut self.positions, positions);
+        take(&mut self.source_fps, source_fps);
+        take(&mut self.name, name);
+        take(&mut self.frames, frames);
+        take(&mut self.start, start);
+        take(&mut self.end, end);
+        take(&mut self.fps, fps);
+        take(&mut self.root_motion, root_motion);
+        take(&mut self.remove_heading, remove_heading);
     }
 }
 
@@ -477,6 +660,24 @@ pub fn parse_non_negative(s: &str) -> Result<f64, String> {
     }
 }
 
+/// Parses a finite number > 0 from text (frame rates).
+pub fn parse_positive(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("must be a number > 0, not '{s}'")),
+    }
+}
+
+/// Deserializes an optional finite number > 0 (`#[serde(deserialize_with = ...)]`).
+pub fn deserialize_positive<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+    let x = f64::deserialize(d)?;
+    if x.is_finite() && x > 0.0 {
+        Ok(Some(x))
+    } else {
+        Err(de::Error::custom(format!("must be a number > 0, not {x}")))
+    }
+}
+
 /// Deserializes an optional finite number >= 0 (`#[serde(deserialize_with = ...)]`).
 pub fn deserialize_non_negative<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
     let x = f64::deserialize(d)?;
@@ -526,6 +727,18 @@ mod tests {
         assert!(s.text().ends_with(" tolerance=0.1%"), "{}", s.text());
         s.compress = Compress::Meshopt;
         assert!(s.text().ends_with(" tolerance=0.1% compress=meshopt"));
+    }
+
+    #[test]
+    fn positions_are_read_by_key_and_named_only_when_not_auto() {
+        let mut p = SettingsPatch::default();
+        set(&mut p, "positions", "add".into()).unwrap();
+        let s = Settings::default().patched(&p);
+        assert_eq!(s.positions, Positions::Add);
+        assert!(s.text().ends_with(" positions=add"), "{}", s.text());
+        assert!(!Settings::default().text().contains("positions"));
+        let e = set(&mut p, "positions", "both".into()).unwrap_err();
+        assert!(e.contains("unknown variant `both`"), "{e}");
     }
 
     #[test]
