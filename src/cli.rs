@@ -474,6 +474,14 @@ fn run_convert(a: ConvertArgs) -> anyhow::Result<()> {
 }
 
 fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
+    // A path that is not there is a mistake in the command: say so before any table is printed.
+    if let Some(p) = a.paths.iter().find(|p| !p.exists()) {
+        return Err(bvh2gltf_convert::Error::Usage(format!(
+            "sweep: {} does not exist (give .bvh files or folders holding them)",
+            p.display()
+        ))
+        .into());
+    }
     let files = bvh2gltf_pipeline::sweep::collect_inputs(&a.paths);
     if files.is_empty() {
         anyhow::bail!("no .bvh files in the given paths");

@@ -215,6 +215,13 @@ fn usage_errors_exit_2_and_help_has_examples() {
         .args(["sweep", "x.bvh", "--thresholds=10,-5"])
         .assert()
         .code(2);
+    // a sweep over a path that is not there fails before printing anything
+    let a = bin().args(["sweep", "nothere"]).assert().code(2);
+    assert!(
+        a.get_output().stdout.is_empty(),
+        "a table header was printed"
+    );
+    assert!(String::from_utf8_lossy(&a.get_output().stderr).contains("nothere does not exist"));
     // usage errors found after reading the input are exit 2 too
     let dir = tempfile::tempdir().unwrap();
     let input = write_small(dir.path());
