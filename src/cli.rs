@@ -270,7 +270,15 @@ const TEST_STOP_ENV: &str = "BVH2GLTF_TEST_STOP";
 
 /// Prints a pipeline error; returns its exit code (2 for configuration errors, 1 otherwise).
 fn pipeline_error(e: bvh2gltf_pipeline::PipelineError) -> i32 {
-    eprintln!("bvh2gltf: error: {}", shown(&e.to_string()));
+    match &e {
+        // one line per configuration error, in file order
+        bvh2gltf_pipeline::PipelineError::ConfigErrors(list) => {
+            for one in list {
+                eprintln!("bvh2gltf: error: {}", shown(&one.to_string()));
+            }
+        }
+        _ => eprintln!("bvh2gltf: error: {}", shown(&e.to_string())),
+    }
     if e.is_usage() {
         2
     } else {

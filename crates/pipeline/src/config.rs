@@ -352,6 +352,51 @@ impl Config {
 
     /// Parses configuration text; `path` names the file in errors and anchors relative paths.
     pub fn parse(text: &str, path: &Path) -> Result<Config> {
+        let first = match Config::parse_once(text, path) {
+            Ok(c) => return Ok(c),
+            Err(e) => e,
+        };
+        // Every error in one run: blank the offending line (spaces keep every later line and
+        // column where it was) and read again, while the error is on a `key = value` line and
+        // each pass finds a new one further down.
+        let mut errors = vec![first];
+        let mut work = text.as_bytes().to_vec();
+        let mut seen = std::collections::BTreeSet::new();
+        for _ in 0..MAX_CONFIG_ERRORS {
+            let Some(PipelineError::Config { line, .. }) = errors.last() else {
+                break;
+            };
+            let line = *line;
+            if !seen.insert(line) || !blank_line(&mut work, line) {
+                break;
+            }
+            let Ok(again) = std::str::from_utf8(&work) else {
+                break;
+            };
+            match Config::parse_once(again, path) {
+                Ok(_) => break,
+                // not one at a table header: that may be the blanking's own doing (a
+                // `[[rule]]` whose `glob` line was blanked has no glob)
+                Err(e @ PipelineError::Config { line: l, .. })
+                    if !seen.contains(&l) && !is_header(text, l) =>
+                {
+                    errors.push(e)
+                }
+                Err(_) => break,
+            }
+        }
+        if errors.len() == 1 {
+            return Err(errors.remove(0));
+        }
+        errors.sort_by_key(|e| match e {
+            PipelineError::Config { line, column, .. } => (*line, *column),
+            _ => (usize::MAX, 0),
+        });
+        Err(PipelineError::ConfigErrors(errors))
+    }
+
+    /// [`Config::parse`] up to the first error.
+    fn parse_once(text: &str, path: &Path) -> Result<Config> {
         let raw: RawConfig = toml::from_str(text).map_err(|e| {
             let at = e.span().map_or(0, |s| s.start);
             config_error(path, text, at, &toml_message(e.message()))
@@ -638,6 +683,43 @@ fn cap_quoted(m: &str) -> String {
 }
 
 /// A configuration error at byte `at`, with the key written there (`[convert] threshold: ...`).
+/// Most errors one configuration reports.
+const MAX_CONFIG_ERRORS: usize = 50;
+
+/// True when 1-based line `line` of `text` is a table header (`[x]` or `[[x]]`).
+fn is_header(text: &str, line: usize) -> bool {
+    text.lines()
+        .nth(line.wrapping_sub(1))
+        .is_some_and(|l| l.trim_start().starts_with('['))
+}
+
+/// Replaces the text of 1-based line `line` with spaces when it is a `key = value` line (not a
+/// table header, which would move the keys below it); false when it is not.
+fn blank_line(text: &mut [u8], line: usize) -> bool {
+    let mut start = 0;
+    for _ in 1..line {
+        match text[start..].iter().position(|&b| b == b'\n') {
+            Some(k) => start += k + 1,
+            None => return false,
+        }
+    }
+    let end = text[start..]
+        .iter()
+        .position(|&b| b == b'\n')
+        .map_or(text.len(), |k| start + k);
+    let trimmed = String::from_utf8_lossy(&text[start..end]);
+    let trimmed = trimmed.trim_start();
+    if trimmed.is_empty() || trimmed.starts_with('[') || !trimmed.contains('=') {
+        return false;
+    }
+    for b in &mut text[start..end] {
+        if *b != b'\r' {
+            *b = b' ';
+        }
+    }
+    true
+}
+
 fn config_error(path: &Path, text: &str, at: usize, message: &str) -> PipelineError {
     let loc = Location::of_offset(text.as_bytes(), at);
     let message = match key_at(text, at) {
@@ -704,6 +786,36 @@ mod tests {
             Err(PipelineError::Config { line, message, .. }) => (line, message),
             other => panic!("expected a config error, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn every_error_of_a_file_is_reported_in_file_order() {
+        let text = "[convert]\nkeys = \"bogus\"\nthreshold = -3\n\n[output]\nroot = \"\"\n\
+                    [[rule]]\nglob = \"*.bvh\"\nscale = \"huge\"\n";
+        let Err(PipelineError::ConfigErrors(list)) = parse(text) else {
+            panic!("expected several errors, got {:?}", parse(text));
+        };
+        let got: Vec<(usize, String)> = list
+            .iter()
+            .map(|e| match e {
+                PipelineError::Config { line, message, .. } => (*line, message.clone()),
+                other => panic!("not a located error: {other:?}"),
+            })
+            .collect();
+        let lines: Vec<usize> = got.iter().map(|g| g.0).collect();
+        assert_eq!(lines, [2, 3, 6, 9], "{got:?}");
+        assert!(
+            got[0].1.contains("keys") && got[1].1.contains("threshold"),
+            "{got:?}"
+        );
+        assert!(
+            got[2].1.contains("root") && got[3].1.contains("scale"),
+            "{got:?}"
+        );
+        // one error stays one error; a broken table header ends the search (the keys below
+        // it would be read into the wrong table)
+        assert_eq!(error_of("[convert]\nkeys = \"x\"\n").0, 2);
+        assert_eq!(error_of("[convert\nkeys = \"x\"\nthreshold = -1\n").0, 1);
     }
 
     #[test]

@@ -44,6 +44,9 @@ pub enum PipelineError {
         /// What is wrong, naming the key.
         message: String,
     },
+    /// Several configuration errors of one file ([`PipelineError::Config`] each), in file order.
+    #[error("{}", .0.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("; "))]
+    ConfigErrors(Vec<PipelineError>),
     /// The configuration file exists but cannot be read.
     #[error("cannot read {}: {source}", log::shown(&path.display().to_string()))]
     ConfigRead {
@@ -85,6 +88,7 @@ impl PipelineError {
         matches!(
             self,
             PipelineError::Config { .. }
+                | PipelineError::ConfigErrors(_)
                 | PipelineError::ConfigRead { .. }
                 | PipelineError::Locked { .. }
         )
