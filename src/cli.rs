@@ -501,10 +501,21 @@ fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
         None if !a.tolerances.is_empty() => Vec::new(),
         None => vec![10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0],
     };
+    // a progress bar on a terminal, nothing otherwise (the tables go to stdout)
+    let log = bvh2gltf_pipeline::log::Log::new(
+        bvh2gltf_pipeline::log::Verbosity::Normal,
+        std::io::IsTerminal::is_terminal(&std::io::stderr()),
+    );
     let mut failures = Vec::new();
     if !thresholds.is_empty() {
-        let (samples, failed) =
-            bvh2gltf_pipeline::sweep::run(&files, &base, &a.detectors, &a.spaces, &thresholds);
+        let (samples, failed) = bvh2gltf_pipeline::sweep::run(
+            &files,
+            &base,
+            &a.detectors,
+            &a.spaces,
+            &thresholds,
+            &log,
+        );
         failures.extend(failed);
         let rows = bvh2gltf_pipeline::sweep::summarize(&samples);
         print!("{}", bvh2gltf_pipeline::sweep::table(&rows));
@@ -523,7 +534,7 @@ fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
     }
     if !a.tolerances.is_empty() {
         let (samples, failed) =
-            bvh2gltf_pipeline::sweep::run_bounded(&files, &base, &a.tolerances, &a.compress);
+            bvh2gltf_pipeline::sweep::run_bounded(&files, &base, &a.tolerances, &a.compress, &log);
         failures.extend(failed);
         if !thresholds.is_empty() {
             println!();

@@ -18,6 +18,8 @@ use bvh2gltf_convert::settings::{Compress, Tolerance};
 use bvh2gltf_convert::write;
 use bvh2gltf_convert::Settings;
 
+use crate::log::Log;
+
 /// One conversion of the sweep: a file at one detector, space and threshold.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Sample {
@@ -137,6 +139,7 @@ pub fn run(
     detectors: &[Detector],
     spaces: &[Space],
     thresholds: &[f64],
+    log: &Log,
 ) -> (Vec<Sample>, Vec<String>) {
     let mut jobs = Vec::new();
     for f in files {
@@ -148,10 +151,17 @@ pub fn run(
             }
         }
     }
+    log.begin(jobs.len());
     let results: Vec<std::result::Result<Sample, String>> = jobs
         .par_iter()
-        .map(|(f, d, sp, t)| run_one(f, base, *d, *sp, *t).map_err(|e| e.to_string()))
+        .map(|(f, d, sp, t)| {
+            log.working_on(&f.display().to_string());
+            let r = run_one(f, base, *d, *sp, *t).map_err(|e| e.to_string());
+            log.step();
+            r
+        })
         .collect();
+    log.end();
     split(results)
 }
 
@@ -430,6 +440,7 @@ pub fn run_bounded(
     base: &Settings,
     tolerances: &[Tolerance],
     compress: &[Compress],
+    log: &Log,
 ) -> (Vec<BoundedSample>, Vec<String>) {
     let mut jobs = Vec::new();
     for f in files {
@@ -439,37 +450,51 @@ pub fn run_bounded(
             }
         }
     }
+    log.begin(jobs.len());
     let results: Vec<std::result::Result<BoundedSample, String>> = jobs
         .par_iter()
         .map(|(f, t, c)| {
-            let s = base
-                .clone()
-                .with_keys(KeyMode::Bounded)
-                .with_tolerance(*t)
-                .with_compress(*c)
-                .with_ik_targets(false);
-            let bytes =
-                std::fs::read(f).map_err(|e| format!("cannot read {}: {e}", f.display()))?;
-            let out = conversion::convert(&bytes, &f.display().to_string(), &s)
-                .map_err(|e| e.to_string())?;
-            let r = &out.report;
-            let units = r.tolerance_units.unwrap_or(f64::NAN);
-            Ok(BoundedSample {
-                file: f.display().to_string(),
-                tolerance: t.to_string(),
-                tolerance_pct: 100.0 * units / (r.height * r.scale),
-                compress: *c,
-                frames: r.frames,
-                keys: r.bounded.as_ref().map_or(0, |b| b.keys),
-                kept_frames: r.kept_frames,
-                removed_pct: r.removed_pct,
-                mean_pct: r.error.sampler.mean_pct,
-                max_pct: r.error.sampler.max_pct,
-                bytes: out.glb.len(),
-            })
+            log.working_on(&f.display().to_string());
+            let r = bounded_one(f, base, *t, *c);
+            log.step();
+            r
         })
         .collect();
+    log.end();
     split(results)
+}
+
+/// One file at one tolerance and storage.
+fn bounded_one(
+    f: &Path,
+    base: &Settings,
+    t: Tolerance,
+    c: Compress,
+) -> std::result::Result<BoundedSample, String> {
+    let s = base
+        .clone()
+        .with_keys(KeyMode::Bounded)
+        .with_tolerance(t)
+        .with_compress(c)
+        .with_ik_targets(false);
+    let bytes = std::fs::read(f).map_err(|e| format!("cannot read {}: {e}", f.display()))?;
+    let out =
+        conversion::convert(&bytes, &f.display().to_string(), &s).map_err(|e| e.to_string())?;
+    let r = &out.report;
+    let units = r.tolerance_units.unwrap_or(f64::NAN);
+    Ok(BoundedSample {
+        file: f.display().to_string(),
+        tolerance: t.to_string(),
+        tolerance_pct: 100.0 * units / (r.height * r.scale),
+        compress: c,
+        frames: r.frames,
+        keys: r.bounded.as_ref().map_or(0, |b| b.keys),
+        kept_frames: r.kept_frames,
+        removed_pct: r.removed_pct,
+        mean_pct: r.error.sampler.mean_pct,
+        max_pct: r.error.sampler.max_pct,
+        bytes: out.glb.len(),
+    })
 }
 
 /// The bounded samples per (tolerance, storage) as a Markdown table: files, total bytes, keys,
