@@ -796,6 +796,12 @@ fn densify<C: Curve>(
     ((0..f).collect(), out)
 }
 
+/// Share of the cap a translation fit may use when the same joint's rotation is animated too
+/// (measured on the corpus against the whole cap: fewer bytes at every bound, -0.1 % at
+/// 0.03 %, -0.7 % at 0.1 %, -3.3 % at 0.5 %; 0.5 and 0.7 were each worse at some bound; and one
+/// fit round where three were needed, e.g. on CMU 01_01 and 01_03).
+const TRANSLATION_SHARE: f64 = 0.6;
+
 /// Share of the cap a placed joint's distance to its own points may be off (what its own fit
 /// cannot correct), leaving the rest to that fit.
 const LOOKAHEAD: f64 = 0.85;
@@ -832,7 +838,14 @@ fn fit_joint(
         let target: Vec<DVec3> = (0..f)
             .map(|i| wpr[i].conjugate() * (src.world[i * src.n + j] - wpp[i]))
             .collect();
-        let allow: Vec<f64> = budget.iter().map(|b| b.min(cap)).collect();
+        // the joint's own rotation cannot undo an error of its position at the points it
+        // places: leave it part of the bound
+        let share = if src.rot_anim[j] {
+            TRANSLATION_SHARE
+        } else {
+            1.0
+        };
+        let allow: Vec<f64> = budget.iter().map(|b| b.min(cap) * share).collect();
         let curve = PosCurve { target, allow };
         let mean = curve.target.iter().fold(DVec3::ZERO, |a, &p| a + p) / f as f64;
         // the source's own first value too: a joint that does not compensate may still pass
