@@ -566,6 +566,13 @@ fn run_info(a: InfoArgs) -> anyhow::Result<()> {
             shown(&w.message)
         );
     }
+    if let Some(w) = bvh2gltf_convert::clip::slow_frame_time(&bvh) {
+        eprintln!(
+            "bvh2gltf: warning: {}: {}",
+            shown(&a.input.display().to_string()),
+            shown(&w)
+        );
+    }
     let height = skeleton::height(&bvh);
     let scale = auto_scale(
         skeleton::body_size(&bvh),

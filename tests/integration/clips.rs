@@ -193,3 +193,43 @@ fn pipeline_clip_settings_build_and_check_agree() {
     let (_, err) = text(&p.run(&["build"]));
     assert!(err.contains("built 1, up to date 1"), "{err}");
 }
+
+#[test]
+fn info_warns_about_a_placeholder_frame_time_as_convert_does() {
+    let p = Project::new();
+    let walk = String::from_utf8(sample("walk")).unwrap();
+    let slow = walk.replacen(
+        &walk
+            .lines()
+            .find(|l| l.starts_with("Frame Time:"))
+            .unwrap()
+            .to_string(),
+        "Frame Time: 1.0",
+        1,
+    );
+    p.write("in/slow.bvh", slow.as_bytes());
+    let o = p.run(&["info", "in/slow.bvh"]);
+    assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(
+        err.contains("warning") && err.contains("Frame Time 1 s") && err.contains("--source-fps"),
+        "{err}"
+    );
+    // the same words as the conversion report's warning
+    let c = p.run(&[
+        "convert",
+        "in/slow.bvh",
+        "-o",
+        "out/slow.glb",
+        "--report",
+        "json",
+    ]);
+    let report = json(&c);
+    let w = report["warnings"][0].as_str().unwrap().to_string();
+    let tail = w.split_once("Frame Time").unwrap().1;
+    assert!(err.contains(tail), "info: {err}\nconvert: {w}");
+    // a real rate: no warning
+    p.write("in/walk.bvh", walk.as_bytes());
+    let o = p.run(&["info", "in/walk.bvh"]);
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("Frame Time"));
+}

@@ -569,6 +569,20 @@ fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis, heading: bool) -> (Optio
 /// placeholder (some research tools write 1.0).
 pub const SLOWEST_FRAME_TIME: f64 = 0.5;
 
+/// The warning for a `Frame Time` above [`SLOWEST_FRAME_TIME`] on a clip of more than two
+/// frames (`convert`'s report and `info` both give it).
+pub fn slow_frame_time(bvh: &Bvh) -> Option<String> {
+    (bvh.frame_time > SLOWEST_FRAME_TIME && bvh.frames > 2).then(|| {
+        format!(
+            "Frame Time {} s ({:.3} fps) makes the {} frames last {:.1} s: if that is not the capture rate, give it with --source-fps",
+            bvh.frame_time,
+            1.0 / bvh.frame_time,
+            bvh.frames,
+            bvh.duration()
+        )
+    })
+}
+
 /// What happens to the root's horizontal travel.
 #[derive(
     Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
@@ -707,14 +721,7 @@ pub fn prepare<'a>(bvh: &'a Bvh, settings: &ClipSettings) -> Result<Source<'a>> 
     let mut warnings = Vec::new();
     match settings.source_fps {
         Some(fps) => clip.to_mut().frame_time = 1.0 / fps,
-        None if bvh.frame_time > SLOWEST_FRAME_TIME && bvh.frames > 2 => warnings.push(format!(
-            "Frame Time {} s ({:.3} fps) makes the {} frames last {:.1} s: if that is not the capture rate, give it with --source-fps",
-            bvh.frame_time,
-            1.0 / bvh.frame_time,
-            bvh.frames,
-            bvh.duration()
-        )),
-        None => {}
+        None => warnings.extend(slow_frame_time(bvh)),
     }
     let mut notes = Vec::new();
     if let Some((first, last)) = trim_range(&clip, settings)? {
