@@ -115,7 +115,7 @@ pub fn output_rel(rel: &str, format: Format) -> String {
 
 /// Every file an output consists of: the main file, plus the `.bin` of a `.gltf` by its plain
 /// name (`x.bin`; the file written is named after its content, `x.<16 hex digits>.bin`, and
-/// compared as its plain name: [`super::manifest::plain_bin_name`]).
+/// compared as its plain name: [`super::paths::plain_bin_name`]).
 pub fn output_files(output: &str, format: Format) -> Vec<String> {
     match format {
         Format::Glb => vec![output.to_string()],

@@ -99,27 +99,6 @@ pub fn settings_diff(old: &str, new: &str) -> String {
     }
 }
 
-/// The name of an output file with a content-derived `.bin` name made plain (`a/walk.0123456789abcdef.bin`
-/// -> `a/walk.bin`); any other name as it is.
-pub fn plain_bin_name(rel: &str) -> String {
-    let (dir, file) = match rel.rsplit_once('/') {
-        Some((d, f)) => (Some(d), f),
-        None => (None, rel),
-    };
-    let plain = file
-        .strip_suffix(".bin")
-        .and_then(|r| r.rsplit_once('.'))
-        .filter(|(stem, hex)| {
-            bvh2gltf_convert::write::is_bin_name_of(stem, file) && hex.len() == 16
-        })
-        .map(|(stem, _)| format!("{stem}.bin"));
-    match (dir, plain) {
-        (Some(d), Some(p)) => format!("{d}/{p}"),
-        (None, Some(p)) => p,
-        _ => rel.to_string(),
-    }
-}
-
 /// Why an output is not up to date (None when it is): [`source_staleness`], then [`output_staleness`].
 pub fn staleness(
     entry: Option<&Entry>,
@@ -172,7 +151,7 @@ pub fn output_staleness(
     let mut want = input.output_files(format);
     want.sort();
     // A `.bin` is recorded under its content-derived name; compare it as its plain one.
-    let mut have: Vec<String> = e.files.keys().map(|k| plain_bin_name(k)).collect();
+    let mut have: Vec<String> = e.files.keys().map(|k| paths::plain_bin_name(k)).collect();
     have.sort();
     if have != want {
         return Some("output files differ from the settings".into());
@@ -297,15 +276,5 @@ mod tests {
         let (back, warning) = Manifest::load(t.path());
         assert!(back.entries.is_empty());
         assert!(warning.unwrap().contains("damaged"));
-    }
-
-    #[test]
-    fn content_named_bins_compare_as_their_plain_names() {
-        assert_eq!(plain_bin_name("a/walk.0123456789abcdef.bin"), "a/walk.bin");
-        assert_eq!(plain_bin_name("walk.0123456789ABCDEF.bin"), "walk.bin");
-        assert_eq!(plain_bin_name("walk.bin"), "walk.bin");
-        assert_eq!(plain_bin_name("a/walk.glb"), "a/walk.glb");
-        assert_eq!(plain_bin_name("walk.0123.bin"), "walk.0123.bin");
-        assert_eq!(plain_bin_name("a.b.0123456789abcdef.bin"), "a.b.bin");
     }
 }

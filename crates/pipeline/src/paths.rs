@@ -25,6 +25,25 @@ pub fn components(rel: &str) -> Result<Vec<&str>, String> {
     }
 }
 
+/// The name of an output file with a content-derived `.bin` name made plain (`a/walk.0123456789abcdef.bin`
+/// -> `a/walk.bin`); any other name as it is.
+pub fn plain_bin_name(rel: &str) -> String {
+    let (dir, file) = match rel.rsplit_once('/') {
+        Some((d, f)) => (Some(d), f),
+        None => (None, rel),
+    };
+    let plain = file
+        .strip_suffix(".bin")
+        .and_then(|r| r.rsplit_once('.'))
+        .filter(|(stem, _)| bvh2gltf_convert::write::is_bin_name_of(stem, file))
+        .map(|(stem, _)| format!("{stem}.bin"));
+    match (dir, plain) {
+        (Some(d), Some(p)) => format!("{d}/{p}"),
+        (None, Some(p)) => p,
+        _ => rel.to_string(),
+    }
+}
+
 /// Resolves `root/rel` for writing: creates missing folders below the root, and refuses symbolic
 /// links, non-folders and anything that resolves outside the root.
 pub fn prepare(root: &Path, rel: &str) -> Result<PathBuf, String> {
@@ -157,8 +176,7 @@ pub fn remove_leftover_temps(root: &Path, outputs: &BTreeSet<String>) -> Vec<Pat
             let path = e.path();
             let is_file = std::fs::symlink_metadata(&path).is_ok_and(|m| m.is_file());
             // A `.bin` of a `.gltf` has a content-derived name: it belongs to its plain name.
-            let listed =
-                names.contains(name) || names.contains(&super::manifest::plain_bin_name(name));
+            let listed = names.contains(name) || names.contains(&plain_bin_name(name));
             if is_file && listed && owner_gone(pid, &path) && std::fs::remove_file(&path).is_ok() {
                 removed.push(path);
             }
@@ -170,6 +188,16 @@ pub fn remove_leftover_temps(root: &Path, outputs: &BTreeSet<String>) -> Vec<Pat
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn content_named_bins_compare_as_their_plain_names() {
+        assert_eq!(plain_bin_name("a/walk.0123456789abcdef.bin"), "a/walk.bin");
+        assert_eq!(plain_bin_name("walk.0123456789ABCDEF.bin"), "walk.bin");
+        assert_eq!(plain_bin_name("walk.bin"), "walk.bin");
+        assert_eq!(plain_bin_name("a/walk.glb"), "a/walk.glb");
+        assert_eq!(plain_bin_name("walk.0123.bin"), "walk.0123.bin");
+        assert_eq!(plain_bin_name("a.b.0123456789abcdef.bin"), "a.b.bin");
+    }
 
     #[test]
     fn only_plain_relative_paths_pass() {
