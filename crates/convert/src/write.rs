@@ -460,10 +460,8 @@ pub fn write_model(model: &Model, path: &Path) -> Result<u64> {
             Ok(bytes.len() as u64)
         }
         Format::Gltf => {
-            // The buffer's bytes do not depend on its URI: encode once for the name, once with it.
-            let bin = versioned_bin_path(path, &encode(model, Some("buffer.bin"))?.bin);
-            let enc = encode(model, Some(&percent_encode(&file_name(&bin))))?;
-            write_pair(path, &enc.json, &enc.bin, &bin)
+            let enc = encode(model, None)?;
+            write_gltf(&enc.json, &enc.bin, path)
         }
     }
 }
@@ -536,9 +534,14 @@ pub fn bin_of_gltf(gltf_path: &Path) -> Option<PathBuf> {
 pub fn write_glb_as_gltf(glb: &[u8], path: &Path) -> Result<u64> {
     let file = gltf::binary::Glb::from_slice(glb)
         .map_err(|e| Error::Encode(format!("GLB container: {e}")))?;
-    let mut doc: serde_json::Value = serde_json::from_slice(&file.json)
+    write_gltf(&file.json, file.bin.as_deref().unwrap_or(&[]), path)
+}
+
+/// Writes a document whose buffer 0 has no URI as `.gltf` + `.bin`: buffer 0 then names the
+/// content-named `.bin` ([`versioned_bin_path`]), and the pair is replaced as [`write_pair`] does.
+fn write_gltf(json: &[u8], bin_bytes: &[u8], path: &Path) -> Result<u64> {
+    let mut doc: serde_json::Value = serde_json::from_slice(json)
         .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
-    let bin_bytes = file.bin.as_deref().unwrap_or(&[]);
     let bin = versioned_bin_path(path, bin_bytes);
     if let Some(b0) = doc
         .get_mut("buffers")
