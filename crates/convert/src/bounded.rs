@@ -225,8 +225,8 @@ impl Source {
     /// Folds joints whose rotation barely moves into a constant (their mean), when the points
     /// below them, with every folded joint on the way constant too, stay within `limit` of the
     /// source with the ancestors exact; their parents' fits then place those points directly.
-    /// Returns the folded joints and their constants.
-    fn prefold(&mut self, limit: f64) -> Vec<(usize, [f32; 4])> {
+    /// Returns the joints to fold and their constants ([`Source::folded`] applies them).
+    fn prefold(&self, limit: f64) -> Vec<(usize, [f32; 4])> {
         let n = self.n;
         // reach: farthest descendant at the first frame
         let mut reach = vec![0.0f64; n];
@@ -260,14 +260,21 @@ impl Source {
             let dev = angle * reach[j] + below;
             if dev <= limit {
                 acc[j] = dev;
-                self.rot_anim[j] = false;
                 folded.push((j, c));
             }
         }
-        if !folded.is_empty() {
-            self.ctrl = placed(&self.children, &self.rot_anim);
-        }
         folded
+    }
+
+    /// The source with the given joints' rotations taken as not animated (their points then
+    /// belong to the nearest animated ancestor).
+    fn folded(&self, joints: &[(usize, [f32; 4])]) -> Source {
+        let mut s = self.clone();
+        for &(j, _) in joints {
+            s.rot_anim[j] = false;
+        }
+        s.ctrl = placed(&s.children, &s.rot_anim);
+        s
     }
 }
 
@@ -981,9 +988,9 @@ pub fn build(bvh: &Bvh, conv: &Conversion, name: &str, opts: &Options) -> crate:
     let rest = animation::build(bvh, conv, &[], name, &[]).nodes;
     // First with the barely moving joints folded (their parents then place their points); if
     // that cannot meet the bound, without.
-    let mut folded_src = src.clone();
-    let folded = folded_src.prefold(target * PREFOLD);
+    let folded = src.prefold(target * PREFOLD);
     if !folded.is_empty() {
+        let folded_src = src.folded(&folded);
         let mut base = base.clone();
         for &(j, c) in &folded {
             base.nodes[j].rotation = c;
