@@ -447,8 +447,9 @@ pub struct SettingsPatch {
         arg(long, num_args = 0, default_missing_value = "true")
     )]
     pub ik_targets: Option<bool>,
-    /// Output units per BVH unit: 'auto' (cm -> m only when the skeleton is clearly in cm) or a
-    /// factor [default: auto].
+    /// Output units per BVH unit: 'auto' (the unit, among m, cm, mm, inch, foot and the CMU ASF
+    /// unit, in which the body is a plausible human height; else 1, with a warning) or a factor
+    /// [default: auto].
     #[cfg_attr(feature = "cli", arg(long))]
     pub scale: Option<ScaleSetting>,
     /// The source's up axis [default: y].
@@ -660,22 +661,27 @@ pub fn parse_non_negative(s: &str) -> Result<f64, String> {
     }
 }
 
+/// A finite number > 0 (frame rates), or the message saying what is accepted.
+pub fn positive(x: f64) -> Result<f64, String> {
+    if x.is_finite() && x > 0.0 {
+        Ok(x)
+    } else {
+        Err(format!("must be a number > 0, not {x}"))
+    }
+}
+
 /// Parses a finite number > 0 from text (frame rates).
 pub fn parse_positive(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("must be a number > 0, not '{s}'")),
+        Ok(v) => positive(v).map_err(|_| format!("must be a number > 0, not '{s}'")),
+        Err(_) => Err(format!("must be a number > 0, not '{s}'")),
     }
 }
 
 /// Deserializes an optional finite number > 0 (`#[serde(deserialize_with = ...)]`).
 pub fn deserialize_positive<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
     let x = f64::deserialize(d)?;
-    if x.is_finite() && x > 0.0 {
-        Ok(Some(x))
-    } else {
-        Err(de::Error::custom(format!("must be a number > 0, not {x}")))
-    }
+    positive(x).map(Some).map_err(de::Error::custom)
 }
 
 /// Deserializes an optional finite number >= 0 (`#[serde(deserialize_with = ...)]`).

@@ -146,17 +146,29 @@ pub fn run(
         for &d in detectors {
             for &sp in spaces {
                 for &t in thresholds {
-                    jobs.push((f.clone(), d, sp, t));
+                    jobs.push((f.clone(), (d, sp, t)));
                 }
             }
         }
     }
+    run_jobs(&jobs, log, |f, &(d, sp, t)| {
+        run_one(f, base, d, sp, t).map_err(|e| e.to_string())
+    })
+}
+
+/// Runs every (file, settings) job in parallel, counting them on the log's progress bar; the
+/// successes in order and each distinct failure once.
+fn run_jobs<J: Sync, T: Send>(
+    jobs: &[(PathBuf, J)],
+    log: &Log,
+    one: impl Fn(&Path, &J) -> std::result::Result<T, String> + Sync,
+) -> (Vec<T>, Vec<String>) {
     log.begin(jobs.len());
-    let results: Vec<std::result::Result<Sample, String>> = jobs
+    let results = jobs
         .par_iter()
-        .map(|(f, d, sp, t)| {
+        .map(|(f, j)| {
             log.working_on(&f.display().to_string());
-            let r = run_one(f, base, *d, *sp, *t).map_err(|e| e.to_string());
+            let r = one(f, j);
             log.step();
             r
         })
@@ -446,22 +458,11 @@ pub fn run_bounded(
     for f in files {
         for &t in tolerances {
             for &c in compress {
-                jobs.push((f.clone(), t, c));
+                jobs.push((f.clone(), (t, c)));
             }
         }
     }
-    log.begin(jobs.len());
-    let results: Vec<std::result::Result<BoundedSample, String>> = jobs
-        .par_iter()
-        .map(|(f, t, c)| {
-            log.working_on(&f.display().to_string());
-            let r = bounded_one(f, base, *t, *c);
-            log.step();
-            r
-        })
-        .collect();
-    log.end();
-    split(results)
+    run_jobs(&jobs, log, |f, &(t, c)| bounded_one(f, base, t, c))
 }
 
 /// One file at one tolerance and storage.
