@@ -378,7 +378,7 @@ impl Config {
                 // not one at a table header: that may be the blanking's own doing (a
                 // `[[rule]]` whose `glob` line was blanked has no glob)
                 Err(e @ PipelineError::Config { line: l, .. })
-                    if !seen.contains(&l) && !is_header(text, l) =>
+                    if !seen.contains(&l) && !is_header(text.as_bytes(), l) =>
                 {
                     errors.push(e)
                 }
@@ -686,33 +686,35 @@ fn cap_quoted(m: &str) -> String {
 /// Most errors one configuration reports.
 const MAX_CONFIG_ERRORS: usize = 50;
 
-/// True when 1-based line `line` of `text` is a table header (`[x]` or `[[x]]`).
-fn is_header(text: &str, line: usize) -> bool {
-    text.lines()
-        .nth(line.wrapping_sub(1))
-        .is_some_and(|l| l.trim_start().starts_with('['))
-}
-
-/// Replaces the text of 1-based line `line` with spaces when it is a `key = value` line (not a
-/// table header, which would move the keys below it); false when it is not.
-fn blank_line(text: &mut [u8], line: usize) -> bool {
+/// The byte range of 1-based line `line` of `text`, without its line break.
+fn line_range(text: &[u8], line: usize) -> Option<std::ops::Range<usize>> {
     let mut start = 0;
     for _ in 1..line {
-        match text[start..].iter().position(|&b| b == b'\n') {
-            Some(k) => start += k + 1,
-            None => return false,
-        }
+        start += text[start..].iter().position(|&b| b == b'\n')? + 1;
     }
     let end = text[start..]
         .iter()
         .position(|&b| b == b'\n')
         .map_or(text.len(), |k| start + k);
-    let trimmed = String::from_utf8_lossy(&text[start..end]);
-    let trimmed = trimmed.trim_start();
-    if trimmed.is_empty() || trimmed.starts_with('[') || !trimmed.contains('=') {
+    Some(start..end)
+}
+
+/// True when 1-based line `line` of `text` is a table header (`[x]` or `[[x]]`).
+fn is_header(text: &[u8], line: usize) -> bool {
+    line_range(text, line).is_some_and(|r| text[r].trim_ascii_start().starts_with(b"["))
+}
+
+/// Replaces the text of 1-based line `line` with spaces when it is a `key = value` line (not a
+/// table header, which would move the keys below it); false when it is not.
+fn blank_line(text: &mut [u8], line: usize) -> bool {
+    let Some(r) = line_range(text, line) else {
+        return false;
+    };
+    let trimmed = text[r.clone()].trim_ascii_start();
+    if trimmed.is_empty() || is_header(text, line) || !trimmed.contains(&b'=') {
         return false;
     }
-    for b in &mut text[start..end] {
+    for b in &mut text[r] {
         if *b != b'\r' {
             *b = b' ';
         }
