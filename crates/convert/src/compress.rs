@@ -276,7 +276,7 @@ impl Context<'_> {
             path: path.to_path_buf(),
             message,
         })?;
-        let normalized = units(stats.max_pct, self.height, self.conv.scale);
+        let normalized = units(&stats, self.height, self.conv.scale);
         // every joint has a node (compare_with checked)
         let matched: Vec<usize> = measure::match_nodes(self.bvh, &rig)
             .into_iter()
@@ -291,12 +291,14 @@ impl Context<'_> {
     }
 }
 
-/// An error in % of height as a length in output units (as `convert_file` does).
-fn units(pct: f64, height: f64, scale: f64) -> f64 {
-    if pct.is_nan() {
+/// The largest error of `e` in output units ([`measure::ErrorStats::max_units`]); NaN counts as
+/// infinite, so it never passes a bound.
+fn units(e: &measure::ErrorStats, height: f64, scale: f64) -> f64 {
+    let u = e.max_units(height, scale);
+    if u.is_nan() {
         f64::INFINITY
     } else {
-        pct / 100.0 * height * scale
+        u
     }
 }
 
@@ -498,7 +500,7 @@ pub fn meshopt_within(
     // The final check, on the returned bytes, by the converter's own measurement.
     let report =
         crate::measure::measure_glb(bvh, &c.glb, conversion, height, Path::new("out.glb"))?;
-    let got = units(report.sampler.max_pct, height, conversion.scale);
+    let got = units(&report.sampler, height, conversion.scale);
     if got > tolerance || c.raw > tolerance {
         return Err(Error::Compress(format!(
             "internal error: the chosen file measures {:.4e} > {tolerance:.4e} (output units)",
@@ -734,7 +736,7 @@ mod tests {
                     let e =
                         crate::measure::measure_glb(&bvh, bytes, &conv, height, Path::new("t.glb"))
                             .unwrap();
-                    let got = units(e.sampler.max_pct, height, conv.scale);
+                    let got = units(&e.sampler, height, conv.scale);
                     assert!(got <= tol, "{share}: {got} > {tol}");
                     assert!((got - c.max_err_normalized).abs() <= 1e-12 * tol.max(1.0));
                 }

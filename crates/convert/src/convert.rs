@@ -736,7 +736,7 @@ impl Measurement {
 
     /// The largest error in output units.
     pub fn max_error_units(&self) -> f64 {
-        self.error.sampler.max_pct / 100.0 * self.height * self.scale
+        self.error.sampler.max_units(self.height, self.scale)
     }
 }
 

@@ -33,6 +33,13 @@ pub struct ErrorStats {
     pub max_joint: String,
 }
 
+impl ErrorStats {
+    /// The largest error in output units, given the skeleton height (BVH units) and the scale.
+    pub fn max_units(&self, height: f64, scale: f64) -> f64 {
+        self.max_pct / 100.0 * height * scale
+    }
+}
+
 /// Accumulates per-point errors into [`ErrorStats`].
 #[derive(Clone, Debug, Default)]
 pub struct ErrorAccumulator {
