@@ -2,15 +2,17 @@
 //! target node (position and orientation), so effectors follow their restored paths; the head
 //! chain goes first, then the limbs.
 //!
-//! Between keys only: where the target's own track sits exactly on a key (or before the first /
-//! after the last), the sampled pose already is the key pose and is left as it is. The pass
-//! assumes unit node scales (what this converter writes).
+//! The pass runs at every time, keys included: a target may be keyed at other times than the
+//! joints of its chain (`--keys bounded --ik-targets`), so the sampled pose at a target key is
+//! not in general the pose that puts the effector on the target. Where it already is (targets
+//! keyed with the joints, at a shared key), the solvers change the pose only by rounding (see
+//! [`crate::ik`]). The pass assumes unit node scales (what this converter writes).
 
 use bvh2gltf_core::Transform;
 
 use crate::extras::Solver;
-use crate::load::{Rig, Target};
-use crate::sample::{locate, Pose};
+use crate::load::Rig;
+use crate::sample::Pose;
 
 /// CCD sweeps per chain and frame in the runtime IK pass.
 const CCD_ITERATIONS: usize = 16;
@@ -21,14 +23,6 @@ impl Rig {
         self.local_pose(t, out);
         let mut world = Vec::with_capacity(self.nodes.len());
         for c in &self.ik {
-            let on_key = self
-                .channels
-                .iter()
-                .find(|ch| ch.node == c.target && ch.target == Target::Translation)
-                .is_none_or(|ch| locate(&ch.times, t, ch.step).1 == 0.0);
-            if on_key {
-                continue;
-            }
             self.world_transforms(out, &mut world);
             let parent_world = self.nodes[c.chain[0]]
                 .parent
