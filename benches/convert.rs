@@ -64,6 +64,7 @@ fn stages(c: &mut Criterion) {
                 &c_all.conversion,
                 c_all.height,
                 Path::new("walk.glb"),
+                &[],
             )
             .unwrap()
         })

@@ -164,3 +164,57 @@ fn lengths_scale_and_z_up_keep_the_bound() {
         check_bound(f, &out, &bounded("0.5%"));
     }
 }
+
+/// Walking and running clips of the corpus, where feet plant (issue 12's sliding figures).
+const GAIT: [&str; 7] = [
+    "pybvh/cmu_12_01_walk.bvh",
+    "bvh-matlab/walk.bvh",
+    "bandai-namco-motiondataset-1/dataset-1_walk_normal_001.bvh",
+    "bandai-namco-motiondataset-1/dataset-1_walk-back_tired_001.bvh",
+    "bandai-namco-motiondataset-1/dataset-1_run_happy_001.bvh",
+    "pymo/AV_8Walk_Meredith_HVHA_Rep1.bvh",
+    "bvh-toolbox/walk01.bvh",
+];
+
+#[test]
+#[ignore = "needs ../shared"]
+fn ik_targets_keep_the_sampler_bound_and_planted_feet_do_not_slide() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in GAIT {
+        let input = util::shared("corpus").join(name);
+        for targets in [false, true] {
+            let out = dir.path().join("g.glb");
+            let settings = bounded("0.1%").with_ik_targets(targets);
+            // the bound holds under the LINEAR sampler alone, measured from the bytes
+            check_bound(&input, &out, &settings);
+            let report = convert_file(&input, &out, &settings).unwrap();
+            let s = report.error.sliding.as_ref().expect("sliding figures");
+            assert!(
+                s.contacts > 0,
+                "{name}: no foot contact found in a gait clip"
+            );
+            eprintln!(
+                "{name} targets={targets}: {} contacts, sliding source {:.2} cm, sampler {:.2} cm, \
+                 IK {:?} cm; error after IK {:?}",
+                s.contacts,
+                s.source_cm,
+                s.sampler_cm,
+                s.ik_cm,
+                report.error.ik.as_ref().map(|e| (e.max_pct, e.mean_pct))
+            );
+            assert!(s.sampler_cm <= s.source_cm + 0.5, "{name}: {s:?}");
+            if targets {
+                let ik = s.ik_cm.expect("IK sliding with targets");
+                assert!(ik <= s.source_cm + 0.5, "{name}: {s:?}");
+                // targets are held still through contacts: the IK pass slides less than the source
+                assert!(ik < s.source_cm, "{name}: {s:?}");
+                let b = report.bounded.as_ref().unwrap();
+                assert!(b.ik_target_keys > 0);
+                let rig = Rig::load(&out).unwrap();
+                assert_eq!(rig.ik.len(), report.effectors.len(), "{name}");
+            } else {
+                assert!(s.ik_cm.is_none() && report.error.ik.is_none());
+            }
+        }
+    }
+}

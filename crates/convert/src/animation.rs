@@ -207,6 +207,31 @@ fn varies(bvh: &Bvh, j: usize, kept: &[usize], position: bool) -> bool {
     })
 }
 
+/// The name of effector `e`'s IK target node (`<effector>_ik_target`, numbered when `nodes`
+/// already has that name; joint names are the first nodes' names) and its chain's entry in the animation's extras, for a target node
+/// appended after `nodes`.
+pub fn ik_target_for(nodes: &[Node], e: &Effector) -> (String, IkChainExtra) {
+    let name_of = |j: usize| nodes.get(j).map_or_else(String::new, |n| n.name.clone());
+    let base = format!("{}_ik_target", name_of(e.joint));
+    let mut target_name = base.clone();
+    let mut k = 2;
+    while nodes.iter().any(|n: &Node| n.name == target_name) {
+        target_name = format!("{base}{k}");
+        k += 1;
+    }
+    let extra = IkChainExtra::new(
+        e.part.name(),
+        &name_of(e.joint),
+        e.joint,
+        e.chain.iter().map(|&j| name_of(j)).collect(),
+        e.chain.clone(),
+        &target_name,
+        nodes.len(),
+        e.solver,
+    );
+    (target_name, extra)
+}
+
 /// Builds the output model for the given kept frames (sorted, unique, within range).
 ///
 /// With effectors in `ik`, each gets an IK target node (a child of its skeleton's root, named
@@ -268,36 +293,16 @@ pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str, ik: &[Eff
                 .map(|w| w[root].inverse().compose(&w[e.joint]))
                 .collect();
             let node = nodes.len();
-            let base = format!("{}_ik_target", bvh.joints[e.joint].name);
-            let mut target_name = base.clone();
-            let mut k = 2;
-            while nodes.iter().any(|n: &Node| n.name == target_name) {
-                target_name = format!("{base}{k}");
-                k += 1;
-            }
+            let (target_name, extra) = ik_target_for(&nodes, e);
             nodes.push(Node {
-                name: target_name.clone(),
+                name: target_name,
                 parent: Some(root),
                 translation: vec32(rel[0].translation),
                 rotation: quat32(rel[0].rotation),
             });
             tracks.push(rotation_track(node, rel.iter().map(|t| t.rotation)));
             tracks.push(translation_track(node, rel.iter().map(|t| t.translation)));
-            let names = |js: &[usize]| {
-                js.iter()
-                    .map(|&j| bvh.joints[j].name.clone())
-                    .collect::<Vec<_>>()
-            };
-            ik_chains.push(IkChainExtra::new(
-                e.part.name(),
-                &bvh.joints[e.joint].name,
-                e.joint,
-                names(&e.chain),
-                e.chain.clone(),
-                &target_name,
-                node,
-                e.solver,
-            ));
+            ik_chains.push(extra);
         }
     }
     if tracks.is_empty() && !kept.is_empty() {

@@ -37,9 +37,12 @@ use glam::{DQuat, DVec3};
 use rayon::prelude::*;
 
 use crate::animation::{self, key_time, Clip, Model, Property, RotationEncoding, Track};
+use crate::contacts::Contact;
+use crate::effectors::Effector;
 use crate::playback::{self, quantize, QKey, Runtime};
 use crate::units::Conversion;
 use bvh2gltf_bvh::Bvh;
+use bvh2gltf_runtime::extras::{AnimationExtras, IkChainExtra};
 
 /// A position tolerance: a length in output units or a share of the skeleton height.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -139,6 +142,12 @@ pub struct Options {
     pub seed: Vec<usize>,
     /// Share of the tolerance held back for what the models cannot see (0.005 = 0.5 %).
     pub margin: f64,
+    /// Effectors to give IK targets: top-level nodes keyed at times of their own with the
+    /// effector's world pose (within [`TARGET_SHARE`] of the bound); the bound itself holds under
+    /// the sampler alone.
+    pub ik: Vec<Effector>,
+    /// Contacts of those effectors: their targets stand still through each one.
+    pub contacts: Vec<Contact>,
 }
 
 /// Figures of a bounded fit.
@@ -168,6 +177,8 @@ pub struct Stats {
     pub fits: usize,
     /// Joints whose barely moving rotation was folded into a constant before fitting.
     pub prefolded: usize,
+    /// Keys of the IK targets' tracks (included in `keys`).
+    pub ik_target_keys: usize,
 }
 
 /// A bounded fit: the model to write, the union of key frames, and figures.
@@ -603,6 +614,37 @@ impl<'a> Pose<'a> {
             }
         }
         p
+    }
+
+    /// Played local rotation of joint `j` at frame `i` (spec sampler, normalized slerp).
+    fn local_rotation(&self, src: &Source, j: usize, i: usize) -> DQuat {
+        match &self.rot_track[j] {
+            None => self.rot_static[j],
+            Some((times, keys)) => {
+                let (k, u) = playback::locate(times, src.times[i] as f64);
+                if u == 0.0 {
+                    keys[k].value.normalize()
+                } else {
+                    playback::slerp_norm(keys[k].value, keys[k + 1].value, u)
+                }
+            }
+        }
+    }
+
+    /// Played world rotation of joint `j` at every frame (spec sampler).
+    fn world_rotations(&self, src: &Source, j: usize) -> Vec<DQuat> {
+        let mut line = vec![j];
+        while let Some(p) = line.last().and_then(|&a| src.parent[a]) {
+            line.push(p);
+        }
+        (0..src.frames)
+            .map(|i| {
+                line.iter()
+                    .rev()
+                    .fold(DQuat::IDENTITY, |w, &a| w * self.local_rotation(src, a, i))
+                    .normalize()
+            })
+            .collect()
     }
 
     /// Largest world error over all frames and joints under a runtime model, and the
@@ -1060,7 +1102,23 @@ fn fit(
             );
         }
         if over.is_empty() && en <= target && er <= target {
-            return Ok(assemble(src, base, rest, plans, name, [en, er], fits));
+            let played: Vec<Vec<DQuat>> = opts
+                .ik
+                .iter()
+                .map(|e| pose.world_rotations(src, e.joint.min(src.n - 1)))
+                .collect();
+            drop(pose);
+            let mut base = base;
+            let mut rest = rest.to_vec();
+            let mut plans = plans;
+            let chains = add_targets(src, opts, &played, cap, &mut base, &mut rest, &mut plans);
+            let mut out = assemble(src, base, &rest, plans, name, [en, er], fits);
+            if !chains.is_empty() {
+                if let Some(clip) = out.model.clip.as_mut() {
+                    clip.extras = serde_json::to_value(AnimationExtras::new(chains)).ok();
+                }
+            }
+            return Ok(out);
         }
         over.sort_unstable();
         over.dedup();
@@ -1089,6 +1147,117 @@ fn fit(
         "no key set meets the tolerance {:.3e} (output units) with int16 rotations",
         opts.tolerance
     )))
+}
+
+/// Share of the bound an IK target's translation, and separately the points its rotation
+/// places, may be off from the source effector (so the effector's points stay within the bound
+/// where the IK pass puts them; contacts excepted, where the target stands still on purpose).
+pub const TARGET_SHARE: f64 = 0.5;
+
+/// Fits the IK target tracks of `opts.ik` and appends their nodes to `model` and `rest` and their plans to `plans`; returns
+/// the chains for the animation's extras.
+///
+/// A target's translation is the effector's source world position, held still through each of
+/// its contacts; its rotation is the effector's *played* world rotation (`played[k]`, what the
+/// joint fits give it), judged at every point below the effector: the fits of the joints below
+/// compensate that rotation, so matching the source's instead would move them.
+fn add_targets(
+    src: &Source,
+    opts: &Options,
+    played: &[Vec<DQuat>],
+    cap: f64,
+    model: &mut Model,
+    rest: &mut Vec<animation::Node>,
+    plans: &mut Vec<Plan>,
+) -> Vec<IkChainExtra> {
+    let (n, f) = (src.n, src.frames);
+    let forced = vec![false; f];
+    let allow = cap * TARGET_SHARE;
+    let mut chains = Vec::new();
+    for e in &opts.ik {
+        let j = e.joint;
+        if j >= n {
+            continue;
+        }
+        let node = model.nodes.len();
+        let (name, extra) = animation::ik_target_for(&model.nodes, e);
+        // translation: the effector's world position, constant through each contact
+        let mut target: Vec<DVec3> = (0..f).map(|i| src.world[i * n + j]).collect();
+        for c in opts.contacts.iter().filter(|c| c.joint == j && c.last < f) {
+            let span = &mut target[c.first..=c.last];
+            let mean = span.iter().fold(DVec3::ZERO, |a, &p| a + p) / span.len() as f64;
+            span.fill(mean);
+        }
+        let pos = PosCurve {
+            target,
+            allow: vec![allow; f],
+        };
+        let (fr, keys) = densify(&pos, greedy(&pos, &src.times, &forced), f, 12);
+        let first_t = keys.first().copied().unwrap_or([0.0; 3]);
+        if fr.len() == 1 {
+            plans.push(Plan::StaticPos(node, first_t));
+        } else {
+            plans.push(Plan::Pos(node, fr, keys));
+        }
+        // rotation: the effector's played world rotation, judged at every point below it
+        let mut below = Vec::new();
+        let mut stack = src.children[j].clone();
+        while let Some(d) = stack.pop() {
+            below.push(d);
+            stack.extend(&src.children[d]);
+        }
+        below.sort_unstable();
+        let k = below.len();
+        let first_r = quat32(src.wrot[j]);
+        match played.get(opts.ik.iter().position(|x| x == e).unwrap_or(0)) {
+            Some(pr) if k > 0 && pr.len() == f => {
+                let mut o = Vec::with_capacity(f * k);
+                let mut r = Vec::with_capacity(f * k);
+                let mut tq: Vec<DQuat> = Vec::with_capacity(f);
+                for (i, &w) in pr.iter().enumerate() {
+                    let ws = src.wrot[i * n + j];
+                    for &d in &below {
+                        let off = ws.conjugate() * (src.world[i * n + d] - src.world[i * n + j]);
+                        o.push(off);
+                        r.push(w * off);
+                    }
+                    let q = match tq.last() {
+                        Some(p) if w.dot(*p) < 0.0 => -w,
+                        _ => w,
+                    };
+                    tq.push(q);
+                }
+                let rot = RotCurve {
+                    target: tq,
+                    points: k,
+                    o,
+                    r,
+                    allow: vec![allow; f * k],
+                    look: Vec::new(),
+                    look_q: Vec::new(),
+                    look_len: Vec::new(),
+                    look_allow: Vec::new(),
+                };
+                let (fr, keys) = densify(&rot, greedy(&rot, &src.times, &forced), f, 8);
+                if fr.len() == 1 {
+                    plans.push(Plan::StaticRot(node, keys[0].floats()));
+                } else {
+                    plans.push(Plan::Rot(node, fr, keys));
+                }
+            }
+            _ => plans.push(Plan::StaticRot(node, first_r)),
+        }
+        let n_node = animation::Node {
+            name,
+            parent: None,
+            translation: first_t,
+            rotation: first_r,
+        };
+        model.nodes.push(n_node.clone());
+        rest.push(n_node);
+        chains.push(extra);
+    }
+    chains
 }
 
 fn assemble(
@@ -1133,6 +1302,9 @@ fn assemble(
                 stats.folded += 1;
             }
             Plan::Rot(j, fr, keys) => {
+                if *j >= src.n {
+                    stats.ik_target_keys += keys.len();
+                }
                 // the track sets the node's rotation: the node keeps the rest pose (as with
                 // every other key mode), not a value nothing plays
                 model.nodes[*j].rotation = rest[*j].rotation;
@@ -1146,6 +1318,9 @@ fn assemble(
                 });
             }
             Plan::Pos(j, fr, keys) => {
+                if *j >= src.n {
+                    stats.ik_target_keys += keys.len();
+                }
                 model.nodes[*j].translation = rest[*j].translation;
                 let times = set_of(fr, &mut time_sets);
                 stats.translation_keys += keys.len();
@@ -1190,6 +1365,76 @@ fn assemble(
             .collect(),
         stats,
     }
+}
+
+/// Diagnostic behind `BVH2GLTF_IK_ESTIMATE` (stderr only; the output does not change): a lower
+/// bound on the bytes an "error after IK" key mode could save on this clip. Per two-bone limb, the
+/// bytes of its three joints' rotation keys in `out` (12 per key, times counted) against those of
+/// world-space IK targets fitted here (translation within 0.6 of the bound, 16 bytes per key;
+/// rotation judged at the effector's placed points within 0.4, 12 per key) plus two keys for each
+/// of the two upper joints (what would be left to key the bend plane).
+pub(crate) fn ik_bound_estimate(bvh: &Bvh, conv: &Conversion, out: &Outcome, tolerance: f64) {
+    let src = Source::new(bvh, conv);
+    let (n, f) = (src.n, src.frames);
+    let cap = tolerance * (1.0 - DEFAULT_MARGIN) * FIT_HEADROOM;
+    let Some(clip) = out.model.clip.as_ref() else {
+        return;
+    };
+    let keys_of = |j: usize| -> usize {
+        clip.tracks
+            .iter()
+            .find(|t| t.node == j && t.property == Property::Rotation)
+            .map_or(0, |t| t.values.len() / 4)
+    };
+    let forced = vec![false; f];
+    let (mut chain_bytes, mut target_bytes) = (0usize, 0usize);
+    for e in crate::effectors::detect(bvh) {
+        if e.solver != crate::effectors::Solver::TwoBone || e.joint >= n {
+            continue;
+        }
+        let c = e.joint;
+        let pos = PosCurve {
+            target: (0..f).map(|i| src.world[i * n + c]).collect(),
+            allow: vec![cap * 0.6; f],
+        };
+        let t_keys = greedy(&pos, &src.times, &forced).0.len();
+        let pts = &src.ctrl[c];
+        let k = pts.len();
+        let mut o = Vec::with_capacity(f * k);
+        let mut r = Vec::with_capacity(f * k);
+        let mut tq: Vec<DQuat> = Vec::with_capacity(f);
+        for i in 0..f {
+            let w = src.wrot[i * n + c];
+            for &d in pts {
+                let off = src.world[i * n + d] - src.world[i * n + c];
+                o.push(w.conjugate() * off);
+                r.push(off);
+            }
+            tq.push(match tq.last() {
+                Some(p) if w.dot(*p) < 0.0 => -w,
+                _ => w,
+            });
+        }
+        let rot = RotCurve {
+            target: tq,
+            points: k,
+            o,
+            r,
+            allow: vec![cap * 0.4; f * k],
+            look: Vec::new(),
+            look_q: Vec::new(),
+            look_len: Vec::new(),
+            look_allow: Vec::new(),
+        };
+        let r_keys = if k > 0 {
+            greedy(&rot, &src.times, &forced).0.len()
+        } else {
+            0
+        };
+        chain_bytes += e.chain.iter().map(|&j| keys_of(j)).sum::<usize>() * 12;
+        target_bytes += t_keys * 16 + r_keys * 12 + 2 * 2 * 12;
+    }
+    eprintln!("ik-bound estimate: chain_bytes {chain_bytes} target_bytes {target_bytes}");
 }
 
 #[cfg(test)]
@@ -1257,6 +1502,8 @@ mod tests {
                     tolerance: tol,
                     seed: vec![],
                     margin: DEFAULT_MARGIN,
+                    ik: vec![],
+                    contacts: vec![],
                 };
                 let out = build(&bvh, &conv, "t", &opts).unwrap();
                 let enc = crate::write::encode(&out.model, None).unwrap();
@@ -1267,6 +1514,7 @@ mod tests {
                     &conv,
                     height,
                     std::path::Path::new("t.glb"),
+                    &[],
                 )
                 .unwrap();
                 assert!(

@@ -476,6 +476,8 @@ pub fn meshopt_within(
                 Vec::new()
             },
             margin: bounded::DEFAULT_MARGIN,
+            ik: Vec::new(),
+            contacts: Vec::new(),
         };
         // A share too small for int16 rotations: try the next one.
         let Ok(fit) = bounded::build(bvh, conversion, name, &opts) else {
@@ -499,7 +501,7 @@ pub fn meshopt_within(
     };
     // The final check, on the returned bytes, by the converter's own measurement.
     let report =
-        crate::measure::measure_glb(bvh, &c.glb, conversion, height, Path::new("out.glb"))?;
+        crate::measure::measure_glb(bvh, &c.glb, conversion, height, Path::new("out.glb"), &[])?;
     let got = units(&report.sampler, height, conversion.scale);
     if got > tolerance || c.raw > tolerance {
         return Err(Error::Compress(format!(
@@ -733,9 +735,15 @@ mod tests {
             for share in [0.001, 0.0003, 0.005] {
                 let (c, tol, height) = run(&bvh, &conv, share);
                 for bytes in [&c.glb, &c.twin] {
-                    let e =
-                        crate::measure::measure_glb(&bvh, bytes, &conv, height, Path::new("t.glb"))
-                            .unwrap();
+                    let e = crate::measure::measure_glb(
+                        &bvh,
+                        bytes,
+                        &conv,
+                        height,
+                        Path::new("t.glb"),
+                        &[],
+                    )
+                    .unwrap();
                     let got = units(&e.sampler, height, conv.scale);
                     assert!(got <= tol, "{share}: {got} > {tol}");
                     assert!((got - c.max_err_normalized).abs() <= 1e-12 * tol.max(1.0));

@@ -9,6 +9,7 @@ use std::time::Instant;
 use crate::animation::{self, Model, Property};
 use crate::bounded;
 use crate::clip::{self, Positions, Source};
+use crate::contacts;
 use crate::effectors::{self, Effector};
 use crate::error::{Error, Result};
 use crate::keys::{self, KeyMode, Space};
@@ -285,9 +286,13 @@ fn setup(src: &Source, settings: &Settings) -> Result<Setup> {
         Some(names) => effectors::from_names(bvh, names).map_err(Error::Usage)?,
         None => effectors::detect(bvh),
     };
-    if settings.keys == KeyMode::Bounded && settings.ik_targets {
+    if settings.keys == KeyMode::Bounded
+        && settings.ik_targets
+        && settings.compress == Compress::Meshopt
+    {
         return Err(Error::Usage(
-            "--ik-targets cannot be combined with --keys bounded".to_string(),
+            "--ik-targets with --keys bounded cannot be combined with --compress meshopt yet"
+                .to_string(),
         ));
     }
     Ok(Setup {
@@ -334,8 +339,27 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
             tolerance: settings.tolerance.output_units(height, conversion.scale),
             seed: Vec::new(),
             margin: bounded::DEFAULT_MARGIN,
+            ik: if settings.ik_targets {
+                effectors.clone()
+            } else {
+                Vec::new()
+            },
+            contacts: if settings.ik_targets {
+                contacts::contacts(
+                    &bvh2gltf_bvh::fk::world_positions(bvh),
+                    &effectors::limbs(&effectors),
+                    &conversion,
+                    height,
+                    bvh.frame_time,
+                )
+            } else {
+                Vec::new()
+            },
         };
         let out = bounded::build(bvh, &conversion, name, &opts)?;
+        if std::env::var_os("BVH2GLTF_IK_ESTIMATE").is_some() {
+            bounded::ik_bound_estimate(bvh, &conversion, &out, opts.tolerance);
+        }
         return Ok(Prepared {
             model: out.model,
             kept: out.key_frames,
@@ -524,7 +548,8 @@ fn encode_measured(
         }
         Compress::Meshopt => encode_meshopt(src, name, settings)?,
     };
-    let error = measure_glb(&src.bvh, &glb, &c.conversion, c.height, output)?;
+    let limbs = effectors::limbs(&c.effectors);
+    let error = measure_glb(&src.bvh, &glb, &c.conversion, c.height, output, &limbs)?;
     let m = Measurement::new(error, c.height, c.conversion.scale, settings);
     if let Some(bound) = m.tolerance_units {
         // The final check, on the encoded bytes: a file breaking the bound is never emitted.
@@ -697,7 +722,18 @@ pub fn measure_output(
     let choice = choose_scale(settings.scale, src.body_size, src.full_body);
     let scale = choice.factor;
     let conversion = Conversion::new(scale, settings.up);
-    let error = measure_glb(&src.bvh, glb, &conversion, height, path)?;
+    let found = match &settings.effectors {
+        Some(names) => effectors::from_names(&src.bvh, names).map_err(Error::Usage)?,
+        None => effectors::detect(&src.bvh),
+    };
+    let error = measure_glb(
+        &src.bvh,
+        glb,
+        &conversion,
+        height,
+        path,
+        &effectors::limbs(&found),
+    )?;
     let mut m = Measurement::new(error, height, scale, settings);
     m.units_known = choice.known;
     Ok(m)

@@ -220,6 +220,16 @@ pub fn chain_for(
     (chain, solver)
 }
 
+/// The hands, feet and custom effectors (everything but the head): the joints whose contacts
+/// (a planted foot, a hand on the floor) are watched for sliding.
+pub fn limbs(effectors: &[Effector]) -> Vec<usize> {
+    effectors
+        .iter()
+        .filter(|e| e.part != Part::Head)
+        .map(|e| e.joint)
+        .collect()
+}
+
 /// Detects the effectors of a skeleton by name (see the module docs), in part order.
 ///
 /// When no joint has an effector name, falls back to the topology: the ends of the (at most

@@ -1,6 +1,6 @@
 //! BVH to glTF 2.0 conversion, stage by stage:
 //! [`clip`] (position convention, frame rate, trim, resampling, root motion) ->
-//! [`units`] (scale, up axis) -> [`effectors`] (head, hands, feet) -> [`keys`] (which frames are
+//! [`units`] (scale, up axis) -> [`effectors`] (head, hands, feet) and their [`contacts`] -> [`keys`] (which frames are
 //! kept: all, or the paper's [`features`]) -> [`animation`] (the glTF-shaped scene model) ->
 //! [`write`](mod@write) (glTF bytes) -> [`measure`] (the played-back file against the BVH forward
 //! kinematics). [`convert`](mod@convert) runs one file through all of it.
@@ -14,6 +14,7 @@ pub mod bounded;
 pub mod clip;
 #[cfg(feature = "meshopt")]
 pub mod compress;
+pub mod contacts;
 pub mod convert;
 pub mod effectors;
 pub mod error;

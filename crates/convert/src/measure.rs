@@ -10,6 +10,7 @@ use glam::DVec3;
 use std::path::Path;
 
 use crate::animation::key_time;
+use crate::contacts::{contacts, largest_slide};
 use crate::error::{Error, Result};
 use crate::units::Conversion;
 use bvh2gltf_bvh::fk as skeleton;
@@ -124,6 +125,20 @@ pub fn compare_with(
     height: f64,
     ik: bool,
 ) -> Result<ErrorStats, String> {
+    compare_tracking(bvh, reference, rig, conv, height, ik, &[]).map(|(stats, _)| stats)
+}
+
+/// [`compare_with`], also returning the played positions (BVH space) of the `tracked` joints,
+/// `[frame][k]`.
+fn compare_tracking(
+    bvh: &Bvh,
+    reference: &[Vec<DVec3>],
+    rig: &Rig,
+    conv: &Conversion,
+    height: f64,
+    ik: bool,
+    tracked: &[usize],
+) -> Result<(ErrorStats, Vec<Vec<DVec3>>), String> {
     let matched = match_nodes(bvh, rig);
     if let Some(j) = matched.iter().position(|m| m.is_none()) {
         return Err(format!(
@@ -135,6 +150,11 @@ pub fn compare_with(
     let mut acc = ErrorAccumulator::default();
     let mut scratch = Vec::new();
     let mut world = Vec::new();
+    let mut played = Vec::with_capacity(if tracked.is_empty() {
+        0
+    } else {
+        reference.len()
+    });
     for (i, frame) in reference.iter().enumerate() {
         // The frame's time on a float32 timeline (how key times are stored), so a key meant for
         // frame i is hit exactly rather than a few ulp beside it.
@@ -148,8 +168,30 @@ pub fn compare_with(
             let got = conv.point_back(world[m.unwrap_or(0)]);
             acc.add((got - want).length(), i, j);
         }
+        if !tracked.is_empty() {
+            played.push(
+                tracked
+                    .iter()
+                    .map(|&j| conv.point_back(world[matched[j].unwrap_or(0)]))
+                    .collect(),
+            );
+        }
     }
-    Ok(acc.finish(height, conv.scale, &names))
+    Ok((acc.finish(height, conv.scale, &names), played))
+}
+
+/// How far effectors slide during their contacts: in the source and as played.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[non_exhaustive]
+pub struct Sliding {
+    /// Contacts detected in the source (see [`crate::contacts`]).
+    pub contacts: usize,
+    /// Largest travel during a contact in the source, in centimetres of the output.
+    pub source_cm: f64,
+    /// The same, played by the LINEAR sampler.
+    pub sampler_cm: f64,
+    /// The same, after the IK pass (null without IK targets).
+    pub ik_cm: Option<f64>,
 }
 
 /// Bytes of a written file by what they hold.
@@ -254,16 +296,19 @@ pub struct ErrorReport {
     pub sampler: ErrorStats,
     /// Error after the IK pass (null when the file has no IK targets).
     pub ik: Option<ErrorStats>,
+    /// Sliding of the given effectors during their contacts (null when none were given).
+    pub sliding: Option<Sliding>,
 }
 
 /// Measures encoded GLB bytes against the BVH forward kinematics: the sampler alone, and with the
-/// IK pass when the file has IK chains.
+/// IK pass when the file has IK chains; with `effectors`, also their sliding during contacts.
 pub fn measure_glb(
     bvh: &Bvh,
     glb: &[u8],
     conv: &Conversion,
     height: f64,
     path: &Path,
+    effectors: &[usize],
 ) -> Result<ErrorReport> {
     let rig = Rig::from_slice(glb, path)?;
     let reference = skeleton::world_positions(bvh);
@@ -271,11 +316,37 @@ pub fn measure_glb(
         path: path.to_path_buf(),
         message,
     };
-    let sampler = compare_with(bvh, &reference, &rig, conv, height, false).map_err(err)?;
-    let ik = if rig.ik.is_empty() {
-        None
+    let (sampler, played) =
+        compare_tracking(bvh, &reference, &rig, conv, height, false, effectors).map_err(err)?;
+    let (ik, played_ik) = if rig.ik.is_empty() {
+        (None, None)
     } else {
-        Some(compare_with(bvh, &reference, &rig, conv, height, true).map_err(err)?)
+        let (s, p) =
+            compare_tracking(bvh, &reference, &rig, conv, height, true, effectors).map_err(err)?;
+        (Some(s), Some(p))
     };
-    Ok(ErrorReport { sampler, ik })
+    let sliding = (!effectors.is_empty()).then(|| {
+        let found = contacts(&reference, effectors, conv, height, bvh.frame_time);
+        let source: Vec<Vec<DVec3>> = reference
+            .iter()
+            .map(|r| {
+                effectors
+                    .iter()
+                    .map(|&j| r.get(j).copied().unwrap_or_default())
+                    .collect()
+            })
+            .collect();
+        let cm = |p: &[Vec<DVec3>]| largest_slide(&found, effectors, p) * conv.scale * 100.0;
+        Sliding {
+            contacts: found.len(),
+            source_cm: cm(&source),
+            sampler_cm: cm(&played),
+            ik_cm: played_ik.as_deref().map(cm),
+        }
+    });
+    Ok(ErrorReport {
+        sampler,
+        ik,
+        sliding,
+    })
 }

@@ -114,7 +114,7 @@ fn run_one(
     s.ik_targets = true;
     let c = convert_bvh(&bvh, &clip_name(path), &s)?;
     let glb = write::glb_bytes(&write::encode(&c.model, None)?)?;
-    let e = measure_glb(&bvh, &glb, &c.conversion, c.height, path)?;
+    let e = measure_glb(&bvh, &glb, &c.conversion, c.height, path, &[])?;
     let ik = e.ik.as_ref().unwrap_or(&e.sampler);
     Ok(Sample {
         file: path.display().to_string(),

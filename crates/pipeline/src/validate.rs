@@ -375,6 +375,7 @@ mod tests {
                             &conv,
                             1.0,
                             Path::new("x.glb"),
+                            &[],
                         );
                         assert!(s.keys > 0);
                     }
