@@ -199,9 +199,9 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
         .clone();
     let (mut plain, mut with_ik) = (Vec::new(), Vec::new());
     let (mut world, mut world_ik) = (Vec::new(), Vec::new());
-    // At key times the pass leaves the sampled pose alone (by design, it skips them). That is
-    // only right because there is nothing to correct: the targets sit on their effectors (to
-    // float32 precision) and every chain's solver, run on the sampled pose, turns no joint.
+    // At key times there is nothing to correct: the targets sit on their effectors (to float32
+    // precision) and every chain's solver, run on the sampled pose, turns no joint (so the pass,
+    // which runs at every time, changes the pose there only by rounding).
     for &t in &times {
         rig.local_pose(t as f64, &mut plain);
         rig.world_transforms(&plain, &mut world);
@@ -309,6 +309,55 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
         checked >= 4 * (times.len() - 1) / 2,
         "only {checked} reachable checks ran"
     );
+    // The head's CCD chain, end to end on the rig: after the pass the head sits on its
+    // interpolated target (CCD stops within 1e-6 of the chain's length, or after 16 sweeps) and
+    // its world orientation is the target's.
+    let head = rig
+        .ik
+        .iter()
+        .find(|c| c.solver == Solver::Ccd)
+        .expect("the head chain is solved by CCD");
+    assert!(head.chain.len() >= 3, "{:?}", head.chain);
+    let mut reached = 0;
+    for w in times.windows(2) {
+        let t = (w[0] as f64 + w[1] as f64) / 2.0;
+        rig.local_pose(t, &mut plain);
+        rig.world_transforms(&plain, &mut world);
+        let before = effector_off(&rig, head, &plain, &world);
+        rig.local_pose_ik(t, &mut with_ik);
+        rig.world_transforms(&with_ik, &mut world_ik);
+        let reach: f64 = head.chain[1..]
+            .iter()
+            .map(|&j| with_ik[j].transform.translation.length())
+            .sum();
+        let after = effector_off(&rig, head, &with_ik, &world_ik);
+        let turned = head.chain[..head.chain.len() - 1].iter().any(|&j| {
+            plain[j]
+                .transform
+                .rotation
+                .angle_between(with_ik[j].transform.rotation)
+                > 1e-9
+        });
+        if before > 1e-4 * reach {
+            assert!(turned, "head chain at t={t}: off by {before}, not turned");
+            assert!(
+                after < 1e-3 * reach,
+                "head chain at t={t}: {before} -> {after} off its target (reach {reach})"
+            );
+            reached += 1;
+        }
+        let target = target_world(&rig, head, &with_ik, &world_ik);
+        let effector = world_ik[*head.chain.last().unwrap()];
+        assert!(
+            effector.rotation.angle_between(target.rotation) < 1e-6,
+            "head at t={t} not oriented as its target"
+        );
+    }
+    eprintln!(
+        "head chain: off its target (and put on it) between {reached} of {} key pairs",
+        times.len() - 1
+    );
+    assert!(reached >= 5, "the head check ran only {reached} times");
 }
 
 #[test]
