@@ -391,7 +391,7 @@ export function ikChains(extras, nodeCount) {
  * `gltf` is GLTFLoader's result (`gltf.parser.json` and `gltf.parser.associations` are read);
  * `clip` one of `gltf.animations` (default: the first). Returns
  * `{ chains, enabled, applyIK() }`: `applyIK()` is called after `mixer.update(dt)` each frame and
- * moves the chain joints' `quaternion`s; `enabled = false` turns it into a no-op. A clip without
+ * moves the chain joints' `quaternion`s; with `enabled = false` it only puts back the sampled pose. A clip without
  * bvh2gltf IK extras gives no chains (then `applyIK()` does nothing).
  */
 export function createIK(gltf, clip = gltf.animations[0]) {
@@ -412,8 +412,27 @@ export function createIK(gltf, clip = gltf.animations[0]) {
   const rotated = new Set((anim.channels ?? []).filter((c) => c?.target?.path === 'rotation').map((c) => c.target.node));
   const chains = ikChains(anim.extras, jsonNodes.length).filter((c) =>
     [...c.chain, c.target].every((k) => objects[k] !== null));
-  const rest = new Map();
-  for (const c of chains) for (const j of c.chain) if (!rotated.has(j)) rest.set(j, objects[j].quaternion.toArray());
+  // Per chain joint: the sampled rotation the last pass started from (`pre`) and the rotation it
+  // wrote (`post`). three's PropertyMixer writes a property only when its sampled value changed
+  // since its own last write, so a joint whose sample did not change (a constant stretch of its
+  // track, a paused clip, a joint the clip does not rotate) still holds the pass's last output;
+  // the pass then starts from `pre` instead, as the Rust runtime starts every time from the
+  // sampled pose. A joint the clip does not rotate starts from its rest rotation.
+  const joints = new Map();
+  for (const c of chains) {
+    for (const j of c.chain) {
+      if (!joints.has(j)) joints.set(j, { pre: objects[j].quaternion.toArray(), post: null, animated: rotated.has(j) });
+    }
+  }
+  const sampled = () => {
+    for (const [j, s] of joints) {
+      const q = objects[j].quaternion;
+      const held = s.post !== null && q.x === s.post[0] && q.y === s.post[1] && q.z === s.post[2] && q.w === s.post[3];
+      if (s.animated && !held) s.pre = q.toArray();
+      else q.fromArray(s.pre);
+      s.post = null;
+    }
+  };
 
   const local = (k) => {
     const o = objects[k];
@@ -437,8 +456,8 @@ export function createIK(gltf, clip = gltf.animations[0]) {
     enabled: true,
     /** Runs the pass on the current pose (call after `mixer.update`). */
     applyIK() {
+      sampled();
       if (!self.enabled) return;
-      for (const [j, q] of rest) objects[j].quaternion.fromArray(q);
       for (const c of chains) {
         const p = parents[c.chain[0]];
         const parentWorld = p >= 0 ? world(p) : { r: QID, p: ZERO };
@@ -455,6 +474,7 @@ export function createIK(gltf, clip = gltf.animations[0]) {
         c.chain.forEach((j, i) => {
           const q = solution.rotations[i];
           objects[j].quaternion.set(q[0], q[1], q[2], q[3]);
+          joints.get(j).post = q;
         });
       }
     },
