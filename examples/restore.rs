@@ -118,7 +118,8 @@ fn main() -> Result<()> {
     if a.dump {
         let mut plain = Vec::with_capacity(times.len());
         let mut ik = Vec::with_capacity(times.len());
-        let flat = |w: &[glam::DVec3]| -> Vec<f64> { w.iter().flat_map(|p| p.to_array()).collect() };
+        let flat =
+            |w: &[glam::DVec3]| -> Vec<f64> { w.iter().flat_map(|p| p.to_array()).collect() };
         for &t in &times {
             rig.world_positions(t, &mut pose, &mut world);
             plain.push(flat(&world));
@@ -156,7 +157,10 @@ fn main() -> Result<()> {
         rig.ik.len(),
         src.height
     )?;
-    writeln!(out, "frame\ttime_s\tplain_max_pct\tik_max_pct\tik_worst_joint")?;
+    writeln!(
+        out,
+        "frame\ttime_s\tplain_max_pct\tik_max_pct\tik_worst_joint"
+    )?;
     let (mut all_plain, mut all_ik) = (0.0f64, 0.0f64);
     for (i, (&t, want)) in times.iter().zip(&reference).enumerate() {
         let mut errs = [ErrorAccumulator::default(), ErrorAccumulator::default()];
@@ -190,7 +194,10 @@ fn main() -> Result<()> {
             s.max_pct, s.max_frame, s.max_joint, s.mean_pct, s.max_cm
         )?;
         if (s.max_pct - table_max).abs() > 1e-9 * s.max_pct.max(1.0) {
-            bail!("table max {table_max} differs from the summary {}", s.max_pct);
+            bail!(
+                "table max {table_max} differs from the summary {}",
+                s.max_pct
+            );
         }
     }
     Ok(())

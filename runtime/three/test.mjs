@@ -7,12 +7,16 @@
 //
 // Two three.js playbacks are measured:
 //   spec  - the glTF spec's LINEAR sampler (lerp, normalized shortest-path slerp, in float64, as
-//           crates/runtime/src/sample.rs) writes the pose into the loaded Object3Ds, then
-//           applyIK(). Both sides then start the pass from the same pose, so this compares the IK
-//           passes alone; it must agree within TOL x height with and without the pass.
-//   mixer - the game's path (example.mjs): three's AnimationMixer (whose QuaternionLinearInterpolant
-//           slerps without renormalizing, the "raw" slerp of crates/convert/src/playback.rs), then
-//           applyIK(). The sampler difference is float32-key rounding; this must agree too.
+//           crates/runtime/src/sample.rs, node TRS read as float32 as the Rust loader does) writes
+//           the pose into the loaded Object3Ds, then applyIK(). Both sides start the pass from the
+//           same pose, so this compares the IK passes alone: they must agree to rounding
+//           (TOL_SPEC), with and without the pass.
+//   mixer - the game's path (example.mjs): three's AnimationMixer, then applyIK(). Its sampler
+//           differs from the spec's in rounding only (QuaternionLinearInterpolant slerps without
+//           renormalizing, the "raw" slerp of crates/convert/src/playback.rs; three reads node
+//           TRS from the JSON as float64), but the pass amplifies such differences where a limb
+//           is nearly straight (the elbow angle goes with the square root of the reach left), so
+//           this is held to the requirement, TOL = 1e-4 of the height.
 // And the check that can fail: without the pass (enabled = false), three's pose must differ from
 // Rust-with-IK by more than TOL x height on at least one file (the pass moves joints between keys).
 //
@@ -32,7 +36,12 @@ globalThis.ProgressEvent ??= class ProgressEvent extends Event {
   constructor(type, init = {}) { super(type); this.lengthComputable = !!init.lengthComputable; this.loaded = init.loaded || 0; this.total = init.total || 0; }
 };
 
-const TOL = 1e-4; // of the skeleton height
+const TOL = 1e-4; // of the skeleton height: the requirement, for the game's (mixer) path
+// For the IK passes alone (spec path) the port must agree to rounding: the only differences left
+// are float64 operation orders (three's matrices vs the Rust quaternion products), ~1e-15 of the
+// height, and ~1e-9 where a rest rotation stored in the file is not exactly unit (three's
+// matrix compose and glam's quaternion rotate treat such a quaternion differently).
+const TOL_SPEC = 1e-8;
 
 const DEFAULT_FILES = [
   'cmu-cgspeed-via-assimp/01_01.bvh', // CMU, 120 fps, 2752 frames
@@ -209,13 +218,13 @@ async function main() {
   const failures = [];
   if (!run.some((r) => r.variant === 'features')) failures.push('no file was checked');
   for (const r of run) {
-    for (const k of ['specIk', 'specPlain', 'mixerIk']) {
-      if (!(r[k].max <= TOL)) failures.push(`${r.rel} [${r.variant}] ${k}: ${pct(r[k].max)}% > ${pct(TOL)}% at ${JSON.stringify(r[k].at)}`);
+    for (const [k, tol] of [['specIk', TOL_SPEC], ['specPlain', TOL_SPEC], ['mixerIk', TOL]]) {
+      if (!(r[k].max <= tol)) failures.push(`${r.rel} [${r.variant}] ${k}: ${pct(r[k].max)}% > ${pct(tol)}% at ${JSON.stringify(r[k].at)}`);
     }
   }
   if (!run.some((r) => r.mixerNoIk.max > TOL)) failures.push('without the pass three.js agrees with Rust-with-IK on every file: the pass moved nothing');
   const worstOf = (k) => pct(Math.max(0, ...run.map((r) => r[k].max)));
-  const summary = `files=${run.length} skipped=${results.length - run.length} max_spec_ik_pct=${worstOf('specIk')} max_mixer_ik_pct=${worstOf('mixerIk')} max_no_ik_pct=${worstOf('mixerNoIk')} tol_pct=${pct(TOL)}`;
+  const summary = `files=${run.length} skipped=${results.length - run.length} max_spec_ik_pct=${worstOf('specIk')} max_mixer_ik_pct=${worstOf('mixerIk')} max_no_ik_pct=${worstOf('mixerNoIk')} tol_pct=${pct(TOL)} spec_tol_pct=${pct(TOL_SPEC)}`;
   if (failures.length) {
     for (const f of failures) console.log('  ' + f);
     console.log(`FAIL ${summary}`);

@@ -285,3 +285,52 @@ fn validator_accepts_gltf_with_bin_and_samples() {
     });
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+
+/// The `restore` example (examples/restore.rs), built for this test's profile by cargo itself
+/// (`cargo test --test integration` does not build examples; when they are built this is a no-op).
+fn restore_example() -> PathBuf {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| env!("CARGO").into());
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(env!("CARGO_MANIFEST_DIR")).args([
+        "build",
+        "--quiet",
+        "--example",
+        "restore",
+        "--message-format=json",
+    ]);
+    if !cfg!(debug_assertions) {
+        cmd.arg("--release");
+    }
+    let out = run(&mut cmd);
+    out.lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|m| m["reason"] == "compiler-artifact" && m["target"]["name"] == "restore")
+        .find_map(|m| m["executable"].as_str().map(PathBuf::from))
+        .unwrap_or_else(|| panic!("cargo build --example restore named no executable:\n{out}"))
+}
+
+/// The IK pass of runtime/three (three.js) agrees with the Rust runtime's within 1e-4 of the
+/// skeleton height on corpus files converted with `--ik-targets`, both when it starts from the
+/// spec's sampled pose and behind three's AnimationMixer, and without the pass three.js is
+/// farther than that from Rust-with-IK on some file (runtime/three/test.mjs says how).
+#[test]
+#[ignore = "needs ../shared"]
+fn three_js_ik_pass_agrees_with_the_rust_runtime() {
+    let _ = tools(); // Node.js must run
+    let restore = restore_example();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("runtime/three/run-test");
+    let start = std::time::Instant::now();
+    let out = run(Command::new(&script)
+        .arg("--bin")
+        .arg(env!("CARGO_BIN_EXE_bvh2gltf"))
+        .arg("--restore")
+        .arg(&restore)
+        .arg("--corpus")
+        .arg(util::shared("corpus")));
+    println!(
+        "{out}three.js IK agreement: {:.1}s",
+        start.elapsed().as_secs_f64()
+    );
+    let last = out.lines().last().unwrap_or("");
+    assert!(last.starts_with("PASS "), "{out}");
+}
