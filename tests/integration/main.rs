@@ -11,6 +11,7 @@ mod bounded;
 mod cli;
 mod clips;
 mod corpus;
+mod docs;
 mod edge;
 mod external_tools;
 mod features;
