@@ -395,6 +395,7 @@ export function ikChains(extras, nodeCount) {
  * bvh2gltf IK extras gives no chains (then `applyIK()` does nothing).
  */
 export function createIK(gltf, clip = gltf.animations[0]) {
+  if (!clip) return { chains: [], enabled: true, applyIK() {} }; // a file without animation
   const json = gltf.parser.json;
   const animIndex = gltf.animations.indexOf(clip);
   if (animIndex < 0) throw new Error('createIK: the clip is not one of gltf.animations');

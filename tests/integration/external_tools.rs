@@ -334,3 +334,187 @@ fn three_js_ik_pass_agrees_with_the_rust_runtime() {
     let last = out.lines().last().unwrap_or("");
     assert!(last.starts_with("PASS "), "{out}");
 }
+
+/// Cases for the solvers: random limbs and spines, and the degenerate ones `ik.rs` has rules for
+/// (straight and folded limbs, targets on the limb's line, on a pivot, out of reach or inside the
+/// inner radius, at the current effector, zero-length bones, zero / unnormalized / negative-w
+/// quaternions, stacked chains, one- and zero-joint chains, tolerances 0, 1e-3 and NaN).
+fn solver_cases() -> Vec<serde_json::Value> {
+    use bvh2gltf_core::{rng::Rng, Transform};
+    use bvh2gltf_runtime::ik;
+    use glam::{DQuat, DVec3};
+    use serde_json::json;
+
+    fn dir(rng: &mut Rng) -> DVec3 {
+        loop {
+            let v = DVec3::new(rng.signed_unit(), rng.signed_unit(), rng.signed_unit());
+            if v.length() > 0.1 && v.length() <= 1.0 {
+                return v.normalize();
+            }
+        }
+    }
+    /// A rotation by up to `max` radians, in either hemisphere.
+    fn quat(rng: &mut Rng, max: f64) -> DQuat {
+        let q = DQuat::from_axis_angle(dir(rng), rng.range(-max, max));
+        if rng.unit() < 0.5 {
+            -q
+        } else {
+            q
+        }
+    }
+    let mut rng = Rng::new(2024);
+    let tf = |r: DQuat, p: DVec3| Transform {
+        rotation: r,
+        translation: p,
+    };
+    let js = |t: &Transform| json!({"r": t.rotation.to_array(), "p": t.translation.to_array()});
+    let mut cases = Vec::new();
+    let mut push = |kind: &str,
+                    parent: Transform,
+                    locals: &[Transform],
+                    target: DVec3,
+                    rot: Option<DQuat>,
+                    tol: f64,
+                    iters: usize| {
+        let sol = match (kind, <&[Transform; 3]>::try_from(locals)) {
+            ("two_bone", Ok(three)) => ik::two_bone(parent, three, target, rot),
+            _ => ik::ccd(parent, locals, target, rot, tol, iters),
+        };
+        let rotations: Vec<[f64; 4]> = sol.rotations.iter().map(|q| q.to_array()).collect();
+        cases.push(json!({
+            "kind": kind, "parent": js(&parent), "locals": locals.iter().map(js).collect::<Vec<_>>(),
+            "target": target.to_array(), "target_rot": rot.map(|q| q.to_array()),
+            "tolerance": if tol.is_nan() { json!("NaN") } else { json!(tol) }, "iterations": iters,
+            "rotations": rotations, "position_error": sol.position_error,
+        }));
+    };
+
+    for case in 0..300 {
+        let parent = tf(quat(&mut rng, 3.1), dir(&mut rng) * rng.range(0.0, 3.0));
+        let mut limb = [
+            tf(quat(&mut rng, 3.1), dir(&mut rng) * rng.range(0.0, 0.5)),
+            tf(quat(&mut rng, 2.5), dir(&mut rng) * rng.range(0.3, 0.7)),
+            tf(quat(&mut rng, 3.1), dir(&mut rng) * rng.range(0.3, 0.7)),
+        ];
+        match case % 10 {
+            // straight and folded limbs: the lower bone along / against the upper one
+            1 | 2 => {
+                let b = limb[1].translation.normalize();
+                limb[1].rotation = DQuat::IDENTITY;
+                limb[2].translation = b * (if case % 10 == 1 { 0.45 } else { -0.45 });
+            }
+            // a zero-length bone
+            3 => limb[2].translation = DVec3::ZERO,
+            // odd quaternions
+            4 => {
+                limb[0].rotation = DQuat::from_xyzw(0.0, 0.0, 0.0, 0.0);
+                limb[1].rotation = DQuat::from_xyzw(0.0, 0.0, 3.0, -4.0);
+                limb[2].rotation = DQuat::from_xyzw(0.1, 0.0, 0.0, -1e-3);
+            }
+            _ => {}
+        }
+        let w = ik::chain_world(parent, &limb);
+        let (a, end) = (w[0].translation, w[2].translation);
+        let target = match (case / 10) % 6 {
+            0 => a + dir(&mut rng) * rng.range(0.0, 1.2), // anywhere, also out of reach
+            1 => a + (end - a) * rng.range(-1.5, 1.5),    // on the limb's line, either side
+            2 => end,                                     // at the effector: no-op
+            3 => a,                                       // on the upper joint
+            4 => a + dir(&mut rng) * 1e-3,                // inside the inner radius
+            _ => end + dir(&mut rng) * 1e-7,              // a hair away
+        };
+        let rot = (case % 3 != 0).then(|| quat(&mut rng, 3.1));
+        push("two_bone", parent, &limb, target, rot, 0.0, 0);
+    }
+    for case in 0..120 {
+        let parent = tf(quat(&mut rng, 0.5), DVec3::new(0.0, 1.0, 0.0));
+        let n = [4, 5, 3, 2, 1, 0][case % 6];
+        let mut spine: Vec<Transform> = (0..n)
+            .map(|i| {
+                let t = if i == 0 {
+                    DVec3::ZERO
+                } else {
+                    DVec3::new(0.0, 0.25, 0.0)
+                };
+                tf(quat(&mut rng, 0.4), t)
+            })
+            .collect();
+        if case % 12 == 1 {
+            spine.iter_mut().for_each(|j| j.rotation = DQuat::IDENTITY); // straight: the kick
+        }
+        if case % 24 == 7 {
+            spine.iter_mut().for_each(|j| j.translation = DVec3::ZERO); // stacked
+        }
+        let w = ik::chain_world(parent, &spine);
+        let base = w.first().map_or(parent.translation, |j| j.translation);
+        let end = w.last().map_or(parent.translation, |j| j.translation);
+        let target = match (case / 6) % 5 {
+            0 => base + dir(&mut rng) * rng.range(0.0, 0.7),
+            1 => base + (end - base) * rng.range(0.1, 1.4), // on the chain's line
+            2 => end,
+            3 => w.get(1).map_or(base, |j| j.translation), // on a pivot
+            _ => base + dir(&mut rng) * 3.0,               // out of reach
+        };
+        let rot = (case % 2 == 0).then(|| quat(&mut rng, 3.1));
+        let tol = [1e-6, 0.0, 1e-3, f64::NAN][case % 4];
+        let iters = [16, 100, 3, 0][(case / 4) % 4];
+        push("ccd", parent, &spine, target, rot, tol, iters);
+    }
+    // A straight limb aimed exactly behind itself: no bend, a half turn about the hinge axis.
+    for f in [-1.0, -1.3, -0.5] {
+        let parent = tf(quat(&mut rng, 3.1), dir(&mut rng));
+        let b = dir(&mut rng);
+        let limb = [
+            tf(quat(&mut rng, 3.1), dir(&mut rng) * 0.1),
+            tf(DQuat::IDENTITY, b * 0.45),
+            tf(quat(&mut rng, 3.1), b * 0.42),
+        ];
+        let w = ik::chain_world(parent, &limb);
+        let (a, end) = (w[0].translation, w[2].translation);
+        push("two_bone", parent, &limb, a + (end - a) * f, None, 0.0, 0);
+    }
+    // Straight chains aimed along their own line: stuck at first, bent once (`kick`).
+    for n in [3, 4, 5] {
+        let parent = tf(DQuat::from_rotation_z(0.3), DVec3::new(0.5, 1.0, 0.0));
+        let spine: Vec<Transform> = (0..n)
+            .map(|i| {
+                tf(
+                    DQuat::IDENTITY,
+                    DVec3::new(0.0, if i == 0 { 0.0 } else { 0.25 }, 0.0),
+                )
+            })
+            .collect();
+        let w = ik::chain_world(parent, &spine);
+        let (base, end) = (w[0].translation, w[n - 1].translation);
+        for f in [0.5, 0.1, 0.7, 1.2, -0.5] {
+            for (tol, iters) in [(1e-8, 10_000), (1e-6, 16)] {
+                push(
+                    "ccd",
+                    parent,
+                    &spine,
+                    base + (end - base) * f,
+                    None,
+                    tol,
+                    iters,
+                );
+            }
+        }
+    }
+    cases
+}
+
+/// The solvers of runtime/three/bvh2gltf-ik.mjs give what `ik.rs` gives on [`solver_cases`]
+/// (runtime/three/solvers-test.mjs compares; it needs Node.js only).
+#[test]
+#[ignore = "needs ../shared"]
+fn three_js_solvers_match_ik_rs_on_edge_cases() {
+    let _ = tools(); // Node.js must run
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("cases.json");
+    std::fs::write(&file, serde_json::to_string(&solver_cases()).unwrap()).unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("runtime/three/solvers-test.mjs");
+    let out = run(Command::new("node").arg(&script).arg(&file));
+    println!("{out}");
+    let last = out.lines().last().unwrap_or("");
+    assert!(last.starts_with("PASS "), "{out}");
+}
