@@ -4,6 +4,7 @@ import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 import { createIK } from './bvh2gltf-ik.mjs';
 
 // `glb`: the file's bytes (ArrayBuffer); in a browser `await new GLTFLoader().loadAsync(url)`.
+// (Files written with --compress meshopt need `loader.setMeshoptDecoder(MeshoptDecoder)` first.)
 export async function loadCharacter(glb) {
   const gltf = await new GLTFLoader().parseAsync(glb, '');
   const clip = gltf.animations[0];
