@@ -78,6 +78,9 @@ fn args() -> Result<Args> {
             _ => files.push(PathBuf::from(a)),
         }
     }
+    if fps.is_some() && !dump {
+        bail!("--fps only applies to --dump-json (the error table is at the source frames)");
+    }
     let [bvh, glb]: [PathBuf; 2] = files
         .try_into()
         .map_err(|_| anyhow::anyhow!("expected IN.bvh OUT.glb\n\n{HELP}"))?;
