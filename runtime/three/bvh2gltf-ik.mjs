@@ -391,10 +391,11 @@ export function ikChains(extras, nodeCount) {
  * `gltf` is GLTFLoader's result (`gltf.parser.json` and `gltf.parser.associations` are read);
  * `clip` one of `gltf.animations` (default: the first). Returns
  * `{ chains, enabled, applyIK() }`: `applyIK()` is called after `mixer.update(dt)` each frame and
- * moves the chain joints' `quaternion`s; with `enabled = false` it only puts back the sampled pose. A clip without
+ * moves the chain joints' `quaternion`s; with `enabled = false` it only puts back the sampled pose
+ * (normalized, see `normalize` below; `{ normalize: false }` leaves three's rotations as they are). A clip without
  * bvh2gltf IK extras gives no chains (then `applyIK()` does nothing).
  */
-export function createIK(gltf, clip = gltf.animations[0]) {
+export function createIK(gltf, clip = gltf.animations[0], { normalize = true } = {}) {
   if (!clip) return { chains: [], enabled: true, applyIK() {} }; // a file without animation
   const json = gltf.parser.json;
   const animIndex = gltf.animations.indexOf(clip);
@@ -425,6 +426,12 @@ export function createIK(gltf, clip = gltf.animations[0]) {
       if (!joints.has(j)) joints.set(j, { pre: objects[j].quaternion.toArray(), post: null, animated: rotated.has(j) });
     }
   }
+  // three's QuaternionLinearInterpolant slerps without renormalizing, so between keys (int16
+  // keys above all) a rotation is off unit length by up to ~1e-5 and three's matrices then scale
+  // the bones; the glTF spec's sampler (and the Rust runtime) normalizes. With `normalize` every
+  // rotation the clip animates is made unit before the pass, so bone lengths are exact and the
+  // pass starts from the spec's pose to rounding.
+  const animated = normalize ? [...rotated].filter((k) => Number.isInteger(k) && objects[k]).map((k) => objects[k]) : [];
   const sampled = () => {
     for (const [j, s] of joints) {
       const q = objects[j].quaternion;
@@ -458,6 +465,11 @@ export function createIK(gltf, clip = gltf.animations[0]) {
     /** Runs the pass on the current pose (call after `mixer.update`). */
     applyIK() {
       sampled();
+      for (const o of animated) {
+        const q = o.quaternion;
+        const u = sanitize([q.x, q.y, q.z, q.w]);
+        if (u[0] !== q.x || u[1] !== q.y || u[2] !== q.z || u[3] !== q.w) q.set(u[0], u[1], u[2], u[3]);
+      }
       if (!self.enabled) return;
       for (const c of chains) {
         const p = parents[c.chain[0]];
