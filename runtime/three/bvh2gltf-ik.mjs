@@ -21,6 +21,11 @@
 //   const ik = createIK(gltf);          // gltf from GLTFLoader; clip = gltf.animations[0]
 //   mixer.update(dt); ik.applyIK();     // every frame, after the mixer
 //
+// Before solving, applyIK() makes the clip's rotations unit (three's mixer slerps without
+// renormalizing; the spec's sampler and the Rust runtime normalize) and puts back the sampled
+// rotation of every chain joint the mixer did not write this frame (it writes only values that
+// changed), so each pass starts from the sampled pose as in Rust.
+//
 // Assumptions, as in the Rust runtime: unit node scales (what bvh2gltf writes); the pass works in
 // the space of the glTF scene's root nodes, so the model may be placed anywhere in a game's scene.
 
