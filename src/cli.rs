@@ -39,11 +39,12 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Convert one BVH file to .glb (or .gltf + .bin when OUTPUT ends in .gltf).
+    /// Convert a BVH file to .glb (or .gltf + .bin when OUTPUT ends in .gltf); several clips of one skeleton go into one file, one animation each.
     #[command(after_help = "Examples:
   bvh2gltf convert walk.bvh -o walk.glb
   bvh2gltf convert walk.bvh -o walk.glb --threshold 40 --ik-targets
-  bvh2gltf convert walk.bvh -o walk.gltf --keys all --scale 0.01 --report json")]
+  bvh2gltf convert walk.bvh -o walk.gltf --keys all --scale 0.01 --report json
+  bvh2gltf convert idle.bvh walk.bvh run.bvh -o hero.glb --keys bounded")]
     Convert(ConvertArgs),
     /// Measure removed frames and restoration error per threshold and detector (the paper's Tables 1 and 2), and bytes and error of bounded keys per tolerance.
     #[command(after_help = "Examples:
@@ -95,9 +96,12 @@ pub enum ReportFormat {
 /// Arguments of `convert`.
 #[derive(Debug, clap::Args)]
 pub struct ConvertArgs {
-    /// The BVH file to convert.
-    pub input: PathBuf,
-    /// Output file: .glb (binary) or .gltf (JSON + .bin beside it). Default: INPUT with .glb.
+    /// The BVH file to convert; several files (clips of one skeleton) go into one output, one
+    /// animation per clip named by its file stem.
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Output file: .glb (binary) or .gltf (JSON + .bin beside it). Default: INPUT with .glb
+    /// (required with several inputs).
     #[arg(short, long)]
     pub output: Option<PathBuf>,
     /// The conversion settings.
@@ -461,22 +465,31 @@ pub fn main() -> i32 {
 }
 
 fn run_convert(a: ConvertArgs) -> anyhow::Result<()> {
-    let output = a
-        .output
-        .clone()
-        .unwrap_or_else(|| convert::default_output(&a.input));
-    let settings = Settings::default().patched(&a.settings);
-    let report = convert::convert_file(&a.input, &output, &settings)?;
-    for w in &report.warnings {
-        eprintln!("bvh2gltf: warning: {}", shown(w));
-    }
-    match a.report {
-        ReportFormat::Json => {
-            let mut out = std::io::stdout().lock();
-            serde_json::to_writer(&mut out, &report)?;
-            writeln!(out)?;
+    let output = match (&a.output, a.inputs.as_slice()) {
+        (Some(o), _) => o.clone(),
+        (None, [one]) => convert::default_output(one),
+        (None, _) => {
+            return Err(bvh2gltf_convert::Error::Usage(
+                "several inputs go into one file: name it with -o (e.g. -o hero.glb)".to_string(),
+            )
+            .into())
         }
-        ReportFormat::Text => eprintln!("{}", shown(&report.summary_line())),
+    };
+    let settings = Settings::default().patched(&a.settings);
+    // one report per clip: one JSON object per line (one line for one input)
+    let reports = convert::convert_files(&a.inputs, &output, &settings)?;
+    for report in &reports {
+        for w in &report.warnings {
+            eprintln!("bvh2gltf: warning: {}", shown(w));
+        }
+        match a.report {
+            ReportFormat::Json => {
+                let mut out = std::io::stdout().lock();
+                serde_json::to_writer(&mut out, report)?;
+                writeln!(out)?;
+            }
+            ReportFormat::Text => eprintln!("{}", shown(&report.summary_line())),
+        }
     }
     Ok(())
 }

@@ -233,3 +233,146 @@ fn info_warns_about_a_placeholder_frame_time_as_convert_does() {
     let o = p.run(&["info", "in/walk.bvh"]);
     assert!(!String::from_utf8_lossy(&o.stderr).contains("Frame Time"));
 }
+
+/// World positions of every node at every frame time of `bvh`, as `rig` plays it.
+fn played(rig: &bvh2gltf_runtime::Rig, frames: usize, frame_time: f64) -> Vec<Vec<glam::DVec3>> {
+    let (mut scratch, mut world) = (Vec::new(), Vec::new());
+    (0..frames)
+        .map(|i| {
+            let t = bvh2gltf_convert::animation::key_time(i, frame_time) as f64;
+            rig.world_positions(t, &mut scratch, &mut world);
+            world.clone()
+        })
+        .collect()
+}
+
+#[test]
+fn several_clips_go_into_one_file_and_each_plays_as_in_its_own() {
+    use bvh2gltf_runtime::Rig;
+    let p = Project::new();
+    let names = ["walk", "jump", "wave"];
+    for n in names {
+        p.sample(n, &format!("in/{n}.bvh"));
+    }
+    let modes: [&[&str]; 3] = [
+        &["--keys", "all"],
+        &[],
+        &["--keys", "bounded", "--tolerance", "0.1%"],
+    ];
+    for mode in modes {
+        let mut args = vec!["convert", "in/walk.bvh", "in/jump.bvh", "in/wave.bvh"];
+        args.extend(["-o", "out/hero.glb", "--report", "json"]);
+        args.extend(mode);
+        let o = p.run(&args);
+        assert_eq!(o.status.code(), Some(0), "{mode:?}: {:?}", text(&o));
+        let reports: Vec<serde_json::Value> = o
+            .stdout
+            .split(|&b| b == b'\n')
+            .filter(|l| !l.is_empty())
+            .map(|l| serde_json::from_slice(l).unwrap())
+            .collect();
+        assert_eq!(reports.len(), 3, "one report per clip");
+        let merged = std::fs::read(p.path("out/hero.glb")).unwrap();
+        let doc = gltf::Gltf::from_slice(&merged).unwrap();
+        assert_eq!(doc.skins().count(), 1);
+        let anims: Vec<String> = doc
+            .animations()
+            .map(|a| a.name().unwrap_or("").to_string())
+            .collect();
+        assert_eq!(
+            anims, names,
+            "{mode:?}: one animation per clip, named by stem"
+        );
+        for (k, n) in names.iter().enumerate() {
+            // the clip alone, converted the same way
+            let own = format!("sep/{n}.glb");
+            let mut one = vec![
+                "convert".to_string(),
+                format!("in/{n}.bvh"),
+                "-o".into(),
+                own.clone(),
+            ];
+            one.extend(mode.iter().map(|s| s.to_string()));
+            let one: Vec<&str> = one.iter().map(String::as_str).collect();
+            assert_eq!(p.run(&one).status.code(), Some(0));
+            let bvh = bvh2gltf_convert::convert::read_bvh(&p.path(&format!("in/{n}.bvh")), false)
+                .unwrap();
+            let path = p.path("out/hero.glb");
+            let in_file = Rig::from_slice_clip(&merged, &path, k).unwrap();
+            let alone = Rig::load(&p.path(&own)).unwrap();
+            let (a, b) = (
+                played(&in_file, bvh.frames, bvh.frame_time),
+                played(&alone, bvh.frames, bvh.frame_time),
+            );
+            let worst = a
+                .iter()
+                .zip(&b)
+                .flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (*p - *q).length()))
+                .fold(0.0f64, f64::max);
+            // the same float32 values, but a constant the clip kept in a node is a one-key track
+            // in the joined file, and the runtime normalizes sampled rotations (not node ones):
+            // rounding apart (1e-6 of the 1.7 m height), the clip plays as in its own file
+            assert!(
+                worst < 1.7e-6,
+                "{mode:?} {n}: plays {worst} m away from its own file"
+            );
+            // and its figures are those of the joined file, against the BVH forward kinematics
+            let reference = bvh2gltf_bvh::fk::world_positions(&bvh);
+            let height = bvh2gltf_bvh::fk::height(&bvh);
+            let scale = reports[k]["scale"].as_f64().unwrap();
+            let conv =
+                bvh2gltf_convert::units::Conversion::new(scale, bvh2gltf_convert::units::UpAxis::Y);
+            let stats =
+                bvh2gltf_convert::measure::compare(&bvh, &reference, &in_file, &conv, height)
+                    .unwrap();
+            let said = reports[k]["error"]["sampler"]["max_pct"].as_f64().unwrap();
+            assert!(
+                (stats.max_pct - said).abs() < 1e-9,
+                "{n}: {} vs {said}",
+                stats.max_pct
+            );
+            if mode.contains(&"all") {
+                assert!(
+                    stats.max_pct < 1e-4,
+                    "{n}: --keys all is exact, {}",
+                    stats.max_pct
+                );
+            }
+            if mode.contains(&"bounded") {
+                assert!(stats.max_pct <= 0.1, "{n}: {}", stats.max_pct);
+            }
+            assert_eq!(reports[k]["bytes"].as_u64().unwrap(), merged.len() as u64);
+        }
+    }
+    // clips of other skeletons: a usage error naming the clip and the joint, nothing written
+    p.sample("mixed_channels", "in/other.bvh");
+    let o = p.run(&[
+        "convert",
+        "in/walk.bvh",
+        "in/other.bvh",
+        "-o",
+        "out/bad.glb",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{:?}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("clip `other` does not share the first clip's skeleton")
+            && err.contains("`Hips`"),
+        "{err}"
+    );
+    assert!(!p.path("out/bad.glb").exists());
+    // several inputs need a named output; one clip's --name cannot name several
+    let o = p.run(&["convert", "in/walk.bvh", "in/jump.bvh"]);
+    assert_eq!(o.status.code(), Some(2), "{:?}", text(&o));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("-o"));
+    let o = p.run(&[
+        "convert",
+        "in/walk.bvh",
+        "in/jump.bvh",
+        "-o",
+        "out/h.glb",
+        "--name",
+        "X",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{:?}", text(&o));
+}

@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use crate::animation::{self, Model, Property};
 use crate::bounded;
+use crate::bundle;
 use crate::clip::{self, Positions, Source};
 use crate::contacts;
 use crate::effectors::{self, Effector};
@@ -684,6 +685,113 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
     };
     let input = input.display().to_string();
     Ok(done.report(&src, settings, &input, output, format, bytes, start))
+}
+
+/// Converts several clips of one skeleton into one file (`output`, GLB or `.gltf` + `.bin`): one
+/// skin, one animation per input, named by its file stem, in input order (see [`crate::bundle`]).
+/// Every clip is measured again from the joined bytes (its own animation against its own BVH),
+/// and a bounded clip over its bound fails the whole file. Returns one report per clip (`bytes`
+/// is the whole file's). Nothing is written unless everything succeeded.
+pub fn convert_files(
+    inputs: &[PathBuf],
+    output: &Path,
+    settings: &Settings,
+) -> Result<Vec<Report>> {
+    let start = Instant::now();
+    if inputs.len() == 1 {
+        return Ok(vec![convert_file(&inputs[0], output, settings)?]);
+    }
+    if settings.compress == Compress::Meshopt {
+        return Err(Error::Usage(
+            "several clips in one file cannot be combined with --compress meshopt yet".to_string(),
+        ));
+    }
+    if settings.name.is_some() {
+        return Err(Error::Usage(
+            "--name names one clip; with several inputs each clip is named by its file stem"
+                .to_string(),
+        ));
+    }
+    for input in inputs {
+        if same_file(input, output)
+            || (Format::from_path(output) == Format::Gltf
+                && same_file(input, &write::bin_path(output)))
+        {
+            return Err(Error::Usage(format!(
+                "output {} would overwrite the input {}",
+                output.display(),
+                input.display()
+            )));
+        }
+        check_output_path(input, output)?;
+    }
+    let bvhs: Vec<Bvh> = inputs
+        .iter()
+        .map(|i| read_bvh(i, settings.strict))
+        .collect::<Result<_>>()?;
+    let mut clips = Vec::with_capacity(inputs.len());
+    for (input, bvh) in inputs.iter().zip(&bvhs) {
+        let src = source(bvh, settings)?;
+        let name = clip_name(input);
+        let done = encode_measured(&src, &name, settings, output)?;
+        clips.push((src, name, done));
+    }
+    let parts: Vec<bundle::Part> = clips
+        .iter()
+        .map(|(_, name, done)| bundle::Part {
+            name,
+            glb: &done.glb,
+        })
+        .collect();
+    let glb = bundle::bundle(&parts)?;
+    // each clip measured again, from the joined bytes
+    for (k, (src, _, done)) in clips.iter_mut().enumerate() {
+        let c = &done.prepared;
+        let limbs = effectors::limbs(&c.effectors);
+        let error =
+            measure::measure_glb_clip(&src.bvh, &glb, k, &c.conversion, c.height, output, &limbs)?;
+        let m = Measurement::new(error, c.height, c.conversion.scale, settings);
+        if let Some(bound) = m.tolerance_units {
+            let got = m.max_error_units();
+            if got.is_nan() || got > bound {
+                return Err(Error::BoundBroken {
+                    path: output.to_path_buf(),
+                    measured: got,
+                    tolerance: bound,
+                });
+            }
+        }
+        done.error = m.error;
+    }
+    if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| Error::Write {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+    }
+    let format = Format::from_path(output);
+    let bytes = match format {
+        Format::Glb => {
+            write::write_atomic(output, &glb)?;
+            glb.len() as u64
+        }
+        Format::Gltf => write::write_glb_as_gltf(&glb, output)?,
+    };
+    Ok(clips
+        .iter()
+        .zip(inputs)
+        .map(|((src, _, done), input)| {
+            done.report(
+                src,
+                settings,
+                &input.display().to_string(),
+                output,
+                format,
+                bytes,
+                start,
+            )
+        })
+        .collect())
 }
 
 /// An output path must name a `.glb` or `.gltf` file, not a folder.

@@ -2,7 +2,7 @@
 //! [`clip`] (position convention, frame rate, trim, resampling, root motion) ->
 //! [`units`] (scale, up axis) -> [`effectors`] (head, hands, feet) and their [`contacts`] -> [`keys`] (which frames are
 //! kept: all, or the paper's [`features`]) -> [`animation`] (the glTF-shaped scene model) ->
-//! [`write`](mod@write) (glTF bytes) -> [`measure`] (the played-back file against the BVH forward
+//! [`write`](mod@write) (glTF bytes; [`bundle`] joins clips of one skeleton) -> [`measure`] (the played-back file against the BVH forward
 //! kinematics). [`convert`](mod@convert) runs one file through all of it.
 //!
 //! Parsing and forward kinematics live in `bvh2gltf-bvh`; sampling and IK in `bvh2gltf-runtime`.
@@ -11,6 +11,7 @@
 
 pub mod animation;
 pub mod bounded;
+pub mod bundle;
 pub mod clip;
 #[cfg(feature = "meshopt")]
 pub mod compress;

@@ -310,7 +310,20 @@ pub fn measure_glb(
     path: &Path,
     effectors: &[usize],
 ) -> Result<ErrorReport> {
-    let rig = Rig::from_slice(glb, path)?;
+    measure_glb_clip(bvh, glb, 0, conv, height, path, effectors)
+}
+
+/// [`measure_glb`] for the file's animation number `clip` (a file with several clips).
+pub fn measure_glb_clip(
+    bvh: &Bvh,
+    glb: &[u8],
+    clip: usize,
+    conv: &Conversion,
+    height: f64,
+    path: &Path,
+    effectors: &[usize],
+) -> Result<ErrorReport> {
+    let rig = Rig::from_slice_clip(glb, path, clip)?;
     let reference = skeleton::world_positions(bvh);
     let err = |message| Error::Gltf {
         path: path.to_path_buf(),

@@ -91,7 +91,14 @@ impl Rig {
     /// Damaged files give an error, never a panic: the `gltf` crate's reader can panic on some
     /// invalid values its validation lets through, so that is caught and reported too.
     pub fn from_slice(bytes: &[u8], path: &Path) -> Result<Rig, LoadError> {
-        std::panic::catch_unwind(|| Rig::from_slice_unguarded(bytes, path)).unwrap_or_else(|_| {
+        Rig::from_slice_clip(bytes, path, 0)
+    }
+
+    /// Like [`Rig::from_slice`], with the file's animation number `clip` (from 0; a file with
+    /// several clips holds one animation per clip). A file without animations loads its rest pose
+    /// for clip 0; a `clip` past the last animation is an error.
+    pub fn from_slice_clip(bytes: &[u8], path: &Path, clip: usize) -> Result<Rig, LoadError> {
+        std::panic::catch_unwind(|| Rig::read(bytes, path, clip)).unwrap_or_else(|_| {
             Err(gltf_err(
                 path,
                 "malformed glTF: the reader failed on invalid data",
@@ -103,6 +110,11 @@ impl Rig {
     /// so that tests can see (and count) its panics, which `from_slice` turns into errors.
     #[doc(hidden)]
     pub fn from_slice_unguarded(bytes: &[u8], path: &Path) -> Result<Rig, LoadError> {
+        Rig::read(bytes, path, 0)
+    }
+
+    /// Reads animation `clip` of a file (see [`Rig::from_slice_clip`]).
+    fn read(bytes: &[u8], path: &Path, clip: usize) -> Result<Rig, LoadError> {
         let plain = decompressed(bytes, path)?;
         let gltf = gltf::Gltf::from_slice(&plain).map_err(|e| gltf_err(path, e.to_string()))?;
         let doc = &gltf.document;
@@ -142,7 +154,16 @@ impl Rig {
         let order = tree::topological_order(&parents)
             .ok_or_else(|| gltf_err(path, "the node hierarchy has a cycle"))?;
         let mut channels = Vec::new();
-        let anim = doc.animations().next();
+        let anim = doc.animations().nth(clip);
+        if anim.is_none() && clip > 0 {
+            return Err(gltf_err(
+                path,
+                format!(
+                    "the file has {} animation(s), no animation number {clip} (from 0)",
+                    doc.animations().len()
+                ),
+            ));
+        }
         if let Some(a) = &anim {
             for ch in a.channels() {
                 // Read the enums from the JSON layer: the accessor methods panic on invalid values.
