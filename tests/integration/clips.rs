@@ -344,8 +344,15 @@ fn several_clips_go_into_one_file_and_each_plays_as_in_its_own() {
             assert_eq!(reports[k]["bytes"].as_u64().unwrap(), merged.len() as u64);
         }
     }
-    // clips of other skeletons: a usage error naming the clip and the joint, nothing written
-    p.sample("mixed_channels", "in/other.bvh");
+    // clips of other skeletons: a usage error naming the file, line and joint, nothing written
+    let walk = String::from_utf8(sample("walk")).unwrap();
+    let longer = walk.replacen(
+        "OFFSET 0.0000 -42.0000 0.0000",
+        "OFFSET 0.0000 -45.0000 0.0000",
+        1,
+    );
+    assert_ne!(walk, longer, "the sample has a 42 cm shin");
+    p.write("in/other.bvh", longer.as_bytes());
     let o = p.run(&[
         "convert",
         "in/walk.bvh",
@@ -356,8 +363,8 @@ fn several_clips_go_into_one_file_and_each_plays_as_in_its_own() {
     assert_eq!(o.status.code(), Some(2), "{:?}", text(&o));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("clip `other` does not share the first clip's skeleton")
-            && err.contains("`Hips`"),
+        err.contains("in/other.bvh does not share the skeleton of in/walk.bvh: line ")
+            && err.contains("-45"),
         "{err}"
     );
     assert!(!p.path("out/bad.glb").exists());

@@ -518,3 +518,54 @@ fn three_js_solvers_match_ik_rs_on_edge_cases() {
     let last = out.lines().last().unwrap_or("");
     assert!(last.starts_with("PASS "), "{out}");
 }
+
+/// Clips of one skeleton joined into one file (the Bandai Namco set shares one): the validator
+/// finds 0 errors and 0 warnings in every key mode, and the file holds one animation per clip.
+#[test]
+#[ignore = "needs ../shared"]
+fn several_clips_in_one_file_validate_clean() {
+    let t = tools();
+    let dir = tempfile::tempdir().unwrap();
+    let set = util::shared("corpus").join("bandai-namco-motiondataset-1");
+    let clips: Vec<PathBuf> = [
+        "dataset-1_walk_normal_001",
+        "dataset-1_run_happy_001",
+        "dataset-1_kick_normal_001",
+        "dataset-1_bow_old_001",
+    ]
+    .iter()
+    .map(|n| set.join(format!("{n}.bvh")))
+    .collect();
+    for (k, mode) in [
+        &["--keys", "all"][..],
+        &[],
+        &["--keys", "bounded", "--tolerance", "0.1%"],
+        &["--keys", "bounded", "--ik-targets"],
+    ]
+    .iter()
+    .enumerate()
+    {
+        let out = dir.path().join(format!("set{k}.glb"));
+        let o = util::bin()
+            .arg("convert")
+            .args(&clips)
+            .arg("-o")
+            .arg(&out)
+            .args(*mode)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{mode:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        t.validate_clean(&out).unwrap();
+        let doc = gltf::Gltf::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        assert_eq!(doc.animations().count(), clips.len(), "{mode:?}");
+        eprintln!(
+            "{mode:?}: {} clips, {} bytes, validator clean",
+            clips.len(),
+            std::fs::metadata(&out).unwrap().len()
+        );
+    }
+}

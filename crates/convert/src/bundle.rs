@@ -2,9 +2,10 @@
 //!
 //! Each clip is converted on its own into a GLB (see [`crate::convert`]); this stage joins them.
 //! The first clip's document is the base: its nodes, skin and inverse bind matrices are kept, and
-//! every other clip's animation is appended with its key data. The skeletons must agree (same
-//! nodes in the same hierarchy, same names, same inverse bind matrices); the first difference is
-//! an error. Where a later clip stores a node's translation or rotation as a constant in the node
+//! every other clip's animation is appended with its key data. The documents must agree (same
+//! nodes in the same hierarchy, same names, same skin joints); [`skeleton_difference`] compares
+//! the BVH skeletons themselves (rest offsets), as [`crate::convert::convert_files`] does before
+//! joining. The first difference is an error. Where a later clip stores a node's translation or rotation as a constant in the node
 //! itself (a track that does not move, or a bounded fit's static value) and that constant differs
 //! from the base's node, the clip gets a one-key track holding it, so every clip plays exactly as
 //! in its own file. Compressed (`EXT_meshopt_compression`) documents are not joined.
@@ -13,6 +14,7 @@ use gltf_json as json;
 use json::validation::{Checked::Valid, USize64};
 
 use crate::error::{Error, Result};
+use bvh2gltf_bvh::Bvh;
 
 /// One converted clip: its name (for errors) and its GLB bytes.
 pub struct Part<'a> {
@@ -45,31 +47,48 @@ fn read(part: &Part) -> Result<(json::Root, Vec<u8>)> {
     Ok((root, bin))
 }
 
-/// The float values of an accessor (tightly packed f32 in one view, as our writer stores them).
-fn floats(root: &json::Root, bin: &[u8], acc: usize) -> Option<Vec<f32>> {
-    let a = root.accessors.get(acc)?;
-    let view = root.buffer_views.get(a.buffer_view?.value())?;
-    let width = match a.type_ {
-        Valid(t) => t.multiplicity(),
-        _ => return None,
-    };
-    let start =
-        view.byte_offset.map_or(0, |o| o.0 as usize) + a.byte_offset.map_or(0, |o| o.0 as usize);
-    let len = a.count.0 as usize * width * 4;
-    let bytes = bin.get(start..start.checked_add(len)?)?;
-    Some(
-        bytes
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect(),
-    )
+/// The first way BVH skeleton `other` differs from `first`'s, if any: joint names, hierarchy,
+/// End Sites and rest offsets (to 1e-6 of their length). The offset of a joint with position
+/// channels in both is not compared: those channels place it (a capture's start, a standing
+/// height), and each clip keys its own.
+pub fn skeleton_difference(first: &Bvh, other: &Bvh) -> Option<String> {
+    if first.joints.len() != other.joints.len() {
+        return Some(format!(
+            "it has {} joints and End Sites, the first clip {}",
+            other.joints.len(),
+            first.joints.len()
+        ));
+    }
+    for (a, b) in first.joints.iter().zip(&other.joints) {
+        if a.name != b.name || a.end_site != b.end_site {
+            return Some(format!(
+                "line {}: `{}` where the first clip has `{}`",
+                b.line, b.name, a.name
+            ));
+        }
+        if a.parent != b.parent {
+            return Some(format!(
+                "line {}: `{}` hangs from another parent than in the first clip",
+                b.line, b.name
+            ));
+        }
+        if a.has_position() && b.has_position() {
+            continue;
+        }
+        let d = (0..3).fold(0.0f64, |m, k| m.max((a.offset[k] - b.offset[k]).abs()));
+        let len = (0..3).fold(0.0f64, |m, k| m.max(a.offset[k].abs()));
+        if d.is_nan() || d > 1e-6 * len.max(1e-9) {
+            return Some(format!(
+                "line {}: `{}` has OFFSET {:?}, in the first clip {:?}",
+                b.line, b.name, b.offset, a.offset
+            ));
+        }
+    }
+    None
 }
 
-/// The first way `other`'s skeleton differs from `base`'s, if any.
-fn skeleton_difference(
-    (base, base_bin): (&json::Root, &[u8]),
-    (other, other_bin): (&json::Root, &[u8]),
-) -> Option<String> {
+/// The first way `other`'s document differs from `base`'s in its nodes, if any.
+fn document_difference(base: &json::Root, other: &json::Root) -> Option<String> {
     let name = |r: &json::Root, i: usize| r.nodes[i].name.clone().unwrap_or_default();
     if base.nodes.len() != other.nodes.len() {
         return Some(format!(
@@ -109,31 +128,6 @@ fn skeleton_difference(
     };
     if joints(base) != joints(other) {
         return Some("its skin has other joints than the first clip's".to_string());
-    }
-    let ibm = |r: &json::Root, b: &[u8]| {
-        r.skins
-            .first()
-            .and_then(|s| s.inverse_bind_matrices)
-            .and_then(|a| floats(r, b, a.value()))
-    };
-    let (a, b) = (ibm(base, base_bin), ibm(other, other_bin));
-    if a != b {
-        let joints = joints(base);
-        let first = match (&a, &b) {
-            (Some(a), Some(b)) => a
-                .chunks(16)
-                .zip(b.chunks(16))
-                .position(|(x, y)| x != y)
-                .and_then(|k| joints.get(k).copied()),
-            _ => None,
-        };
-        return Some(match first {
-            Some(j) => format!(
-                "`{}` has another rest pose (OFFSET) than in the first clip",
-                name(base, j)
-            ),
-            None => "its rest pose differs from the first clip's".to_string(),
-        });
     }
     None
 }
@@ -186,7 +180,7 @@ pub fn bundle(parts: &[Part]) -> Result<Vec<u8>> {
         }
         names.push(part.name.to_string());
         let (other, other_bin) = read(part)?;
-        if let Some(d) = skeleton_difference((&root, &bin), (&other, &other_bin)) {
+        if let Some(d) = document_difference(&root, &other) {
             return Err(bad(format!(
                 "clip `{}` does not share the first clip's skeleton: {d}",
                 part.name

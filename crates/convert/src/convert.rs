@@ -729,6 +729,15 @@ pub fn convert_files(
         .iter()
         .map(|i| read_bvh(i, settings.strict))
         .collect::<Result<_>>()?;
+    for (input, bvh) in inputs.iter().zip(&bvhs).skip(1) {
+        if let Some(d) = bundle::skeleton_difference(&bvhs[0], bvh) {
+            return Err(Error::Usage(format!(
+                "{} does not share the skeleton of {}: {d}",
+                input.display(),
+                inputs[0].display()
+            )));
+        }
+    }
     let mut clips = Vec::with_capacity(inputs.len());
     for (input, bvh) in inputs.iter().zip(&bvhs) {
         let src = source(bvh, settings)?;
