@@ -524,6 +524,11 @@ fn encode_measured(
         }
         Compress::Meshopt => encode_meshopt(src, name, settings)?,
     };
+    let glb = if settings.preview_mesh {
+        crate::preview::with_preview_mesh(&glb, &c.model, c.height * c.conversion.scale)?
+    } else {
+        glb
+    };
     let error = measure_glb(&src.bvh, &glb, &c.conversion, c.height, output)?;
     let m = Measurement::new(error, c.height, c.conversion.scale, settings);
     if let Some(bound) = m.tolerance_units {
@@ -654,7 +659,9 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
             write::write_atomic(output, &done.glb)?;
             done.glb.len() as u64
         }
-        Format::Gltf if done.meshopt.is_some() => write::write_glb_as_gltf(&done.glb, output)?,
+        Format::Gltf if done.meshopt.is_some() || settings.preview_mesh => {
+            write::write_glb_as_gltf(&done.glb, output)?
+        }
         Format::Gltf => write::write_model(&done.prepared.model, output)?,
     };
     let input = input.display().to_string();

@@ -21,6 +21,7 @@ pub mod features;
 pub mod keys;
 pub mod measure;
 pub mod playback;
+pub mod preview;
 pub mod settings;
 pub mod units;
 pub mod write;

@@ -154,6 +154,8 @@ pub struct Settings {
     pub root_motion: RootMotion,
     /// With `root_motion` in-place or extract, remove the root's heading too.
     pub remove_heading: bool,
+    /// Add a skinned stick figure bound to the skin ([`crate::preview`]).
+    pub preview_mesh: bool,
 }
 
 impl Default for Settings {
@@ -178,6 +180,7 @@ impl Default for Settings {
             fps: None,
             root_motion: RootMotion::Keep,
             remove_heading: false,
+            preview_mesh: false,
         }
     }
 }
@@ -244,6 +247,7 @@ impl Settings {
             fps,
             root_motion,
             remove_heading,
+            preview_mesh,
         } = p;
         if let Some(v) = keys {
             self.keys = v;
@@ -308,6 +312,9 @@ impl Settings {
         if let Some(v) = remove_heading {
             self.remove_heading = v;
         }
+        if let Some(v) = preview_mesh {
+            self.preview_mesh = v;
+        }
     }
 
     /// These settings with a patch applied.
@@ -342,6 +349,7 @@ impl Settings {
             fps,
             root_motion,
             remove_heading,
+            preview_mesh,
         } = self;
         let FeatureSettings {
             detector,
@@ -399,6 +407,9 @@ impl Settings {
         }
         if *remove_heading {
             t.push_str(" remove_heading=true");
+        }
+        if *preview_mesh {
+            t.push_str(" preview_mesh=true");
         }
         t
     }
@@ -525,6 +536,13 @@ pub struct SettingsPatch {
         arg(long, num_args = 0, default_missing_value = "true")
     )]
     pub remove_heading: Option<bool>,
+    /// Add a small skinned stick figure bound to the skin, so the file plays visibly in a viewer
+    /// (one thin octahedron per bone, sized from the skeleton height) [default: off].
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, num_args = 0, default_missing_value = "true")
+    )]
+    pub preview_mesh: Option<bool>,
 }
 
 /// A non-empty animation name (command-line values).
@@ -577,6 +595,7 @@ impl SettingsPatch {
             fps,
             root_motion,
             remove_heading,
+            preview_mesh,
         } = later;
         fn take<T>(to: &mut Option<T>, v: Option<T>) {
             if v.is_some() {
@@ -604,6 +623,7 @@ impl SettingsPatch {
         take(&mut self.fps, fps);
         take(&mut self.root_motion, root_motion);
         take(&mut self.remove_heading, remove_heading);
+        take(&mut self.preview_mesh, preview_mesh);
     }
 }
 
