@@ -24,6 +24,7 @@ Examples:
   bvh2gltf convert mocap.bvh -o mocap.glb --threshold 40 --detector paper
   bvh2gltf convert zup.bvh -o zup.glb --up z
   bvh2gltf info samples/walk.bvh
+  bvh2gltf report samples/walk.bvh -o walk.html
   bvh2gltf build                       # pipeline.toml: samples/ -> out/
   bvh2gltf check --junit out/check.xml";
 
@@ -51,6 +52,15 @@ pub enum Command {
   bvh2gltf sweep samples --detectors angle --spaces world,root --csv sweep.csv --svg sweep.svg
   bvh2gltf sweep ../shared/corpus --tolerances 0.03%,0.1%,0.5% --compress none,meshopt")]
     Sweep(SweepArgs),
+    /// Convert one BVH file and write a self-contained HTML page showing what was kept: trajectories, error over time, worst poses.
+    #[command(after_help = "Examples:
+  bvh2gltf report walk.bvh -o walk.html
+  bvh2gltf report walk.bvh -o walk.html --keys bounded --tolerance 0.5% --glb walk.glb
+  bvh2gltf report walk.bvh -o walk.html --ik-targets
+
+The conversion takes the same settings as `convert`; the preview mesh is on (--glb writes the
+converted file the page describes).")]
+    Report(ReportArgs),
     /// Show a BVH file's skeleton tree, channels, frames, frame rate and detected units.
     #[command(after_help = "Examples:
   bvh2gltf info walk.bvh
@@ -106,6 +116,22 @@ pub struct ConvertArgs {
     /// Print the conversion report: 'json' (one object on stdout) or 'text' (one line on stderr).
     #[arg(long, value_enum, default_value = "text")]
     pub report: ReportFormat,
+}
+
+/// Arguments of `report`.
+#[derive(Debug, clap::Args)]
+pub struct ReportArgs {
+    /// The BVH file to convert and report on.
+    pub input: PathBuf,
+    /// The HTML page to write. Default: INPUT with .html.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Also write the converted file the page describes (.glb, or .gltf + .bin).
+    #[arg(long, value_name = "FILE")]
+    pub glb: Option<PathBuf>,
+    /// The conversion settings (as for `convert`; the preview mesh is on).
+    #[command(flatten)]
+    pub settings: SettingsPatch,
 }
 
 /// Arguments of `sweep`.
@@ -435,6 +461,7 @@ pub fn main() -> i32 {
     let result = match cli.command {
         Command::Convert(a) => run_convert(a),
         Command::Info(a) => run_info(a),
+        Command::Report(a) => run_report(a),
         Command::Sweep(a) => run_sweep(a),
         Command::Build(a) => return run_build(a),
         Command::Watch(a) => return run_watch(a),
@@ -478,6 +505,44 @@ fn run_convert(a: ConvertArgs) -> anyhow::Result<()> {
         }
         ReportFormat::Text => eprintln!("{}", shown(&report.summary_line())),
     }
+    Ok(())
+}
+
+fn run_report(a: ReportArgs) -> anyhow::Result<()> {
+    let output = a
+        .output
+        .clone()
+        .unwrap_or_else(|| a.input.with_extension("html"));
+    let mut settings = Settings::default().patched(&a.settings);
+    // the page is for looking at: the converted file carries the stick figure unless told not to
+    settings.preview_mesh = a.settings.preview_mesh.unwrap_or(true);
+    let page = bvh2gltf_pipeline::report::report(&a.input, &settings)?;
+    for w in &page.report.warnings {
+        eprintln!("bvh2gltf: warning: {}", shown(w));
+    }
+    create_parent(&output)?;
+    bvh2gltf_convert::write::write_atomic(&output, page.html.as_bytes())?;
+    if let Some(glb) = &a.glb {
+        create_parent(glb)?;
+        match bvh2gltf_convert::write::Format::from_path(glb) {
+            bvh2gltf_convert::write::Format::Glb => {
+                bvh2gltf_convert::write::write_atomic(glb, &page.glb)?
+            }
+            bvh2gltf_convert::write::Format::Gltf => {
+                bvh2gltf_convert::write::write_glb_as_gltf(&page.glb, glb).map(|_| ())?
+            }
+        }
+    }
+    eprintln!(
+        "{} -> {}: {}/{} frames kept, error max {:.3}% of height (worst {} at frame {})",
+        shown(&a.input.display().to_string()),
+        shown(&output.display().to_string()),
+        page.report.kept_frames,
+        page.report.frames,
+        page.report.error.sampler.max_pct,
+        shown(&page.report.error.sampler.max_joint),
+        page.report.error.sampler.max_frame
+    );
     Ok(())
 }
 

@@ -124,6 +124,27 @@ pub fn compare_with(
     height: f64,
     ik: bool,
 ) -> Result<ErrorStats, String> {
+    let names: Vec<String> = bvh.joints.iter().map(|j| j.name.clone()).collect();
+    let mut acc = ErrorAccumulator::default();
+    for_each_point(bvh, reference, rig, conv, ik, |i, j, err, _| {
+        acc.add(err, i, j)
+    })?;
+    Ok(acc.finish(height, conv.scale, &names))
+}
+
+/// Plays `rig` back at every BVH frame time (as float32; with the IK pass when `ik`) and calls
+/// `f(frame, joint, error, played)` for every joint: the distance (BVH units) between the
+/// played-back position `played` (mapped back into BVH space) and `reference[frame][joint]`.
+/// [`compare_with`] sums these; the HTML report draws them. Joints without a node of their name
+/// are an error.
+pub fn for_each_point(
+    bvh: &Bvh,
+    reference: &[Vec<DVec3>],
+    rig: &Rig,
+    conv: &Conversion,
+    ik: bool,
+    mut f: impl FnMut(usize, usize, f64, DVec3),
+) -> Result<(), String> {
     let matched = match_nodes(bvh, rig);
     if let Some(j) = matched.iter().position(|m| m.is_none()) {
         return Err(format!(
@@ -131,8 +152,6 @@ pub fn compare_with(
             bvh.joints[j].name
         ));
     }
-    let names: Vec<String> = bvh.joints.iter().map(|j| j.name.clone()).collect();
-    let mut acc = ErrorAccumulator::default();
     let mut scratch = Vec::new();
     let mut world = Vec::new();
     for (i, frame) in reference.iter().enumerate() {
@@ -146,10 +165,10 @@ pub fn compare_with(
         }
         for (j, (&want, m)) in frame.iter().zip(&matched).enumerate() {
             let got = conv.point_back(world[m.unwrap_or(0)]);
-            acc.add((got - want).length(), i, j);
+            f(i, j, (got - want).length(), got);
         }
     }
-    Ok(acc.finish(height, conv.scale, &names))
+    Ok(())
 }
 
 /// Bytes of a written file by what they hold.

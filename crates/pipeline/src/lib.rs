@@ -22,6 +22,8 @@ pub mod lock;
 pub mod log;
 pub mod manifest;
 pub mod paths;
+pub mod report;
+pub mod svg;
 pub mod sweep;
 pub mod validate;
 pub mod watch;

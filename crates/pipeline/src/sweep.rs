@@ -16,6 +16,8 @@ use bvh2gltf_convert::keys::{KeyMode, Space};
 use bvh2gltf_convert::measure::measure_glb;
 use bvh2gltf_convert::settings::{Compress, Tolerance};
 use bvh2gltf_convert::write;
+
+use crate::svg;
 use bvh2gltf_convert::Settings;
 
 use crate::log::Log;
@@ -364,34 +366,44 @@ pub fn svg(rows: &[Row]) -> String {
         * 1.1;
     let x = |v: f64| m + (w - 2.0 * m) * v / 100.0;
     let y = |v: f64| h - m - (h - 2.0 * m) * v / ymax;
-    let colors = [
-        "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2",
-    ];
-    let mut s = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"11\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n");
-    let _ = writeln!(s, "<line x1=\"{m}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/><line x1=\"{m}\" y1=\"{m}\" x2=\"{m}\" y2=\"{}\" stroke=\"black\"/>", h - m, w - m, h - m, h - m);
+    let mut s = svg::open(w, h, "");
+    svg::axes(&mut s, m, m, w - m, h - m);
     for k in 0..=10 {
         let v = k as f64 * 10.0;
-        let _ = writeln!(
-            s,
-            "<text x=\"{:.1}\" y=\"{}\" text-anchor=\"middle\">{v}</text>",
-            x(v),
-            h - m + 15.0
+        svg::text(
+            &mut s,
+            format!("{:.1}", x(v)),
+            h - m + 15.0,
+            Some("middle"),
+            "",
+            &v.to_string(),
         );
         let e = ymax * k as f64 / 10.0;
-        let _ = writeln!(
-            s,
-            "<text x=\"{}\" y=\"{:.1}\" text-anchor=\"end\">{e:.2}</text>",
+        svg::text(
+            &mut s,
             m - 5.0,
-            y(e) + 4.0
+            format!("{:.1}", y(e) + 4.0),
+            Some("end"),
+            "",
+            &format!("{e:.2}"),
         );
     }
-    let _ = writeln!(
-        s,
-        "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">frames removed (%)</text>",
+    svg::text(
+        &mut s,
         w / 2.0,
-        h - 15.0
+        h - 15.0,
+        Some("middle"),
+        "",
+        "frames removed (%)",
     );
-    let _ = writeln!(s, "<text x=\"15\" y=\"{}\" transform=\"rotate(-90 15 {})\" text-anchor=\"middle\">mean error (% of skeleton height)</text>", h / 2.0, h / 2.0);
+    svg::text(
+        &mut s,
+        15,
+        h / 2.0,
+        Some("middle"),
+        &format!(" transform=\"rotate(-90 15 {})\"", h / 2.0),
+        "mean error (% of skeleton height)",
+    );
     let last = series.len() - 1;
     for (i, (label, pts)) in series.iter().enumerate() {
         // one colour per detector/space; the IK variant is dashed; the paper is black
@@ -399,7 +411,7 @@ pub fn svg(rows: &[Row]) -> String {
             ("#000000", "6,3")
         } else {
             (
-                colors[(i / 2) % colors.len()],
+                svg::COLORS[(i / 2) % svg::COLORS.len()],
                 if i % 2 == 1 { "4,3" } else { "none" },
             )
         };
@@ -407,14 +419,21 @@ pub fn svg(rows: &[Row]) -> String {
             .iter()
             .map(|p| format!("{:.1},{:.1}", x(p.0), y(p.1)))
             .collect();
-        let _ = writeln!(s, "<polyline fill=\"none\" stroke=\"{c}\" stroke-width=\"1.5\" stroke-dasharray=\"{dash}\" points=\"{}\"/>", path.join(" "));
+        svg::polyline(&mut s, &path, c, 1.5, dash, "");
         for p in pts {
-            let _ = writeln!(s, "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"2.5\" fill=\"{c}\"><title>{label} {}deg: {:.1}% removed, {:.3}% error</title></circle>", x(p.0), y(p.1), p.2, p.0, p.1);
+            svg::circle(
+                &mut s,
+                format!("{:.1}", x(p.0)),
+                format!("{:.1}", y(p.1)),
+                2.5,
+                c,
+                "",
+                &format!("{label} {}deg: {:.1}% removed, {:.3}% error", p.2, p.0, p.1),
+            );
         }
-        let ly = m + 14.0 * i as f64;
-        let _ = writeln!(s, "<line x1=\"{}\" y1=\"{:.1}\" x2=\"{}\" y2=\"{:.1}\" stroke=\"{c}\" stroke-width=\"2\" stroke-dasharray=\"{dash}\"/><text x=\"{}\" y=\"{:.1}\">{label}</text>", m + 8.0, ly + 5.0, m + 28.0, ly + 5.0, m + 33.0, ly + 9.0);
+        svg::legend(&mut s, m + 8.0, m + 14.0 * i as f64, c, dash, label);
     }
-    s.push_str("</svg>\n");
+    svg::close(&mut s);
     s
 }
 
