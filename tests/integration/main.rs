@@ -17,5 +17,7 @@ mod features;
 mod gltf_input;
 mod malformed;
 mod pipeline;
+mod preview;
+mod report;
 #[cfg(unix)]
 mod watch;

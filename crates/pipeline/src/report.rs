@@ -249,46 +249,47 @@ fn time(i: usize, frame_time: f64) -> f64 {
     key_time(i, frame_time) as f64
 }
 
-/// A time chart frame: axes, ticks and labels; returns the x and y scales.
-#[allow(clippy::too_many_arguments)]
-fn time_chart(
-    s: &mut String,
-    w: f64,
-    h: f64,
-    duration: f64,
-    lo: f64,
-    hi: f64,
-    y_label: &str,
-    title: &str,
-) -> (Scale, Scale) {
-    let (left, right, top, bottom) = (60.0, w - 20.0, 24.0, h - 34.0);
-    let x = Scale {
+/// Left and right edges of the time plots, in pixels.
+const LEFT: f64 = 60.0;
+
+/// The time scale of a chart `w` pixels wide.
+fn time_scale(w: f64, duration: f64) -> Scale {
+    Scale {
         lo: 0.0,
         hi: duration,
-        from: left,
-        to: right,
-    };
-    let y = Scale {
-        lo,
-        hi,
-        from: bottom,
-        to: top,
-    };
-    svg::axes(s, left, top, right, bottom);
-    for t in svg::ticks(0.0, duration, 10) {
+        from: LEFT,
+        to: w - 20.0,
+    }
+}
+
+/// Axes, grid and tick labels of one plot area (`x`: time; `y`: values, `from` at the bottom);
+/// time tick labels only when `time_labels`.
+fn plot_area(s: &mut String, x: &Scale, y: &Scale, time_labels: bool, y_label: &str) {
+    svg::axes(s, x.from, y.to, x.to, y.from);
+    if time_labels {
+        for t in svg::ticks(x.lo, x.hi, 10) {
+            svg::text(
+                s,
+                format!("{:.1}", x.at(t)),
+                y.from + 14.0,
+                Some("middle"),
+                "",
+                &format!("{}", round_tick(t)),
+            );
+        }
         svg::text(
             s,
-            format!("{:.1}", x.at(t)),
-            bottom + 14.0,
+            (x.from + x.to) / 2.0,
+            y.from + 28.0,
             Some("middle"),
             "",
-            &format!("{t}"),
+            "time (s)",
         );
     }
-    for v in svg::ticks(lo, hi, 4) {
+    for v in svg::ticks(y.lo, y.hi, 3) {
         svg::text(
             s,
-            left - 5.0,
+            x.from - 5.0,
             format!("{:.1}", y.at(v) + 4.0),
             Some("end"),
             "",
@@ -296,24 +297,34 @@ fn time_chart(
         );
         svg::line(
             s,
-            left,
+            x.from,
             format!("{:.1}", y.at(v)),
-            right,
+            x.to,
             format!("{:.1}", y.at(v)),
             " stroke=\"#eee\"",
         );
     }
-    svg::text(
-        s,
-        (left + right) / 2.0,
-        h - 4.0,
-        Some("middle"),
-        "",
-        "time (s)",
-    );
-    svg::text(s, left, 14.0, None, " font-weight=\"bold\"", title);
-    svg::text(s, right, 14.0, Some("end"), "", y_label);
-    (x, y)
+    if !y_label.is_empty() {
+        let mid = (y.from + y.to) / 2.0;
+        svg::text(
+            s,
+            14,
+            format!("{mid:.1}"),
+            Some("middle"),
+            &format!(" transform=\"rotate(-90 14 {mid:.1})\""),
+            y_label,
+        );
+    }
+}
+
+/// A chart's title at the top left and its legend entries in a row at the top right.
+fn header(s: &mut String, w: f64, title: &str, legend: &[(&str, &str, String)]) {
+    svg::text(s, LEFT, 14.0, None, " font-weight=\"bold\"", title);
+    let mut x = w - 20.0;
+    for (c, dash, label) in legend.iter().rev() {
+        x -= 34.0 + 6.0 * label.chars().count() as f64;
+        svg::legend(s, x, 5.0, c, dash, label);
+    }
 }
 
 /// A tick value without float noise (0.30000000000000004 -> 0.3).
@@ -364,16 +375,21 @@ fn curve(
     svg::polyline(s, &pts, stroke, 1.2, dash, &attrs);
 }
 
-/// Marks of the key times: a faint vertical line each, `class="key"` with the time in `data-t`.
-fn key_marks(s: &mut String, x: &Scale, y: &Scale, keys: &[f32]) {
-    s.push_str("<g class=\"keys\" stroke=\"#f4a261\" stroke-width=\"1\" opacity=\"0.6\">\n");
+/// Colour of the key-time marks.
+const KEY_COLOR: &str = "#f4a261";
+
+/// Marks of the key times from pixel row `bottom` up to `top`: a faint vertical line each,
+/// `class="key"` with the time in `data-t`.
+fn key_marks(s: &mut String, x: &Scale, bottom: f64, top: f64, keys: &[f32]) {
+    let _ = writeln!(
+        s,
+        "<g class=\"keys\" stroke=\"{KEY_COLOR}\" stroke-width=\"1\" opacity=\"0.6\">"
+    );
     for &t in keys {
         let _ = writeln!(
             s,
-            "<line class=\"key\" data-t=\"{t}\" x1=\"{0:.1}\" y1=\"{1:.1}\" x2=\"{0:.1}\" y2=\"{2:.1}\"/>",
+            "<line class=\"key\" data-t=\"{t}\" x1=\"{0:.1}\" y1=\"{bottom:.1}\" x2=\"{0:.1}\" y2=\"{top:.1}\"/>",
             x.at(t as f64),
-            y.from,
-            y.to
         );
     }
     s.push_str("</g>\n");
@@ -383,7 +399,7 @@ fn key_marks(s: &mut String, x: &Scale, y: &Scale, keys: &[f32]) {
 fn error_chart(inp: &Inputs) -> String {
     let r = inp.report;
     let ft = inp.bvh.frame_time;
-    let (w, h) = (PLOT_W + 80.0, 260.0);
+    let (w, h) = (PLOT_W + 80.0, 250.0);
     let all = inp
         .sampler
         .max_pct
@@ -399,17 +415,15 @@ fn error_chart(inp: &Inputs) -> String {
             r.error.sampler.max_pct
         ),
     );
-    let (x, y) = time_chart(
-        &mut s,
-        w,
-        h,
-        r.duration.max(ft),
-        0.0,
-        hi.max(1e-6),
-        "% of skeleton height",
-        "restoration error: largest joint error per frame",
-    );
-    key_marks(&mut s, &x, &y, inp.keys);
+    let x = time_scale(w, r.duration.max(ft));
+    let y = Scale {
+        lo: 0.0,
+        hi: hi.max(1e-6),
+        from: h - 40.0,
+        to: 28.0,
+    };
+    plot_area(&mut s, &x, &y, true, "% of height");
+    key_marks(&mut s, &x, y.from, y.to, inp.keys);
     curve(
         &mut s,
         &x,
@@ -450,75 +464,80 @@ fn error_chart(inp: &Inputs) -> String {
             ),
         );
     }
-    legend.push(("#f4a261", "none", format!("{} key times", inp.keys.len())));
-    for (k, (c, dash, label)) in legend.iter().enumerate() {
-        svg::legend(&mut s, x.to - 200.0, 28.0 + 14.0 * k as f64, c, dash, label);
-    }
+    legend.push((KEY_COLOR, "none", format!("{} key times", inp.keys.len())));
+    header(&mut s, w, "largest joint error per frame", &legend);
     svg::close(&mut s);
     s
 }
 
-/// One chart per effector: x, y, z of the original (solid) and the played-back file (dashed).
+/// One chart per effector, a row per axis: the original (solid) and the played-back file
+/// (dashed), each row on its own scale, the key times across all rows.
 fn trajectory_chart(inp: &Inputs, joint: usize, units: &str) -> String {
     let r = inp.report;
     let ft = inp.bvh.frame_time;
-    let (w, h) = (PLOT_W + 80.0, 220.0);
+    let (w, row) = (PLOT_W + 80.0, 92.0);
+    let (top, gap) = (26.0, 8.0);
+    let h = top + 3.0 * row + 2.0 * gap + 34.0;
     let axis = |set: &[Vec<DVec3>], k: usize| -> Vec<f64> {
         set.iter()
             .map(|f| f.get(joint).map_or(f64::NAN, |p| p[k]))
             .collect()
     };
-    let orig: Vec<Vec<f64>> = (0..3).map(|k| axis(inp.original, k)).collect();
-    let played: Vec<Vec<f64>> = (0..3).map(|k| axis(&inp.sampler.positions, k)).collect();
-    let (lo, hi) = range(orig.iter().chain(&played).flatten().copied());
     let name = &inp.bvh.joints[joint].name;
     let mut s = svg::open(
         w,
         h,
         &format!(" class=\"trajectory\" data-joint=\"{}\"", esc(name)),
     );
-    let (x, y) = time_chart(
-        &mut s,
-        w,
-        h,
-        r.duration.max(ft),
-        lo,
-        hi,
-        &format!("world position ({units})"),
-        &format!("{name}: trajectory"),
-    );
-    key_marks(&mut s, &x, &y, inp.keys);
+    let x = time_scale(w, r.duration.max(ft));
     let colors = [svg::COLORS[1], svg::COLORS[2], svg::COLORS[0]];
-    for (k, axis) in ["x", "y", "z"].iter().enumerate() {
+    let bottom = top + 3.0 * row + 2.0 * gap;
+    key_marks(&mut s, &x, bottom, top, inp.keys);
+    for (k, label) in ["x", "y", "z"].iter().enumerate() {
+        let orig = axis(inp.original, k);
+        let played = axis(&inp.sampler.positions, k);
+        let (lo, hi) = range(orig.iter().chain(&played).copied());
+        let row_top = top + k as f64 * (row + gap);
+        let y = Scale {
+            lo,
+            hi,
+            from: row_top + row,
+            to: row_top,
+        };
+        plot_area(&mut s, &x, &y, k == 2, &format!("{label} ({units})"));
         curve(
             &mut s,
             &x,
             &y,
             ft,
-            &orig[k],
+            &orig,
             colors[k],
             "none",
-            &format!(" class=\"original {axis}\""),
+            &format!(" class=\"original {label}\""),
         );
         curve(
             &mut s,
             &x,
             &y,
             ft,
-            &played[k],
-            colors[k],
-            "5,3",
-            &format!(" class=\"restored {axis}\" opacity=\"0.8\""),
-        );
-        svg::legend(
-            &mut s,
-            x.to - 150.0,
-            28.0 + 14.0 * k as f64,
-            colors[k],
-            "none",
-            &format!("{axis} (dashed: played back)"),
+            &played,
+            "#000000",
+            "3,3",
+            &format!(" class=\"restored {label}\" opacity=\"0.7\""),
         );
     }
+    header(
+        &mut s,
+        w,
+        &format!("{name}: world position"),
+        &[
+            (colors[0], "none", "x".to_string()),
+            (colors[1], "none", "y".to_string()),
+            (colors[2], "none", "z (solid: original)".to_string()),
+            ("#000000", "3,3", "played back".to_string()),
+            (KEY_COLOR, "none", format!("{} key times", inp.keys.len())),
+        ],
+    );
     svg::close(&mut s);
     s
 }
@@ -544,9 +563,11 @@ pub fn worst_frames(max_pct: &[f64]) -> Vec<usize> {
 fn pose_strip(inp: &Inputs) -> String {
     let frames = worst_frames(&inp.sampler.max_pct);
     let panel = 150.0;
+    let per_row = 3usize;
+    let rows = frames.len().div_ceil(per_row).max(1);
     let (w, h) = (
-        (2.0 * panel + 12.0) * frames.len().max(1) as f64,
-        panel + 36.0,
+        (2.0 * panel + 12.0) * frames.len().clamp(1, per_row) as f64,
+        (panel + 40.0) * rows as f64,
     );
     let parents: Vec<Option<usize>> = inp.bvh.joints.iter().map(|j| j.parent).collect();
     // one scale for every panel: the largest extent of any drawn pose
@@ -570,7 +591,8 @@ fn pose_strip(inp: &Inputs) -> String {
             hi = hi.max(*p);
         }
         let c = (lo + hi) / 2.0;
-        let x0 = k as f64 * (2.0 * panel + 12.0);
+        let x0 = (k % per_row) as f64 * (2.0 * panel + 12.0);
+        let y0 = (k / per_row) as f64 * (panel + 40.0);
         let joint = inp
             .bvh
             .joints
@@ -578,15 +600,16 @@ fn pose_strip(inp: &Inputs) -> String {
             .map_or("", |j| j.name.as_str());
         for (v, view) in ["front", "side"].iter().enumerate() {
             let ox = x0 + v as f64 * panel + panel / 2.0;
-            let oy = 20.0 + panel / 2.0;
+            let oy = y0 + 20.0 + panel / 2.0;
             let project = |p: DVec3| -> (f64, f64) {
                 let horizontal = if v == 0 { p.x - c.x } else { c.z - p.z };
                 (ox + horizontal * px, oy - (p.y - c.y) * px)
             };
             let _ = writeln!(
                 s,
-                "<rect x=\"{:.1}\" y=\"20\" width=\"{}\" height=\"{panel}\" fill=\"#fafafa\" stroke=\"#ddd\"/>",
+                "<rect x=\"{:.1}\" y=\"{}\" width=\"{}\" height=\"{panel}\" fill=\"#fafafa\" stroke=\"#ddd\"/>",
                 x0 + v as f64 * panel,
+                y0 + 20.0,
                 panel - 4.0
             );
             for (set, stroke, width, class) in [
@@ -616,7 +639,7 @@ fn pose_strip(inp: &Inputs) -> String {
             svg::text(
                 &mut s,
                 ox,
-                panel + 30.0,
+                y0 + panel + 32.0,
                 Some("middle"),
                 " fill=\"#666\"",
                 view,
@@ -625,7 +648,7 @@ fn pose_strip(inp: &Inputs) -> String {
         svg::text(
             &mut s,
             x0 + 4.0,
-            14.0,
+            y0 + 14.0,
             None,
             &format!(" data-frame=\"{f}\""),
             &format!(
