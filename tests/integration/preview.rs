@@ -45,7 +45,7 @@ struct Figure {
 }
 
 fn figure(path: &Path) -> Figure {
-    let (doc, buffers, _) = gltf::import(path).unwrap();
+    let (doc, buffers) = util::import(path);
     let nodes: Vec<gltf::Node> = doc.nodes().filter(|n| n.mesh().is_some()).collect();
     assert_eq!(nodes.len(), 1, "one mesh node");
     let node = &nodes[0];
@@ -104,7 +104,7 @@ fn off_by_default_and_on_a_stick_figure_ending_at_the_joints() {
     let with = dir.path().join("with.glb");
     let a = convert(&sample("walk.bvh"), &plain, &[]);
     let b = convert(&sample("walk.bvh"), &with, &["--preview-mesh"]);
-    let (doc, _, _) = gltf::import(&plain).unwrap();
+    let (doc, _) = util::import(&plain);
     assert_eq!(doc.meshes().count(), 0, "no mesh unless asked");
     // the animation and its error are the same with the mesh
     assert_eq!(a["error"], b["error"]);
@@ -209,7 +209,7 @@ fn pipeline_preview_mesh_key_builds_with_the_mesh_and_rebuilds_when_it_changes()
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
-        let (doc, _, _) = gltf::import(root.join("out/wave.glb")).unwrap();
+        let (doc, _) = util::import(&root.join("out/wave.glb"));
         doc.meshes().count()
     };
     toml(true);

@@ -63,7 +63,7 @@ fn svgs(html: &str) -> Vec<&str> {
 
 /// Distinct key times of every animation channel of a file, ascending.
 fn file_key_times(glb: &Path) -> Vec<f32> {
-    let (doc, buffers, _) = gltf::import(glb).unwrap();
+    let (doc, buffers) = util::import(glb);
     let mut t: Vec<f32> = Vec::new();
     for anim in doc.animations() {
         for ch in anim.channels() {
@@ -157,7 +157,7 @@ fn check_page(input: &Path, flags: &[&str]) {
                 .descendants()
                 .find(|n| n.has_tag_name("polyline") && has_class(n, "sampler"))
                 .unwrap();
-            let top = pl
+            let points: Vec<(f64, f64)> = pl
                 .attribute("points")
                 .unwrap()
                 .split(' ')
@@ -165,14 +165,18 @@ fn check_page(input: &Path, flags: &[&str]) {
                     let (x, y) = p.split_once(',').unwrap();
                     (x.parse::<f64>().unwrap(), y.parse::<f64>().unwrap())
                 })
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .unwrap();
+                .collect();
+            let top = points.iter().map(|p| p.1).fold(f64::MAX, f64::min);
             let worst = root.descendants().find(|n| has_class(n, "worst")).unwrap();
             let cx: f64 = worst.attribute("cx").unwrap().parse().unwrap();
             let cy: f64 = worst.attribute("cy").unwrap().parse().unwrap();
+            // (several frames may share the maximum: the circle is on one of them)
+            assert!((top - cy).abs() < 0.11, "circle at y {cy}, curve top {top}");
             assert!(
-                (top.0 - cx).abs() < 0.11 && (top.1 - cy).abs() < 0.11,
-                "{top:?} vs ({cx}, {cy})"
+                points
+                    .iter()
+                    .any(|p| (p.0 - cx).abs() < 0.11 && (p.1 - cy).abs() < 0.11),
+                "the circle ({cx}, {cy}) is on the curve"
             );
             match json["error"]["ik"]["max_pct"].as_f64() {
                 Some(ik_max) => {
@@ -237,7 +241,7 @@ fn a_trimmed_resampled_clip_is_reported_as_converted() {
 fn report_writes_the_preview_mesh_file_and_fails_cleanly() {
     let dir = tempfile::tempdir().unwrap();
     let (_, glb) = report(&sample("walk.bvh"), dir.path(), &[]);
-    let (doc, _, _) = gltf::import(&glb).unwrap();
+    let (doc, _) = util::import(&glb);
     assert_eq!(doc.meshes().count(), 1, "report turns the preview mesh on");
     let out = util::bin()
         .arg("report")

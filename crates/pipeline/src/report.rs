@@ -162,6 +162,7 @@ pub fn report(input: &Path, settings: &Settings) -> Result<Page> {
         sampler: &sampler,
         ik: ik.as_ref(),
         keys: &keys,
+        preview: settings.preview_mesh,
     });
     Ok(Page {
         html,
@@ -191,6 +192,8 @@ struct Inputs<'a> {
     sampler: &'a Playback,
     ik: Option<&'a Playback>,
     keys: &'a [f32],
+    /// The file carries the preview mesh.
+    preview: bool,
 }
 
 /// A percentage for people: 3 decimals, or scientific when that small.
@@ -613,8 +616,8 @@ fn pose_strip(inp: &Inputs) -> String {
                 panel - 4.0
             );
             for (set, stroke, width, class) in [
-                (&inp.original[f], "#222", 2.2, "original"),
-                (&inp.sampler.positions[f], svg::COLORS[1], 1.4, "restored"),
+                (&inp.original[f], "#9a9a9a", 3.2, "original"),
+                (&inp.sampler.positions[f], svg::COLORS[1], 1.3, "restored"),
             ] {
                 let _ = writeln!(
                     s,
@@ -666,6 +669,7 @@ fn pose_strip(inp: &Inputs) -> String {
 /// The summary table of the conversion report.
 fn summary(inp: &Inputs) -> String {
     let r = inp.report;
+    let preview = inp.preview;
     let e = &r.error.sampler;
     let mut rows: Vec<(&str, String)> = vec![
         ("input", r.input.clone()),
@@ -696,7 +700,15 @@ fn summary(inp: &Inputs) -> String {
         ),
         (
             "bytes",
-            format!("{} (with the preview mesh when on)", r.bytes),
+            format!(
+                "{} (the file this page played back{})",
+                r.bytes,
+                if preview {
+                    ", with the preview mesh"
+                } else {
+                    ""
+                }
+            ),
         ),
         (
             "error (sampler)",
@@ -776,7 +788,7 @@ fn page(inp: &Inputs) -> String {
         r.error.sampler.max_frame,
         pct(r.error.sampler.max_pct)
     );
-    s.push_str("<h2>Worst frames</h2>\n<p class=\"note\">Stick figures from the BVH forward kinematics (dark) and the played-back file (red), orthographic, front (x right, y up) and side (looking from +x).</p>\n");
+    s.push_str("<h2>Worst frames</h2>\n<p class=\"note\">Stick figures from the BVH forward kinematics (grey, wide) and the played-back file (red, thin), orthographic, front (x right, y up) and side (looking from +x).</p>\n");
     s.push_str(&pose_strip(inp));
     s.push_str("<h2>Effector trajectories</h2>\n<p class=\"note\">World position over time: original solid, played back dashed; orange lines are the key times.</p>\n");
     let mut seen = Vec::new();

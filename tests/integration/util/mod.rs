@@ -29,6 +29,14 @@ pub fn shared(sub: &str) -> PathBuf {
     p
 }
 
+/// A glTF or GLB file's document and buffers (read as the runtime reads them).
+pub fn import(path: &Path) -> (gltf::Document, Vec<Vec<u8>>) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let g = gltf::Gltf::from_slice(&bytes).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let buffers = bvh2gltf_runtime::load::load_buffers(&g, path).unwrap();
+    (g.document, buffers)
+}
+
 /// Every `.bvh` below a folder, sorted.
 pub fn bvh_files(dir: &Path) -> Vec<PathBuf> {
     let mut out: Vec<PathBuf> = walkdir::WalkDir::new(dir)
