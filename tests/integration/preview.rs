@@ -357,6 +357,7 @@ fn three_js_skins_the_preview_mesh_as_the_bvh_forward_kinematics_predicts() {
         .output()
         .unwrap_or_else(|e| panic!("cannot run node: {e}"));
     let text = String::from_utf8_lossy(&out.stdout);
+    eprintln!("three.js: {}", text.trim());
     assert!(
         out.status.success(),
         "{text}\n{}",

@@ -266,5 +266,9 @@ fn corpus_pages_agree_with_their_conversions() {
     let files = util::corpus();
     for f in files.iter().step_by(9) {
         check_page(f, &[]);
+        eprintln!(
+            "report page of {} agrees with its conversion",
+            util::short(f)
+        );
     }
 }

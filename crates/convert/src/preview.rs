@@ -73,7 +73,8 @@ pub fn build(model: &Model, height: f64) -> PreviewMesh {
             continue;
         };
         let len = (b - a).length();
-        if !(len > 1e-6 * height) || p > usize::from(u16::MAX) {
+        // (a NaN length is left out too)
+        if len.is_nan() || len <= 1e-6 * height || p > usize::from(u16::MAX) {
             continue;
         }
         let radius = (0.1 * len)

@@ -58,18 +58,27 @@ struct Playback {
     positions: Vec<Vec<DVec3>>,
 }
 
-/// Plays the rig back at every frame and collects [`Playback`] figures; `keep_positions` keeps
-/// the played-back points too.
-fn play(
-    bvh: &Bvh,
-    reference: &[Vec<DVec3>],
-    rig: &Rig,
-    conv: &Conversion,
+/// What a playback compares: the clip, its FK reference, the file's rig and the conversion.
+struct Player<'a> {
+    bvh: &'a Bvh,
+    reference: &'a [Vec<DVec3>],
+    rig: &'a Rig,
+    conv: &'a Conversion,
     height: f64,
-    ik: bool,
-    keep_positions: bool,
-    path: &Path,
-) -> Result<Playback> {
+    path: &'a Path,
+}
+
+/// Plays the rig back at every frame (with the IK pass when `ik`) and collects [`Playback`]
+/// figures; `keep_positions` keeps the played-back points too.
+fn play(p: &Player, ik: bool, keep_positions: bool) -> Result<Playback> {
+    let Player {
+        bvh,
+        reference,
+        rig,
+        conv,
+        height,
+        path,
+    } = *p;
     let frames = reference.len();
     let joints = bvh.joints.len();
     // the same rule as the measurement's accumulator: NaN counts as infinite, the first of equal
@@ -126,29 +135,19 @@ pub fn report(input: &Path, settings: &Settings) -> Result<Page> {
     let conv = Conversion::new(report.scale, settings.up);
     let rig = Rig::from_slice(&converted.glb, input)?;
     let reference = skeleton::world_positions(bvh);
-    let sampler = play(
+    let player = Player {
         bvh,
-        &reference,
-        &rig,
-        &conv,
-        report.height,
-        false,
-        true,
-        input,
-    )?;
+        reference: &reference,
+        rig: &rig,
+        conv: &conv,
+        height: report.height,
+        path: input,
+    };
+    let sampler = play(&player, false, true)?;
     let ik = if rig.ik.is_empty() {
         None
     } else {
-        Some(play(
-            bvh,
-            &reference,
-            &rig,
-            &conv,
-            report.height,
-            true,
-            false,
-            input,
-        )?)
+        Some(play(&player, true, false)?)
     };
     let original: Vec<Vec<DVec3>> = reference
         .iter()
@@ -359,8 +358,7 @@ fn curve(
     y: &Scale,
     frame_time: f64,
     values: &[f64],
-    stroke: &str,
-    dash: &str,
+    (stroke, dash): (&str, &str),
     attrs: &str,
 ) {
     let pts: Vec<String> = thinned(values)
@@ -433,8 +431,7 @@ fn error_chart(inp: &Inputs) -> String {
         &y,
         ft,
         &inp.sampler.max_pct,
-        svg::COLORS[1],
-        "none",
+        (svg::COLORS[1], "none"),
         " class=\"error sampler\"",
     );
     let mut legend = vec![(svg::COLORS[1], "none", "sampler (LINEAR keys)".to_string())];
@@ -445,8 +442,7 @@ fn error_chart(inp: &Inputs) -> String {
             &y,
             ft,
             &ik.max_pct,
-            svg::COLORS[0],
-            "4,3",
+            (svg::COLORS[0], "4,3"),
             " class=\"error ik\"",
         );
         legend.push((svg::COLORS[0], "4,3", "sampler + IK pass".to_string()));
@@ -514,8 +510,7 @@ fn trajectory_chart(inp: &Inputs, joint: usize, units: &str) -> String {
             &y,
             ft,
             &orig,
-            colors[k],
-            "none",
+            (colors[k], "none"),
             &format!(" class=\"original {label}\""),
         );
         curve(
@@ -524,8 +519,7 @@ fn trajectory_chart(inp: &Inputs, joint: usize, units: &str) -> String {
             &y,
             ft,
             &played,
-            "#000000",
-            "3,3",
+            ("#000000", "3,3"),
             &format!(" class=\"restored {label}\" opacity=\"0.7\""),
         );
     }

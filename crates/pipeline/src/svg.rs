@@ -147,7 +147,7 @@ impl Scale {
 
 /// About `n` round tick values (1, 2 or 5 times a power of ten apart) covering `[lo, hi]`.
 pub fn ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
-    if !(hi > lo) || !lo.is_finite() || !hi.is_finite() || n == 0 {
+    if hi <= lo || !lo.is_finite() || !hi.is_finite() || n == 0 {
         return vec![lo];
     }
     let raw = (hi - lo) / n as f64;
