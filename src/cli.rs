@@ -263,6 +263,9 @@ pub struct BuildArgs {
     /// Fail (exit 2) instead of waiting when another bvh2gltf is working on the output root.
     #[arg(long)]
     pub no_wait: bool,
+    /// Also write an HTML page with a row per asset linking to a report of each (FILE.reports/ beside it).
+    #[arg(long, value_name = "FILE")]
+    pub html: Option<PathBuf>,
 }
 
 /// Arguments of `watch`.
@@ -288,6 +291,9 @@ pub struct CheckArgs {
     /// Write a JUnit XML report (one testcase per asset) to FILE.
     #[arg(long, value_name = "FILE")]
     pub junit: Option<PathBuf>,
+    /// Also write an HTML page with a row per asset and its verdict, linking to a report of each (FILE.reports/ beside it).
+    #[arg(long, value_name = "FILE")]
+    pub html: Option<PathBuf>,
 }
 
 /// The environment variable of the test hook that stops `build` at a named point
@@ -340,7 +346,11 @@ fn run_build(a: BuildArgs) -> i32 {
             for line in summary.lines() {
                 log.always(&line);
             }
-            i32::from(!summary.ok())
+            let html = match &a.html {
+                Some(p) => write_html(&config, p, &|_| None),
+                None => 0,
+            };
+            i32::from(!summary.ok()).max(html)
         }
         Err(e) => pipeline_error(e),
     }
@@ -385,8 +395,45 @@ fn run_check(a: CheckArgs) -> i32 {
         Ok(r) => r,
         Err(e) => return pipeline_error(e),
     };
+    let html = match &a.html {
+        Some(p) => write_html(&config, p, &|name| {
+            report
+                .assets
+                .iter()
+                .find(|x| x.input == name)
+                .map(|x| (x.pass, x.reasons.join("; ")))
+        }),
+        None => 0,
+    };
     match write_check(&a, &report) {
-        Ok(()) => i32::from(!report.ok()),
+        Ok(()) => i32::from(!report.ok()).max(html),
+        Err(e) => {
+            eprintln!("bvh2gltf: error: {}", shown(&e.to_string()));
+            1
+        }
+    }
+}
+
+/// Writes the `--html` index of `build` or `check` and says where; returns 1 when it could not be
+/// written, else 0 (inputs that fail to convert are rows of the page, and fail the command anyway).
+fn write_html(
+    config: &bvh2gltf_pipeline::config::Config,
+    path: &std::path::Path,
+    verdict: &(dyn Fn(&str) -> bvh2gltf_pipeline::report::Verdict + Sync),
+) -> i32 {
+    match bvh2gltf_pipeline::report::write_index(config, path, verdict) {
+        Ok((pages, failed)) => {
+            eprintln!(
+                "bvh2gltf: wrote {} ({pages} reports{})",
+                shown(&path.display().to_string()),
+                if failed > 0 {
+                    format!(", {failed} inputs not converted")
+                } else {
+                    String::new()
+                }
+            );
+            0
+        }
         Err(e) => {
             eprintln!("bvh2gltf: error: {}", shown(&e.to_string()));
             1

@@ -272,3 +272,95 @@ fn corpus_pages_agree_with_their_conversions() {
         );
     }
 }
+
+#[test]
+fn build_and_check_html_index_a_row_per_asset_linking_to_its_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    std::fs::create_dir(root.join("in")).unwrap();
+    for s in ["walk.bvh", "wave.bvh"] {
+        std::fs::copy(sample(s), root.join("in").join(s)).unwrap();
+    }
+    std::fs::write(root.join("in/broken.bvh"), "not a bvh\n").unwrap();
+    std::fs::write(
+        root.join("pipeline.toml"),
+        "[input]\nroots = [\"in\"]\n[output]\nroot = \"out\"\n",
+    )
+    .unwrap();
+    let build = util::bin()
+        .current_dir(root)
+        .args(["build", "--quiet", "--html", "out/assets.html"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        build.status.code(),
+        Some(1),
+        "the broken input fails the build"
+    );
+    let check = util::bin()
+        .current_dir(root)
+        .args([
+            "check",
+            "--quiet",
+            "--json",
+            "check.json",
+            "--html",
+            "check.html",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(check.status.code(), Some(1));
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(root.join("check.json")).unwrap()).unwrap();
+    for (page, folder) in [("out/assets.html", "out"), ("check.html", ".")] {
+        let html = std::fs::read_to_string(root.join(page)).unwrap();
+        // one row per asset: two with figures and a report link, one saying why it is missing
+        let rows: Vec<&str> = html.split("<tr").skip(2).collect();
+        assert_eq!(rows.len(), 3, "{page}");
+        assert!(rows[0].contains("in/broken.bvh") && rows[0].contains("not converted"));
+        for (row, name) in rows[1..].iter().zip(["walk", "wave"]) {
+            let link = row
+                .split("href=\"")
+                .nth(1)
+                .and_then(|r| r.split('"').next())
+                .unwrap();
+            let report = root.join(folder).join(link);
+            assert!(report.is_file(), "{page}: {} is written", report.display());
+            assert!(std::fs::read_to_string(&report)
+                .unwrap()
+                .contains(&format!("<h1>{name}:")));
+            // the row's error is what `check` measures on the built file
+            let max: f64 = row
+                .split("data-max-pct=\"")
+                .nth(1)
+                .and_then(|r| r.split('"').next())
+                .unwrap()
+                .parse()
+                .unwrap();
+            let asset = json["assets"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|a| a["input"] == format!("in/{name}.bvh"))
+                .unwrap();
+            assert_eq!(
+                max,
+                asset["measured"]["error"]["sampler"]["max_pct"]
+                    .as_f64()
+                    .unwrap()
+            );
+            let svg = &row[row.find("<svg").unwrap()..row.find("</svg>").unwrap() + 6];
+            let doc = roxmltree::Document::parse(svg).unwrap();
+            assert!(
+                doc.descendants().filter(|n| n.has_tag_name("line")).count() > 10,
+                "a thumbnail pose"
+            );
+            if page == "check.html" {
+                assert!(row.contains("pass"));
+            }
+        }
+        if page == "check.html" {
+            assert!(rows[0].contains("FAIL"));
+        }
+    }
+}

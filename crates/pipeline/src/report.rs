@@ -46,6 +46,8 @@ pub struct Page {
     pub glb: Vec<u8>,
     /// The conversion report (`input` is the path given).
     pub report: Report,
+    /// A small SVG of the worst frame's pose (front view, original and restored).
+    pub thumbnail: String,
 }
 
 /// Per-frame figures of one playback (sampler alone or with IK).
@@ -154,7 +156,7 @@ pub fn report(input: &Path, settings: &Settings) -> Result<Page> {
         .map(|f| f.iter().map(|&p| conv.point(p)).collect())
         .collect();
     let keys = key_times(&rig);
-    let html = page(&Inputs {
+    let inputs = Inputs {
         report: &report,
         bvh,
         original: &original,
@@ -162,9 +164,12 @@ pub fn report(input: &Path, settings: &Settings) -> Result<Page> {
         ik: ik.as_ref(),
         keys: &keys,
         preview: settings.preview_mesh,
-    });
+    };
+    let html = page(&inputs);
+    let thumbnail = thumbnail(&inputs, 90.0);
     Ok(Page {
         html,
+        thumbnail,
         glb: converted.glb,
         report,
     })
@@ -556,6 +561,96 @@ pub fn worst_frames(max_pct: &[f64]) -> Vec<usize> {
     picked
 }
 
+/// Where a pose is drawn: front (x right) or side (looking from +x: -z right), y up, the point
+/// `centre` at pixel `origin`, `px` pixels per unit.
+struct View {
+    side: bool,
+    centre: DVec3,
+    origin: (f64, f64),
+    px: f64,
+}
+
+impl View {
+    fn project(&self, p: DVec3) -> (f64, f64) {
+        let c = self.centre;
+        let horizontal = if self.side { c.z - p.z } else { p.x - c.x };
+        (
+            self.origin.0 + horizontal * self.px,
+            self.origin.1 - (p.y - c.y) * self.px,
+        )
+    }
+}
+
+/// The middle of the box around two poses (finite points only).
+fn centre(a: &[DVec3], b: &[DVec3]) -> DVec3 {
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for p in a.iter().chain(b).filter(|p| p.is_finite()) {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
+    }
+    if lo.is_finite() && hi.is_finite() {
+        (lo + hi) / 2.0
+    } else {
+        DVec3::ZERO
+    }
+}
+
+/// Stick figures of the original pose (grey, wide) and the restored one (red, thin) over it,
+/// one line per bone; `thickness` scales the strokes.
+fn draw_pose(
+    s: &mut String,
+    parents: &[Option<usize>],
+    original: &[DVec3],
+    restored: &[DVec3],
+    view: &View,
+    thickness: f64,
+) {
+    for (set, stroke, width, class) in [
+        (original, "#9a9a9a", 3.2, "original"),
+        (restored, svg::COLORS[1], 1.3, "restored"),
+    ] {
+        let _ = writeln!(
+            s,
+            "<g class=\"{class}\" stroke=\"{stroke}\" stroke-width=\"{}\" stroke-linecap=\"round\" opacity=\"0.85\">",
+            width * thickness
+        );
+        for (j, parent) in parents.iter().enumerate() {
+            let (Some(a), Some(b)) = (set.get(j), parent.and_then(|p| set.get(p))) else {
+                continue;
+            };
+            let ((x1, y1), (x2, y2)) = (view.project(*b), view.project(*a));
+            svg::line(
+                s,
+                format!("{x1:.1}"),
+                format!("{y1:.1}"),
+                format!("{x2:.1}"),
+                format!("{y2:.1}"),
+                "",
+            );
+        }
+        s.push_str("</g>\n");
+    }
+}
+
+/// A small front view of the worst frame's pose, original and restored (for index pages).
+fn thumbnail(inp: &Inputs, size: f64) -> String {
+    let parents: Vec<Option<usize>> = inp.bvh.joints.iter().map(|j| j.parent).collect();
+    let mut s = svg::open(size, size, " class=\"thumbnail\"");
+    let f = inp.report.error.sampler.max_frame;
+    if let (Some(a), Some(b)) = (inp.original.get(f), inp.sampler.positions.get(f)) {
+        let extent = skeleton::extent(a.iter().chain(b).copied()).max(1e-9);
+        let view = View {
+            side: false,
+            centre: centre(a, b),
+            origin: (size / 2.0, size / 2.0),
+            px: (size - 8.0) / extent,
+        };
+        draw_pose(&mut s, &parents, a, b, &view, 0.6);
+    }
+    svg::close(&mut s);
+    s
+}
+
 /// The strip of poses at the worst frames: per frame a front (x, y) and a side (-z, y) view.
 fn pose_strip(inp: &Inputs) -> String {
     let frames = worst_frames(&inp.sampler.max_pct);
@@ -577,17 +672,7 @@ fn pose_strip(inp: &Inputs) -> String {
     let px = (panel - 16.0) / extent;
     let mut s = svg::open(w, h, " class=\"poses\"");
     for (k, &f) in frames.iter().enumerate() {
-        let both: Vec<DVec3> = inp.original[f]
-            .iter()
-            .chain(&inp.sampler.positions[f])
-            .copied()
-            .collect();
-        let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-        for p in both.iter().filter(|p| p.is_finite()) {
-            lo = lo.min(*p);
-            hi = hi.max(*p);
-        }
-        let c = (lo + hi) / 2.0;
+        let c = centre(&inp.original[f], &inp.sampler.positions[f]);
         let x0 = (k % per_row) as f64 * (2.0 * panel + 12.0);
         let y0 = (k / per_row) as f64 * (panel + 40.0);
         let joint = inp
@@ -598,10 +683,6 @@ fn pose_strip(inp: &Inputs) -> String {
         for (v, view) in ["front", "side"].iter().enumerate() {
             let ox = x0 + v as f64 * panel + panel / 2.0;
             let oy = y0 + 20.0 + panel / 2.0;
-            let project = |p: DVec3| -> (f64, f64) {
-                let horizontal = if v == 0 { p.x - c.x } else { c.z - p.z };
-                (ox + horizontal * px, oy - (p.y - c.y) * px)
-            };
             let _ = writeln!(
                 s,
                 "<rect x=\"{:.1}\" y=\"{}\" width=\"{}\" height=\"{panel}\" fill=\"#fafafa\" stroke=\"#ddd\"/>",
@@ -609,30 +690,20 @@ fn pose_strip(inp: &Inputs) -> String {
                 y0 + 20.0,
                 panel - 4.0
             );
-            for (set, stroke, width, class) in [
-                (&inp.original[f], "#9a9a9a", 3.2, "original"),
-                (&inp.sampler.positions[f], svg::COLORS[1], 1.3, "restored"),
-            ] {
-                let _ = writeln!(
-                    s,
-                    "<g class=\"{class}\" stroke=\"{stroke}\" stroke-width=\"{width}\" stroke-linecap=\"round\" opacity=\"0.85\">"
-                );
-                for (j, parent) in parents.iter().enumerate() {
-                    let (Some(a), Some(b)) = (set.get(j), parent.and_then(|p| set.get(p))) else {
-                        continue;
-                    };
-                    let ((x1, y1), (x2, y2)) = (project(*b), project(*a));
-                    svg::line(
-                        &mut s,
-                        format!("{x1:.1}"),
-                        format!("{y1:.1}"),
-                        format!("{x2:.1}"),
-                        format!("{y2:.1}"),
-                        "",
-                    );
-                }
-                s.push_str("</g>\n");
-            }
+            let at = View {
+                side: v == 1,
+                centre: c,
+                origin: (ox, oy),
+                px,
+            };
+            draw_pose(
+                &mut s,
+                &parents,
+                &inp.original[f],
+                &inp.sampler.positions[f],
+                &at,
+                1.0,
+            );
             svg::text(
                 &mut s,
                 ox,
@@ -807,6 +878,119 @@ fn page(inp: &Inputs) -> String {
         esc(&bvh2gltf_convert::write::generator())
     );
     s
+}
+
+/// What an index page says of one asset beside its figures: passed or failed, and why.
+pub type Verdict = Option<(bool, String)>;
+
+/// `build --html` / `check --html`: writes one report page per input of the configuration into
+/// the folder `<index stem>.reports/` beside `index` (mirroring the output tree), and `index`
+/// itself, a table with a row per asset (frames -> keys, bytes, max error, a thumbnail of its
+/// worst frame, the verdict from `verdict` when given) linking to each page. The pages are made
+/// from the inputs and their effective settings (conversions in memory, as `build` makes them).
+/// Returns the number of pages written and of inputs that failed to convert.
+pub fn write_index(
+    config: &crate::config::Config,
+    index: &Path,
+    verdict: &(dyn Fn(&str) -> Verdict + Sync),
+) -> Result<(usize, usize)> {
+    use rayon::prelude::*;
+    let plan = crate::inputs::discover(config);
+    let stem = index
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "index".to_string());
+    let dir_name = format!("{stem}.reports");
+    let dir = index.with_file_name(&dir_name);
+    let rows: Vec<(
+        String,
+        std::result::Result<(Report, String, String), String>,
+    )> = plan
+        .inputs
+        .par_iter()
+        .with_max_len(1)
+        .map(|inp| {
+            let page_rel = Path::new(&inp.output).with_extension("html");
+            let done = report(&inp.path, &inp.settings).and_then(|page| {
+                let path = dir.join(&page_rel);
+                if let Some(parent) = path.parent() {
+                    std::fs::create_dir_all(parent).map_err(|source| Error::Write {
+                        path: parent.to_path_buf(),
+                        source,
+                    })?;
+                }
+                bvh2gltf_convert::write::write_atomic(&path, page.html.as_bytes())?;
+                let link = format!(
+                    "{}/{}",
+                    dir_name,
+                    page_rel.to_string_lossy().replace('\\', "/")
+                );
+                Ok((page.report, page.thumbnail, link))
+            });
+            (inp.name.clone(), done.map_err(|e| e.to_string()))
+        })
+        .collect();
+    let mut rows = rows;
+    for (name, message) in &plan.problems {
+        rows.push((name.clone(), Err(message.clone())));
+    }
+    rows.sort_by(|a, b| a.0.cmp(&b.0));
+    let failed = rows.iter().filter(|r| r.1.is_err()).count();
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>bvh2gltf assets ({})</title>\n<style>\nbody {{ font-family: sans-serif; margin: 24px; color: #222; }}\ntable {{ border-collapse: collapse; }}\ntd, th {{ padding: 4px 10px; border-bottom: 1px solid #eee; text-align: left; vertical-align: middle; }}\ntd.n {{ text-align: right; }} .fail {{ color: #c0392b; }} .pass {{ color: #27ae60; }}\nsvg {{ display: block; }}\n</style>\n</head>\n<body>\n<h1>{} assets, {} failed to convert</h1>\n<p>Configuration: {}. Each row links to the asset's report.</p>\n<table class=\"assets\">\n<tr><th>worst frame</th><th>input</th><th>frames &#8594; keys</th><th>bytes (GLB)</th><th>max error</th><th>worst joint</th><th>verdict</th></tr>\n",
+        esc(&config.describe()),
+        rows.len(),
+        failed,
+        esc(&config.describe())
+    );
+    for (name, row) in &rows {
+        let v = match verdict(name) {
+            Some((true, _)) => "<span class=\"pass\">pass</span>".to_string(),
+            Some((false, why)) => format!("<span class=\"fail\">FAIL</span> {}", esc(&why)),
+            None => String::new(),
+        };
+        match row {
+            Ok((r, thumb, link)) => {
+                let _ = writeln!(
+                    s,
+                    "<tr data-max-pct=\"{}\"><td><a href=\"{}\">{}</a></td><td><a href=\"{}\">{}</a></td><td class=\"n\">{} &#8594; {}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td>{}</td><td>{v}</td></tr>",
+                    r.error.sampler.max_pct,
+                    esc(link),
+                    thumb.trim_end(),
+                    esc(link),
+                    esc(name),
+                    r.frames,
+                    r.kept_frames,
+                    r.bytes,
+                    pct(r.error.sampler.max_pct),
+                    esc(&r.error.sampler.max_joint)
+                );
+            }
+            Err(e) => {
+                let _ = writeln!(
+                    s,
+                    "<tr><td></td><td>{}</td><td colspan=\"4\" class=\"fail\">not converted: {}</td><td>{v}</td></tr>",
+                    esc(name),
+                    esc(e)
+                );
+            }
+        }
+    }
+    let _ = writeln!(
+        s,
+        "</table>\n<p>Made by {}.</p>\n</body>\n</html>",
+        esc(&bvh2gltf_convert::write::generator())
+    );
+    if let Some(parent) = index.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|source| Error::Write {
+            path: parent.to_path_buf(),
+            source,
+        })?;
+    }
+    bvh2gltf_convert::write::write_atomic(index, s.as_bytes())?;
+    Ok((rows.len() - failed, failed))
 }
 
 #[cfg(test)]
