@@ -880,6 +880,9 @@ fn page(inp: &Inputs) -> String {
     s
 }
 
+/// An index row's content: the report, thumbnail and page link, or why there is none.
+type RowResult = std::result::Result<(Report, String, String), String>;
+
 /// What an index page says of one asset beside its figures: passed or failed, and why.
 pub type Verdict = Option<(bool, String)>;
 
@@ -902,10 +905,7 @@ pub fn write_index(
         .unwrap_or_else(|| "index".to_string());
     let dir_name = format!("{stem}.reports");
     let dir = index.with_file_name(&dir_name);
-    let rows: Vec<(
-        String,
-        std::result::Result<(Report, String, String), String>,
-    )> = plan
+    let rows: Vec<(String, RowResult)> = plan
         .inputs
         .par_iter()
         .with_max_len(1)
