@@ -395,6 +395,7 @@ fn run_check(a: CheckArgs) -> i32 {
         Ok(r) => r,
         Err(e) => return pipeline_error(e),
     };
+    let written = write_check(&a, &report);
     let html = match &a.html {
         Some(p) => write_html(&config, p, &|name| {
             report
@@ -405,7 +406,7 @@ fn run_check(a: CheckArgs) -> i32 {
         }),
         None => 0,
     };
-    match write_check(&a, &report) {
+    match written {
         Ok(()) => i32::from(!report.ok()).max(html),
         Err(e) => {
             eprintln!("bvh2gltf: error: {}", shown(&e.to_string()));
