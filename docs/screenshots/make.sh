@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Makes the screenshots of docs/screenshots: the report of a real clip, and its preview mesh
-# played in three.js. Needs the release binary, ../shared/corpus, Debian's `chromium` and the npm
+# Makes the screenshots of docs/screenshots: the report of a real clip, its preview mesh played
+# in three.js, and the `check --html` index of the samples. Needs the release binary,
+# ../shared/corpus, Debian's `chromium` and the npm
 # `three` package that ../shared/tools installs into its cache (run ../shared/tools/selftest once).
 #
 #   docs/screenshots/make.sh            (from the repository root)
@@ -24,4 +25,10 @@ server=$!
 sleep 1
 "${chrome[@]}" --window-size=1200,420 --virtual-time-budget=20000 \
   --screenshot="$out/preview_mesh.png" "http://127.0.0.1:8765/index.html?file=clip.glb" 2>/dev/null
-echo "wrote $out/report.png and $out/preview_mesh.png"
+# the index page of check --html over the samples
+mkdir "$tmp/project"
+cp -r samples pipeline.toml "$tmp/project/"
+bin="$(pwd)/target/release/bvh2gltf"
+(cd "$tmp/project" && "$bin" build --quiet && "$bin" check --quiet --html out/assets.html) >/dev/null 2>&1
+"${chrome[@]}" --window-size=1000,640 --screenshot="$out/index.png" "file://$tmp/project/out/assets.html" 2>/dev/null
+echo "wrote $out/report.png, $out/preview_mesh.png and $out/index.png"
