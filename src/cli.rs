@@ -24,6 +24,7 @@ Examples:
   bvh2gltf convert mocap.bvh -o mocap.glb --threshold 40 --detector paper
   bvh2gltf convert zup.bvh -o zup.glb --up z
   bvh2gltf info samples/walk.bvh
+  bvh2gltf report samples/walk.bvh -o walk.html
   bvh2gltf build                       # pipeline.toml: samples/ -> out/
   bvh2gltf check --junit out/check.xml";
 
@@ -52,6 +53,15 @@ pub enum Command {
   bvh2gltf sweep samples --detectors angle --spaces world,root --csv sweep.csv --svg sweep.svg
   bvh2gltf sweep ../shared/corpus --tolerances 0.03%,0.1%,0.5% --compress none,meshopt")]
     Sweep(SweepArgs),
+    /// Convert one BVH file and write a self-contained HTML page showing what was kept: trajectories, error over time, worst poses.
+    #[command(after_help = "Examples:
+  bvh2gltf report walk.bvh -o walk.html
+  bvh2gltf report walk.bvh -o walk.html --keys bounded --tolerance 0.5% --glb walk.glb
+  bvh2gltf report walk.bvh -o walk.html --ik-targets
+
+The conversion takes the same settings as `convert`; the preview mesh is on (--glb writes the
+converted file the page describes).")]
+    Report(ReportArgs),
     /// Show a BVH file's skeleton tree, channels, frames, frame rate and detected units.
     #[command(after_help = "Examples:
   bvh2gltf info walk.bvh
@@ -110,6 +120,22 @@ pub struct ConvertArgs {
     /// Print the conversion report: 'json' (one object on stdout) or 'text' (one line on stderr).
     #[arg(long, value_enum, default_value = "text")]
     pub report: ReportFormat,
+}
+
+/// Arguments of `report`.
+#[derive(Debug, clap::Args)]
+pub struct ReportArgs {
+    /// The BVH file to convert and report on.
+    pub input: PathBuf,
+    /// The HTML page to write. Default: INPUT with .html.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Also write the converted file the page describes (.glb, or .gltf + .bin).
+    #[arg(long, value_name = "FILE")]
+    pub glb: Option<PathBuf>,
+    /// The conversion settings (as for `convert`; the preview mesh is on).
+    #[command(flatten)]
+    pub settings: SettingsPatch,
 }
 
 /// Arguments of `sweep`.
@@ -241,6 +267,9 @@ pub struct BuildArgs {
     /// Fail (exit 2) instead of waiting when another bvh2gltf is working on the output root.
     #[arg(long)]
     pub no_wait: bool,
+    /// Also write an HTML page with a row per asset linking to a report of each (FILE.reports/ beside it).
+    #[arg(long, value_name = "FILE")]
+    pub html: Option<PathBuf>,
 }
 
 /// Arguments of `watch`.
@@ -266,6 +295,9 @@ pub struct CheckArgs {
     /// Write a JUnit XML report (one testcase per asset) to FILE.
     #[arg(long, value_name = "FILE")]
     pub junit: Option<PathBuf>,
+    /// Also write an HTML page with a row per asset and its verdict, linking to a report of each (FILE.reports/ beside it).
+    #[arg(long, value_name = "FILE")]
+    pub html: Option<PathBuf>,
 }
 
 /// The environment variable of the test hook that stops `build` at a named point
@@ -318,7 +350,11 @@ fn run_build(a: BuildArgs) -> i32 {
             for line in summary.lines() {
                 log.always(&line);
             }
-            i32::from(!summary.ok())
+            let html = match &a.html {
+                Some(p) => write_html(&config, p, &|_| None),
+                None => 0,
+            };
+            i32::from(!summary.ok()).max(html)
         }
         Err(e) => pipeline_error(e),
     }
@@ -363,8 +399,46 @@ fn run_check(a: CheckArgs) -> i32 {
         Ok(r) => r,
         Err(e) => return pipeline_error(e),
     };
-    match write_check(&a, &report) {
-        Ok(()) => i32::from(!report.ok()),
+    let written = write_check(&a, &report);
+    let html = match &a.html {
+        Some(p) => write_html(&config, p, &|name| {
+            report
+                .assets
+                .iter()
+                .find(|x| x.input == name)
+                .map(|x| (x.pass, x.reasons.join("; ")))
+        }),
+        None => 0,
+    };
+    match written {
+        Ok(()) => i32::from(!report.ok()).max(html),
+        Err(e) => {
+            eprintln!("bvh2gltf: error: {}", shown(&e.to_string()));
+            1
+        }
+    }
+}
+
+/// Writes the `--html` index of `build` or `check` and says where; returns 1 when it could not be
+/// written, else 0 (inputs that fail to convert are rows of the page, and fail the command anyway).
+fn write_html(
+    config: &bvh2gltf_pipeline::config::Config,
+    path: &std::path::Path,
+    verdict: &(dyn Fn(&str) -> bvh2gltf_pipeline::report::Verdict + Sync),
+) -> i32 {
+    match bvh2gltf_pipeline::report::write_index(config, path, verdict) {
+        Ok((pages, failed)) => {
+            eprintln!(
+                "bvh2gltf: wrote {} ({pages} reports{})",
+                shown(&path.display().to_string()),
+                if failed > 0 {
+                    format!(", {failed} inputs not converted")
+                } else {
+                    String::new()
+                }
+            );
+            0
+        }
         Err(e) => {
             eprintln!("bvh2gltf: error: {}", shown(&e.to_string()));
             1
@@ -439,6 +513,7 @@ pub fn main() -> i32 {
     let result = match cli.command {
         Command::Convert(a) => run_convert(a),
         Command::Info(a) => run_info(a),
+        Command::Report(a) => run_report(a),
         Command::Sweep(a) => run_sweep(a),
         Command::Build(a) => return run_build(a),
         Command::Watch(a) => return run_watch(a),
@@ -491,6 +566,44 @@ fn run_convert(a: ConvertArgs) -> anyhow::Result<()> {
             ReportFormat::Text => eprintln!("{}", shown(&report.summary_line())),
         }
     }
+    Ok(())
+}
+
+fn run_report(a: ReportArgs) -> anyhow::Result<()> {
+    let output = a
+        .output
+        .clone()
+        .unwrap_or_else(|| a.input.with_extension("html"));
+    let mut settings = Settings::default().patched(&a.settings);
+    // the page is for looking at: the converted file carries the stick figure unless told not to
+    settings.preview_mesh = a.settings.preview_mesh.unwrap_or(true);
+    let page = bvh2gltf_pipeline::report::report(&a.input, &settings)?;
+    for w in &page.report.warnings {
+        eprintln!("bvh2gltf: warning: {}", shown(w));
+    }
+    create_parent(&output)?;
+    bvh2gltf_convert::write::write_atomic(&output, page.html.as_bytes())?;
+    if let Some(glb) = &a.glb {
+        create_parent(glb)?;
+        match bvh2gltf_convert::write::Format::from_path(glb) {
+            bvh2gltf_convert::write::Format::Glb => {
+                bvh2gltf_convert::write::write_atomic(glb, &page.glb)?
+            }
+            bvh2gltf_convert::write::Format::Gltf => {
+                bvh2gltf_convert::write::write_glb_as_gltf(&page.glb, glb).map(|_| ())?
+            }
+        }
+    }
+    eprintln!(
+        "{} -> {}: {}/{} frames kept, error max {:.3}% of height (worst {} at frame {})",
+        shown(&a.input.display().to_string()),
+        shown(&output.display().to_string()),
+        page.report.kept_frames,
+        page.report.frames,
+        page.report.error.sampler.max_pct,
+        shown(&page.report.error.sampler.max_joint),
+        page.report.error.sampler.max_frame
+    );
     Ok(())
 }
 

@@ -139,6 +139,42 @@ fn compare_tracking(
     ik: bool,
     tracked: &[usize],
 ) -> Result<(ErrorStats, Vec<Vec<DVec3>>), String> {
+    let names: Vec<String> = bvh.joints.iter().map(|j| j.name.clone()).collect();
+    let mut acc = ErrorAccumulator::default();
+    // slot of each tracked joint (a joint may be tracked once)
+    let mut slot = vec![None; bvh.joints.len()];
+    for (k, &j) in tracked.iter().enumerate() {
+        if let Some(s) = slot.get_mut(j) {
+            *s = Some(k);
+        }
+    }
+    let mut played: Vec<Vec<DVec3>> = if tracked.is_empty() {
+        Vec::new()
+    } else {
+        vec![vec![DVec3::ZERO; tracked.len()]; reference.len()]
+    };
+    for_each_point(bvh, reference, rig, conv, ik, |i, j, err, got| {
+        acc.add(err, i, j);
+        if let Some(k) = slot.get(j).copied().flatten() {
+            played[i][k] = got;
+        }
+    })?;
+    Ok((acc.finish(height, conv.scale, &names), played))
+}
+
+/// Plays `rig` back at every BVH frame time (as float32; with the IK pass when `ik`) and calls
+/// `f(frame, joint, error, played)` for every joint: the distance (BVH units) between the
+/// played-back position `played` (mapped back into BVH space) and `reference[frame][joint]`.
+/// [`compare_with`] sums these; the HTML report draws them. Joints without a node of their name
+/// are an error.
+pub fn for_each_point(
+    bvh: &Bvh,
+    reference: &[Vec<DVec3>],
+    rig: &Rig,
+    conv: &Conversion,
+    ik: bool,
+    mut f: impl FnMut(usize, usize, f64, DVec3),
+) -> Result<(), String> {
     let matched = match_nodes(bvh, rig);
     if let Some(j) = matched.iter().position(|m| m.is_none()) {
         return Err(format!(
@@ -146,15 +182,8 @@ fn compare_tracking(
             bvh.joints[j].name
         ));
     }
-    let names: Vec<String> = bvh.joints.iter().map(|j| j.name.clone()).collect();
-    let mut acc = ErrorAccumulator::default();
     let mut scratch = Vec::new();
     let mut world = Vec::new();
-    let mut played = Vec::with_capacity(if tracked.is_empty() {
-        0
-    } else {
-        reference.len()
-    });
     for (i, frame) in reference.iter().enumerate() {
         // The frame's time on a float32 timeline (how key times are stored), so a key meant for
         // frame i is hit exactly rather than a few ulp beside it.
@@ -166,18 +195,10 @@ fn compare_tracking(
         }
         for (j, (&want, m)) in frame.iter().zip(&matched).enumerate() {
             let got = conv.point_back(world[m.unwrap_or(0)]);
-            acc.add((got - want).length(), i, j);
-        }
-        if !tracked.is_empty() {
-            played.push(
-                tracked
-                    .iter()
-                    .map(|&j| conv.point_back(world[matched[j].unwrap_or(0)]))
-                    .collect(),
-            );
+            f(i, j, (got - want).length(), got);
         }
     }
-    Ok((acc.finish(height, conv.scale, &names), played))
+    Ok(())
 }
 
 /// How far effectors slide during their contacts: in the source and as played.
