@@ -19,6 +19,7 @@ mod gltf_input;
 mod malformed;
 mod pipeline;
 mod preview;
+mod props;
 mod report;
 #[cfg(unix)]
 mod watch;

@@ -1,5 +1,5 @@
-//! BVH (Biovision Hierarchy) motion capture: [`parse()`] the text into the [`Bvh`] data [`model`],
-//! and [`fk`]: f64 forward kinematics, the reference every error figure of bvh2gltf is measured
+//! BVH (Biovision Hierarchy) motion capture: [`parse()`] the text into the [`Bvh`] data [`model`]
+//! (and [`write::to_text`] back), and [`fk`]: f64 forward kinematics, the reference every error figure of bvh2gltf is measured
 //! against.
 //!
 //! ```
@@ -17,6 +17,7 @@ pub mod error;
 pub mod fk;
 pub mod model;
 pub mod parse;
+pub mod write;
 
 pub use error::{Location, ParseError};
 pub use model::{Bvh, Channel, Joint, Warning};
