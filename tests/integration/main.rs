@@ -8,6 +8,7 @@
 mod util;
 
 mod bounded;
+mod build_script;
 mod cli;
 mod clips;
 mod corpus;
@@ -17,5 +18,6 @@ mod features;
 mod gltf_input;
 mod malformed;
 mod pipeline;
+mod readme_blocks;
 #[cfg(unix)]
 mod watch;

@@ -331,7 +331,42 @@ fn overlap(a: &Path, b: &Path) -> bool {
     }
 }
 
+/// The first input root that an output root is (`"is"`) or contains (`"contains"`), by its index
+/// in `roots`: outputs there would be mixed with inputs.
+fn output_root_clash(roots: &[Root], output_root: &Path) -> Option<(usize, &'static str)> {
+    let out = real_path(output_root)?;
+    roots.iter().enumerate().find_map(|(k, r)| {
+        let real = r.path.canonicalize().ok()?;
+        if real == out {
+            Some((k, "is"))
+        } else if real.starts_with(&out) {
+            Some((k, "contains"))
+        } else {
+            None
+        }
+    })
+}
+
 impl Config {
+    /// This configuration with its outputs in another folder (`root`, shown in messages as it is
+    /// given), in place of `[output] root`: a build script's `OUT_DIR`. Refused, as the file's own
+    /// root would be, when it is an input root or contains one.
+    pub fn with_output_root(mut self, root: PathBuf) -> Result<Config> {
+        if let Some((k, how)) = output_root_clash(&self.roots, &root) {
+            return Err(PipelineError::OutputRoot {
+                root,
+                message: format!(
+                    "{how} the input root `{}`; put outputs in a folder that is not an input root \
+                     and does not contain one",
+                    capped(&self.roots[k].written, MAX_ECHO)
+                ),
+            });
+        }
+        self.output_written = root.display().to_string();
+        self.output_root = root;
+        Ok(self)
+    }
+
     /// Loads `explicit`, or `pipeline.toml` in the current folder, or the built-in defaults when that is absent.
     pub fn load(explicit: Option<&Path>) -> Result<Config> {
         let path = explicit.unwrap_or(Path::new(DEFAULT_PATH));
@@ -498,33 +533,23 @@ impl Config {
         };
         // An output root that is an input root, or holds one, would mix outputs with inputs and
         // make `build` look through the whole tree; one inside an input root is skipped there.
-        if let Some(out) = real_path(&output_root) {
-            for (r, at) in roots.iter().zip(&root_spans) {
-                let Ok(real) = r.path.canonicalize() else {
-                    continue;
-                };
-                let how = if real == out {
-                    "is"
-                } else if real.starts_with(&out) {
-                    "contains"
-                } else {
-                    continue;
-                };
-                let written = capped(&output_written, MAX_ECHO);
-                let shown = if output_at.is_some() {
-                    format!("`{written}`")
-                } else {
-                    format!("`{written}` (the default)")
-                };
-                return Err(err(
-                    output_at.or(*at).unwrap_or(0),
-                    format!(
-                        "[output] root: {shown} {how} the input root `{}`; put outputs in a folder \
-                         that is not an input root and does not contain one",
-                        capped(&r.written, MAX_ECHO)
-                    ),
-                ));
-            }
+        if let Some((k, how)) = output_root_clash(&roots, &output_root) {
+            let written = capped(&output_written, MAX_ECHO);
+            let shown = if output_at.is_some() {
+                format!("`{written}`")
+            } else {
+                format!("`{written}` (the default)")
+            };
+            return Err(err(
+                output_at
+                    .or(root_spans.get(k).copied().flatten())
+                    .unwrap_or(0),
+                format!(
+                    "[output] root: {shown} {how} the input root `{}`; put outputs in a folder \
+                     that is not an input root and does not contain one",
+                    capped(&roots[k].written, MAX_ECHO)
+                ),
+            ));
         }
 
         if let Some(g) = &raw.convert.glob {

@@ -9,11 +9,13 @@
 //! [`log`] (progress bar or plain lines) -> [`lock`] (one process per output root) -> [`build`] (incremental, parallel conversion) ->
 //! [`watch`] (file events, settling, re-conversion) -> [`validate`] (structural glTF checks) ->
 //! [`check`] (the CI gate: freshness, structure, budgets) -> [`junit`] (its JUnit XML);
-//! [`sweep`] runs many files at many settings (the measured trade-offs of the feature keys).
+//! [`sweep`] runs many files at many settings (the measured trade-offs of the feature keys);
+//! [`build_script`] runs [`build`] from a game's cargo `build.rs`.
 
 #![warn(missing_docs)]
 
 pub mod build;
+pub mod build_script;
 pub mod check;
 pub mod config;
 pub mod inputs;
@@ -77,6 +79,14 @@ pub enum PipelineError {
         /// Its lock file.
         lock: PathBuf,
     },
+    /// An output root given in place of `[output] root` (a build script's) cannot be used.
+    #[error("output root {}: {message}", log::shown(&root.display().to_string()))]
+    OutputRoot {
+        /// The output root given.
+        root: PathBuf,
+        /// Why it cannot be used.
+        message: String,
+    },
     /// The file watcher could not be started or failed.
     #[error("file watcher: {0}")]
     Watch(String),
@@ -91,6 +101,7 @@ impl PipelineError {
                 | PipelineError::ConfigErrors(_)
                 | PipelineError::ConfigRead { .. }
                 | PipelineError::Locked { .. }
+                | PipelineError::OutputRoot { .. }
         )
     }
 }
