@@ -4,7 +4,10 @@
 use std::path::Path;
 
 /// The files the README must show.
-const WANTED: &[&str] = &["examples/build-script/build.rs"];
+const WANTED: &[&str] = &[
+    "examples/build-script/build.rs",
+    "crates/bevy_bvh2gltf/examples/play.rs",
+];
 
 #[test]
 fn readme_blocks_equal_the_files_they_name() {
