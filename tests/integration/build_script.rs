@@ -90,6 +90,13 @@ fn a_game_build_script_converts_what_changed_and_fails_on_a_bad_input() {
     let game = dir.path();
     generate(game);
     let target = Path::new(env!("CARGO_TARGET_TMPDIR")).join("build-script-test");
+    // The crate's OUT_DIR is named by its package id, not by its folder: the same folder in
+    // every run, with the manifest of the last one. Start from none (its dependencies stay).
+    let _ = Command::new(env!("CARGO"))
+        .args(["clean", "--offline", "-p", "game"])
+        .current_dir(game)
+        .env("CARGO_TARGET_DIR", &target)
+        .output();
 
     let t = Instant::now();
     let (ok, log) = cargo_build(game, &target);
