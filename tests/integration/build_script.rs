@@ -180,6 +180,12 @@ fn a_game_build_script_converts_what_changed_and_fails_on_a_bad_input() {
         line.parse::<usize>().is_ok() && column.parse::<usize>().is_ok(),
         "not file:line:column: {warning}"
     );
+    if let Some(shown) = log
+        .lines()
+        .find(|l| l.starts_with("warning:") && l.contains("bad.bvh"))
+    {
+        eprintln!("cargo shows: {shown}");
+    }
     assert!(
         log.contains("warning: assets/bad.bvh:")
             || log.contains("warning: game@0.1.0: assets/bad.bvh:"),
