@@ -8,6 +8,7 @@
 mod util;
 
 mod bounded;
+mod build_script;
 mod cli;
 mod clips;
 mod corpus;
@@ -20,6 +21,7 @@ mod malformed;
 mod pipeline;
 mod preview;
 mod props;
+mod readme_blocks;
 mod report;
 #[cfg(unix)]
 mod watch;
