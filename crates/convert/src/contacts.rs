@@ -8,14 +8,14 @@ use glam::DVec3;
 use crate::units::Conversion;
 
 /// Frames an effector must stand still for to count as a contact (and at least 0.1 s).
-const CONTACT_MIN_FRAMES: usize = 3;
+pub const CONTACT_MIN_FRAMES: usize = 3;
 
 /// Speed under which an effector counts as still, in skeleton heights per second.
-const CONTACT_SPEED: f64 = 0.1;
+pub const CONTACT_SPEED: f64 = 0.1;
 
 /// Height above an effector's lowest point (over the clip) within which it may be in contact, in
 /// skeleton heights.
-const CONTACT_HEIGHT: f64 = 0.05;
+pub const CONTACT_HEIGHT: f64 = 0.05;
 
 /// A stretch of frames in which an effector stands nearly still near its lowest height (a
 /// planted foot, a hand on the floor).
