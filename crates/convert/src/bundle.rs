@@ -14,6 +14,7 @@ use gltf_json as json;
 use json::validation::{Checked::Valid, USize64};
 
 use crate::error::{Error, Result};
+use crate::write::accessor;
 use bvh2gltf_bvh::Bvh;
 
 /// One converted clip: its name (for errors) and its GLB bytes.
@@ -135,31 +136,6 @@ fn document_difference(base: &json::Root, other: &json::Root) -> Option<String> 
 fn align4(bin: &mut Vec<u8>) {
     while bin.len() % 4 != 0 {
         bin.push(0);
-    }
-}
-
-fn f32_accessor(
-    view: usize,
-    offset: usize,
-    count: usize,
-    type_: json::accessor::Type,
-    minmax: Option<(f32, f32)>,
-) -> json::Accessor {
-    json::Accessor {
-        buffer_view: Some(json::Index::new(view as u32)),
-        byte_offset: Some(USize64::from(offset)),
-        count: USize64::from(count),
-        component_type: Valid(json::accessor::GenericComponentType(
-            json::accessor::ComponentType::F32,
-        )),
-        extensions: None,
-        extras: Default::default(),
-        type_: Valid(type_),
-        min: minmax.map(|m| serde_json::json!([m.0])),
-        max: minmax.map(|m| serde_json::json!([m.1])),
-        name: None,
-        normalized: false,
-        sparse: None,
     }
 }
 
@@ -286,12 +262,13 @@ pub fn bundle(parts: &[Part]) -> Result<Vec<u8>> {
                     target: None,
                 });
                 let view = root.buffer_views.len() - 1;
-                root.accessors.push(f32_accessor(
+                let view = json::Index::new(view as u32);
+                root.accessors.push(accessor(
                     view,
                     time_at,
                     1,
                     json::accessor::Type::Scalar,
-                    Some((t0, t0)),
+                    Some((serde_json::json!([t0]), serde_json::json!([t0]))),
                 ));
                 let time_acc = root.accessors.len() - 1;
                 for ((node, path, v), at) in constants.iter().zip(value_at) {
@@ -300,7 +277,7 @@ pub fn bundle(parts: &[Part]) -> Result<Vec<u8>> {
                     } else {
                         json::accessor::Type::Vec3
                     };
-                    root.accessors.push(f32_accessor(view, at, 1, ty, None));
+                    root.accessors.push(accessor(view, at, 1, ty, None));
                     let out = root.accessors.len() - 1;
                     anim.samplers.push(json::animation::Sampler {
                         extensions: None,

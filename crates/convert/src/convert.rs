@@ -557,17 +557,8 @@ fn encode_measured(
     let limbs = effectors::limbs(&c.effectors);
     let error = measure_glb(&src.bvh, &glb, &c.conversion, c.height, output, &limbs)?;
     let m = Measurement::new(error, c.height, c.conversion.scale, settings);
-    if let Some(bound) = m.tolerance_units {
-        // The final check, on the encoded bytes: a file breaking the bound is never emitted.
-        let got = m.max_error_units();
-        if got.is_nan() || got > bound {
-            return Err(Error::BoundBroken {
-                path: output.to_path_buf(),
-                measured: got,
-                tolerance: bound,
-            });
-        }
-    }
+    // The final check, on the encoded bytes: a file breaking the bound is never emitted.
+    m.check_bound(output)?;
     Ok(Measured {
         prepared: c,
         glb,
@@ -767,16 +758,7 @@ pub fn convert_files(
         let error =
             measure::measure_glb_clip(&src.bvh, &glb, k, &c.conversion, c.height, output, &limbs)?;
         let m = Measurement::new(error, c.height, c.conversion.scale, settings);
-        if let Some(bound) = m.tolerance_units {
-            let got = m.max_error_units();
-            if got.is_nan() || got > bound {
-                return Err(Error::BoundBroken {
-                    path: output.to_path_buf(),
-                    measured: got,
-                    tolerance: bound,
-                });
-            }
-        }
+        m.check_bound(output)?;
         done.error = m.error;
     }
     if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -897,6 +879,21 @@ impl Measurement {
     /// The largest error in output units.
     pub fn max_error_units(&self) -> f64 {
         self.error.sampler.max_units(self.height, self.scale)
+    }
+
+    /// An error when the file (written to `path`) is over its bound (bounded keys only).
+    fn check_bound(&self, path: &Path) -> Result<()> {
+        if let Some(bound) = self.tolerance_units {
+            let got = self.max_error_units();
+            if got.is_nan() || got > bound {
+                return Err(Error::BoundBroken {
+                    path: path.to_path_buf(),
+                    measured: got,
+                    tolerance: bound,
+                });
+            }
+        }
+        Ok(())
     }
 }
 

@@ -48,7 +48,8 @@ impl Format {
     }
 }
 
-fn accessor(
+/// A float accessor in `view` (min/max as given: the spec wants them on key times).
+pub(crate) fn accessor(
     view: json::Index<json::buffer::View>,
     offset: usize,
     count: usize,
