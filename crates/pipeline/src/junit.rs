@@ -9,24 +9,7 @@
 use std::fmt::Write as _;
 
 use super::check::CheckReport;
-
-/// Escapes text for XML content and attribute values; characters XML 1.0 cannot hold become U+FFFD.
-pub fn escape(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    for c in s.chars() {
-        match c {
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&apos;"),
-            '\t' | '\n' | '\r' => out.push(c),
-            c if (c as u32) < 0x20 || c == '\u{FFFE}' || c == '\u{FFFF}' => out.push('\u{FFFD}'),
-            c => out.push(c),
-        }
-    }
-    out
-}
+use super::svg::esc as escape;
 
 /// `classname` and `name` of an asset's test case.
 fn case_names(input: &str) -> (String, String) {
