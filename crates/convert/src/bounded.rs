@@ -1149,6 +1149,45 @@ fn fit(
     )))
 }
 
+/// A rotation track in world space for joint `j`'s points `points`: at frame `i` the played
+/// rotation should be `rot(i)` (kept hemisphere-continuous), and each point, at its source offset
+/// in `j`'s source frame, may be off by `allow`.
+fn world_rotation_curve(
+    src: &Source,
+    j: usize,
+    points: &[usize],
+    rot: impl Fn(usize) -> DQuat,
+    allow: f64,
+) -> RotCurve {
+    let (n, f, k) = (src.n, src.frames, points.len());
+    let mut o = Vec::with_capacity(f * k);
+    let mut r = Vec::with_capacity(f * k);
+    let mut target: Vec<DQuat> = Vec::with_capacity(f);
+    for i in 0..f {
+        let (ws, w) = (src.wrot[i * n + j], rot(i));
+        for &d in points {
+            let off = ws.conjugate() * (src.world[i * n + d] - src.world[i * n + j]);
+            o.push(off);
+            r.push(w * off);
+        }
+        target.push(match target.last() {
+            Some(p) if w.dot(*p) < 0.0 => -w,
+            _ => w,
+        });
+    }
+    RotCurve {
+        target,
+        points: k,
+        o,
+        r,
+        allow: vec![allow; f * k],
+        look: Vec::new(),
+        look_q: Vec::new(),
+        look_len: Vec::new(),
+        look_allow: Vec::new(),
+    }
+}
+
 /// Share of the bound an IK target's translation, and separately the points its rotation
 /// places, may be off from the source effector (so the effector's points stay within the bound
 /// where the IK pass puts them; contacts excepted, where the target stands still on purpose).
@@ -1211,33 +1250,7 @@ fn add_targets(
         let first_r = quat32(src.wrot[j]);
         match played.get(opts.ik.iter().position(|x| x == e).unwrap_or(0)) {
             Some(pr) if k > 0 && pr.len() == f => {
-                let mut o = Vec::with_capacity(f * k);
-                let mut r = Vec::with_capacity(f * k);
-                let mut tq: Vec<DQuat> = Vec::with_capacity(f);
-                for (i, &w) in pr.iter().enumerate() {
-                    let ws = src.wrot[i * n + j];
-                    for &d in &below {
-                        let off = ws.conjugate() * (src.world[i * n + d] - src.world[i * n + j]);
-                        o.push(off);
-                        r.push(w * off);
-                    }
-                    let q = match tq.last() {
-                        Some(p) if w.dot(*p) < 0.0 => -w,
-                        _ => w,
-                    };
-                    tq.push(q);
-                }
-                let rot = RotCurve {
-                    target: tq,
-                    points: k,
-                    o,
-                    r,
-                    allow: vec![allow; f * k],
-                    look: Vec::new(),
-                    look_q: Vec::new(),
-                    look_len: Vec::new(),
-                    look_allow: Vec::new(),
-                };
+                let rot = world_rotation_curve(src, j, &below, |i| pr[i], allow);
                 let (fr, keys) = densify(&rot, greedy(&rot, &src.times, &forced), f, 8);
                 if fr.len() == 1 {
                     plans.push(Plan::StaticRot(node, keys[0].floats()));
@@ -1400,32 +1413,7 @@ pub(crate) fn ik_bound_estimate(bvh: &Bvh, conv: &Conversion, out: &Outcome, tol
         let t_keys = greedy(&pos, &src.times, &forced).0.len();
         let pts = &src.ctrl[c];
         let k = pts.len();
-        let mut o = Vec::with_capacity(f * k);
-        let mut r = Vec::with_capacity(f * k);
-        let mut tq: Vec<DQuat> = Vec::with_capacity(f);
-        for i in 0..f {
-            let w = src.wrot[i * n + c];
-            for &d in pts {
-                let off = src.world[i * n + d] - src.world[i * n + c];
-                o.push(w.conjugate() * off);
-                r.push(off);
-            }
-            tq.push(match tq.last() {
-                Some(p) if w.dot(*p) < 0.0 => -w,
-                _ => w,
-            });
-        }
-        let rot = RotCurve {
-            target: tq,
-            points: k,
-            o,
-            r,
-            allow: vec![cap * 0.4; f * k],
-            look: Vec::new(),
-            look_q: Vec::new(),
-            look_len: Vec::new(),
-            look_allow: Vec::new(),
-        };
+        let rot = world_rotation_curve(&src, c, pts, |i| src.wrot[i * n + c], cap * 0.4);
         let r_keys = if k > 0 {
             greedy(&rot, &src.times, &forced).0.len()
         } else {
