@@ -315,6 +315,25 @@ pub fn without_defaults(json: &[u8]) -> Result<Vec<u8>> {
         }
     };
     drop_if(doc.get_mut("accessors"), "byteOffset", 0.into());
+    for item in doc
+        .get_mut("accessors")
+        .and_then(|l| l.as_array_mut())
+        .into_iter()
+        .flatten()
+    {
+        for key in ["min", "max"] {
+            for v in item
+                .get_mut(key)
+                .and_then(|l| l.as_array_mut())
+                .into_iter()
+                .flatten()
+            {
+                if let Some(short) = v.as_f64().and_then(short_f32) {
+                    *v = short;
+                }
+            }
+        }
+    }
     drop_if(doc.get_mut("bufferViews"), "byteOffset", 0.into());
     for anim in doc
         .get_mut("animations")
@@ -328,6 +347,18 @@ pub fn without_defaults(json: &[u8]) -> Result<Vec<u8>> {
     let mut ser = serde_json::Serializer::with_formatter(&mut out, ShortNumbers);
     serde::Serialize::serialize(&doc, &mut ser).map_err(|e| Error::Encode(format!("JSON: {e}")))?;
     Ok(out)
+}
+
+/// The shortest decimal that reads back as the same float32, for a number that is one (the
+/// spec says accessor bounds of float components are single precision and are rounded to it
+/// before use): `2.50002` instead of the float's exact double `2.5000200271606445`.
+fn short_f32(v: f64) -> Option<serde_json::Value> {
+    let f = v as f32;
+    if !f.is_finite() || f as f64 != v || v.fract() == 0.0 {
+        return None;
+    }
+    let shortest: f64 = f.to_string().parse().ok()?;
+    serde_json::Number::from_f64(shortest).map(serde_json::Value::Number)
 }
 
 /// Compact JSON that writes whole floating-point numbers without a fraction (`0` for `0.0`
