@@ -274,6 +274,8 @@ struct Meas {
     ext_used: Vec<String>,
     /// Number of meshes in the file (decides whether `KHR_mesh_quantization` matters).
     meshes: u64,
+    /// Number of animations in the file (a converter output without one lost the clip).
+    animations: u64,
     /// The oracle's final `key=value` line.
     oracle: BTreeMap<String, String>,
     /// Validator errors, warnings, infos, hints.
@@ -290,6 +292,7 @@ impl Meas {
             ext_required: Vec::new(),
             ext_used: Vec::new(),
             meshes: 0,
+            animations: 0,
             oracle: BTreeMap::new(),
             val: None,
             cached: false,
@@ -355,6 +358,7 @@ impl Meas {
             ext_required: list("ext_required")?,
             ext_used: list("ext_used")?,
             meshes: v.get("meshes")?.as_u64()?,
+            animations: 0, // counted from the file's bytes on every run
             oracle,
             val: Some(val.try_into().ok()?),
             cached: true,
@@ -654,11 +658,18 @@ impl Ctx {
             .field(&f.bvh_hash)
             .field(scale.to_string())
             .hex();
-        if let Some(m) = self.cache_get(&key) {
+        let animations = gltf_json(&bytes).map_or(0, |j| {
+            j.get("animations")
+                .and_then(Value::as_array)
+                .map_or(0, |a| a.len() as u64)
+        });
+        if let Some(mut m) = self.cache_get(&key) {
+            m.animations = animations;
             return m;
         }
         let mut m = Meas::fail(Status::Ok, "");
         m.bytes = Some(bytes.len() as u64);
+        m.animations = animations;
         match gltf_json(&bytes) {
             Ok(j) => {
                 m.ext_required = json_strings(&j, "extensionsRequired");
@@ -1340,7 +1351,7 @@ fn duel<'a>(vars: &'a [Variant], row: &'a [Meas], bound: &str, kind: Kind) -> Du
     let best = vars
         .iter()
         .zip(row)
-        .filter(|(v, m)| v.is_peer() && within(m) && kind.of(m))
+        .filter(|(v, m)| v.is_peer() && within(m) && kind.of(m) && m.animations > 0)
         .min_by_key(|(_, m)| m.size().unwrap_or(u64::MAX));
     Duel {
         ours,
@@ -1520,7 +1531,10 @@ fn render_md(info: &RunInfo, files: &[FileCtx], vars: &[Variant], grid: &[Vec<Me
          meshopt {}. **Ours smaller** = our file is \
          within the bound, of the kind, and smaller than every peer output of the kind within \
          the bound (including files where none is). Bytes and geomean ratio ours / smallest such \
-         peer are over the files where a peer output meets the bound.\n",
+         peer are over the files where a peer output meets the bound. A peer output counts only \
+         if it keeps the animation: gltfpack drops an animation in which nothing moves (a \
+         one-frame pose) unless given `-ac`, and its file then has no clip to play; those \
+         outputs are listed below the next list.\n",
         peers_of(Kind::Core),
         peers_of(Kind::Meshopt)
     );
@@ -1583,6 +1597,23 @@ fn render_md(info: &RunInfo, files: &[FileCtx], vars: &[Variant], grid: &[Vec<Me
     }
     if losses == 0 {
         let _ = writeln!(s, "None.");
+    }
+    let clipless: Vec<String> = files
+        .iter()
+        .enumerate()
+        .flat_map(|(fi, f)| {
+            vars.iter()
+                .zip(&grid[fi])
+                .filter(|(v, m)| v.is_peer() && m.ok() && m.animations == 0)
+                .map(move |(v, m)| format!("`{}` on {} ({})", v.id, f.rel, meas_brief(m)))
+        })
+        .collect();
+    if !clipless.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nPeer outputs without the animation (not counted above): {}.",
+            clipless.join("; ")
+        );
     }
     let ours_issues = files
         .iter()

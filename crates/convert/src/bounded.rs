@@ -29,7 +29,11 @@
 //!    frame and its neighbours, and everything is refit (two or three rounds on the corpus).
 //!
 //! Tracks that fit one constant value become the node's static transform; tracks that never move
-//! are not written. Identical key-time sets share one accessor.
+//! are not written. Identical key-time sets share one accessor, and sets are merged where one
+//! accessor fewer saves more JSON than the added keys cost ([`share_times`]; the merged tracks are
+//! checked again). A rotation whose compensated fit needs more keys than the source's own local
+//! rotations under the same allowances takes the latter; small clips are also fitted trusting
+//! those rotations to the repair rounds, and the smaller file is kept ([`fit_smallest`]).
 
 use std::collections::HashMap;
 
@@ -558,6 +562,24 @@ enum Plan {
     Pos(usize, Vec<usize>, Vec<[f32; 3]>),
 }
 
+impl Plan {
+    /// The keyed joint of a track plan.
+    fn joint(&self) -> Option<usize> {
+        match self {
+            Plan::Rot(j, ..) | Plan::Pos(j, ..) => Some(*j),
+            _ => None,
+        }
+    }
+
+    /// The key frames of a track plan.
+    fn frames(&self) -> &[usize] {
+        match self {
+            Plan::Rot(_, fr, _) | Plan::Pos(_, fr, _) => fr,
+            _ => &[],
+        }
+    }
+}
+
 fn quat32(q: DQuat) -> [f32; 4] {
     let q = q.normalize();
     [q.x as f32, q.y as f32, q.z as f32, q.w as f32]
@@ -845,6 +867,183 @@ fn densify<C: Curve>(
     ((0..f).collect(), out)
 }
 
+/// JSON bytes of one more key-time accessor in the written file, the way `write.rs` writes it
+/// (`{"bufferView":1,"byteOffset":40,"componentType":5126,"count":21,"max":[2.50002],"min":[0],
+/// "type":"SCALAR"},` is about 100).
+const TIME_SET_JSON: usize = 100;
+
+/// Stored bytes per key of a plan's values (int16 rotations, float32 translations).
+fn value_bytes(plan: &Plan) -> usize {
+    match plan {
+        Plan::Rot(..) => 8,
+        Plan::Pos(..) => 12,
+        _ => 0,
+    }
+}
+
+/// Number of frames in the union of two sorted frame lists.
+fn union_len(a: &[usize], b: &[usize]) -> usize {
+    let (mut i, mut j, mut n) = (0, 0, 0);
+    while i < a.len() && j < b.len() {
+        n += 1;
+        match a[i].cmp(&b[j]) {
+            std::cmp::Ordering::Less => i += 1,
+            std::cmp::Ordering::Greater => j += 1,
+            std::cmp::Ordering::Equal => {
+                i += 1;
+                j += 1;
+            }
+        }
+    }
+    n + (a.len() - i) + (b.len() - j)
+}
+
+/// The union of two sorted frame lists.
+fn union_of(a: &[usize], b: &[usize]) -> Vec<usize> {
+    let mut u: Vec<usize> = a.iter().chain(b).copied().collect();
+    u.sort_unstable();
+    u.dedup();
+    u
+}
+
+/// Key times shared between tracks where one accessor fewer saves more bytes than the keys it
+/// adds: two key-time sets are merged (greedily, the best saving first) when the JSON of one
+/// time accessor and the union's fewer times outweigh the values the tracks of both gain. A track
+/// moved onto more times gets, at each new time, the value it plays there (quantized for
+/// rotations), so its curve is unchanged but for that rounding; the caller verifies the result.
+/// `None` when no merge pays.
+fn share_times(times: &[f32], plans: &[Plan]) -> Option<Vec<Plan>> {
+    let mut sets: Vec<Vec<usize>> = Vec::new();
+    let mut weight: Vec<usize> = Vec::new();
+    let mut of_plan: Vec<Option<usize>> = vec![None; plans.len()];
+    let mut index: HashMap<&[usize], usize> = HashMap::new();
+    for (p, plan) in plans.iter().enumerate() {
+        let fr = match plan {
+            Plan::Rot(_, fr, _) | Plan::Pos(_, fr, _) => fr.as_slice(),
+            _ => continue,
+        };
+        let s = *index.entry(fr).or_insert_with(|| {
+            sets.push(fr.to_vec());
+            weight.push(0);
+            sets.len() - 1
+        });
+        weight[s] += value_bytes(plan);
+        of_plan[p] = Some(s);
+    }
+    let n = sets.len();
+    if n < 2 {
+        return None;
+    }
+    // saving (bytes) of merging sets a and b; 0 when it does not pay
+    let gain = |sets: &[Vec<usize>], weight: &[usize], a: usize, b: usize| -> usize {
+        let (la, lb) = (sets[a].len(), sets[b].len());
+        let saved_max = TIME_SET_JSON + 4 * la.min(lb);
+        // the union has at least max(la, lb) frames: a cheap bound before the exact count
+        let (small_w, diff) = if la < lb {
+            (weight[a], lb - la)
+        } else {
+            (weight[b], la - lb)
+        };
+        if small_w * diff >= saved_max {
+            return 0;
+        }
+        let u = union_len(&sets[a], &sets[b]);
+        let saved = TIME_SET_JSON + 4 * (la + lb - u);
+        let cost = weight[a] * (u - la) + weight[b] * (u - lb);
+        saved.saturating_sub(cost)
+    };
+    let mut alive = vec![true; n];
+    let mut parent: Vec<usize> = (0..n).collect();
+    // best partner per set (gain, partner), over partners with a higher index
+    let best_of = |sets: &[Vec<usize>], weight: &[usize], alive: &[bool], a: usize| {
+        (0..n)
+            .filter(|&b| b != a && alive[b])
+            .map(|b| (gain(sets, weight, a, b), b))
+            .max_by_key(|&(g, b)| (g, std::cmp::Reverse(b)))
+            .filter(|&(g, _)| g > 0)
+    };
+    let mut best: Vec<Option<(usize, usize)>> =
+        (0..n).map(|a| best_of(&sets, &weight, &alive, a)).collect();
+    let mut merged = false;
+    loop {
+        let pick = (0..n)
+            .filter(|&a| alive[a])
+            .filter_map(|a| best[a].map(|(g, b)| (g, a, b)))
+            .max_by_key(|&(g, a, _)| (g, std::cmp::Reverse(a)));
+        let Some((_, a, b)) = pick else { break };
+        merged = true;
+        sets[a] = union_of(&sets[a], &sets[b]);
+        weight[a] += weight[b];
+        alive[b] = false;
+        parent[b] = a;
+        sets[b].clear();
+        for c in 0..n {
+            if !alive[c] {
+                best[c] = None;
+            } else if c == a || best[c].is_some_and(|(_, p)| p == a || p == b) {
+                best[c] = best_of(&sets, &weight, &alive, c);
+            } else {
+                let g = gain(&sets, &weight, c, a);
+                if g > 0 && best[c].is_none_or(|(bg, _)| g > bg) {
+                    best[c] = Some((g, a));
+                }
+            }
+        }
+    }
+    if !merged {
+        return None;
+    }
+    let root = |mut s: usize| {
+        while parent[s] != s {
+            s = parent[s];
+        }
+        s
+    };
+    let out = plans
+        .iter()
+        .zip(&of_plan)
+        .map(|(plan, s)| {
+            let Some(s) = *s else { return plan.clone() };
+            let to = &sets[root(s)];
+            match plan {
+                Plan::Rot(j, fr, keys) if to != fr => {
+                    let kt: Vec<f32> = fr.iter().map(|&i| times[i]).collect();
+                    let mut out: Vec<QKey> = Vec::with_capacity(to.len());
+                    for &i in to {
+                        let (k, u) = playback::locate(&kt, times[i] as f64);
+                        let key = if u == 0.0 {
+                            keys[k]
+                        } else {
+                            let q = playback::slerp_norm(keys[k].value, keys[k + 1].value, u);
+                            quantize(q, out.last().map(|p| p.value))
+                        };
+                        out.push(key);
+                    }
+                    Plan::Rot(*j, to.clone(), out)
+                }
+                Plan::Pos(j, fr, keys) if to != fr => {
+                    let kt: Vec<f32> = fr.iter().map(|&i| times[i]).collect();
+                    let out = to
+                        .iter()
+                        .map(|&i| {
+                            let (k, u) = playback::locate(&kt, times[i] as f64);
+                            if u == 0.0 {
+                                keys[k]
+                            } else {
+                                let a = d3(keys[k]);
+                                f32x3(a + (d3(keys[k + 1]) - a) * u)
+                            }
+                        })
+                        .collect();
+                    Plan::Pos(*j, to.clone(), out)
+                }
+                _ => plan.clone(),
+            }
+        })
+        .collect();
+    Some(out)
+}
+
 /// Share of the cap a translation fit may use when the same joint's rotation is animated too
 /// (measured on the corpus against the whole cap: fewer bytes at every bound, -0.1 % at
 /// 0.03 %, -0.7 % at 0.1 %, -3.3 % at 0.5 %; 0.5 and 0.7 were each worse at some bound; and one
@@ -866,6 +1065,8 @@ struct JointPlay {
 
 /// Fits joint `j`'s tracks (translation, then rotation) against targets compensating what its
 /// ancestors' fits already do; returns the plans and the joint's played world transforms.
+/// `forced` frames are kept; with `trust_own`, a rotation keyed from the source's own local
+/// rotations is taken whenever it needs fewer keys, even where it misses (see [`fit_smallest`]).
 fn fit_joint(
     src: &Source,
     nodes: &[animation::Node],
@@ -873,7 +1074,7 @@ fn fit_joint(
     j: usize,
     budget: &[f64],
     cap: f64,
-    forced: &[bool],
+    (forced, trust_own): (&[bool], bool),
 ) -> (Vec<Plan>, JointPlay) {
     let f = src.frames;
     let seeded = (1..f).any(|i| forced[i]);
@@ -934,7 +1135,7 @@ fn fit_joint(
             plans.push(Plan::StaticRot(j, c));
             vec![dq(c).normalize(); f]
         } else {
-            let curve = rot_curve(src, j, &wpr, &pos, budget, cap);
+            let mut curve = rot_curve(src, j, &wpr, &pos, budget, cap);
             let mean = curve
                 .target
                 .iter()
@@ -951,7 +1152,38 @@ fn fit_joint(
                     vec![dq(c).normalize(); f]
                 }
                 None => {
-                    let (fr, keys) = densify(&curve, greedy(&curve, &src.times, forced), f, 8);
+                    let mut fit = greedy(&curve, &src.times, forced);
+                    // The compensated targets follow what the ancestors' sparse keys got wrong;
+                    // the source's own local rotations may need far fewer keys where the
+                    // ancestors' error leaves room (a held pose under a moving arm): the
+                    // allowances are the same, so either passes the checks.
+                    if fit.0.len() > 2 {
+                        let mut own: Vec<DQuat> = Vec::with_capacity(f);
+                        for &q in &src.rot[j] {
+                            let q = match own.last() {
+                                Some(p) if p.dot(q) < 0.0 => -q,
+                                _ => q,
+                            };
+                            own.push(q);
+                        }
+                        let compensated = std::mem::replace(&mut curve.target, own);
+                        let alt = greedy(&curve, &src.times, forced);
+                        curve.target = compensated;
+                        // (pinned keys are not checked by the greedy fit: check every frame,
+                        // unless the caller trusts the full check's repair rounds with it)
+                        if alt.0.len() < fit.0.len()
+                            && (trust_own
+                                || play(&src.times, &alt.0, &alt.1, |a, b, u| {
+                                    playback::slerp_norm(a.value, b.value, u)
+                                })
+                                .iter()
+                                .enumerate()
+                                .all(|(i, &q)| curve.err_of(i, q) <= 0.0))
+                        {
+                            fit = alt;
+                        }
+                    }
+                    let (fr, keys) = densify(&curve, fit, f, 8);
                     let out = play(&src.times, &fr, &keys, |a, b, u| {
                         playback::slerp_norm(a.value, b.value, u)
                     });
@@ -975,6 +1207,7 @@ fn fit_all(
     budget: &[Vec<f64>],
     cap: f64,
     forced: &[bool],
+    trust_own: bool,
 ) -> Vec<Plan> {
     let mut played: Vec<JointPlay> = (0..src.n)
         .map(|_| JointPlay {
@@ -987,7 +1220,8 @@ fn fit_all(
         let done: Vec<(usize, Vec<Plan>, JointPlay)> = level
             .par_iter()
             .map(|&j| {
-                let (p, jp) = fit_joint(src, nodes, &played, j, &budget[j], cap, forced);
+                let (p, jp) =
+                    fit_joint(src, nodes, &played, j, &budget[j], cap, (forced, trust_own));
                 (j, p, jp)
             })
             .collect();
@@ -1037,7 +1271,7 @@ pub fn build(bvh: &Bvh, conv: &Conversion, name: &str, opts: &Options) -> crate:
         for &(j, c) in &folded {
             base.nodes[j].rotation = c;
         }
-        match fit(&folded_src, base, &rest, name, opts, target) {
+        match fit_smallest(&folded_src, base, &rest, name, opts, target) {
             Ok(mut o) => {
                 o.stats.prefolded = folded.len();
                 return Ok(o);
@@ -1046,7 +1280,38 @@ pub fn build(bvh: &Bvh, conv: &Conversion, name: &str, opts: &Options) -> crate:
             Err(e) => return Err(e),
         }
     }
-    fit(&src, base, &rest, name, opts, target)
+    fit_smallest(&src, base, &rest, name, opts, target)
+}
+
+/// Clips up to this many joint-frames are fitted twice (see [`fit_smallest`]).
+const SMALL_CLIP: usize = 100_000;
+
+/// [`fit`], and on a small clip also [`fit`] trusting the source's own local rotations wherever
+/// they need fewer keys (their misses left to the full check's repair rounds), keeping the file
+/// with fewer bytes: the second wins on clips with held poses under moving limbs (Second Life
+/// poses) and loses on others, and on a small clip trying both costs little.
+fn fit_smallest(
+    src: &Source,
+    base: Model,
+    rest: &[animation::Node],
+    name: &str,
+    opts: &Options,
+    target: f64,
+) -> crate::Result<Outcome> {
+    let first = fit(src, base.clone(), rest, name, opts, target, false);
+    if src.frames * src.n > SMALL_CLIP {
+        return first;
+    }
+    let Ok(second) = fit(src, base, rest, name, opts, target, true) else {
+        return first;
+    };
+    let size = |o: &Outcome| {
+        crate::write::encode(&o.model, None).map_or(usize::MAX, |e| e.json.len() + e.bin.len())
+    };
+    match first {
+        Ok(a) if size(&a) <= size(&second) => Ok(a),
+        _ => Ok(second),
+    }
 }
 
 /// Share of the bound the joints folded before fitting may use up ([`Source::prefold`]).
@@ -1060,6 +1325,7 @@ fn fit(
     name: &str,
     opts: &Options,
     target: f64,
+    trust_own: bool,
 ) -> crate::Result<Outcome> {
     let mut forced = vec![false; src.frames];
     for &s in &opts.seed {
@@ -1079,7 +1345,7 @@ fn fit(
     for round in 0..24 {
         fits += 1;
         let t0 = std::time::Instant::now();
-        let plans = fit_all(src, &base.nodes, &budget, cap, &forced);
+        let plans = fit_all(src, &base.nodes, &budget, cap, &forced, trust_own);
         let t1 = t0.elapsed().as_secs_f64();
         let pose = Pose::new(src, &base.nodes, &plans);
         let (en, mut over) = pose.max_error(src, Runtime::Normalized, target);
@@ -1102,6 +1368,46 @@ fn fit(
             );
         }
         if over.is_empty() && en <= target && er <= target {
+            drop(pose);
+            let (mut plans, mut en, mut er) = (plans, en, er);
+            if let Some(mut shared) = share_times(&src.times, &plans) {
+                // a track whose inserted (rounded) keys put a point over the bound goes back to
+                // its own key times; the others stay shared
+                for _ in 0..4 {
+                    let p = Pose::new(src, &base.nodes, &shared);
+                    let (sn, mut over) = p.max_error(src, Runtime::Normalized, target);
+                    let (sr, o2) = p.max_error(src, Runtime::Raw, target);
+                    drop(p);
+                    over.extend(o2);
+                    if debug {
+                        eprintln!(
+                            "shared key times: err {sn:.5} raw {sr:.5} over {}",
+                            over.len()
+                        );
+                    }
+                    if over.is_empty() && sn <= target && sr <= target {
+                        (plans, en, er) = (shared, sn, sr);
+                        break;
+                    }
+                    let mut reverted = false;
+                    for (_, d) in over {
+                        let mut a = Some(d);
+                        while let Some(j) = a {
+                            for (s, p) in shared.iter_mut().zip(&plans) {
+                                if s.joint() == Some(j) && s.frames() != p.frames() {
+                                    *s = p.clone();
+                                    reverted = true;
+                                }
+                            }
+                            a = src.parent[j];
+                        }
+                    }
+                    if !reverted {
+                        break;
+                    }
+                }
+            }
+            let pose = Pose::new(src, &base.nodes, &plans);
             let played: Vec<Vec<DQuat>> = opts
                 .ik
                 .iter()
@@ -1110,7 +1416,6 @@ fn fit(
             drop(pose);
             let mut base = base;
             let mut rest = rest.to_vec();
-            let mut plans = plans;
             let chains = add_targets(src, opts, &played, cap, &mut base, &mut rest, &mut plans);
             let mut out = assemble(src, base, &rest, plans, name, [en, er], fits);
             if !chains.is_empty() {
@@ -1526,6 +1831,48 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn short_tracks_share_key_times_and_play_the_same() {
+        let times: Vec<f32> = (0..10).map(|i| i as f32 / 30.0).collect();
+        let q = |a: f64| quantize(DQuat::from_rotation_y(a), None);
+        // two rotation tracks with nearly the same few key times: one accessor pays
+        let a = Plan::Rot(1, vec![0, 4, 9], vec![q(0.0), q(0.4), q(0.9)]);
+        let b = Plan::Rot(2, vec![0, 5, 9], vec![q(0.1), q(0.6), q(-0.2)]);
+        let t = Plan::Pos(0, vec![0, 9], vec![[0.0, 1.0, 0.0], [0.9, 1.0, 0.0]]);
+        let long = |j, w: usize| Plan::Rot(j, (0..10).step_by(w).collect(), vec![q(0.2); 10 / w]);
+        let plans = vec![a.clone(), b.clone(), t.clone(), long(3, 1)];
+        let shared = share_times(&times, &plans).expect("merging the short sets pays");
+        assert_eq!(union_len(&[0, 4, 9], &[0, 5, 9]), 4);
+        // the two short rotation tracks now share [0, 4, 5, 9]; each still plays its own curve
+        assert_eq!(shared[0].frames(), shared[1].frames());
+        assert_eq!(shared[0].frames(), &[0, 4, 5, 9]);
+        for (old, new) in plans.iter().zip(&shared) {
+            if let (Plan::Rot(_, f0, k0), Plan::Rot(_, f1, k1)) = (old, new) {
+                let p0 = play(&times, f0, k0, |a, b, u| {
+                    playback::slerp_norm(a.value, b.value, u)
+                });
+                let p1 = play(&times, f1, k1, |a, b, u| {
+                    playback::slerp_norm(a.value, b.value, u)
+                });
+                for (x, y) in p0.iter().zip(&p1) {
+                    assert!(x.angle_between(*y) < 1e-4, "{x} vs {y}");
+                }
+            }
+        }
+        // a track keyed at every frame is not worth merging with: 8 bytes a key outweigh one
+        // accessor (the two-key translation is moved only if the union is cheap)
+        assert_eq!(shared[3].frames().len(), 10);
+        // three tracks on each of two interleaved sets: the union would add 4 keys to each of
+        // six tracks (192 bytes) to save one accessor and 2 times (108): nothing merges
+        let even = |j| Plan::Rot(j, vec![0, 2, 4, 6, 8, 9], vec![q(0.0); 6]);
+        let odd = |j| Plan::Rot(j, vec![0, 1, 3, 5, 7, 9], vec![q(0.0); 6]);
+        let apart = vec![even(1), even(2), even(3), odd(4), odd(5), odd(6)];
+        assert!(share_times(&times, &apart).is_none());
+        // with one track on each, it pays (64 bytes of keys for 108)
+        let pair = share_times(&times, &[even(1), odd(2)]).expect("one pair merges");
+        assert_eq!(pair[0].frames(), &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9]);
     }
 
     #[test]
