@@ -173,6 +173,64 @@ fn output_is_byte_identical_across_runs() {
 
 #[test]
 #[ignore = "needs ../shared"]
+fn output_does_not_depend_on_the_number_of_threads() {
+    // The work inside one conversion is split across cores (the frame lines, forward kinematics,
+    // the measurement): one thread and three must write the same bytes and the same report.
+    let dir = tempfile::tempdir().unwrap();
+    let mut files: Vec<_> = util::corpus().into_iter().step_by(4).collect();
+    files.extend(util::bvh_files(&util::shared("corpus-edge")));
+    let mut checked = 0;
+    for f in &files {
+        let small = std::fs::metadata(f).map(|m| m.len()).unwrap_or(0) < 400_000;
+        let mut modes = vec![vec![], vec!["--keys", "all"]];
+        if small {
+            modes.push(vec!["--keys", "bounded", "--tolerance", "0.1%"]);
+        }
+        for mode in modes {
+            let run = |threads: &str| {
+                // the same relative output path: the report names it
+                let d = dir.path().join(threads);
+                std::fs::create_dir_all(&d).unwrap();
+                let out = d.join("x.glb");
+                let o = util::bin()
+                    .current_dir(&d)
+                    .env("RAYON_NUM_THREADS", threads)
+                    .arg("convert")
+                    .arg(f)
+                    .args(["-o", "x.glb"])
+                    .args(&mode)
+                    .args(["--report", "json"])
+                    .output()
+                    .unwrap();
+                let report = String::from_utf8_lossy(&o.stdout).to_string();
+                // the report's own timing is the one figure that may differ
+                let report: Vec<&str> = report
+                    .split(',')
+                    .filter(|x| !x.contains("\"seconds\""))
+                    .collect();
+                (o.status.code(), report.join(","), std::fs::read(&out).ok())
+            };
+            let (one, three) = (run("1"), run("3"));
+            assert_eq!(one.0, three.0, "{} {mode:?}: exit codes", f.display());
+            assert!(
+                one.2 == three.2,
+                "{} {mode:?}: the output differs",
+                f.display()
+            );
+            assert_eq!(
+                one.1,
+                three.1,
+                "{} {mode:?}: the report differs",
+                f.display()
+            );
+            checked += usize::from(one.2.is_some());
+        }
+    }
+    assert!(checked > 20, "only {checked} conversions compared");
+}
+
+#[test]
+#[ignore = "needs ../shared"]
 fn the_measurement_sees_a_one_degree_error() {
     // Guard against a measurement that cannot fail: turn one joint by one degree at one key.
     let files = util::corpus();

@@ -516,6 +516,10 @@ impl<'a> Parser<'a> {
         if pos > self.pos {
             line += 1;
         }
+        if let Some((motion, end, lines)) = frames_in_parallel(text, pos, frames, n) {
+            let warnings = self.trailer(end, line + lines, frames, options)?;
+            return Ok((motion, warnings));
+        }
         // Never trust the header for the allocation: a hostile `Frames:` must not exhaust memory.
         let budget = (text.len() - pos) / 2 + 1;
         let cap = frames.saturating_mul(n).min(budget);
@@ -625,6 +629,76 @@ impl<'a> Parser<'a> {
             message: format!("{message}: ignored"),
         }])
     }
+}
+
+/// Frame lines per parallel chunk, about (below twice that, one chunk).
+const CHUNK_LINES: usize = 512;
+
+/// The fast path of [`Parser::frames`] for a large clip: the first `frames` lines from `pos`
+/// parsed in chunks on all cores, straight into one buffer. It applies only when every one of
+/// those lines holds exactly `n` values; anything else (a blank line, a bad value, a short file)
+/// returns `None` and the sequential reading, which locates every error, runs instead. Returns
+/// the values, the offset after the last frame line and the number of lines read.
+fn frames_in_parallel(
+    text: &[u8],
+    pos: usize,
+    frames: usize,
+    n: usize,
+) -> Option<(Vec<f64>, usize, usize)> {
+    use rayon::prelude::*;
+    if n == 0 || frames < 2 * CHUNK_LINES || rayon::current_num_threads() < 2 {
+        return None;
+    }
+    // Start of every CHUNK_LINES-th line, found by newline (a lone CR ends a line too: the
+    // check after each chunk sends such a file to the sequential reading).
+    let body = &text[pos..];
+    let mut starts = vec![0usize];
+    let mut count = 0usize;
+    let mut after = None;
+    for nl in memchr::memchr_iter(b'\n', body) {
+        count += 1;
+        if count == frames {
+            after = Some(nl + 1);
+            break;
+        }
+        if count % CHUNK_LINES == 0 {
+            starts.push(nl + 1);
+        }
+    }
+    // the last frame line may end the file without a newline
+    let after = match after {
+        Some(a) => a,
+        None if count + 1 == frames && *starts.last()? < body.len() => body.len(),
+        None => return None,
+    };
+    let values = frames.checked_mul(n)?;
+    // never trust the header for the allocation: the lines are there, 2 bytes a value at least
+    if values > body.len() / 2 + 1 {
+        return None;
+    }
+    let mut motion = vec![0.0f64; values];
+    let ok = motion
+        .par_chunks_mut(CHUNK_LINES * n)
+        .enumerate()
+        .all(|(c, out)| {
+            let next = starts.get(c + 1).copied().unwrap_or(after);
+            let mut scratch = Vec::with_capacity(n);
+            let mut p = starts[c];
+            for row in out.chunks_mut(n) {
+                if p >= next {
+                    return false;
+                }
+                let e = line_end(body, p);
+                scratch.clear();
+                match parse_values(&body[p..e], n, &mut scratch) {
+                    Ok(Values::Frame) => row.copy_from_slice(&scratch),
+                    _ => return false,
+                }
+                p = next_line_start(body, e);
+            }
+            p == next
+        });
+    ok.then_some((motion, pos + after, frames))
 }
 
 /// What one motion line held.
@@ -757,5 +831,88 @@ mod tests {
         let e = parse(text.as_bytes(), &ParseOptions::default()).unwrap_err();
         assert_eq!(e.location.line, 21);
         assert!(e.message.contains("no frames"), "{}", e.message);
+    }
+
+    /// `SMALL`'s skeleton with `frames` generated frame lines, `eol` between lines.
+    fn long_clip(frames: usize, eol: &str) -> String {
+        let head = SMALL.split("Frames:").next().unwrap_or_default();
+        let mut t = format!("{head}Frames: {frames}{eol}Frame Time: 0.1{eol}");
+        for i in 0..frames {
+            let x = i as f64 * 0.37;
+            t.push_str(&format!("{x:.4} {:.3} -{x} {}{eol}", x * 0.5, i % 360));
+        }
+        t
+    }
+
+    /// Parses on one thread (the sequential reading) and on several (the chunked one).
+    fn both(text: &str) -> [Result<Bvh, ParseError>; 2] {
+        [1, 3].map(|threads| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("a thread pool");
+            pool.install(|| parse(text.as_bytes(), &ParseOptions::default()))
+        })
+    }
+
+    #[test]
+    fn the_chunked_reading_of_frames_equals_the_sequential_one() {
+        for eol in ["\n", "\r\n"] {
+            let text = long_clip(5000, eol);
+            let [one, many] = both(&text);
+            let one = one.unwrap();
+            assert_eq!(one.motion.len(), 5000 * 4);
+            assert_eq!(one.motion[4 * 4321 + 2], -(4321.0 * 0.37));
+            assert_eq!(Ok(one), many);
+            // (and the chunked reading is the one that ran on several threads)
+            let first = text.find("Frame Time: 0.1").unwrap_or(0) + 15 + eol.len();
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build();
+            let fast =
+                pool.map(|p| p.install(|| frames_in_parallel(text.as_bytes(), first, 5000, 4)));
+            assert!(fast
+                .is_ok_and(|f| f.is_some_and(|(m, end, _)| m.len() == 20000 && end == text.len())));
+            // without the last newline, and with extra lines after the frames (a warning)
+            let cut = text.trim_end().to_string();
+            let [a, b] = both(&cut);
+            assert_eq!(a.unwrap(), b.unwrap());
+            let extra = format!("{text}1 2 3 4{eol}oops{eol}");
+            let [a, b] = both(&extra);
+            let a = a.unwrap();
+            assert_eq!(a.warnings.len(), 1, "{:?}", a.warnings);
+            assert_eq!(Ok(a), b);
+        }
+    }
+
+    #[test]
+    fn oddities_inside_a_long_clip_read_and_fail_as_sequentially() {
+        let text = long_clip(5000, "\n");
+        let lines: Vec<&str> = text.lines().collect();
+        let at = 23 + 3000; // a frame line deep inside the clip
+        let with = |line: &str| {
+            let mut l = lines.clone();
+            l[at] = line;
+            l.join("\n") + "\n"
+        };
+        // a blank line is skipped (one frame line more is then needed: the file is short)
+        let blank = format!("{text}9 9 9 9\n");
+        let blank = {
+            let mut l: Vec<&str> = blank.lines().collect();
+            l.insert(at, "");
+            l.join("\n") + "\n"
+        };
+        let [a, b] = both(&blank);
+        assert_eq!(a.as_ref().map(|x| x.motion.len()), Ok(20000));
+        assert_eq!(a, b);
+        for bad in ["1 2 x 4", "1 2 3", "1 2 3 4 5", "1e39 0 0 0", "1\r2 3 4"] {
+            let [a, b] = both(&with(bad));
+            let e = a.expect_err(bad);
+            assert_eq!(e.location.line, at + 1, "{bad}: {}", e.message);
+            assert_eq!(Err(e), b, "{bad}");
+        }
+        // a short file: the same truncation error
+        let short: String = lines[..at].join("\n") + "\n";
+        let [a, b] = both(&short);
+        assert!(a.as_ref().is_err_and(|e| e.message.contains("truncated")));
+        assert_eq!(a, b);
     }
 }
