@@ -328,7 +328,7 @@ impl Meas {
     fn to_json(&self) -> Value {
         json!({
             "bytes": self.bytes, "ext_required": self.ext_required, "ext_used": self.ext_used,
-            "meshes": self.meshes, "oracle": self.oracle, "val": self.val, "reason": self.reason,
+            "meshes": self.meshes, "animations": self.animations, "oracle": self.oracle, "val": self.val, "reason": self.reason,
         })
     }
     fn from_json(v: &Value) -> Option<Meas> {
@@ -358,7 +358,7 @@ impl Meas {
             ext_required: list("ext_required")?,
             ext_used: list("ext_used")?,
             meshes: v.get("meshes")?.as_u64()?,
-            animations: 0, // counted from the file's bytes on every run
+            animations: v.get("animations")?.as_u64()?,
             oracle,
             val: Some(val.try_into().ok()?),
             cached: true,
@@ -663,8 +663,7 @@ impl Ctx {
                 .and_then(Value::as_array)
                 .map_or(0, |a| a.len() as u64)
         });
-        if let Some(mut m) = self.cache_get(&key) {
-            m.animations = animations;
+        if let Some(m) = self.cache_get(&key) {
             return m;
         }
         let mut m = Meas::fail(Status::Ok, "");
