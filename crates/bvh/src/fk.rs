@@ -63,14 +63,95 @@ pub fn world_transforms(bvh: &Bvh, frame: &[f64], out: &mut Vec<Transform>) {
     }
 }
 
-/// World positions of every joint at every frame: `result[frame][joint]`.
+/// Local and world transforms of every joint and End Site at every frame, computed once (frames
+/// on all cores) for every stage that reads them: the same values [`local_transform`] and
+/// [`world_transforms`] give, frame by frame.
+#[derive(Clone, Default)]
+pub struct Poses {
+    joints: usize,
+    local: Vec<Transform>,
+    world: Vec<Transform>,
+}
+
+impl std::fmt::Debug for Poses {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "Poses({} frames x {} joints)",
+            self.frames(),
+            self.joints
+        )
+    }
+}
+
+impl Poses {
+    /// The transforms of every frame of `bvh`.
+    pub fn new(bvh: &Bvh) -> Poses {
+        use rayon::prelude::*;
+        let n = bvh.joints.len();
+        let mut local = vec![Transform::IDENTITY; n * bvh.frames];
+        let mut world = local.clone();
+        if n > 0 {
+            local
+                .par_chunks_mut(n)
+                .zip(world.par_chunks_mut(n))
+                .enumerate()
+                .with_min_len(64)
+                .for_each(|(i, (l, w))| {
+                    let frame = bvh.frame(i);
+                    for j in 0..n {
+                        l[j] = local_transform(bvh, j, frame);
+                        w[j] = match bvh.joints[j].parent {
+                            Some(p) => w[p].compose(&l[j]),
+                            None => l[j],
+                        };
+                    }
+                });
+        }
+        Poses {
+            joints: n,
+            local,
+            world,
+        }
+    }
+
+    /// Number of frames.
+    pub fn frames(&self) -> usize {
+        self.local.len().checked_div(self.joints).unwrap_or(0)
+    }
+
+    /// Local transform of joint `j` at frame `i`.
+    pub fn local(&self, i: usize, j: usize) -> Transform {
+        self.local[i * self.joints + j]
+    }
+
+    /// World transforms of every joint at frame `i`.
+    pub fn world(&self, i: usize) -> &[Transform] {
+        &self.world[i * self.joints..(i + 1) * self.joints]
+    }
+
+    /// World positions of every joint at every frame: `result[frame][joint]`.
+    pub fn world_positions(&self) -> Vec<Vec<DVec3>> {
+        (0..self.frames())
+            .map(|i| self.world(i).iter().map(|t| t.translation).collect())
+            .collect()
+    }
+}
+
+/// World positions of every joint at every frame: `result[frame][joint]` (frames computed on all
+/// cores; each frame on its own, so the result does not depend on how they are split).
 pub fn world_positions(bvh: &Bvh) -> Vec<Vec<DVec3>> {
-    let mut scratch = Vec::with_capacity(bvh.joints.len());
+    use rayon::prelude::*;
     (0..bvh.frames)
-        .map(|i| {
-            world_transforms(bvh, bvh.frame(i), &mut scratch);
-            scratch.iter().map(|t| t.translation).collect()
-        })
+        .into_par_iter()
+        .with_min_len(64)
+        .map_init(
+            || Vec::with_capacity(bvh.joints.len()),
+            |scratch, i| {
+                world_transforms(bvh, bvh.frame(i), scratch);
+                scratch.iter().map(|t| t.translation).collect()
+            },
+        )
         .collect()
 }
 

@@ -14,7 +14,7 @@ use glam::{DQuat, DVec3};
 
 use crate::error::{Error, Result};
 use crate::units::UpAxis;
-use bvh2gltf_bvh::fk as skeleton;
+use bvh2gltf_bvh::fk::{self as skeleton, Poses};
 use bvh2gltf_bvh::{Bvh, Channel};
 
 /// How position channels relate to the OFFSET of their joint.
@@ -237,6 +237,16 @@ pub struct Source<'a> {
     pub warnings: Vec<String>,
     /// What was done to the source (trim, resampling, root motion), one note each.
     pub notes: Vec<String>,
+    /// The clip's forward kinematics, computed the first time a stage asks ([`Source::poses`]).
+    poses: std::sync::OnceLock<Poses>,
+}
+
+impl Source<'_> {
+    /// Local and world transforms of the clip at every frame, computed once for every stage
+    /// (the model, the feature detection and the measurement's reference).
+    pub fn poses(&self) -> &Poses {
+        self.poses.get_or_init(|| Poses::new(&self.bvh))
+    }
 }
 
 /// The most channel values a resampled clip may hold (`--fps` far above the source's rate
@@ -778,6 +788,7 @@ pub fn prepare<'a>(bvh: &'a Bvh, settings: &ClipSettings) -> Result<Source<'a>> 
         positions: choice,
         warnings,
         notes,
+        poses: std::sync::OnceLock::new(),
     })
 }
 

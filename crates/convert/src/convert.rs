@@ -347,7 +347,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
             },
             contacts: if settings.ik_targets {
                 contacts::contacts(
-                    &bvh2gltf_bvh::fk::world_positions(bvh),
+                    &src.poses().world_positions(),
                     &effectors::limbs(&effectors),
                     &conversion,
                     height,
@@ -373,6 +373,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
     }
     let kept = keys::select(
         bvh,
+        src.poses(),
         settings.keys,
         &effectors,
         settings.space,
@@ -380,7 +381,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
         height,
     );
     let ik: &[Effector] = if settings.ik_targets { &effectors } else { &[] };
-    let model = animation::build(bvh, &conversion, &kept, name, ik);
+    let model = animation::build_with(bvh, Some(src.poses()), &conversion, &kept, name, ik);
     Ok(Prepared {
         model,
         kept,
@@ -555,7 +556,17 @@ fn encode_measured(
         glb
     };
     let limbs = effectors::limbs(&c.effectors);
-    let error = measure_glb(&src.bvh, &glb, &c.conversion, c.height, output, &limbs)?;
+    let reference = src.poses().world_positions();
+    let error = measure::measure_glb_against(
+        &src.bvh,
+        &reference,
+        &glb,
+        0,
+        &c.conversion,
+        c.height,
+        output,
+        &limbs,
+    )?;
     let m = Measurement::new(error, c.height, c.conversion.scale, settings);
     // The final check, on the encoded bytes: a file breaking the bound is never emitted.
     m.check_bound(output)?;

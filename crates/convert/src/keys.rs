@@ -8,7 +8,7 @@ use glam::DVec3;
 
 use crate::effectors::Effector;
 use crate::features::{self, FeatureSettings};
-use bvh2gltf_bvh::fk::{self as skeleton, Transform};
+use bvh2gltf_bvh::fk::Poses;
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_core::tree;
 
@@ -56,30 +56,43 @@ pub enum Space {
 
 /// Effector trajectories (BVH units) in the chosen space: one per effector, plus the root's world
 /// path in [`Space::Root`].
-pub fn trajectories(bvh: &Bvh, effectors: &[Effector], space: Space) -> Vec<Vec<DVec3>> {
-    let mut out: Vec<Vec<DVec3>> = vec![Vec::with_capacity(bvh.frames); effectors.len()];
-    let mut root_path = Vec::with_capacity(bvh.frames);
-    let mut world: Vec<Transform> = Vec::with_capacity(bvh.joints.len());
+pub fn trajectories(
+    bvh: &Bvh,
+    poses: &Poses,
+    effectors: &[Effector],
+    space: Space,
+) -> Vec<Vec<DVec3>> {
     let parents = bvh.parents();
     let roots: Vec<usize> = effectors
         .iter()
         .map(|e| tree::root_of(&parents, e.joint))
         .collect();
-    for i in 0..bvh.frames {
-        skeleton::world_transforms(bvh, bvh.frame(i), &mut world);
-        for ((traj, e), &root) in out.iter_mut().zip(effectors).zip(&roots) {
-            let p = world[e.joint].translation;
-            traj.push(match space {
-                Space::World => p,
-                Space::Root => world[root].inverse().apply(p),
-            });
-        }
+    let mut out: Vec<Vec<DVec3>> = effectors
+        .iter()
+        .zip(&roots)
+        .map(|(e, &root)| {
+            (0..poses.frames())
+                .map(|i| {
+                    let world = poses.world(i);
+                    let p = world[e.joint].translation;
+                    match space {
+                        Space::World => p,
+                        Space::Root => world[root].inverse().apply(p),
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    if space == Space::Root {
         if let Some(r) = bvh.roots().next() {
-            root_path.push(world[r].translation);
+            if poses.frames() > 0 {
+                out.push(
+                    (0..poses.frames())
+                        .map(|i| poses.world(i)[r].translation)
+                        .collect(),
+                );
+            }
         }
-    }
-    if space == Space::Root && !root_path.is_empty() {
-        out.push(root_path);
     }
     out
 }
@@ -87,6 +100,7 @@ pub fn trajectories(bvh: &Bvh, effectors: &[Effector], space: Space) -> Vec<Vec<
 /// The kept frames (sorted, unique) for a mode.
 pub fn select(
     bvh: &Bvh,
+    poses: &Poses,
     mode: KeyMode,
     effectors: &[Effector],
     space: Space,
@@ -97,7 +111,7 @@ pub fn select(
         // Bounded keys are chosen per track by `crate::bounded`; as whole frames: all of them.
         KeyMode::All | KeyMode::Bounded => (0..bvh.frames).collect(),
         KeyMode::Features => {
-            let traj = trajectories(bvh, effectors, space);
+            let traj = trajectories(bvh, poses, effectors, space);
             if traj.is_empty() {
                 // No effector to watch: nothing marks a feature; keep the ends.
                 return match bvh.frames {

@@ -182,20 +182,37 @@ pub fn for_each_point(
             bvh.joints[j].name
         ));
     }
-    let mut scratch = Vec::new();
-    let mut world = Vec::new();
-    for (i, frame) in reference.iter().enumerate() {
-        // The frame's time on a float32 timeline (how key times are stored), so a key meant for
-        // frame i is hit exactly rather than a few ulp beside it.
-        let t = key_time(i, bvh.frame_time) as f64;
-        if ik {
-            rig.world_positions_ik(t, &mut scratch, &mut world);
-        } else {
-            rig.world_positions(t, &mut scratch, &mut world);
-        }
-        for (j, (&want, m)) in frame.iter().zip(&matched).enumerate() {
-            let got = conv.point_back(world[m.unwrap_or(0)]);
-            f(i, j, (got - want).length(), got);
+    // Played back on all cores in runs of frames; the errors are then taken in frame order.
+    use rayon::prelude::*;
+    let frames = reference.len();
+    let run = 256;
+    for start in (0..frames).step_by(run * rayon::current_num_threads().max(1)) {
+        let end = (start + run * rayon::current_num_threads().max(1)).min(frames);
+        let played: Vec<Vec<DVec3>> = (start..end)
+            .into_par_iter()
+            .with_min_len(32)
+            .map_init(
+                || (Vec::new(), Vec::new()),
+                |(scratch, world), i| {
+                    // The frame's time on a float32 timeline (how key times are stored), so a
+                    // key meant for frame i is hit exactly rather than a few ulp beside it.
+                    let t = key_time(i, bvh.frame_time) as f64;
+                    if ik {
+                        rig.world_positions_ik(t, scratch, world);
+                    } else {
+                        rig.world_positions(t, scratch, world);
+                    }
+                    matched
+                        .iter()
+                        .map(|m| conv.point_back(world[m.unwrap_or(0)]))
+                        .collect()
+                },
+            )
+            .collect();
+        for (i, row) in (start..end).zip(played) {
+            for (j, (&want, got)) in reference[i].iter().zip(row).enumerate() {
+                f(i, j, (got - want).length(), got);
+            }
         }
     }
     Ok(())
@@ -344,23 +361,39 @@ pub fn measure_glb_clip(
     path: &Path,
     effectors: &[usize],
 ) -> Result<ErrorReport> {
-    let rig = Rig::from_slice_clip(glb, path, clip)?;
     let reference = skeleton::world_positions(bvh);
+    measure_glb_against(bvh, &reference, glb, clip, conv, height, path, effectors)
+}
+
+/// [`measure_glb_clip`] against given reference positions (`reference[frame][joint]`, the BVH
+/// forward kinematics of `bvh`, when already computed).
+#[allow(clippy::too_many_arguments)]
+pub fn measure_glb_against(
+    bvh: &Bvh,
+    reference: &[Vec<DVec3>],
+    glb: &[u8],
+    clip: usize,
+    conv: &Conversion,
+    height: f64,
+    path: &Path,
+    effectors: &[usize],
+) -> Result<ErrorReport> {
+    let rig = Rig::from_slice_clip(glb, path, clip)?;
     let err = |message| Error::Gltf {
         path: path.to_path_buf(),
         message,
     };
     let (sampler, played) =
-        compare_tracking(bvh, &reference, &rig, conv, height, false, effectors).map_err(err)?;
+        compare_tracking(bvh, reference, &rig, conv, height, false, effectors).map_err(err)?;
     let (ik, played_ik) = if rig.ik.is_empty() {
         (None, None)
     } else {
         let (s, p) =
-            compare_tracking(bvh, &reference, &rig, conv, height, true, effectors).map_err(err)?;
+            compare_tracking(bvh, reference, &rig, conv, height, true, effectors).map_err(err)?;
         (Some(s), Some(p))
     };
     let sliding = (!effectors.is_empty()).then(|| {
-        let found = contacts(&reference, effectors, conv, height, bvh.frame_time);
+        let found = contacts(reference, effectors, conv, height, bvh.frame_time);
         let source: Vec<Vec<DVec3>> = reference
             .iter()
             .map(|r| {
