@@ -63,50 +63,51 @@ pub fn world_transforms(bvh: &Bvh, frame: &[f64], out: &mut Vec<Transform>) {
     }
 }
 
-/// Local and world transforms of every joint and End Site at every frame, computed once (frames
-/// on all cores) for every stage that reads them: the same values [`local_transform`] and
-/// [`world_transforms`] give, frame by frame.
+/// Local transforms and world positions of every joint and End Site at every frame, computed
+/// once (frames on all cores) for every stage that reads them: the same values
+/// [`local_transform`] and [`world_transforms`] give, frame by frame.
 #[derive(Clone, Default)]
 pub struct Poses {
     joints: usize,
     local: Vec<Transform>,
-    world: Vec<Transform>,
+    world: Vec<Vec<DVec3>>,
 }
 
 impl std::fmt::Debug for Poses {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "Poses({} frames x {} joints)",
-            self.frames(),
-            self.joints
-        )
+        write!(f, "Poses({} frames x {} joints)", self.frames(), self.joints)
     }
 }
 
 impl Poses {
-    /// The transforms of every frame of `bvh`.
+    /// The poses of every frame of `bvh`.
     pub fn new(bvh: &Bvh) -> Poses {
         use rayon::prelude::*;
         let n = bvh.joints.len();
         let mut local = vec![Transform::IDENTITY; n * bvh.frames];
-        let mut world = local.clone();
+        let mut world = vec![Vec::new(); bvh.frames];
         if n > 0 {
             local
                 .par_chunks_mut(n)
-                .zip(world.par_chunks_mut(n))
+                .zip(world.par_iter_mut())
                 .enumerate()
                 .with_min_len(64)
-                .for_each(|(i, (l, w))| {
-                    let frame = bvh.frame(i);
-                    for j in 0..n {
-                        l[j] = local_transform(bvh, j, frame);
-                        w[j] = match bvh.joints[j].parent {
-                            Some(p) => w[p].compose(&l[j]),
-                            None => l[j],
-                        };
-                    }
-                });
+                .for_each_init(
+                    || Vec::with_capacity(n),
+                    |wt: &mut Vec<Transform>, (i, (l, w))| {
+                        let frame = bvh.frame(i);
+                        wt.clear();
+                        for j in 0..n {
+                            l[j] = local_transform(bvh, j, frame);
+                            let t = match bvh.joints[j].parent {
+                                Some(p) => wt[p].compose(&l[j]),
+                                None => l[j],
+                            };
+                            wt.push(t);
+                        }
+                        *w = wt.iter().map(|t| t.translation).collect();
+                    },
+                );
         }
         Poses {
             joints: n,
@@ -117,7 +118,7 @@ impl Poses {
 
     /// Number of frames.
     pub fn frames(&self) -> usize {
-        self.local.len().checked_div(self.joints).unwrap_or(0)
+        self.world.len()
     }
 
     /// Local transform of joint `j` at frame `i`.
@@ -125,16 +126,9 @@ impl Poses {
         self.local[i * self.joints + j]
     }
 
-    /// World transforms of every joint at frame `i`.
-    pub fn world(&self, i: usize) -> &[Transform] {
-        &self.world[i * self.joints..(i + 1) * self.joints]
-    }
-
-    /// World positions of every joint at every frame: `result[frame][joint]`.
-    pub fn world_positions(&self) -> Vec<Vec<DVec3>> {
-        (0..self.frames())
-            .map(|i| self.world(i).iter().map(|t| t.translation).collect())
-            .collect()
+    /// World positions of every joint at every frame: `[frame][joint]`.
+    pub fn world_positions(&self) -> &[Vec<DVec3>] {
+        &self.world
     }
 }
 

@@ -347,7 +347,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
             },
             contacts: if settings.ik_targets {
                 contacts::contacts(
-                    &src.poses().world_positions(),
+                    src.poses().world_positions(),
                     &effectors::limbs(&effectors),
                     &conversion,
                     height,
@@ -556,10 +556,9 @@ fn encode_measured(
         glb
     };
     let limbs = effectors::limbs(&c.effectors);
-    let reference = src.poses().world_positions();
     let error = measure::measure_glb_against(
         &src.bvh,
-        &reference,
+        src.poses().world_positions(),
         &glb,
         0,
         &c.conversion,

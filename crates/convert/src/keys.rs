@@ -67,31 +67,26 @@ pub fn trajectories(
         .iter()
         .map(|e| tree::root_of(&parents, e.joint))
         .collect();
+    // a root has no parent: its world transform is its local one
+    let world = poses.world_positions();
     let mut out: Vec<Vec<DVec3>> = effectors
         .iter()
         .zip(&roots)
         .map(|(e, &root)| {
             (0..poses.frames())
                 .map(|i| {
-                    let world = poses.world(i);
-                    let p = world[e.joint].translation;
+                    let p = world[i][e.joint];
                     match space {
                         Space::World => p,
-                        Space::Root => world[root].inverse().apply(p),
+                        Space::Root => poses.local(i, root).inverse().apply(p),
                     }
                 })
                 .collect()
         })
         .collect();
-    if space == Space::Root {
+    if space == Space::Root && poses.frames() > 0 {
         if let Some(r) = bvh.roots().next() {
-            if poses.frames() > 0 {
-                out.push(
-                    (0..poses.frames())
-                        .map(|i| poses.world(i)[r].translation)
-                        .collect(),
-                );
-            }
+            out.push((0..poses.frames()).map(|i| world[i][r]).collect());
         }
     }
     out
