@@ -97,11 +97,11 @@ impl Poses {
                     |wt: &mut Vec<Transform>, (i, (l, w))| {
                         let frame = bvh.frame(i);
                         wt.clear();
-                        for j in 0..n {
-                            l[j] = local_transform(bvh, j, frame);
+                        for (j, lj) in l.iter_mut().enumerate() {
+                            *lj = local_transform(bvh, j, frame);
                             let t = match bvh.joints[j].parent {
-                                Some(p) => wt[p].compose(&l[j]),
-                                None => l[j],
+                                Some(p) => wt[p].compose(lj),
+                                None => *lj,
                             };
                             wt.push(t);
                         }
