@@ -120,6 +120,9 @@ pub struct ConvertArgs {
     /// Print the conversion report: 'json' (one object on stdout) or 'text' (one line on stderr).
     #[arg(long, value_enum, default_value = "text")]
     pub report: ReportFormat,
+    /// Threads the conversion may use [default: one per core]; the output does not depend on it.
+    #[arg(long, short = 'j', value_name = "N", value_parser = clap::value_parser!(u16).range(1..))]
+    pub jobs: Option<u16>,
 }
 
 /// Arguments of `report`.
@@ -550,6 +553,13 @@ fn run_convert(a: ConvertArgs) -> anyhow::Result<()> {
             .into())
         }
     };
+    if let Some(n) = a.jobs {
+        // the process's only pool: every parallel stage of the conversion runs on it
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(usize::from(n))
+            .build_global()
+            .map_err(|e| anyhow::anyhow!("cannot start {n} worker threads: {e}"))?;
+    }
     let settings = Settings::default().patched(&a.settings);
     // one report per clip: one JSON object per line (one line for one input)
     let reports = convert::convert_files(&a.inputs, &output, &settings)?;
