@@ -202,7 +202,7 @@ fn ik_pass_changes_nothing_at_key_times_and_reaches_targets_between() {
     // At key times there is nothing to correct: the targets sit on their effectors (to float32
     // precision) and every chain's solver, run on the sampled pose, turns no joint (so the pass,
     // which runs at every time, changes the pose there only by rounding).
-    for &t in &times {
+    for &t in times.iter() {
         rig.local_pose(t as f64, &mut plain);
         rig.world_transforms(&plain, &mut world);
         for c in &rig.ik {

@@ -31,8 +31,8 @@ pub struct Channel {
     pub node: usize,
     /// Target property.
     pub target: Target,
-    /// Key times in seconds.
-    pub times: Vec<f32>,
+    /// Key times in seconds (shared by the channels of one sampler input).
+    pub times: std::sync::Arc<[f32]>,
     /// Key values: 3 floats per key (translation, scale) or 4 (rotation x, y, z, w).
     pub values: Vec<f32>,
     /// True for STEP interpolation (LINEAR otherwise; CUBICSPLINE is rejected at load).
@@ -165,6 +165,8 @@ impl Rig {
             ));
         }
         if let Some(a) = &anim {
+            let mut shared_times: std::collections::HashMap<usize, std::sync::Arc<[f32]>> =
+                std::collections::HashMap::new();
             for ch in a.channels() {
                 // Read the enums from the JSON layer: the accessor methods panic on invalid values.
                 use gltf::json::validation::Checked;
@@ -239,10 +241,20 @@ impl Rig {
                     ));
                 }
                 let reader = ch.reader(|b| buffers.get(b.index()).map(|v| v.as_slice()));
-                let times: Vec<f32> = reader
-                    .read_inputs()
-                    .ok_or_else(|| gltf_err(path, "animation sampler input cannot be read"))?
-                    .collect();
+                let input = s_json.input.value();
+                let times: std::sync::Arc<[f32]> = match shared_times.get(&input) {
+                    Some(t) => std::sync::Arc::clone(t),
+                    None => {
+                        let t: std::sync::Arc<[f32]> = reader
+                            .read_inputs()
+                            .ok_or_else(|| {
+                                gltf_err(path, "animation sampler input cannot be read")
+                            })?
+                            .collect();
+                        shared_times.insert(input, std::sync::Arc::clone(&t));
+                        t
+                    }
+                };
                 let values: Vec<f32> = match reader
                     .read_outputs()
                     .ok_or_else(|| gltf_err(path, "animation sampler output cannot be read"))?

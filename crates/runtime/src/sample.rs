@@ -27,8 +27,18 @@ impl Rig {
             transform: n.rest,
             scale: n.scale,
         }));
+        // channels of one sampler input share their times: located once for a run of them
+        let mut last: Option<(*const f32, bool, (usize, f64))> = None;
         for c in &self.channels {
-            let (k, u) = locate(&c.times, t, c.step);
+            let key = (c.times.as_ptr(), c.step);
+            let (k, u) = match last {
+                Some((p, s, found)) if (p, s) == key => found,
+                _ => {
+                    let found = locate(&c.times, t, c.step);
+                    last = Some((key.0, key.1, found));
+                    found
+                }
+            };
             let slot = &mut out[c.node];
             match c.target {
                 Target::Translation => slot.transform.translation = lerp3(&c.values, k, u),
