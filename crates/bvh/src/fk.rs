@@ -75,7 +75,12 @@ pub struct Poses {
 
 impl std::fmt::Debug for Poses {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Poses({} frames x {} joints)", self.frames(), self.joints)
+        write!(
+            f,
+            "Poses({} frames x {} joints)",
+            self.frames(),
+            self.joints
+        )
     }
 }
 

@@ -30,10 +30,9 @@
 //!
 //! Tracks that fit one constant value become the node's static transform; tracks that never move
 //! are not written. Identical key-time sets share one accessor, and sets are merged where one
-//! accessor fewer saves more JSON than the added keys cost ([`share_times`]; the merged tracks are
-//! checked again). A rotation whose compensated fit needs more keys than the source's own local
+//! accessor fewer saves more JSON than the added keys cost (the merged tracks are checked again). A rotation whose compensated fit needs more keys than the source's own local
 //! rotations under the same allowances takes the latter; small clips are also fitted trusting
-//! those rotations to the repair rounds, and the smaller file is kept ([`fit_smallest`]).
+//! those rotations to the repair rounds, and the smaller file is kept.
 
 use std::collections::HashMap;
 
@@ -597,10 +596,11 @@ fn play<K: Copy, V>(
     mut at: impl FnMut(&K, &K, f64) -> V,
 ) -> Vec<V> {
     let kt: Vec<f32> = frames.iter().map(|&i| times[i]).collect();
+    let mut cursor = playback::Cursor::default();
     times
         .iter()
         .map(|&t| {
-            let (k, u) = playback::locate(&kt, t as f64);
+            let (k, u) = cursor.locate(&kt, t as f64);
             let b = if u == 0.0 { k } else { k + 1 };
             at(&keys[k], &keys[b], u)
         })
@@ -673,67 +673,71 @@ impl<'a> Pose<'a> {
     /// (frame, joint) pairs above `limit`.
     fn max_error(&self, src: &Source, runtime: Runtime, limit: f64) -> (f64, Vec<(usize, usize)>) {
         let n = src.n;
-        let per_frame = |i: usize| -> (f64, Vec<(usize, usize)>) {
-            let mut over = Vec::new();
-            let t = match runtime {
-                Runtime::Normalized => src.times[i] as f64,
-                Runtime::Raw => i as f64 * src.frame_time,
-            };
-            let mut wm: Vec<glam::DMat3> = Vec::with_capacity(n);
-            let mut wp: Vec<DVec3> = Vec::with_capacity(n);
-            let mut worst = 0.0f64;
-            for j in 0..n {
-                let q = match &self.rot_track[j] {
-                    None => self.rot_static[j],
-                    Some((times, keys)) => {
-                        let (k, u) = playback::locate(times, t);
-                        let a = keys[k].value;
-                        if u == 0.0 {
-                            match runtime {
-                                Runtime::Normalized => a.normalize(),
-                                Runtime::Raw => a,
-                            }
-                        } else {
-                            let b = keys[k + 1].value;
-                            match runtime {
-                                Runtime::Normalized => playback::slerp_norm(a, b, u),
-                                Runtime::Raw => playback::slerp_raw(a, b, u),
+        let per_frame =
+            |cursors: &mut Vec<[playback::Cursor; 2]>, i: usize| -> (f64, Vec<(usize, usize)>) {
+                cursors.resize(n, [playback::Cursor::default(); 2]);
+                let mut over = Vec::new();
+                let t = match runtime {
+                    Runtime::Normalized => src.times[i] as f64,
+                    Runtime::Raw => i as f64 * src.frame_time,
+                };
+                let mut wm: Vec<glam::DMat3> = Vec::with_capacity(n);
+                let mut wp: Vec<DVec3> = Vec::with_capacity(n);
+                let mut worst = 0.0f64;
+                for (j, cur) in cursors.iter_mut().enumerate() {
+                    let q = match &self.rot_track[j] {
+                        None => self.rot_static[j],
+                        Some((times, keys)) => {
+                            let (k, u) = cur[0].locate(times, t);
+                            let a = keys[k].value;
+                            if u == 0.0 {
+                                match runtime {
+                                    Runtime::Normalized => a.normalize(),
+                                    Runtime::Raw => a,
+                                }
+                            } else {
+                                let b = keys[k + 1].value;
+                                match runtime {
+                                    Runtime::Normalized => playback::slerp_norm(a, b, u),
+                                    Runtime::Raw => playback::slerp_raw(a, b, u),
+                                }
                             }
                         }
-                    }
-                };
-                let tr = match &self.pos_track[j] {
-                    None => self.pos_static[j],
-                    Some((times, keys)) => {
-                        let (k, u) = playback::locate(times, t);
-                        let a = d3(keys[k]);
-                        if u == 0.0 {
-                            a
-                        } else {
-                            a + (d3(keys[k + 1]) - a) * u
+                    };
+                    let tr = match &self.pos_track[j] {
+                        None => self.pos_static[j],
+                        Some((times, keys)) => {
+                            let (k, u) = cur[1].locate(times, t);
+                            let a = d3(keys[k]);
+                            if u == 0.0 {
+                                a
+                            } else {
+                                a + (d3(keys[k + 1]) - a) * u
+                            }
                         }
+                    };
+                    let m = match runtime {
+                        Runtime::Normalized => glam::DMat3::from_quat(q),
+                        Runtime::Raw => playback::matrix_raw(q),
+                    };
+                    let (m, p) = match src.parent[j] {
+                        Some(par) => (wm[par] * m, wp[par] + wm[par] * tr),
+                        None => (m, tr),
+                    };
+                    let e = (p - src.world[i * n + j]).length();
+                    worst = worst.max(e);
+                    if e.is_nan() || e > limit {
+                        over.push((i, j));
                     }
-                };
-                let m = match runtime {
-                    Runtime::Normalized => glam::DMat3::from_quat(q),
-                    Runtime::Raw => playback::matrix_raw(q),
-                };
-                let (m, p) = match src.parent[j] {
-                    Some(par) => (wm[par] * m, wp[par] + wm[par] * tr),
-                    None => (m, tr),
-                };
-                let e = (p - src.world[i * n + j]).length();
-                worst = worst.max(e);
-                if e.is_nan() || e > limit {
-                    over.push((i, j));
+                    wm.push(m);
+                    wp.push(p);
                 }
-                wm.push(m);
-                wp.push(p);
-            }
-            (worst, over)
-        };
-        let per: Vec<(f64, Vec<(usize, usize)>)> =
-            (0..src.frames).into_par_iter().map(per_frame).collect();
+                (worst, over)
+            };
+        let per: Vec<(f64, Vec<(usize, usize)>)> = (0..src.frames)
+            .into_par_iter()
+            .map_init(Vec::new, per_frame)
+            .collect();
         let worst = per.iter().fold(0.0f64, |a, p| a.max(p.0));
         (worst, per.into_iter().flat_map(|p| p.1).collect())
     }

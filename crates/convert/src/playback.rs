@@ -117,6 +117,37 @@ pub fn locate(times: &[f32], t: f64) -> (usize, f64) {
     bvh2gltf_runtime::sample::locate(times, t, false)
 }
 
+/// [`locate`] for times that mostly increase from one call to the next: the same results, found
+/// from the previous key instead of by a search over all keys.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Cursor(usize);
+
+impl Cursor {
+    /// Key index and factor for time `t` over `times`, exactly as [`locate`] gives them.
+    pub fn locate(&mut self, times: &[f32], t: f64) -> (usize, f64) {
+        let n = times.len();
+        if n == 1 || t <= times[0] as f64 || t >= times[n - 1] as f64 {
+            return locate(times, t);
+        }
+        // times[k] <= t < times[k + 1], with 0 <= k < n - 1
+        let mut k = self.0.min(n - 2);
+        if times[k] as f64 > t {
+            return self.found(locate(times, t));
+        }
+        while times[k + 1] as f64 <= t {
+            k += 1;
+        }
+        self.0 = k;
+        let (a, b) = (times[k] as f64, times[k + 1] as f64);
+        (k, (t - a) / (b - a))
+    }
+
+    fn found(&mut self, r: (usize, f64)) -> (usize, f64) {
+        self.0 = r.0;
+        r
+    }
+}
+
 /// three.js `Quaternion.slerpFlat` on the given (possibly non-unit) values.
 pub fn slerp_raw(a: DQuat, b: DQuat, t: f64) -> DQuat {
     if t == 0.0 {
@@ -178,6 +209,18 @@ pub fn slerp_norm(a: DQuat, b: DQuat, u: f64) -> DQuat {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_cursor_locates_as_the_search_does() {
+        let times: Vec<f32> = vec![0.0, 0.1, 0.25, 0.3, 0.7, 1.0];
+        let mut c = Cursor::default();
+        let mut ts: Vec<f64> = (0..=120).map(|i| i as f64 / 100.0 - 0.1).collect();
+        ts.extend([0.5, 0.05, 0.3, 0.3, 0.99, 0.0, 1.2, 0.26]); // backwards and repeated
+        for t in ts {
+            assert_eq!(c.locate(&times, t), locate(&times, t), "t = {t}");
+        }
+        assert_eq!(Cursor::default().locate(&[0.5], 0.7), (0, 0.0));
+    }
 
     #[test]
     fn quantized_keys_stay_close_and_in_the_hemisphere() {
