@@ -8,6 +8,10 @@
 //! same way, at most once a second while converting and once at the end, so a killed build loses at
 //! most a second of bookkeeping (those outputs are rebuilt next time). One failing input never
 //! stops the others.
+//!
+//! A `[[bundle]]` is one job: its clips are hashed together ([`manifest::bundle_sha256`]), it is
+//! rebuilt when any of them or its settings changed, and written by [`convert_files`] (one file,
+//! one animation per clip, every clip measured from the joined bytes).
 
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -21,10 +25,11 @@ use super::config::Config;
 use super::inputs::{self, Input, Plan};
 use super::lock::OutputLock;
 use super::log::{shown, Log};
+use super::manifest::ClipEntry;
 use super::manifest::{self, Entry, Manifest};
 use super::paths;
 use super::{PipelineError, Result};
-use bvh2gltf_convert::convert::{convert_file, Report};
+use bvh2gltf_convert::convert::{convert_file, convert_files, Report};
 
 /// Options of `build`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -108,8 +113,21 @@ pub struct Converted {
     pub output: String,
     /// Why it was converted.
     pub reason: String,
-    /// The conversion report.
+    /// The conversion report (of a bundle: its first clip's, `bytes` the whole file's).
     pub report: Report,
+    /// Of a bundle: every clip's report, in animation order (empty for a single file).
+    pub clips: Vec<Report>,
+}
+
+impl Converted {
+    /// Every clip's report: the bundle's clips, or the one report of a single file.
+    pub fn reports(&self) -> &[Report] {
+        if self.clips.is_empty() {
+            std::slice::from_ref(&self.report)
+        } else {
+            &self.clips
+        }
+    }
 }
 
 /// One input that could not be converted.
@@ -245,9 +263,9 @@ pub struct Builder<'a> {
     saves_done: AtomicUsize,
 }
 
-/// An input's hash, its length and why it must be converted (None: up to date), or why it
-/// cannot be read.
-type Decision = std::result::Result<(String, u64, Option<String>), String>;
+/// An input's hash, its length, why it must be converted (None: up to date) and (of a bundle)
+/// its clips with their hashes, or why it cannot be read.
+type Decision = std::result::Result<(String, u64, Option<String>, Vec<ClipEntry>), String>;
 
 /// Saves the manifest at most this often while converting.
 const SAVE_EVERY: Duration = Duration::from_secs(1);
@@ -365,19 +383,27 @@ impl<'a> Builder<'a> {
                 .par_iter()
                 .enumerate()
                 .map(|(k, inp)| {
-                    let decision = read_sha256(inp).map(|(sha, len)| {
+                    let decision = read_sha256(inp).map(|(sha, len, clips)| {
+                        let entry = snapshot.entries.get(&inp.output);
                         let why = if force {
                             Some("--force".to_string())
                         } else {
                             manifest::staleness(
-                                snapshot.entries.get(&inp.output),
+                                entry,
                                 inp,
                                 &sha,
                                 config.format,
                                 &config.output_root,
                             )
                         };
-                        (sha, len, why)
+                        // a bundle's inputs changed: say which
+                        let why = match (why, entry) {
+                            (Some(w), Some(e)) if inp.is_bundle() && w == "inputs changed" => {
+                                Some(manifest::clips_difference(&e.inputs, &clips))
+                            }
+                            (w, _) => w,
+                        };
+                        (sha, len, why, clips)
                     });
                     (k, decision)
                 })
@@ -388,11 +414,11 @@ impl<'a> Builder<'a> {
         for (k, d) in decided {
             let inp = &inputs[k];
             match d {
-                Ok((_, _, None)) => {
+                Ok((_, _, None, _)) => {
                     outcome.up_to_date += 1;
                     self.log.detail(&format!("up to date {}", inp.name));
                 }
-                Ok((sha, len, Some(why))) => todo.push((inp, sha, why, len)),
+                Ok((sha, len, Some(why), clips)) => todo.push((inp, sha, why, len, clips)),
                 Err(message) => {
                     let f = Failure {
                         input: inp.name.clone(),
@@ -414,20 +440,22 @@ impl<'a> Builder<'a> {
                 // One file per task: any idle worker can take the next file.
                 todo.par_iter()
                     .with_max_len(1)
-                    .map(|(inp, sha, why, _)| {
+                    .map(|(inp, sha, why, _, clips)| {
                         if self.stopping() {
                             return None;
                         }
                         self.log.working_on(&inp.name);
-                        let r = self.convert_one(inp, sha, why);
+                        let r = self.convert_one(inp, sha, why, clips);
                         self.log.step();
                         match &r {
                             Ok(c) => {
                                 self.log.info(&converted_line(c));
-                                for w in &c.report.warnings {
-                                    self.log.always(&format!("bvh2gltf: warning: {w}"));
+                                for r in c.reports() {
+                                    for w in &r.warnings {
+                                        self.log.always(&format!("bvh2gltf: warning: {w}"));
+                                    }
+                                    self.log.detail(&format!("  {}", r.summary_line()));
                                 }
-                                self.log.detail(&format!("  {}", c.report.summary_line()));
                             }
                             Err(f) => on_failure(f),
                         }
@@ -450,12 +478,14 @@ impl<'a> Builder<'a> {
         outcome
     }
 
-    /// Converts one input whose bytes hashed to `sha`, and records it in the manifest.
+    /// Converts one input (or bundle, whose clips hashed to `clips`) whose bytes hashed to
+    /// `sha`, and records it in the manifest.
     fn convert_one(
         &self,
         inp: &Input,
         sha: &str,
         why: &str,
+        clips: &[ClipEntry],
     ) -> std::result::Result<Converted, Failure> {
         let root = &self.config.output_root;
         let fail = |message: String, sha: Option<&str>| Failure {
@@ -474,8 +504,22 @@ impl<'a> Builder<'a> {
         let main = full
             .first()
             .ok_or_else(|| fail("no output path".into(), Some(sha)))?;
-        let report = convert_file(&inp.path, main, &inp.settings)
-            .map_err(|e| fail(e.to_string(), Some(sha)))?;
+        let reports = if inp.is_bundle() {
+            let paths: Vec<std::path::PathBuf> = inp.clips.iter().map(|c| c.path.clone()).collect();
+            let at = match (&self.config.file, inp.bundle_line) {
+                (Some(f), Some(l)) => format!("{}:{l}: ", f.display()),
+                _ => String::new(),
+            };
+            convert_files(&paths, main, &inp.settings)
+                .map_err(|e| fail(format!("{at}{e}"), Some(sha)))?
+        } else {
+            vec![convert_file(&inp.path, main, &inp.settings)
+                .map_err(|e| fail(e.to_string(), Some(sha)))?]
+        };
+        let report = reports
+            .first()
+            .cloned()
+            .ok_or_else(|| fail("no clip converted".into(), Some(sha)))?;
         // The files written: the main one, and for `.gltf` the `.bin` it names (named after its
         // content, so read back from the `.gltf`).
         let mut written = vec![(inp.output.clone(), main.clone())];
@@ -515,7 +559,13 @@ impl<'a> Builder<'a> {
             settings_sha256: manifest::sha256(inp.settings_text.as_bytes()),
             version: manifest::TOOL_VERSION.to_string(),
             files: hashes,
-            report: serde_json::to_value(&report).unwrap_or(serde_json::Value::Null),
+            report: if inp.is_bundle() {
+                serde_json::to_value(&reports)
+            } else {
+                serde_json::to_value(&report)
+            }
+            .unwrap_or(serde_json::Value::Null),
+            inputs: clips.to_vec(),
         };
         self.record(inp.output.clone(), Some(entry));
         Ok(Converted {
@@ -523,6 +573,7 @@ impl<'a> Builder<'a> {
             output: self.config.output_name(&inp.output),
             reason: why.to_string(),
             report,
+            clips: if inp.is_bundle() { reports } else { Vec::new() },
         })
     }
 
@@ -627,9 +678,15 @@ impl<'a> Builder<'a> {
         for e in self.manifest().entries.values() {
             outputs.extend(e.files.keys().cloned());
         }
-        for inp in plan.inputs.iter().chain(&plan.clashing) {
+        for inp in plan
+            .inputs
+            .iter()
+            .chain(&plan.clashing)
+            .chain(&plan.bundles)
+        {
             outputs.extend(inp.output_files(format));
         }
+        outputs.extend(plan.bundle_outputs.iter().cloned());
         let removed = paths::remove_leftover_temps(&self.config.output_root, &outputs);
         for t in &removed {
             self.log.detail(&format!(
@@ -652,16 +709,57 @@ impl<'a> Builder<'a> {
     }
 }
 
-/// Reads an input; returns the hash and length of its bytes.
-fn read_sha256(inp: &Input) -> std::result::Result<(String, u64), String> {
-    std::fs::read(&inp.path)
-        .map(|b| (manifest::sha256(&b), b.len() as u64))
-        .map_err(|e| format!("cannot read {}: {e}", inp.path.display()))
+/// Reads an input; returns the hash and length of its bytes. A bundle's hash is that of its
+/// clips' ([`manifest::bundle_sha256`]), its length their sum, and its clips come with their
+/// hashes.
+pub fn read_sha256(inp: &Input) -> std::result::Result<(String, u64, Vec<ClipEntry>), String> {
+    let one = |i: &Input| {
+        std::fs::read(&i.path)
+            .map(|b| (manifest::sha256(&b), b.len() as u64))
+            .map_err(|e| format!("cannot read {}: {e}", i.path.display()))
+    };
+    if !inp.is_bundle() {
+        return one(inp).map(|(sha, len)| (sha, len, Vec::new()));
+    }
+    let mut clips = Vec::with_capacity(inp.clips.len());
+    let mut total = 0;
+    for c in &inp.clips {
+        let (sha, len) = one(c)?;
+        total += len;
+        clips.push(ClipEntry {
+            input: c.name.clone(),
+            input_sha256: sha,
+            clip: c.clip_name(),
+        });
+    }
+    Ok((manifest::bundle_sha256(&clips), total, clips))
 }
 
 /// The log line of one conversion.
 pub fn converted_line(c: &Converted) -> String {
     let r = &c.report;
+    if !c.clips.is_empty() {
+        let clips: Vec<String> = c
+            .clips
+            .iter()
+            .map(|r| {
+                format!(
+                    "{} {}/{} frames kept, error max {:.3}%",
+                    r.name, r.kept_frames, r.frames, r.error.sampler.max_pct
+                )
+            })
+            .collect();
+        return format!(
+            "built {} -> {} ({}): {} clips ({}), {} bytes, {:.3} s",
+            c.input,
+            c.output,
+            c.reason,
+            c.clips.len(),
+            clips.join("; "),
+            r.bytes,
+            r.seconds
+        );
+    }
     format!(
         "built {} -> {} ({}): {}/{} frames kept, {} bytes, error max {:.3}% of height, {:.3} s",
         c.input,
@@ -691,7 +789,7 @@ pub fn build_with(builder: &Builder, opts: &BuildOptions) -> Result<Summary> {
     let plan = inputs::discover(config);
     let temps_removed = builder.remove_leftover_temps(&plan);
     let report_failure = |f: &Failure| log.always(&format!("FAILED {}: {}", f.input, f.message));
-    let mut outcome = builder.update(&plan.inputs, opts.force, true, &report_failure);
+    let mut outcome = builder.update(&plan.jobs(), opts.force, true, &report_failure);
     for (input, message) in &plan.problems {
         let f = Failure {
             input: input.clone(),
@@ -707,7 +805,7 @@ pub fn build_with(builder: &Builder, opts: &BuildOptions) -> Result<Summary> {
     let stale = builder.remove_outputs(&|key, e| !plan.claims(key, &e.input), opts.keep_stale);
     builder.save()?;
     Ok(Summary {
-        inputs: plan.inputs.len() + plan.problems.len(),
+        inputs: plan.inputs.len() + plan.bundles.len() + plan.problems.len(),
         outcome,
         stale,
         temps_removed,

@@ -153,7 +153,11 @@ impl BuildScript {
             writeln!(out, "cargo:rerun-if-changed={}", r.path.display())?;
         }
         let plan = super::inputs::discover(&config);
-        for inp in &plan.inputs {
+        for inp in plan
+            .inputs
+            .iter()
+            .chain(plan.bundles.iter().flat_map(|b| &b.clips))
+        {
             writeln!(out, "cargo:rerun-if-changed={}", inp.path.display())?;
         }
         writeln!(
@@ -172,7 +176,7 @@ impl BuildScript {
             eprintln!("{}", shown(&line));
         }
         for c in &summary.outcome.converted {
-            for w in &c.report.warnings {
+            for w in c.reports().iter().flat_map(|r| &r.warnings) {
                 warning(out, &format!("{}: {w}", c.input))?;
             }
         }

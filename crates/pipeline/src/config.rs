@@ -1,6 +1,8 @@
 //! `pipeline.toml`: the schema, loading with `file:line:column` errors that name the key, and the
 //! effective conversion settings of an input (built-in defaults <- `[convert]` <- every matching
-//! `[[rule]]`, in file order).
+//! `[[rule]]`, in file order). A `[[bundle]]` puts several inputs into one output, one animation
+//! per input; its settings are `[convert]` <- its own keys (its clips share one set of settings,
+//! so `[[rule]]`s do not apply to them).
 //!
 //! Every table rejects unknown keys. Paths in the file are relative to the file's folder. A
 //! missing default file (`pipeline.toml` in the current folder) means built-in defaults; a missing
@@ -39,8 +41,55 @@ struct RawConfig {
     convert: Layer,
     #[serde(default, rename = "rule")]
     rules: Vec<Spanned<Layer>>,
+    #[serde(default, rename = "bundle")]
+    bundles: Vec<Spanned<RawBundle>>,
     #[serde(default)]
     check: Budgets,
+}
+
+/// A `[[bundle]]` as written: its output, its inputs and the settings keys it overrides.
+#[derive(Clone, Debug, Default)]
+struct RawBundle {
+    output: Option<Spanned<String>>,
+    inputs: Option<Spanned<Vec<Spanned<String>>>>,
+    /// Where a `name` key is (refused: each clip is named by its file stem).
+    name_at: Option<usize>,
+    patch: SettingsPatch,
+}
+
+impl<'de> Deserialize<'de> for RawBundle {
+    /// Key by key, as [`Layer`], so every error is reported at its own key's line.
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = RawBundle;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a bundle: output, inputs and conversion settings")
+            }
+            fn visit_map<A: MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> std::result::Result<RawBundle, A::Error> {
+                let mut b = RawBundle::default();
+                while let Some(key) = map.next_key::<String>()? {
+                    match key.as_str() {
+                        "output" => b.output = Some(map.next_value()?),
+                        "inputs" => b.inputs = Some(map.next_value()?),
+                        "name" => {
+                            let v: Spanned<toml::Value> = map.next_value()?;
+                            b.name_at = Some(v.span().start);
+                        }
+                        _ => map.next_value_seed(PatchKey {
+                            key: &key,
+                            patch: &mut b.patch,
+                        })?,
+                    }
+                }
+                Ok(b)
+            }
+        }
+        d.deserialize_map(V)
+    }
 }
 
 /// `[input]`.
@@ -175,6 +224,39 @@ pub struct Rule {
     layer: Layer,
 }
 
+/// A `[[bundle]]`: inputs joined into one output, one animation per input (named by its file
+/// stem), in the order the inputs are listed.
+#[derive(Clone, Debug)]
+pub struct Bundle {
+    /// The output, `/`-separated, relative to the output root, with the format's extension.
+    pub output: String,
+    /// The inputs as written: paths or globs relative to an input root.
+    pub inputs: Vec<String>,
+    /// Line of the bundle in the file.
+    pub line: usize,
+    /// The settings of every clip: `[convert]` <- the bundle's own keys.
+    pub settings: Settings,
+    /// The globs of `inputs`, compiled, in the same order.
+    sets: Vec<GlobSets>,
+}
+
+impl Bundle {
+    /// The name the bundle goes by in logs, failures and the manifest (`[[bundle]] hero.glb`).
+    pub fn name(&self) -> String {
+        format!("[[bundle]] {}", self.output)
+    }
+
+    /// Which of the bundle's `inputs` (by index) matches a path relative to an input root.
+    pub fn entry_matching(&self, rel: &str) -> Option<usize> {
+        self.sets.iter().position(|s| s.is_match(rel))
+    }
+
+    /// True when entry `k` of `inputs` matches a path relative to an input root.
+    pub fn entry_matches(&self, k: usize, rel: &str) -> bool {
+        self.sets.get(k).is_some_and(|s| s.is_match(rel))
+    }
+}
+
 /// A loaded, validated configuration with its paths resolved.
 #[derive(Clone, Debug)]
 pub struct Config {
@@ -200,6 +282,8 @@ pub struct Config {
     pub rules: Vec<Rule>,
     /// The globs of `rules`, compiled once, in the same order.
     rule_set: GlobSets,
+    /// `[[bundle]]`s, in file order.
+    pub bundles: Vec<Bundle>,
     /// `[check]` budgets.
     pub budgets: Budgets,
 }
@@ -408,7 +492,7 @@ impl Config {
             let Ok(again) = std::str::from_utf8(&work) else {
                 break;
             };
-            match Config::parse_once(again, path) {
+            match Config::parse_once_skipping(again, path, &seen) {
                 Ok(_) => break,
                 // not one at a table header: that may be the blanking's own doing (a
                 // `[[rule]]` whose `glob` line was blanked has no glob)
@@ -432,6 +516,17 @@ impl Config {
 
     /// [`Config::parse`] up to the first error.
     fn parse_once(text: &str, path: &Path) -> Result<Config> {
+        Config::parse_once_skipping(text, path, &std::collections::BTreeSet::new())
+    }
+
+    /// [`Config::parse_once`] of a text whose 1-based lines `blanked` were blanked to find
+    /// further errors: a `[[bundle]]` left without its `output` or `inputs` by that is skipped
+    /// (its error was reported), so the search goes on below it.
+    fn parse_once_skipping(
+        text: &str,
+        path: &Path,
+        blanked: &std::collections::BTreeSet<usize>,
+    ) -> Result<Config> {
         let raw: RawConfig = toml::from_str(text).map_err(|e| {
             let at = e.span().map_or(0, |s| s.start);
             config_error(path, text, at, &toml_message(e.message()))
@@ -605,6 +700,22 @@ impl Config {
             err(at, format!("[[rule]] glob: {m}"))
         })?;
 
+        let format = raw.output.format.unwrap_or(Format::Glb);
+        let mut bundles: Vec<Bundle> = Vec::with_capacity(raw.bundles.len());
+        for b in &raw.bundles {
+            let start = b.span().start;
+            let line = Location::of_offset(text.as_bytes(), start).line;
+            let raw = b.get_ref();
+            if (raw.output.is_none() || raw.inputs.is_none())
+                && blanked
+                    .iter()
+                    .any(|&l| l > line && !header_between(text, line, l))
+            {
+                continue;
+            }
+            bundles.push(bundle(raw, start, line, &convert, format, &bundles, &err)?);
+        }
+
         Ok(Config {
             file: Some(path.to_path_buf()),
             base_dir,
@@ -613,10 +724,11 @@ impl Config {
             exclude,
             output_written,
             output_root,
-            format: raw.output.format.unwrap_or(Format::Glb),
+            format,
             convert,
             rules,
             rule_set,
+            bundles,
             budgets: raw.check,
         })
     }
@@ -665,6 +777,104 @@ impl Config {
             None => "built-in defaults".to_string(),
         }
     }
+}
+
+/// Checks and compiles one `[[bundle]]` (at byte `start`, line `line`); `earlier` are the bundles
+/// above it, whose outputs it may not repeat.
+fn bundle(
+    raw: &RawBundle,
+    start: usize,
+    line: usize,
+    convert: &Settings,
+    format: Format,
+    earlier: &[Bundle],
+    err: &dyn Fn(usize, String) -> PipelineError,
+) -> Result<Bundle> {
+    if let Some(at) = raw.name_at {
+        return Err(err(
+            at,
+            "[[bundle]] name: each clip of a bundle is named by its input's file stem; rename \
+             the input to rename its animation"
+                .into(),
+        ));
+    }
+    let Some(output) = &raw.output else {
+        return Err(err(
+            start,
+            "[[bundle]] has no `output`: name the file it writes, relative to the output root"
+                .into(),
+        ));
+    };
+    let at = output.span().start;
+    let written = output.get_ref().trim_start_matches("./");
+    super::paths::components(written)
+        .map_err(|m| err(at, format!("[[bundle]] output: {}", capped(&m, MAX_ECHO))))?;
+    let want = match format {
+        Format::Glb => "glb",
+        Format::Gltf => "gltf",
+    };
+    let file = written.rsplit('/').next().unwrap_or(written);
+    let output = match file.rsplit_once('.') {
+        Some((stem, ext)) if !stem.is_empty() && ext.eq_ignore_ascii_case(want) => {
+            written.to_string()
+        }
+        Some((stem, ext))
+            if !stem.is_empty()
+                && (ext.eq_ignore_ascii_case("glb") || ext.eq_ignore_ascii_case("gltf")) =>
+        {
+            return Err(err(
+                at,
+                format!(
+                    "[[bundle]] output: `{}` is not a .{want} file, and [output] format is \"{want}\"",
+                    capped(written, MAX_ECHO)
+                ),
+            ));
+        }
+        _ => format!("{written}.{want}"),
+    };
+    if let Some(other) = earlier
+        .iter()
+        .find(|o| o.output.to_lowercase() == output.to_lowercase())
+    {
+        return Err(err(
+            at,
+            format!(
+                "[[bundle]] output: `{}` is also the output of the [[bundle]] at line {}",
+                capped(&output, MAX_ECHO),
+                other.line
+            ),
+        ));
+    }
+    let Some(list) = &raw.inputs else {
+        return Err(err(
+            start,
+            "[[bundle]] has no `inputs`: list its clips (paths or globs relative to an input root)"
+                .into(),
+        ));
+    };
+    if list.get_ref().is_empty() {
+        return Err(err(
+            list.span().start,
+            "[[bundle]] inputs is empty: list at least one clip".into(),
+        ));
+    }
+    let mut sets = Vec::with_capacity(list.get_ref().len());
+    for g in list.get_ref() {
+        let one = parse_glob(g.get_ref())
+            .map_err(|m| err(g.span().start, format!("[[bundle]] inputs: {m}")))?;
+        let set = GlobSets::new(&[(one, g.get_ref().as_str())])
+            .map_err(|(_, m)| err(g.span().start, format!("[[bundle]] inputs: {m}")))?;
+        sets.push(set);
+    }
+    let mut settings = convert.clone();
+    settings.apply(&raw.patch);
+    Ok(Bundle {
+        output,
+        inputs: list.get_ref().iter().map(|g| g.get_ref().clone()).collect(),
+        line,
+        settings,
+        sets,
+    })
 }
 
 /// The canonical text of everything that decides an output: the settings' own text
@@ -722,6 +932,11 @@ fn line_range(text: &[u8], line: usize) -> Option<std::ops::Range<usize>> {
         .position(|&b| b == b'\n')
         .map_or(text.len(), |k| start + k);
     Some(start..end)
+}
+
+/// True when a table header lies after 1-based line `from` and up to line `to` of `text`.
+fn header_between(text: &str, from: usize, to: usize) -> bool {
+    (from + 1..=to).any(|l| is_header(text.as_bytes(), l))
 }
 
 /// True when 1-based line `line` of `text` is a table header (`[x]` or `[[x]]`).

@@ -5,6 +5,9 @@
 //! the file it points to). Names starting with `.` (hidden files and folders, editor temp files)
 //! are skipped, and so is the output root when it lies inside an input root. Inputs are sorted by
 //! root, then path, so every run sees them in the same order.
+//!
+//! An input that a `[[bundle]]` lists is not converted on its own: it is a clip of the bundle,
+//! which is one job of its own ([`Plan::bundles`]) writing one output.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -30,9 +33,24 @@ pub struct Input {
     pub settings: Settings,
     /// Canonical text of the settings and output format (see [`settings_text`]).
     pub settings_text: String,
+    /// For a bundle: its clips in animation order, each an input with the bundle's settings
+    /// and output; empty for a single file.
+    pub clips: Vec<Input>,
+    /// For a bundle: its line in the configuration file.
+    pub bundle_line: Option<usize>,
 }
 
 impl Input {
+    /// True for a `[[bundle]]` job (several clips into one output).
+    pub fn is_bundle(&self) -> bool {
+        self.bundle_line.is_some()
+    }
+
+    /// The animation name of a clip: its file stem (as [`bvh2gltf_convert::convert::clip_name`]).
+    pub fn clip_name(&self) -> String {
+        bvh2gltf_convert::convert::clip_name(&self.path)
+    }
+
     /// The output file(s) relative to the output root: `x.glb`, or `x.gltf` and `x.bin` (see [`output_files`]).
     pub fn output_files(&self, format: Format) -> Vec<String> {
         output_files(&self.output, format)
@@ -52,6 +70,10 @@ pub struct Plan {
     /// Names (relative to the configuration's folder, `/`-separated; `""` for all) of files and
     /// folders that could not be read: the inputs below them are unknown (each also in `problems`).
     pub unreadable: Vec<String>,
+    /// `[[bundle]]` jobs that can be built (their clips found, their output not claimed twice).
+    pub bundles: Vec<Input>,
+    /// The output of every `[[bundle]]` of the configuration, built or not: claimed, never stale.
+    pub bundle_outputs: Vec<String>,
 }
 
 impl Plan {
@@ -63,7 +85,13 @@ impl Plan {
             .iter()
             .chain(&self.clashing)
             .any(|i| i.output == output)
+            || self.bundle_outputs.iter().any(|o| o == output)
             || self.unreadable.iter().any(|u| within(input, u))
+    }
+
+    /// The inputs of a whole build: single files, then bundles.
+    pub fn jobs(&self) -> Vec<Input> {
+        self.inputs.iter().chain(&self.bundles).cloned().collect()
     }
 
     /// The problem of an input by its name, if it has one.
@@ -158,7 +186,78 @@ pub fn input_at(config: &Config, root: usize, rel: &str) -> Input {
         output: output_rel(rel, config.format),
         settings,
         settings_text,
+        clips: Vec::new(),
+        bundle_line: None,
     }
+}
+
+/// Takes the inputs every `[[bundle]]` lists out of `plan.inputs` and makes each bundle a job:
+/// its clips in the order of its `inputs` (a glob's matches sorted by root, then path; an input
+/// listed twice once, where it is first listed). A bundle with an entry that matches nothing,
+/// or one listing an input an earlier bundle has, is a problem (it fails; its output is kept).
+fn gather_bundles(config: &Config, plan: &mut Plan) {
+    let where_ = |line: usize| match &config.file {
+        Some(f) => format!("{}:{line}", f.display()),
+        None => format!("line {line}"),
+    };
+    let mut taken: BTreeMap<String, String> = BTreeMap::new();
+    for b in &config.bundles {
+        plan.bundle_outputs
+            .extend(output_files(&b.output, config.format));
+        let settings_text = settings_text(&b.settings, config.format);
+        let mut clips: Vec<Input> = Vec::new();
+        let mut problem = None;
+        for (k, written) in b.inputs.iter().enumerate() {
+            let mut found = 0;
+            for inp in plan.inputs.iter().filter(|i| b.entry_matches(k, &i.rel)) {
+                found += 1;
+                if clips.iter().any(|c| c.name == inp.name) {
+                    continue;
+                }
+                if let Some(other) = taken.get(&inp.name) {
+                    problem.get_or_insert(format!(
+                        "{}: {} is a clip of {other} already; an input goes into one bundle",
+                        where_(b.line),
+                        inp.name
+                    ));
+                    continue;
+                }
+                let mut clip = inp.clone();
+                clip.output = b.output.clone();
+                clip.settings = b.settings.clone();
+                clip.settings_text = settings_text.clone();
+                clips.push(clip);
+            }
+            if found == 0 {
+                problem.get_or_insert(format!(
+                    "{}: inputs entry `{}` matches no input below the input roots",
+                    where_(b.line),
+                    super::log::shown(written)
+                ));
+            }
+        }
+        for c in &clips {
+            taken.insert(c.name.clone(), b.name());
+        }
+        match problem {
+            Some(m) => plan.problems.push((b.name(), m)),
+            None => plan.bundles.push(Input {
+                path: config
+                    .file
+                    .clone()
+                    .unwrap_or_else(|| PathBuf::from(super::config::DEFAULT_PATH)),
+                name: b.name(),
+                root: 0,
+                rel: b.output.clone(),
+                output: b.output.clone(),
+                settings: b.settings.clone(),
+                settings_text,
+                clips,
+                bundle_line: Some(b.line),
+            }),
+        }
+    }
+    plan.inputs.retain(|i| !taken.contains_key(&i.name));
 }
 
 /// The `/`-separated form of a path relative to a root, or why it has none.
@@ -246,6 +345,10 @@ pub fn discover(config: &Config) -> Plan {
     }
     plan.inputs
         .sort_by(|a, b| (a.root, &a.rel).cmp(&(b.root, &b.rel)));
+    gather_bundles(config, &mut plan);
+    // a single input writing a bundle's output: both fail, as two inputs would
+    let singles = plan.inputs.len();
+    plan.inputs.append(&mut plan.bundles);
     let mut by_output: BTreeMap<String, Vec<usize>> = BTreeMap::new();
     for (k, inp) in plan.inputs.iter().enumerate() {
         for f in inp.output_files(config.format) {
@@ -269,11 +372,17 @@ pub fn discover(config: &Config) -> Plan {
             }
         }
     }
-    for (inp, clashes) in std::mem::take(&mut plan.inputs).into_iter().zip(clash) {
-        if clashes {
-            plan.clashing.push(inp);
-        } else {
-            plan.inputs.push(inp);
+    for (k, (inp, clashes)) in std::mem::take(&mut plan.inputs)
+        .into_iter()
+        .zip(clash)
+        .enumerate()
+    {
+        match (clashes, k < singles) {
+            (true, true) => plan.clashing.push(inp),
+            // a bundle's output is claimed through `bundle_outputs`
+            (true, false) => {}
+            (false, true) => plan.inputs.push(inp),
+            (false, false) => plan.bundles.push(inp),
         }
     }
     plan.problems.sort();

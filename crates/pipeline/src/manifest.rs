@@ -3,7 +3,9 @@
 //! One entry per output, keyed by the output's path relative to the output root: the input's
 //! name, the SHA-256 of its bytes, the effective settings (text and hash), the tool version, the
 //! SHA-256 of every output file, and the conversion report. An output is up to date when all of
-//! these still match. The file is JSON with sorted keys (deterministic for the same content) and
+//! these still match. The entry of a `[[bundle]]` also lists every input with its SHA-256 and its
+//! clip (animation name), in animation order; its `input_sha256` is [`bundle_sha256`] of that
+//! list and its `report` the list of the clips' reports. The file is JSON with sorted keys (deterministic for the same content) and
 //! is written through a temporary file and a rename.
 
 use std::collections::BTreeMap;
@@ -58,8 +60,52 @@ pub struct Entry {
     pub version: String,
     /// SHA-256 of every output file, by path relative to the output root.
     pub files: BTreeMap<String, String>,
-    /// The conversion report (`convert --report json`).
+    /// The conversion report (`convert --report json`); for a bundle, one per clip, in order.
     pub report: serde_json::Value,
+    /// For a bundle: its inputs, in animation order (empty for a single file).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub inputs: Vec<ClipEntry>,
+}
+
+/// One input of a bundle's entry.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ClipEntry {
+    /// The input, relative to the configuration's folder.
+    pub input: String,
+    /// SHA-256 of its bytes that were converted.
+    pub input_sha256: String,
+    /// The animation it became (its file stem).
+    pub clip: String,
+}
+
+/// The SHA-256 that stands for a bundle's inputs: of every input's name and hash, in order (a
+/// clip added, removed, reordered or changed changes it).
+pub fn bundle_sha256(clips: &[ClipEntry]) -> String {
+    let mut text = String::new();
+    for c in clips {
+        text.push_str(&format!("{}\0{}\0{}\n", c.input, c.input_sha256, c.clip));
+    }
+    sha256(text.as_bytes())
+}
+
+/// How a bundle's inputs now differ from those it was built from, first difference first.
+pub fn clips_difference(built: &[ClipEntry], now: &[ClipEntry]) -> String {
+    for c in now {
+        match built.iter().find(|b| b.input == c.input) {
+            None => return format!("input {} added", c.input),
+            Some(b) if b.input_sha256 != c.input_sha256 => {
+                return format!("input {} changed", c.input)
+            }
+            _ => {}
+        }
+    }
+    if let Some(b) = built
+        .iter()
+        .find(|b| !now.iter().any(|c| c.input == b.input))
+    {
+        return format!("input {} is no longer in it", b.input);
+    }
+    "inputs reordered".to_string()
 }
 
 /// Hex SHA-256 of bytes.
@@ -130,7 +176,12 @@ pub fn source_staleness(
         ));
     }
     if e.input_sha256 != input_sha256 {
-        return Some("input changed".into());
+        return Some(if input.is_bundle() {
+            // the clips as they are now are not known here: name the first difference by hash
+            "inputs changed".into()
+        } else {
+            "input changed".into()
+        });
     }
     if e.settings_sha256 != sha256(input.settings_text.as_bytes()) {
         return Some(format!(
@@ -262,6 +313,7 @@ mod tests {
                     version: TOOL_VERSION.into(),
                     files: BTreeMap::from([(k.to_string(), sha256(b""))]),
                     report: serde_json::json!({"z": 1, "a": 2}),
+                    inputs: Vec::new(),
                 },
             );
         }

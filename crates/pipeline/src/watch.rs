@@ -20,6 +20,10 @@
 //! and an input whose output another existing input also writes (`walk.bvh` and `walk.BVH`) is
 //! not converted, exactly as `build` refuses it: it is reported once, and looked at again when
 //! something is removed (the other input may be gone then).
+//!
+//! An input that a `[[bundle]]` lists is never converted on its own: with every batch of work the
+//! bundles are looked at again (a clip changed, added by a glob or removed), and those not up to
+//! date are rebuilt as a whole.
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
@@ -495,13 +499,40 @@ fn watch_with(
         let mut changed = false;
         if maybe_removed {
             let base = &config.base_dir;
-            let stale = builder.remove_outputs(&|_, e| !base.join(&e.input).is_file(), false);
+            // a bundle's output follows its clips below, not one input file
+            let stale = builder.remove_outputs(
+                &|_, e| e.inputs.is_empty() && !base.join(&e.input).is_file(),
+                false,
+            );
             changed |= !stale.is_empty();
             state.retry_blocked();
         }
-        if convert {
-            let ready = state.refuse_clashes(ready, &builder.manifest());
-            let outcome = builder.update(&ready, false, false, &|f| state.report(f));
+        {
+            let plan = inputs::discover(config);
+            // clips of a bundle are built with it, not on their own
+            let ready: Vec<Input> = ready
+                .into_iter()
+                .filter(|i| {
+                    plan.inputs
+                        .iter()
+                        .chain(&plan.clashing)
+                        .any(|p| p.name == i.name)
+                })
+                .collect();
+            let mut jobs = state.refuse_clashes(ready, &builder.manifest());
+            jobs.extend(plan.bundles.iter().cloned());
+            for (name, message) in plan
+                .problems
+                .iter()
+                .filter(|(n, _)| n.starts_with("[[bundle]] "))
+            {
+                state.report(&Failure {
+                    input: name.clone(),
+                    message: message.clone(),
+                    input_sha256: None,
+                });
+            }
+            let outcome = builder.update(&jobs, false, false, &|f| state.report(f));
             if let Ok(mut seen) = state.reported.lock() {
                 for c in &outcome.converted {
                     seen.remove(&c.input);
