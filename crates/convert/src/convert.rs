@@ -834,6 +834,17 @@ pub fn measure_output(
     settings: &Settings,
     path: &Path,
 ) -> Result<Measurement> {
+    measure_output_clip(src, glb, 0, settings, path)
+}
+
+/// [`measure_output`] for the file's animation number `clip` (a file with several clips).
+pub fn measure_output_clip(
+    src: &Source,
+    glb: &[u8],
+    clip: usize,
+    settings: &Settings,
+    path: &Path,
+) -> Result<Measurement> {
     let height = src.height;
     let choice = choose_scale(settings.scale, src.body_size, src.full_body);
     let scale = choice.factor;
@@ -842,9 +853,10 @@ pub fn measure_output(
         Some(names) => effectors::from_names(&src.bvh, names).map_err(Error::Usage)?,
         None => effectors::detect(&src.bvh),
     };
-    let error = measure_glb(
+    let error = measure::measure_glb_clip(
         &src.bvh,
         glb,
+        clip,
         &conversion,
         height,
         path,

@@ -9,6 +9,11 @@
 //! channels (`kept_frames` is the number of distinct key times); bytes per second divide the
 //! output size by the clip length (first to last frame; one frame time for a one-frame clip). An
 //! asset made with bounded keys also fails when its error exceeds the tolerance it was made for.
+//!
+//! A `[[bundle]]` gives one verdict per clip: the bundle's freshness (any of its inputs or its
+//! settings changed) applies to every clip; each clip's animation is measured against its own BVH
+//! and the budgets apply to it alone. A clip's `bytes` are the file's, shared over the clips in
+//! proportion to the key data each animation reads.
 
 use std::path::Path;
 use std::time::Instant;
@@ -20,7 +25,7 @@ use super::inputs::{self, Input};
 use super::manifest::{self, Manifest};
 use super::validate;
 use super::{paths, PipelineError, Result};
-use bvh2gltf_convert::convert::{self as conversion, measure_output, parse_bvh, removed_pct};
+use bvh2gltf_convert::convert::{self as conversion, measure_output_clip, parse_bvh, removed_pct};
 use bvh2gltf_convert::measure::ErrorReport;
 
 /// Figures re-measured from an input and its output file.
@@ -72,6 +77,9 @@ pub struct Asset {
     pub input: String,
     /// The output, relative to the configuration's folder.
     pub output: String,
+    /// The animation of a `[[bundle]]` output this row is about (absent for a single file).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub clip: Option<String>,
     /// True when every check passed.
     pub pass: bool,
     /// Why it failed, one reason per check (empty when it passed).
@@ -89,7 +97,10 @@ pub struct Asset {
 impl Asset {
     /// One line for the text output.
     pub fn line(&self) -> String {
-        let head = format!("{} -> {}", self.input, self.output);
+        let head = match &self.clip {
+            Some(c) => format!("{} -> {} (clip {c})", self.input, self.output),
+            None => format!("{} -> {}", self.input, self.output),
+        };
         match (&self.measured, self.pass) {
             (Some(m), true) => format!(
                 "ok   {head}: error max {:.3}% of height ({}), {}/{} frames kept ({:.1}% removed), {:.0} bytes/s",
@@ -111,8 +122,11 @@ impl Asset {
     pub fn figures(&self) -> String {
         match &self.measured {
             Some(m) => format!(
-                "output {}: {}/{} frames kept ({:.2}% removed), {} bytes ({:.0} bytes/s over {:.3} s), error max {:.4}% of height ({}, frame {}, {}), mean {:.4}%",
+                "output {}{}: {}/{} frames kept ({:.2}% removed), {} bytes ({:.0} bytes/s over {:.3} s), error max {:.4}% of height ({}, frame {}, {}), mean {:.4}%",
                 self.output,
+                self.clip
+                    .as_ref()
+                    .map_or(String::new(), |c| format!(" (clip {c})")),
                 m.kept_frames,
                 m.frames,
                 m.removed_pct,
@@ -186,17 +200,24 @@ pub fn check(config: &Config, jobs: Option<usize>) -> Result<CheckReport> {
         what: "cannot start worker threads".into(),
         source: e.into(),
     })?;
+    let jobs = plan.jobs();
     let mut assets: Vec<Asset> = pool.install(|| {
-        plan.inputs
-            .par_iter()
+        jobs.par_iter()
             .with_max_len(1)
-            .map(|inp| check_one(config, &manifest, warning.as_deref(), inp))
+            .flat_map_iter(|inp| {
+                if inp.is_bundle() {
+                    check_bundle(config, &manifest, warning.as_deref(), inp)
+                } else {
+                    vec![check_one(config, &manifest, warning.as_deref(), inp)]
+                }
+            })
             .collect()
     });
     for (input, message) in &plan.problems {
         assets.push(Asset {
             input: input.clone(),
             output: String::new(),
+            clip: None,
             pass: false,
             reasons: vec![message.clone()],
             warnings: Vec::new(),
@@ -205,7 +226,7 @@ pub fn check(config: &Config, jobs: Option<usize>) -> Result<CheckReport> {
             report: None,
         });
     }
-    assets.sort_by(|a, b| a.input.cmp(&b.input));
+    assets.sort_by(|a, b| (&a.input, &a.output).cmp(&(&b.input, &b.output)));
     // As `build` decides: outputs of inputs that exist but have a problem are not stale.
     let stale = manifest
         .entries
@@ -239,23 +260,104 @@ fn check_one(config: &Config, manifest: &Manifest, warning: Option<&str>, inp: &
         }
         None => (None, entry.map(|e| e.report.clone())),
     };
-    let warnings = match &measured {
+    Asset {
+        input: inp.name.clone(),
+        output: config.output_name(&inp.output),
+        clip: None,
+        pass: reasons.is_empty(),
+        reasons,
+        warnings: units_warning(inp, measured.as_ref()),
+        seconds: start.elapsed().as_secs_f64(),
+        measured,
+        report,
+    }
+}
+
+/// The warning of an output in unknown units, if it is one.
+fn units_warning(inp: &Input, measured: Option<&Measured>) -> Vec<String> {
+    match measured {
         Some(m) if !m.units_known => vec![format!(
             "{}: units unknown: scale 1 was kept (no unit makes the skeleton, {:.4} units, a human height), so lengths are BVH units; set scale in pipeline.toml",
             inp.name, m.height
         )],
         _ => Vec::new(),
-    };
-    Asset {
-        input: inp.name.clone(),
-        output: config.output_name(&inp.output),
-        pass: reasons.is_empty(),
-        reasons,
-        warnings,
-        seconds: start.elapsed().as_secs_f64(),
-        measured,
-        report,
     }
+}
+
+/// Checks one `[[bundle]]`: one verdict per clip.
+fn check_bundle(
+    config: &Config,
+    manifest: &Manifest,
+    warning: Option<&str>,
+    bundle: &Input,
+) -> Vec<Asset> {
+    let start = Instant::now();
+    let entry = manifest.entries.get(&bundle.output);
+    // what holds for every clip: the bundle's freshness
+    let mut common = Vec::new();
+    let mut fresh = true;
+    match super::build::read_sha256(bundle) {
+        Err(m) => {
+            common.push(m);
+            fresh = false;
+        }
+        Ok((sha, _, clips)) => {
+            if let Some(why) = manifest::source_staleness(entry, bundle, &sha) {
+                let why = match (entry, warning) {
+                    (Some(e), _) if why == "inputs changed" => {
+                        manifest::clips_difference(&e.inputs, &clips)
+                    }
+                    (None, Some(w)) => format!("{why} ({w})"),
+                    _ => why,
+                };
+                common.push(format!("out of date: {why}; run `bvh2gltf build`"));
+                fresh = false;
+            }
+        }
+    }
+    if fresh {
+        if let Some(why) = entry
+            .and_then(|e| manifest::output_staleness(e, bundle, config.format, &config.output_root))
+        {
+            common.push(format!("out of date: {why}; run `bvh2gltf build`"));
+        }
+    }
+    bundle
+        .clips
+        .iter()
+        .enumerate()
+        .map(|(k, clip)| {
+            let mut reasons = common.clone();
+            let name = clip.clip_name();
+            let measured = if fresh {
+                match std::fs::read(&clip.path) {
+                    Ok(source) => examine(config, entry, clip, &source, Some(&name), &mut reasons),
+                    Err(e) => {
+                        reasons.push(format!("cannot read {}: {e}", clip.path.display()));
+                        None
+                    }
+                }
+            } else {
+                None
+            };
+            if let Some(m) = &measured {
+                budgets(&config.budgets, m, &mut reasons);
+            }
+            let report =
+                entry.and_then(|e| e.report.as_array().and_then(|list| list.get(k)).cloned());
+            Asset {
+                input: clip.name.clone(),
+                output: config.output_name(&bundle.output),
+                clip: Some(name),
+                pass: reasons.is_empty(),
+                reasons,
+                warnings: units_warning(clip, measured.as_ref()),
+                seconds: start.elapsed().as_secs_f64(),
+                measured,
+                report,
+            }
+        })
+        .collect()
 }
 
 /// Freshness, structure and measurement; returns the figures when the output could be measured.
@@ -288,7 +390,21 @@ fn inspect(
     if let Some(why) = entry.and_then(|e| manifest::output_staleness(e, inp, config.format, root)) {
         reasons.push(format!("out of date: {why}; run `bvh2gltf build`"));
     }
-    let parsed = match parse_bvh(&source, Path::new(&inp.name), inp.settings.strict) {
+    examine(config, entry, inp, &source, None, reasons)
+}
+
+/// Structure and measurement of an output whose source bytes are `source`: of its animation
+/// named `clip` (a bundle's), or of its only one.
+fn examine(
+    config: &Config,
+    entry: Option<&manifest::Entry>,
+    inp: &Input,
+    source: &[u8],
+    clip: Option<&str>,
+    reasons: &mut Vec<String>,
+) -> Option<Measured> {
+    let root = &config.output_root;
+    let parsed = match parse_bvh(source, Path::new(&inp.name), inp.settings.strict) {
         Ok(b) => b,
         Err(e) => {
             reasons.push(e.to_string());
@@ -342,7 +458,34 @@ fn inspect(
             return None;
         }
     };
-    let m = match measure_output(&src, &data, &inp.settings, Path::new(&out)) {
+    // the animation measured, and its share of the file's bytes
+    let (k, counts) = match clip {
+        None => (
+            0,
+            validate::ClipStructure {
+                name: String::new(),
+                distinct_times: structure.distinct_times,
+                stored_keys: structure.stored_keys,
+                channels: structure.channels,
+                data_bytes: 0,
+            },
+        ),
+        Some(name) => match structure.clips.iter().position(|c| c.name == name) {
+            Some(k) => {
+                let all: u64 = structure.clips.iter().map(|c| c.data_bytes).sum();
+                let own = structure.clips[k].data_bytes;
+                if all > 0 {
+                    bytes = (bytes as f64 * own as f64 / all as f64).round() as u64;
+                }
+                (k, structure.clips[k].clone())
+            }
+            None => {
+                reasons.push(format!("invalid output: it has no animation `{name}`"));
+                return None;
+            }
+        },
+    };
+    let m = match measure_output_clip(&src, &data, k, &inp.settings, Path::new(&out)) {
         Ok(m) => m,
         Err(e) => {
             reasons.push(format!("cannot measure the output: {e}"));
@@ -363,14 +506,14 @@ fn inspect(
         }
     }
     let frames = bvh.frames;
-    if structure.distinct_times > frames {
+    if counts.distinct_times > frames {
         reasons.push(format!(
             "invalid output: {} key times for {frames} frames",
-            structure.distinct_times
+            counts.distinct_times
         ));
     }
-    let kept = structure.distinct_times.min(frames);
-    let slots = frames * structure.channels;
+    let kept = counts.distinct_times.min(frames);
+    let slots = frames * counts.channels;
     let duration = bvh.duration();
     let length = if duration > 0.0 {
         duration
@@ -380,7 +523,7 @@ fn inspect(
     Some(Measured {
         frames,
         kept_frames: kept,
-        removed_pct: removed_pct(slots, structure.stored_keys.min(slots)),
+        removed_pct: removed_pct(slots, counts.stored_keys.min(slots)),
         duration,
         bytes,
         bytes_per_second: if length > 0.0 {

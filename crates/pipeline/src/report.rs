@@ -891,6 +891,8 @@ pub type Verdict = Option<(bool, String)>;
 /// itself, a table with a row per asset (frames -> keys, bytes, max error, a thumbnail of its
 /// worst frame, the verdict from `verdict` when given) linking to each page. The pages are made
 /// from the inputs and their effective settings (conversions in memory, as `build` makes them).
+/// A `[[bundle]]` has a row and a page per clip (the clip converted with the bundle's settings,
+/// which plays as it does in the joined file), below `<bundle output stem>/`.
 /// Returns the number of pages written and of inputs that failed to convert.
 pub fn write_index(
     config: &crate::config::Config,
@@ -905,14 +907,40 @@ pub fn write_index(
         .unwrap_or_else(|| "index".to_string());
     let dir_name = format!("{stem}.reports");
     let dir = index.with_file_name(&dir_name);
-    let rows: Vec<(String, RowResult)> = plan
+    // (input, the page's path below the reports folder, the name shown)
+    let mut pages: Vec<(&crate::inputs::Input, std::path::PathBuf, String)> = plan
         .inputs
+        .iter()
+        .map(|inp| {
+            (
+                inp,
+                Path::new(&inp.output).with_extension("html"),
+                inp.name.clone(),
+            )
+        })
+        .collect();
+    for b in &plan.bundles {
+        for clip in &b.clips {
+            let name = clip.clip_name();
+            pages.push((
+                clip,
+                Path::new(&b.output)
+                    .with_extension("")
+                    .join(format!("{name}.html")),
+                format!(
+                    "{} (clip {name} of {})",
+                    clip.name,
+                    config.output_name(&b.output)
+                ),
+            ));
+        }
+    }
+    let rows: Vec<(String, String, RowResult)> = pages
         .par_iter()
         .with_max_len(1)
-        .map(|inp| {
-            let page_rel = Path::new(&inp.output).with_extension("html");
+        .map(|(inp, page_rel, shown)| {
             let done = report(&inp.path, &inp.settings).and_then(|page| {
-                let path = dir.join(&page_rel);
+                let path = dir.join(page_rel);
                 if let Some(parent) = path.parent() {
                     std::fs::create_dir_all(parent).map_err(|source| Error::Write {
                         path: parent.to_path_buf(),
@@ -927,15 +955,19 @@ pub fn write_index(
                 );
                 Ok((page.report, page.thumbnail, link))
             });
-            (inp.name.clone(), done.map_err(|e| e.to_string()))
+            (
+                inp.name.clone(),
+                shown.clone(),
+                done.map_err(|e| e.to_string()),
+            )
         })
         .collect();
     let mut rows = rows;
     for (name, message) in &plan.problems {
-        rows.push((name.clone(), Err(message.clone())));
+        rows.push((name.clone(), name.clone(), Err(message.clone())));
     }
     rows.sort_by(|a, b| a.0.cmp(&b.0));
-    let failed = rows.iter().filter(|r| r.1.is_err()).count();
+    let failed = rows.iter().filter(|r| r.2.is_err()).count();
     let mut s = String::new();
     let _ = write!(
         s,
@@ -945,7 +977,7 @@ pub fn write_index(
         failed,
         esc(&config.describe())
     );
-    for (name, row) in &rows {
+    for (name, shown, row) in &rows {
         let v = match verdict(name) {
             Some((true, _)) => "<span class=\"pass\">pass</span>".to_string(),
             Some((false, why)) => format!("<span class=\"fail\">FAIL</span> {}", esc(&why)),
@@ -960,7 +992,7 @@ pub fn write_index(
                     esc(link),
                     thumb.trim_end(),
                     esc(link),
-                    esc(name),
+                    esc(shown),
                     r.frames,
                     r.kept_frames,
                     r.bytes,
@@ -972,7 +1004,7 @@ pub fn write_index(
                 let _ = writeln!(
                     s,
                     "<tr><td></td><td>{}</td><td colspan=\"4\" class=\"fail\">not converted: {}</td><td>{v}</td></tr>",
-                    esc(name),
+                    esc(shown),
                     esc(e)
                 );
             }

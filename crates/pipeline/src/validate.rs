@@ -33,6 +33,24 @@ pub struct Structure {
     pub nodes: usize,
     /// Animation channels.
     pub channels: usize,
+    /// The same counts for each animation, in file order.
+    pub clips: Vec<ClipStructure>,
+}
+
+/// What one animation of a valid output holds.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ClipStructure {
+    /// The animation's name.
+    pub name: String,
+    /// Distinct key times over its samplers.
+    pub distinct_times: usize,
+    /// Keys stored over its channels of more than one key.
+    pub stored_keys: usize,
+    /// Its channels of more than one key (a one-key channel holds a constant: a joined file
+    /// keeps a clip's constants that way where the first clip's nodes hold others).
+    pub channels: usize,
+    /// Bytes of the key data its samplers read (each accessor once, as decoded).
+    pub data_bytes: u64,
 }
 
 /// Checks what the `gltf` crate's validation leaves out and its API would panic on: animation
@@ -121,6 +139,7 @@ struct Counts {
     channels: usize,
     stored_keys: usize,
     times: std::collections::BTreeSet<u32>,
+    clips: Vec<ClipStructure>,
 }
 
 /// Checks the animations' samplers.
@@ -131,6 +150,19 @@ fn animation(doc: &gltf::Document, data: &[Vec<u8>], problems: &mut Vec<String>)
     }
     for anim in doc.animations() {
         let aname = anim.name().unwrap_or("").to_string();
+        let mut clip = ClipStructure {
+            name: aname.clone(),
+            ..ClipStructure::default()
+        };
+        let mut clip_times = std::collections::BTreeSet::new();
+        let mut read = std::collections::BTreeSet::new();
+        for s in anim.samplers() {
+            for a in [s.input(), s.output()] {
+                if read.insert(a.index()) {
+                    clip.data_bytes += (a.count() * a.size()) as u64;
+                }
+            }
+        }
         for ch in anim.channels() {
             n.channels += 1;
             let node = ch.target().node();
@@ -207,6 +239,11 @@ fn animation(doc: &gltf::Document, data: &[Vec<u8>], problems: &mut Vec<String>)
             n.duration = n.duration.max(last as f64);
             n.stored_keys += times.len();
             n.times.extend(times.iter().map(|t| t.to_bits()));
+            if times.len() > 1 {
+                clip.channels += 1;
+                clip.stored_keys += times.len();
+                clip_times.extend(times.iter().map(|t| t.to_bits()));
+            }
             match reader.read_outputs() {
                 Some(ReadOutputs::Rotations(r)) => {
                     for (k, q) in r.into_f32().enumerate() {
@@ -229,6 +266,8 @@ fn animation(doc: &gltf::Document, data: &[Vec<u8>], problems: &mut Vec<String>)
                 None => problems.push(format!("{what}: values cannot be read")),
             }
         }
+        clip.distinct_times = clip_times.len();
+        n.clips.push(clip);
     }
     n
 }
@@ -306,6 +345,7 @@ pub fn validate(path: &Path, bytes: &[u8], bvh: &Bvh) -> Result<Structure, Vec<S
             duration: n.duration,
             nodes: doc.document.nodes().len(),
             channels: n.channels,
+            clips: n.clips,
         })
     } else {
         Err(problems)
