@@ -235,7 +235,11 @@ fn info_warns_about_a_placeholder_frame_time_as_convert_does() {
 }
 
 /// World positions of every node at every frame time of `bvh`, as `rig` plays it.
-fn played(rig: &bvh2gltf_runtime::Rig, frames: usize, frame_time: f64) -> Vec<Vec<glam::DVec3>> {
+pub(crate) fn played(
+    rig: &bvh2gltf_runtime::Rig,
+    frames: usize,
+    frame_time: f64,
+) -> Vec<Vec<glam::DVec3>> {
     let (mut scratch, mut world) = (Vec::new(), Vec::new());
     (0..frames)
         .map(|i| {

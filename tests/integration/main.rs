@@ -9,6 +9,7 @@ mod util;
 
 mod bounded;
 mod build_script;
+mod bundles;
 mod cli;
 mod clips;
 mod corpus;
