@@ -424,8 +424,8 @@ fn bundle_mistakes_are_located_errors() {
         err.contains("also the output of the [[bundle]] at line"),
         "{err}"
     );
-    // at build time: an entry that matches nothing, an input in two bundles; the other outputs
-    // are built
+    // at build time: an entry that matches nothing fails its bundle only; an input may be a
+    // clip of two bundles
     config(
         &p,
         "[[bundle]]\noutput = \"a.glb\"\ninputs = [\"hero/walk.bvh\", \"hero/nothere.bvh\"]\n\n\
@@ -440,10 +440,12 @@ fn bundle_mistakes_are_located_errors() {
             && err.contains("inputs entry `hero/nothere.bvh` matches no input"),
         "{err}"
     );
-    assert!(
-        err.contains("FAILED [[bundle]] c.glb: pipeline.toml:")
-            && err.contains("in/hero/jump.bvh is a clip of [[bundle]] b.glb already"),
+    assert!(err.contains("failed 1 of 4 inputs"), "{err}");
+    assert_eq!(
+        p.outputs("glb"),
+        ["b.glb", "c.glb", "solo/mixed.glb"],
         "{err}"
     );
-    assert_eq!(p.outputs("glb"), ["b.glb", "solo/mixed.glb"], "{err}");
+    assert_eq!(animations(&p.path("out/b.glb")), ["jump"]);
+    assert_eq!(animations(&p.path("out/c.glb")), ["jump", "wave"]);
 }

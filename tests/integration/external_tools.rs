@@ -569,3 +569,36 @@ fn several_clips_in_one_file_validate_clean() {
         );
     }
 }
+
+/// A pipeline `[[bundle]]` of the project's samples (walk, jump, wave: one skeleton), in three
+/// key modes: every output validates 0/0 and holds one animation per clip.
+#[test]
+#[ignore = "needs ../shared"]
+fn a_pipeline_bundle_validates_clean() {
+    use crate::util::project::{text, Project, CONFIG};
+    let t = tools();
+    let p = Project::new();
+    for n in ["walk", "jump", "wave"] {
+        p.sample(n, &format!("in/hero/{n}.bvh"));
+    }
+    p.config(&format!(
+        "{CONFIG}\n\
+         [[bundle]]\noutput = \"all.glb\"\ninputs = [\"hero/*.bvh\"]\nkeys = \"all\"\n\n\
+         [[bundle]]\noutput = \"features.glb\"\ninputs = [\"hero/walk.bvh\", \"hero/jump.bvh\", \"hero/wave.bvh\"]\n\n\
+         [[bundle]]\noutput = \"bounded.glb\"\ninputs = [\"hero/wave.bvh\", \"hero/*.bvh\"]\nkeys = \"bounded\"\ntolerance = \"0.1%\"\nik_targets = true\n"
+    ));
+    let o = p.run(&["build"]);
+    assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
+    let o = p.run(&["check"]);
+    assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
+    for f in ["all.glb", "features.glb", "bounded.glb"] {
+        let out = p.path(&format!("out/{f}"));
+        t.validate_clean(&out).unwrap();
+        let doc = gltf::Gltf::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        assert_eq!(doc.animations().count(), 3, "{f}");
+        eprintln!(
+            "{f}: 3 clips, {} bytes, validator clean",
+            std::fs::metadata(&out).unwrap().len()
+        );
+    }
+}

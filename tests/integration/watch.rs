@@ -360,3 +360,45 @@ fn watch_follows_the_target_of_a_linked_input() {
         near(duration(&p.path("out/linked.glb")), 90)
     });
 }
+
+/// The clips of a `[[bundle]]` are watched as the bundle: a changed clip rebuilds the one file,
+/// a new file its glob matches becomes a clip, and no clip gets an output of its own.
+#[test]
+fn watch_rebuilds_a_bundle_when_one_of_its_clips_changes() {
+    let p = Project::new();
+    p.sample("walk", "in/hero/walk.bvh");
+    p.sample("wave", "in/hero/wave.bvh");
+    p.config(&format!(
+        "{}\n[[bundle]]\noutput = \"hero.glb\"\ninputs = [\"hero/*.bvh\"]\n",
+        project::CONFIG
+    ));
+    let w = Watcher::start(&p);
+    let hero = p.path("out/hero.glb");
+    // the named animation's length (None while the file or the animation is not there)
+    let length = |name: &str| -> Option<f64> {
+        let bytes = std::fs::read(&hero).ok()?;
+        let doc = gltf::Gltf::from_slice(&bytes).ok()?;
+        let k = doc.animations().position(|a| a.name() == Some(name))?;
+        bvh2gltf_runtime::Rig::from_slice_clip(&bytes, &hero, k)
+            .ok()
+            .map(|r| r.duration())
+    };
+    assert!(near(length("wave"), 90), "{}", w.log());
+    // wave (90 frames) becomes jump's motion (60 frames)
+    p.sample("jump", "in/hero/wave.bvh");
+    w.follows("a changed clip rebuilds the bundle", || {
+        near(length("wave"), 60)
+    });
+    assert!(near(length("walk"), 90));
+    // a new clip
+    p.sample("jump", "in/hero/jump.bvh");
+    w.follows("a new clip joins the bundle", || near(length("jump"), 60));
+    assert!(
+        w.log()
+            .contains("built [[bundle]] hero.glb -> out/hero.glb (input in/hero/jump.bvh added)"),
+        "{}",
+        w.log()
+    );
+    assert_eq!(p.outputs("glb"), ["hero.glb"], "{}", w.log());
+    assert!(!w.log().contains("FAILED"), "{}", w.log());
+}

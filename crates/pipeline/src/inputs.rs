@@ -193,14 +193,15 @@ pub fn input_at(config: &Config, root: usize, rel: &str) -> Input {
 
 /// Takes the inputs every `[[bundle]]` lists out of `plan.inputs` and makes each bundle a job:
 /// its clips in the order of its `inputs` (a glob's matches sorted by root, then path; an input
-/// listed twice once, where it is first listed). A bundle with an entry that matches nothing,
-/// or one listing an input an earlier bundle has, is a problem (it fails; its output is kept).
+/// listed twice once, where it is first listed). An input may be a clip of several bundles (two
+/// characters sharing a motion, one file at two settings). A bundle with an entry that matches
+/// nothing is a problem (it fails; its output is kept).
 fn gather_bundles(config: &Config, plan: &mut Plan) {
     let where_ = |line: usize| match &config.file {
         Some(f) => format!("{}:{line}", f.display()),
         None => format!("line {line}"),
     };
-    let mut taken: BTreeMap<String, String> = BTreeMap::new();
+    let mut taken: std::collections::BTreeSet<String> = std::collections::BTreeSet::new();
     for b in &config.bundles {
         plan.bundle_outputs
             .extend(output_files(&b.output, config.format));
@@ -212,14 +213,6 @@ fn gather_bundles(config: &Config, plan: &mut Plan) {
             for inp in plan.inputs.iter().filter(|i| b.entry_matches(k, &i.rel)) {
                 found += 1;
                 if clips.iter().any(|c| c.name == inp.name) {
-                    continue;
-                }
-                if let Some(other) = taken.get(&inp.name) {
-                    problem.get_or_insert(format!(
-                        "{}: {} is a clip of {other} already; an input goes into one bundle",
-                        where_(b.line),
-                        inp.name
-                    ));
                     continue;
                 }
                 let mut clip = inp.clone();
@@ -236,9 +229,7 @@ fn gather_bundles(config: &Config, plan: &mut Plan) {
                 ));
             }
         }
-        for c in &clips {
-            taken.insert(c.name.clone(), b.name());
-        }
+        taken.extend(clips.iter().map(|c| c.name.clone()));
         match problem {
             Some(m) => plan.problems.push((b.name(), m)),
             None => plan.bundles.push(Input {
@@ -257,7 +248,7 @@ fn gather_bundles(config: &Config, plan: &mut Plan) {
             }),
         }
     }
-    plan.inputs.retain(|i| !taken.contains_key(&i.name));
+    plan.inputs.retain(|i| !taken.contains(&i.name));
 }
 
 /// The `/`-separated form of a path relative to a root, or why it has none.
