@@ -941,6 +941,29 @@ fn the_repository_pipeline_builds_the_samples() {
             .unwrap();
     assert_eq!(m["entries"]["zup_walk.glb"]["report"]["up"], "z");
     assert_eq!(m["entries"]["walk.glb"]["report"]["up"], "y");
+    // Its commented [[bundle]] example, uncommented, works as it says: the three clips in one
+    // file, in the order listed, and no output of their own.
+    let start = config
+        .find("# [[bundle]]")
+        .expect("a commented [[bundle]] example");
+    let end = start + config[start..].find("\n\n").unwrap();
+    let example: String = config[start..end]
+        .lines()
+        .map(|l| l.strip_prefix("# ").unwrap_or(l))
+        .collect::<Vec<_>>()
+        .join("\n");
+    p.config(&format!("{}{example}{}", &config[..start], &config[end..]));
+    let o = p.run(&["build"]);
+    assert_code(&o, 0);
+    assert_eq!(
+        p.outputs("glb"),
+        ["characters/hero.glb", "mixed_channels.glb", "zup_walk.glb"]
+    );
+    let doc =
+        gltf::Gltf::from_slice(&std::fs::read(p.path("out/characters/hero.glb")).unwrap()).unwrap();
+    let names: Vec<&str> = doc.animations().map(|a| a.name().unwrap_or("")).collect();
+    assert_eq!(names, ["walk", "jump", "wave"]);
+    assert_code(&p.run(&["check"]), 0);
 }
 
 /// A bounded asset carries its contract: `check` fails one whose file plays back with more error
