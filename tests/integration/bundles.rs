@@ -28,11 +28,21 @@ fn manifest(p: &Project) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(p.path("out/.bvh2gltf-manifest.json")).unwrap()).unwrap()
 }
 
-/// The animation names of a glTF file, in order.
+/// The JSON document of a GLB (read here, so compressed files too).
+fn glb_json(path: &Path) -> serde_json::Value {
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(&bytes[..4], b"glTF", "{}", path.display());
+    let len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+    serde_json::from_slice(&bytes[20..20 + len]).unwrap()
+}
+
+/// The animation names of a GLB file, in order.
 fn animations(path: &Path) -> Vec<String> {
-    let doc = gltf::Gltf::from_slice(&std::fs::read(path).unwrap()).unwrap();
-    doc.animations()
-        .map(|a| a.name().unwrap_or("").to_string())
+    glb_json(path)["animations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["name"].as_str().unwrap_or("").to_string())
         .collect()
 }
 
@@ -448,4 +458,130 @@ fn bundle_mistakes_are_located_errors() {
     );
     assert_eq!(animations(&p.path("out/b.glb")), ["jump"]);
     assert_eq!(animations(&p.path("out/c.glb")), ["jump", "wave"]);
+}
+
+#[test]
+fn compressed_bundles_keep_every_clip_within_its_bound() {
+    let p = hero();
+    let names = ["walk", "jump", "wave"];
+    // --keys all: stored exactly (every filter off), each clip plays as its own compressed file
+    // and as the BVH; bounded: the filters the clips' searches chose, each clip within its bound
+    // as measured here from the written bytes
+    for (mode, bound) in [
+        (&["--keys", "all"][..], None),
+        (&["--keys", "bounded", "--tolerance", "0.1%"][..], Some(0.1)),
+        (&["--keys", "bounded", "--tolerance", "1%"][..], Some(1.0)),
+    ] {
+        let mut args = vec![
+            "convert",
+            "in/hero/walk.bvh",
+            "in/hero/jump.bvh",
+            "in/hero/wave.bvh",
+            "-o",
+            "out/hero.glb",
+            "--compress",
+            "meshopt",
+            "--report",
+            "json",
+        ];
+        args.extend(mode);
+        let o = p.run(&args);
+        assert_eq!(o.status.code(), Some(0), "{mode:?}: {:?}", text(&o));
+        let reports: Vec<serde_json::Value> = o
+            .stdout
+            .split(|&b| b == b'\n')
+            .filter(|l| !l.is_empty())
+            .map(|l| serde_json::from_slice(l).unwrap())
+            .collect();
+        let file = p.path("out/hero.glb");
+        let bytes = std::fs::read(&file).unwrap();
+        let doc = glb_json(&file);
+        assert!(
+            doc["extensionsUsed"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|e| e == "EXT_meshopt_compression"),
+            "{mode:?}"
+        );
+        assert_eq!(animations(&file), names);
+        for (k, n) in names.iter().enumerate() {
+            let input = p.path(&format!("in/hero/{n}.bvh"));
+            let pct = clip_error(&file, k, &input, 0.01);
+            let said = reports[k]["error"]["sampler"]["max_pct"].as_f64().unwrap();
+            assert!((pct - said).abs() < 1e-9, "{mode:?} {n}: {pct} vs {said}");
+            match bound {
+                Some(b) => assert!(pct <= b, "{mode:?} {n}: {pct}% over {b}%"),
+                None => {
+                    assert!(pct < 1e-4, "{n}: {pct}");
+                    let own = format!("own/{n}.glb");
+                    let o = p.run(&[
+                        "convert",
+                        input.to_str().unwrap(),
+                        "-o",
+                        &own,
+                        "--keys",
+                        "all",
+                        "--compress",
+                        "meshopt",
+                    ]);
+                    assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
+                    let bvh = bvh2gltf_convert::convert::read_bvh(&input, false).unwrap();
+                    let a = played(
+                        &Rig::from_slice_clip(&bytes, &file, k).unwrap(),
+                        bvh.frames,
+                        bvh.frame_time,
+                    );
+                    let b = played(
+                        &Rig::load(&p.path(&own)).unwrap(),
+                        bvh.frames,
+                        bvh.frame_time,
+                    );
+                    let worst = a
+                        .iter()
+                        .zip(&b)
+                        .flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (*p - *q).length()))
+                        .fold(0.0f64, f64::max);
+                    assert!(worst < 1.7e-6, "{n}: {worst} m from its own file");
+                }
+            }
+        }
+    }
+    // and from pipeline.toml: built, then checked per clip against the bound
+    config(
+        &p,
+        "[[bundle]]\noutput = \"hero.glb\"\ninputs = [\"hero/*.bvh\"]\nkeys = \"bounded\"\ntolerance = \"0.1%\"\ncompress = \"meshopt\"\n",
+    );
+    let o = p.run(&["build"]);
+    assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
+    let o = p.run(&["check", "--json", "out/check.json"]);
+    assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(p.path("out/check.json")).unwrap()).unwrap();
+    let rows: Vec<&serde_json::Value> = j["assets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|a| a["output"] == "out/hero.glb")
+        .collect();
+    assert_eq!(rows.len(), 3);
+    for r in rows {
+        let n = r["clip"].as_str().unwrap();
+        let here = clip_error(
+            &p.path("out/hero.glb"),
+            ["jump", "walk", "wave"]
+                .iter()
+                .position(|c| *c == n)
+                .unwrap(),
+            &p.path(&format!("in/hero/{n}.bvh")),
+            0.01,
+        );
+        let got = r["measured"]["error"]["sampler"]["max_pct"]
+            .as_f64()
+            .unwrap();
+        assert!(
+            (got - here).abs() < 1e-9 && here <= 0.1,
+            "{n}: {got} {here}"
+        );
+    }
 }

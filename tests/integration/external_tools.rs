@@ -541,6 +541,15 @@ fn several_clips_in_one_file_validate_clean() {
         &[],
         &["--keys", "bounded", "--tolerance", "0.1%"],
         &["--keys", "bounded", "--ik-targets"],
+        &["--keys", "all", "--compress", "meshopt"],
+        &[
+            "--keys",
+            "bounded",
+            "--tolerance",
+            "0.1%",
+            "--compress",
+            "meshopt",
+        ],
     ]
     .iter()
     .enumerate()
@@ -560,12 +569,20 @@ fn several_clips_in_one_file_validate_clean() {
             String::from_utf8_lossy(&o.stderr)
         );
         t.validate_clean(&out).unwrap();
-        let doc = gltf::Gltf::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        // a compressed file: its decoded twin too (the validator cannot look inside the views)
+        let bytes = std::fs::read(&out).unwrap();
+        let twin = bvh2gltf_runtime::meshopt::decode(&bytes)
+            .and_then(|d| d.to_glb())
+            .unwrap();
+        let twin_path = dir.path().join(format!("set{k}.twin.glb"));
+        std::fs::write(&twin_path, &twin).unwrap();
+        t.validate_clean(&twin_path).unwrap();
+        let doc = gltf::Gltf::from_slice(&twin).unwrap();
         assert_eq!(doc.animations().count(), clips.len(), "{mode:?}");
         eprintln!(
             "{mode:?}: {} clips, {} bytes, validator clean",
             clips.len(),
-            std::fs::metadata(&out).unwrap().len()
+            bytes.len()
         );
     }
 }
@@ -585,16 +602,23 @@ fn a_pipeline_bundle_validates_clean() {
         "{CONFIG}\n\
          [[bundle]]\noutput = \"all.glb\"\ninputs = [\"hero/*.bvh\"]\nkeys = \"all\"\n\n\
          [[bundle]]\noutput = \"features.glb\"\ninputs = [\"hero/walk.bvh\", \"hero/jump.bvh\", \"hero/wave.bvh\"]\n\n\
-         [[bundle]]\noutput = \"bounded.glb\"\ninputs = [\"hero/wave.bvh\", \"hero/*.bvh\"]\nkeys = \"bounded\"\ntolerance = \"0.1%\"\nik_targets = true\n"
+         [[bundle]]\noutput = \"bounded.glb\"\ninputs = [\"hero/wave.bvh\", \"hero/*.bvh\"]\nkeys = \"bounded\"\ntolerance = \"0.1%\"\nik_targets = true\n\n\
+         [[bundle]]\noutput = \"meshopt.glb\"\ninputs = [\"hero/*.bvh\"]\nkeys = \"bounded\"\ntolerance = \"0.1%\"\ncompress = \"meshopt\"\n"
     ));
     let o = p.run(&["build"]);
     assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
     let o = p.run(&["check"]);
     assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
-    for f in ["all.glb", "features.glb", "bounded.glb"] {
+    for f in ["all.glb", "features.glb", "bounded.glb", "meshopt.glb"] {
         let out = p.path(&format!("out/{f}"));
         t.validate_clean(&out).unwrap();
-        let doc = gltf::Gltf::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        let twin = bvh2gltf_runtime::meshopt::decode(&std::fs::read(&out).unwrap())
+            .and_then(|d| d.to_glb())
+            .unwrap();
+        let twin_path = p.path(&format!("{f}.twin.glb"));
+        std::fs::write(&twin_path, &twin).unwrap();
+        t.validate_clean(&twin_path).unwrap();
+        let doc = gltf::Gltf::from_slice(&twin).unwrap();
         assert_eq!(doc.animations().count(), 3, "{f}");
         eprintln!(
             "{f}: 3 clips, {} bytes, validator clean",

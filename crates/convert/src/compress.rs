@@ -135,6 +135,8 @@ pub struct Compressed {
 
 /// The source motion and bound, shared by every candidate.
 struct Context<'a> {
+    /// The animation of the file measured (a joined file has one per clip).
+    clip: usize,
     bvh: &'a Bvh,
     conv: &'a Conversion,
     height: f64,
@@ -263,7 +265,7 @@ impl Context<'_> {
     /// `(spec sampler error, three.js error)` of GLB bytes (decoded first), output units.
     fn errors(&self, glb: &[u8]) -> Result<(f64, f64)> {
         let path = Path::new("compressed.glb");
-        let rig = Rig::from_slice(glb, path)?;
+        let rig = Rig::from_slice_clip(glb, path, self.clip)?;
         let stats = measure::compare_with(
             self.bvh,
             &self.reference,
@@ -449,6 +451,7 @@ pub fn meshopt_within(
         )));
     }
     let ctx = Context {
+        clip: 0,
         bvh,
         conv: conversion,
         height,
@@ -527,6 +530,121 @@ pub fn meshopt_within(
         max_err_raw: c.raw,
         candidates: tried,
     })
+}
+
+/// One clip of a joined file (see [`meshopt_joined`]): its animation's number, its source and
+/// bound.
+pub struct JoinedClip<'a> {
+    /// The clip's BVH (the clip as converted).
+    pub bvh: &'a Bvh,
+    /// Its conversion (scale, up axis).
+    pub conversion: &'a Conversion,
+    /// Its skeleton height in BVH units.
+    pub height: f64,
+    /// Its bound in output units; None when its values must stay exact (keys other than bounded).
+    pub tolerance: Option<f64>,
+    /// The filter settings its own search ([`meshopt_within`]) chose; None for exact values.
+    pub chosen: Option<meshopt::Options>,
+}
+
+/// The filter settings at least as precise as each of `all` (more bits; lossless where any is).
+fn most_precise(all: &[meshopt::Options]) -> meshopt::Options {
+    let bits = |f: &dyn Fn(&meshopt::Options) -> Option<u8>| -> Option<u8> {
+        all.iter().map(f).try_fold(0u8, |m, b| b.map(|b| m.max(b)))
+    };
+    let modes: Vec<ExpMode> = all.iter().map(|o| o.vector_mode).collect();
+    meshopt::Options {
+        rotation_bits: bits(&|o| o.rotation_bits),
+        vector_bits: bits(&|o| o.vector_bits),
+        vector_mode: if modes.windows(2).all(|w| w[0] == w[1]) {
+            modes.first().copied().unwrap_or(ExpMode::Separate)
+        } else {
+            ExpMode::Separate
+        },
+        time_bits: bits(&|o| o.time_bits),
+    }
+}
+
+/// Compresses a file of several clips (the plain GLB [`crate::bundle::bundle`] joined, animation
+/// `k` being `clips[k]`) with `EXT_meshopt_compression`. The filters apply to the whole file, so
+/// the candidates are the settings each clip's own search chose (in every exponent mode) and the
+/// most precise of them; the
+/// smallest candidate under which every clip, decoded, plays within its bound (less `guard`, under
+/// both runtime models, as [`meshopt_within`] accepts a file) wins. When none does, or a clip's
+/// values must stay exact, every filter is off ([`lossless`]): the clips' values as joined, which
+/// their fits keep within their bounds. Returns the bytes and the settings used.
+pub fn meshopt_joined(
+    plain: &[u8],
+    clips: &[JoinedClip],
+    guard: f64,
+) -> Result<(Vec<u8>, meshopt::Options)> {
+    let off = meshopt::Options {
+        rotation_bits: None,
+        vector_bits: None,
+        time_bits: None,
+        ..meshopt::Options::default()
+    };
+    let chosen: Option<Vec<meshopt::Options>> = clips.iter().map(|c| c.chosen).collect();
+    let Some(chosen) = chosen.filter(|c| !c.is_empty()) else {
+        return Ok((lossless(plain)?, off));
+    };
+    let mut candidates: Vec<meshopt::Options> = Vec::with_capacity(chosen.len() + 1);
+    // each chosen setting in every exponent mode (a report does not keep the mode)
+    let modes = [
+        ExpMode::SharedVector,
+        ExpMode::SharedComponent,
+        ExpMode::Separate,
+    ];
+    let each = chosen.iter().flat_map(|o| {
+        std::iter::once(*o).chain(modes.iter().map(|&m| meshopt::Options {
+            vector_mode: m,
+            ..*o
+        }))
+    });
+    for o in each.chain([most_precise(&chosen)]) {
+        if !candidates.contains(&o) {
+            candidates.push(o);
+        }
+    }
+    let (json_bytes, bin) = meshopt::read_glb(plain).map_err(codec_err)?;
+    let root = json::Root::from_slice(json_bytes)
+        .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
+    let bin = bin.unwrap_or(&[]);
+    let contexts: Vec<Context> = clips
+        .iter()
+        .enumerate()
+        .map(|(k, c)| Context {
+            clip: k,
+            bvh: c.bvh,
+            conv: c.conversion,
+            height: c.height,
+            reference: skeleton::world_positions(c.bvh),
+            limit: c.tolerance.unwrap_or(0.0) * (1.0 - guard),
+        })
+        .collect();
+    let Some(first) = contexts.first() else {
+        return Ok((lossless(plain)?, off));
+    };
+    // smallest first (ties in candidate order); the first that every clip accepts wins
+    let mut sized = Vec::with_capacity(candidates.len());
+    for (k, o) in candidates.iter().enumerate() {
+        sized.push((first.encode(&root, bin, o)?, k));
+    }
+    sized.sort_by_key(|(glb, k)| (glb.len(), *k));
+    for (glb, k) in sized {
+        let mut all_fit = true;
+        for ctx in &contexts {
+            let c = ctx.candidate(glb.clone(), &candidates[k])?;
+            if !ctx.fits(&c) {
+                all_fit = false;
+                break;
+            }
+        }
+        if all_fit {
+            return Ok((glb, candidates[k]));
+        }
+    }
+    Ok((lossless(plain)?, off))
 }
 
 /// Re-encodes a GLB of our writer with `EXT_meshopt_compression`, every filter off: the values
@@ -649,6 +767,63 @@ mod tests {
                 d.bin[at..at + v.byte_length.0 as usize].to_vec()
             })
             .collect()
+    }
+
+    #[test]
+    fn joined_settings_are_at_least_as_precise_as_each_clips() {
+        let a = meshopt::Options {
+            rotation_bits: Some(8),
+            vector_bits: Some(12),
+            vector_mode: ExpMode::SharedVector,
+            time_bits: None,
+        };
+        let b = meshopt::Options {
+            rotation_bits: Some(11),
+            vector_bits: Some(10),
+            vector_mode: ExpMode::Separate,
+            time_bits: Some(14),
+        };
+        let m = most_precise(&[a, b]);
+        assert_eq!(
+            (m.rotation_bits, m.vector_bits, m.vector_mode, m.time_bits),
+            (Some(11), Some(12), ExpMode::Separate, None)
+        );
+        assert_eq!(most_precise(&[b, b]), b);
+    }
+
+    #[test]
+    fn a_joined_file_keeps_its_clip_within_its_bound_or_stores_it_exactly() {
+        let bvh = clip();
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        let (c, tol, height) = run(&bvh, &conv, 0.001);
+        let plain = write::glb_bytes(&write::encode(&c.bounded.model, None).unwrap()).unwrap();
+        let one = |tolerance| JoinedClip {
+            bvh: &bvh,
+            conversion: &conv,
+            height,
+            tolerance: Some(tolerance),
+            chosen: Some(c.choice.options),
+        };
+        let channels = |glb: &[u8]| {
+            let rig = Rig::from_slice(glb, Path::new("x.glb")).unwrap();
+            rig.channels
+                .iter()
+                .map(|ch| (ch.times.clone(), ch.values.clone()))
+                .collect::<Vec<_>>()
+        };
+        // under its own bound: its own choice, as small as its own file, within the bound
+        let (glb, used) = meshopt_joined(&plain, &[one(tol)], 0.02).unwrap();
+        assert_eq!(used, c.choice.options);
+        assert_eq!(glb.len(), c.glb.len());
+        let m = measure::measure_glb(&bvh, &glb, &conv, height, Path::new("x.glb"), &[]).unwrap();
+        assert!(units(&m.sampler, height, conv.scale) <= tol);
+        // under a bound no filter meets: every filter off, the fit's values exactly
+        let (glb, used) = meshopt_joined(&plain, &[one(1e-12)], 0.02).unwrap();
+        assert_eq!(
+            (used.rotation_bits, used.vector_bits, used.time_bits),
+            (None, None, None)
+        );
+        assert_eq!(channels(&glb), channels(&plain));
     }
 
     #[test]

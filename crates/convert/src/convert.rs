@@ -709,11 +709,6 @@ pub fn convert_files(
     if inputs.len() == 1 {
         return Ok(vec![convert_file(&inputs[0], output, settings)?]);
     }
-    if settings.compress == Compress::Meshopt {
-        return Err(Error::Usage(
-            "several clips in one file cannot be combined with --compress meshopt yet".to_string(),
-        ));
-    }
     if settings.name.is_some() {
         return Err(Error::Usage(
             "--name names one clip; with several inputs each clip is named by its file stem"
@@ -753,14 +748,43 @@ pub fn convert_files(
         let done = encode_measured(&src, &name, settings, output)?;
         clips.push((src, name, done));
     }
+    // Compressed clips are joined as their plain key data (the fit each clip's search chose)
+    // and the joined file compressed as a whole (see `bundle::compressed`).
+    let plain: Vec<Vec<u8>> = match settings.compress {
+        Compress::None => Vec::new(),
+        Compress::Meshopt => clips
+            .iter()
+            .map(|(_, _, done)| bundle::plain_clip(&done.prepared, settings.preview_mesh))
+            .collect::<Result<_>>()?,
+    };
     let parts: Vec<bundle::Part> = clips
         .iter()
-        .map(|(_, name, done)| bundle::Part {
+        .enumerate()
+        .map(|(k, (_, name, done))| bundle::Part {
             name,
-            glb: &done.glb,
+            glb: plain.get(k).unwrap_or(&done.glb),
         })
         .collect();
     let glb = bundle::bundle(&parts)?;
+    let glb = match settings.compress {
+        Compress::None => glb,
+        Compress::Meshopt => {
+            let joined: Vec<bundle::Joined> = clips
+                .iter()
+                .map(|(src, _, done)| bundle::Joined {
+                    bvh: &src.bvh,
+                    prepared: &done.prepared,
+                    tolerance: done.tolerance_units,
+                    meshopt: done.meshopt.as_ref(),
+                })
+                .collect();
+            let (compressed, reports) = bundle::compressed(&glb, &joined)?;
+            for ((_, _, done), r) in clips.iter_mut().zip(reports) {
+                done.meshopt = Some(r);
+            }
+            compressed
+        }
+    };
     // each clip measured again, from the joined bytes
     for (k, (src, _, done)) in clips.iter_mut().enumerate() {
         let c = &done.prepared;
