@@ -401,4 +401,34 @@ fn watch_rebuilds_a_bundle_when_one_of_its_clips_changes() {
     );
     assert_eq!(p.outputs("glb"), ["hero.glb"], "{}", w.log());
     assert!(!w.log().contains("FAILED"), "{}", w.log());
+    // a clip of another skeleton: the bundle fails once, keeps its file, and is not tried again
+    // for other files' events
+    let walk = String::from_utf8(sample("walk")).unwrap();
+    let longer = walk.replacen(
+        "OFFSET 0.0000 -42.0000 0.0000",
+        "OFFSET 0.0000 -45.0000 0.0000",
+        1,
+    );
+    assert_ne!(walk, longer);
+    p.write("in/hero/zz_other.bvh", longer.as_bytes());
+    w.follows("the mismatch is reported", || {
+        w.log()
+            .contains("FAILED [[bundle]] hero.glb: pipeline.toml:")
+    });
+    p.sample("wave", "in/solo.bvh");
+    w.follows("another input is converted", || {
+        loads(&p.path("out/solo.glb"))
+    });
+    assert_eq!(
+        w.log().matches("FAILED [[bundle]] hero.glb").count(),
+        1,
+        "{}",
+        w.log()
+    );
+    assert!(near(length("jump"), 60), "the bundle keeps its file");
+    // the odd clip removed (the file is then up to date with its clips), a clip changed: built
+    std::fs::remove_file(p.path("in/hero/zz_other.bvh")).unwrap();
+    p.sample("wave", "in/hero/wave.bvh");
+    w.follows("the bundle is built again", || near(length("wave"), 90));
+    assert!(near(length("jump"), 60) && near(length("walk"), 90));
 }

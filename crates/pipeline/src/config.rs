@@ -868,6 +868,8 @@ fn bundle(
     }
     let mut settings = convert.clone();
     settings.apply(&raw.patch);
+    // each clip is named by its file stem, also when [convert] names animations
+    settings.name = None;
     Ok(Bundle {
         output,
         inputs: list.get_ref().iter().map(|g| g.get_ref().clone()).collect(),
@@ -1204,6 +1206,61 @@ mod tests {
             settings_text(&plain, Format::Glb),
             settings_text(&plain, Format::Gltf)
         );
+    }
+
+    #[test]
+    fn bundles_take_convert_and_their_own_keys_not_rules() {
+        let c = parse(
+            "[convert]\nkeys = \"all\"\nname = \"x\"\n\
+             [[rule]]\nglob = \"*.bvh\"\nup = \"z\"\n\
+             [[bundle]]\noutput = \"chars/hero\"\ninputs = [\"hero/*.bvh\", \"idle.bvh\"]\nthreshold = 12\n\
+             [[bundle]]\noutput = \"b.GLB\"\ninputs = [\"b.bvh\"]\n",
+        )
+        .unwrap();
+        let b = &c.bundles[0];
+        assert_eq!((b.output.as_str(), b.line), ("chars/hero.glb", 7));
+        assert_eq!(b.name(), "[[bundle]] chars/hero.glb");
+        assert_eq!(b.settings.keys, KeyMode::All);
+        assert_eq!(b.settings.detection.threshold_deg, 12.0);
+        assert_eq!(b.settings.up, UpAxis::Y, "rules do not apply to bundles");
+        assert_eq!(b.settings.name, None, "each clip is named by its file");
+        assert_eq!(b.entry_matching("hero/walk.bvh"), Some(0));
+        assert_eq!(b.entry_matching("a/idle.bvh"), Some(1));
+        assert_eq!(b.entry_matching("walk.bvh"), None);
+        assert_eq!(c.bundles[1].output, "b.GLB");
+        for (text, want_line, want) in [
+            ("[[bundle]]\ninputs = [\"a.bvh\"]\n", 1, "has no `output`"),
+            ("[[bundle]]\noutput = \"a.glb\"\n", 1, "has no `inputs`"),
+            (
+                "[[bundle]]\noutput = \"a.glb\"\ninputs = []\n",
+                3,
+                "inputs is empty",
+            ),
+            (
+                "[[bundle]]\noutput = \"/a.glb\"\ninputs = [\"a.bvh\"]\n",
+                2,
+                "[[bundle]] output",
+            ),
+            (
+                "[[bundle]]\noutput = \"a.txt.gltf\"\ninputs = [\"a.bvh\"]\n",
+                2,
+                ".glb file",
+            ),
+            (
+                "[[bundle]]\noutput = \"a.glb\"\ninputs = [\"a/[\"]\n",
+                3,
+                "[[bundle]] inputs: bad glob",
+            ),
+            (
+                "[[bundle]]\noutput = \"a.glb\"\ninputs = [\"a.bvh\"]\nkeys = \"some\"\n",
+                4,
+                "[[bundle]] keys",
+            ),
+        ] {
+            let (line, m) = error_of(text);
+            assert_eq!(line, want_line, "{text}: {m}");
+            assert!(m.contains(want), "{text}: {m}");
+        }
     }
 
     #[test]

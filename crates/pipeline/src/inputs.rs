@@ -62,7 +62,8 @@ impl Input {
 pub struct Plan {
     /// Inputs to convert, sorted.
     pub inputs: Vec<Input>,
-    /// `(input name, message)` for files that were found but cannot be converted.
+    /// `(input name, message)` for files that were found but cannot be converted, and
+    /// `(bundle name, message)` for `[[bundle]]`s that cannot be built.
     pub problems: Vec<(String, String)>,
     /// Inputs that exist but are not converted because another input writes the same output
     /// (each also in `problems`).

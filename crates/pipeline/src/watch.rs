@@ -269,6 +269,25 @@ impl State<'_> {
         }
     }
 
+    /// False while a clip of `bundle` has not settled (it waits for it), and when the bundle
+    /// already failed on the clips it has now (their hash is what was reported).
+    fn worth_trying(&self, bundle: &Input) -> bool {
+        let settling = bundle.clips.iter().any(|c| {
+            self.event_path(c)
+                .is_some_and(|p| self.settling.contains_key(&p))
+        });
+        if settling {
+            return false;
+        }
+        let Ok(seen) = self.reported.lock() else {
+            return true;
+        };
+        match (seen.get(&bundle.name), super::build::read_sha256(bundle)) {
+            (Some(printed), Ok((sha, _, _))) => printed != &sha,
+            _ => true,
+        }
+    }
+
     /// The path events name an input by (below the resolved root).
     fn event_path(&self, inp: &Input) -> Option<PathBuf> {
         self.roots
@@ -520,7 +539,13 @@ fn watch_with(
                 })
                 .collect();
             let mut jobs = state.refuse_clashes(ready, &builder.manifest());
-            jobs.extend(plan.bundles.iter().cloned());
+            // a bundle that failed on these very clips is not tried again until one changes
+            jobs.extend(
+                plan.bundles
+                    .iter()
+                    .filter(|b| state.worth_trying(b))
+                    .cloned(),
+            );
             for (name, message) in plan
                 .problems
                 .iter()
