@@ -750,11 +750,12 @@ pub fn converted_line(c: &Converted) -> String {
             })
             .collect();
         return format!(
-            "built {} -> {} ({}): {} clips ({}), {} bytes, {:.3} s",
+            "built {} -> {} ({}): {} clip{} ({}), {} bytes, {:.3} s",
             c.input,
             c.output,
             c.reason,
             c.clips.len(),
+            if c.clips.len() == 1 { "" } else { "s" },
             clips.join("; "),
             r.bytes,
             r.seconds
