@@ -702,9 +702,17 @@ impl Config {
 
         let format = raw.output.format.unwrap_or(Format::Glb);
         let mut bundles: Vec<Bundle> = Vec::with_capacity(raw.bundles.len());
+        // lines counted on from the last bundle, and outputs looked up by name: linear, as rules
+        let (mut from, mut line) = (0usize, 1usize);
+        let mut outputs = std::collections::HashMap::new();
         for b in &raw.bundles {
             let start = b.span().start;
-            let line = Location::of_offset(text.as_bytes(), start).line;
+            if start >= from {
+                line += Location::of_offset(&text.as_bytes()[from..], start - from).line - 1;
+            } else {
+                line = Location::of_offset(text.as_bytes(), start).line;
+            }
+            from = start;
             let raw = b.get_ref();
             if (raw.output.is_none() || raw.inputs.is_none())
                 && blanked
@@ -713,7 +721,15 @@ impl Config {
             {
                 continue;
             }
-            bundles.push(bundle(raw, start, line, &convert, format, &bundles, &err)?);
+            bundles.push(bundle(
+                raw,
+                start,
+                line,
+                &convert,
+                format,
+                &mut outputs,
+                &err,
+            )?);
         }
 
         Ok(Config {
@@ -779,15 +795,15 @@ impl Config {
     }
 }
 
-/// Checks and compiles one `[[bundle]]` (at byte `start`, line `line`); `earlier` are the bundles
-/// above it, whose outputs it may not repeat.
+/// Checks and compiles one `[[bundle]]` (at byte `start`, line `line`); `earlier` holds the
+/// outputs (lower case) of the bundles above it with their lines: it may not repeat one.
 fn bundle(
     raw: &RawBundle,
     start: usize,
     line: usize,
     convert: &Settings,
     format: Format,
-    earlier: &[Bundle],
+    earlier: &mut std::collections::HashMap<String, usize>,
     err: &dyn Fn(usize, String) -> PipelineError,
 ) -> Result<Bundle> {
     if let Some(at) = raw.name_at {
@@ -832,16 +848,12 @@ fn bundle(
         }
         _ => format!("{written}.{want}"),
     };
-    if let Some(other) = earlier
-        .iter()
-        .find(|o| o.output.to_lowercase() == output.to_lowercase())
-    {
+    if let Some(other) = earlier.get(&output.to_lowercase()) {
         return Err(err(
             at,
             format!(
-                "[[bundle]] output: `{}` is also the output of the [[bundle]] at line {}",
+                "[[bundle]] output: `{}` is also the output of the [[bundle]] at line {other}",
                 capped(&output, MAX_ECHO),
-                other.line
             ),
         ));
     }
@@ -866,6 +878,7 @@ fn bundle(
             .map_err(|(_, m)| err(g.span().start, format!("[[bundle]] inputs: {m}")))?;
         sets.push(set);
     }
+    earlier.insert(output.to_lowercase(), line);
     let mut settings = convert.clone();
     settings.apply(&raw.patch);
     // each clip is named by its file stem, also when [convert] names animations
@@ -1228,6 +1241,16 @@ mod tests {
         assert_eq!(b.entry_matching("a/idle.bvh"), Some(1));
         assert_eq!(b.entry_matching("walk.bvh"), None);
         assert_eq!(c.bundles[1].output, "b.GLB");
+        // many bundles: each at its line
+        let many: String = (0..5_000)
+            .map(|k| format!("[[bundle]]\noutput = \"b{k}.glb\"\ninputs = [\"b{k}/*.bvh\"]\n"))
+            .collect();
+        let c = parse(&many).unwrap();
+        assert_eq!(c.bundles.len(), 5_000);
+        assert_eq!(
+            (c.bundles[4_321].line, c.bundles[4_321].output.as_str()),
+            (12_964, "b4321.glb")
+        );
         for (text, want_line, want) in [
             ("[[bundle]]\ninputs = [\"a.bvh\"]\n", 1, "has no `output`"),
             ("[[bundle]]\noutput = \"a.glb\"\n", 1, "has no `inputs`"),
