@@ -14,7 +14,7 @@ use crate::contacts;
 use crate::effectors::{self, Effector};
 use crate::error::{Error, Result};
 use crate::keys::{self, KeyMode, Space};
-use crate::measure::{self, measure_glb, BytesByKind, ErrorReport};
+use crate::measure::{self, BytesByKind, ErrorReport};
 use crate::settings::{Compress, Settings};
 use crate::units::{choose_scale, Conversion, ScaleChoice, UpAxis};
 use crate::write::{self, Format};
