@@ -14,7 +14,7 @@ use crate::contacts;
 use crate::effectors::{self, Effector};
 use crate::error::{Error, Result};
 use crate::keys::{self, KeyMode, Space};
-use crate::measure::{self, measure_glb, BytesByKind, ErrorReport};
+use crate::measure::{self, BytesByKind, ErrorReport};
 use crate::settings::{Compress, Settings};
 use crate::units::{choose_scale, Conversion, ScaleChoice, UpAxis};
 use crate::write::{self, Format};
@@ -709,11 +709,6 @@ pub fn convert_files(
     if inputs.len() == 1 {
         return Ok(vec![convert_file(&inputs[0], output, settings)?]);
     }
-    if settings.compress == Compress::Meshopt {
-        return Err(Error::Usage(
-            "several clips in one file cannot be combined with --compress meshopt yet".to_string(),
-        ));
-    }
     if settings.name.is_some() {
         return Err(Error::Usage(
             "--name names one clip; with several inputs each clip is named by its file stem"
@@ -753,14 +748,43 @@ pub fn convert_files(
         let done = encode_measured(&src, &name, settings, output)?;
         clips.push((src, name, done));
     }
+    // Compressed clips are joined as their plain key data (the fit each clip's search chose)
+    // and the joined file compressed as a whole (see `bundle::compressed`).
+    let plain: Vec<Vec<u8>> = match settings.compress {
+        Compress::None => Vec::new(),
+        Compress::Meshopt => clips
+            .iter()
+            .map(|(_, _, done)| bundle::plain_clip(&done.prepared, settings.preview_mesh))
+            .collect::<Result<_>>()?,
+    };
     let parts: Vec<bundle::Part> = clips
         .iter()
-        .map(|(_, name, done)| bundle::Part {
+        .enumerate()
+        .map(|(k, (_, name, done))| bundle::Part {
             name,
-            glb: &done.glb,
+            glb: plain.get(k).unwrap_or(&done.glb),
         })
         .collect();
     let glb = bundle::bundle(&parts)?;
+    let glb = match settings.compress {
+        Compress::None => glb,
+        Compress::Meshopt => {
+            let joined: Vec<bundle::Joined> = clips
+                .iter()
+                .map(|(src, _, done)| bundle::Joined {
+                    bvh: &src.bvh,
+                    prepared: &done.prepared,
+                    tolerance: done.tolerance_units,
+                    meshopt: done.meshopt.as_ref(),
+                })
+                .collect();
+            let (compressed, reports) = bundle::compressed(&glb, &joined)?;
+            for ((_, _, done), r) in clips.iter_mut().zip(reports) {
+                done.meshopt = Some(r);
+            }
+            compressed
+        }
+    };
     // each clip measured again, from the joined bytes
     for (k, (src, _, done)) in clips.iter_mut().enumerate() {
         let c = &done.prepared;
@@ -834,6 +858,17 @@ pub fn measure_output(
     settings: &Settings,
     path: &Path,
 ) -> Result<Measurement> {
+    measure_output_clip(src, glb, 0, settings, path)
+}
+
+/// [`measure_output`] for the file's animation number `clip` (a file with several clips).
+pub fn measure_output_clip(
+    src: &Source,
+    glb: &[u8],
+    clip: usize,
+    settings: &Settings,
+    path: &Path,
+) -> Result<Measurement> {
     let height = src.height;
     let choice = choose_scale(settings.scale, src.body_size, src.full_body);
     let scale = choice.factor;
@@ -842,9 +877,10 @@ pub fn measure_output(
         Some(names) => effectors::from_names(&src.bvh, names).map_err(Error::Usage)?,
         None => effectors::detect(&src.bvh),
     };
-    let error = measure_glb(
+    let error = measure::measure_glb_clip(
         &src.bvh,
         glb,
+        clip,
         &conversion,
         height,
         path,

@@ -1,6 +1,8 @@
 //! `pipeline.toml`: the schema, loading with `file:line:column` errors that name the key, and the
 //! effective conversion settings of an input (built-in defaults <- `[convert]` <- every matching
-//! `[[rule]]`, in file order).
+//! `[[rule]]`, in file order). A `[[bundle]]` puts several inputs into one output, one animation
+//! per input; its settings are `[convert]` <- its own keys (its clips share one set of settings,
+//! so `[[rule]]`s do not apply to them).
 //!
 //! Every table rejects unknown keys. Paths in the file are relative to the file's folder. A
 //! missing default file (`pipeline.toml` in the current folder) means built-in defaults; a missing
@@ -39,8 +41,55 @@ struct RawConfig {
     convert: Layer,
     #[serde(default, rename = "rule")]
     rules: Vec<Spanned<Layer>>,
+    #[serde(default, rename = "bundle")]
+    bundles: Vec<Spanned<RawBundle>>,
     #[serde(default)]
     check: Budgets,
+}
+
+/// A `[[bundle]]` as written: its output, its inputs and the settings keys it overrides.
+#[derive(Clone, Debug, Default)]
+struct RawBundle {
+    output: Option<Spanned<String>>,
+    inputs: Option<Spanned<Vec<Spanned<String>>>>,
+    /// Where a `name` key is (refused: each clip is named by its file stem).
+    name_at: Option<usize>,
+    patch: SettingsPatch,
+}
+
+impl<'de> Deserialize<'de> for RawBundle {
+    /// Key by key, as [`Layer`], so every error is reported at its own key's line.
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = RawBundle;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a bundle: output, inputs and conversion settings")
+            }
+            fn visit_map<A: MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> std::result::Result<RawBundle, A::Error> {
+                let mut b = RawBundle::default();
+                while let Some(key) = map.next_key::<String>()? {
+                    match key.as_str() {
+                        "output" => b.output = Some(map.next_value()?),
+                        "inputs" => b.inputs = Some(map.next_value()?),
+                        "name" => {
+                            let v: Spanned<toml::Value> = map.next_value()?;
+                            b.name_at = Some(v.span().start);
+                        }
+                        _ => map.next_value_seed(PatchKey {
+                            key: &key,
+                            patch: &mut b.patch,
+                        })?,
+                    }
+                }
+                Ok(b)
+            }
+        }
+        d.deserialize_map(V)
+    }
 }
 
 /// `[input]`.
@@ -175,6 +224,39 @@ pub struct Rule {
     layer: Layer,
 }
 
+/// A `[[bundle]]`: inputs joined into one output, one animation per input (named by its file
+/// stem), in the order the inputs are listed.
+#[derive(Clone, Debug)]
+pub struct Bundle {
+    /// The output, `/`-separated, relative to the output root, with the format's extension.
+    pub output: String,
+    /// The inputs as written: paths or globs relative to an input root.
+    pub inputs: Vec<String>,
+    /// Line of the bundle in the file.
+    pub line: usize,
+    /// The settings of every clip: `[convert]` <- the bundle's own keys.
+    pub settings: Settings,
+    /// The globs of `inputs`, compiled, in the same order.
+    sets: Vec<GlobSets>,
+}
+
+impl Bundle {
+    /// The name the bundle goes by in logs, failures and the manifest (`[[bundle]] hero.glb`).
+    pub fn name(&self) -> String {
+        format!("[[bundle]] {}", self.output)
+    }
+
+    /// Which of the bundle's `inputs` (by index) matches a path relative to an input root.
+    pub fn entry_matching(&self, rel: &str) -> Option<usize> {
+        self.sets.iter().position(|s| s.is_match(rel))
+    }
+
+    /// True when entry `k` of `inputs` matches a path relative to an input root.
+    pub fn entry_matches(&self, k: usize, rel: &str) -> bool {
+        self.sets.get(k).is_some_and(|s| s.is_match(rel))
+    }
+}
+
 /// A loaded, validated configuration with its paths resolved.
 #[derive(Clone, Debug)]
 pub struct Config {
@@ -200,6 +282,8 @@ pub struct Config {
     pub rules: Vec<Rule>,
     /// The globs of `rules`, compiled once, in the same order.
     rule_set: GlobSets,
+    /// `[[bundle]]`s, in file order.
+    pub bundles: Vec<Bundle>,
     /// `[check]` budgets.
     pub budgets: Budgets,
 }
@@ -408,7 +492,7 @@ impl Config {
             let Ok(again) = std::str::from_utf8(&work) else {
                 break;
             };
-            match Config::parse_once(again, path) {
+            match Config::parse_once_skipping(again, path, &seen) {
                 Ok(_) => break,
                 // not one at a table header: that may be the blanking's own doing (a
                 // `[[rule]]` whose `glob` line was blanked has no glob)
@@ -432,6 +516,17 @@ impl Config {
 
     /// [`Config::parse`] up to the first error.
     fn parse_once(text: &str, path: &Path) -> Result<Config> {
+        Config::parse_once_skipping(text, path, &std::collections::BTreeSet::new())
+    }
+
+    /// [`Config::parse_once`] of a text whose 1-based lines `blanked` were blanked to find
+    /// further errors: a `[[bundle]]` left without its `output` or `inputs` by that is skipped
+    /// (its error was reported), so the search goes on below it.
+    fn parse_once_skipping(
+        text: &str,
+        path: &Path,
+        blanked: &std::collections::BTreeSet<usize>,
+    ) -> Result<Config> {
         let raw: RawConfig = toml::from_str(text).map_err(|e| {
             let at = e.span().map_or(0, |s| s.start);
             config_error(path, text, at, &toml_message(e.message()))
@@ -605,6 +700,38 @@ impl Config {
             err(at, format!("[[rule]] glob: {m}"))
         })?;
 
+        let format = raw.output.format.unwrap_or(Format::Glb);
+        let mut bundles: Vec<Bundle> = Vec::with_capacity(raw.bundles.len());
+        // lines counted on from the last bundle, and outputs looked up by name: linear, as rules
+        let (mut from, mut line) = (0usize, 1usize);
+        let mut outputs = std::collections::HashMap::new();
+        for b in &raw.bundles {
+            let start = b.span().start;
+            if start >= from {
+                line += Location::of_offset(&text.as_bytes()[from..], start - from).line - 1;
+            } else {
+                line = Location::of_offset(text.as_bytes(), start).line;
+            }
+            from = start;
+            let raw = b.get_ref();
+            if (raw.output.is_none() || raw.inputs.is_none())
+                && blanked
+                    .iter()
+                    .any(|&l| l > line && !header_between(text, line, l))
+            {
+                continue;
+            }
+            bundles.push(bundle(
+                raw,
+                start,
+                line,
+                &convert,
+                format,
+                &mut outputs,
+                &err,
+            )?);
+        }
+
         Ok(Config {
             file: Some(path.to_path_buf()),
             base_dir,
@@ -613,10 +740,11 @@ impl Config {
             exclude,
             output_written,
             output_root,
-            format: raw.output.format.unwrap_or(Format::Glb),
+            format,
             convert,
             rules,
             rule_set,
+            bundles,
             budgets: raw.check,
         })
     }
@@ -665,6 +793,103 @@ impl Config {
             None => "built-in defaults".to_string(),
         }
     }
+}
+
+/// Checks and compiles one `[[bundle]]` (at byte `start`, line `line`); `earlier` holds the
+/// outputs (lower case) of the bundles above it with their lines: it may not repeat one.
+fn bundle(
+    raw: &RawBundle,
+    start: usize,
+    line: usize,
+    convert: &Settings,
+    format: Format,
+    earlier: &mut std::collections::HashMap<String, usize>,
+    err: &dyn Fn(usize, String) -> PipelineError,
+) -> Result<Bundle> {
+    if let Some(at) = raw.name_at {
+        return Err(err(
+            at,
+            "[[bundle]] name: each clip of a bundle is named by its input's file stem; rename \
+             the input to rename its animation"
+                .into(),
+        ));
+    }
+    let Some(output) = &raw.output else {
+        return Err(err(
+            start,
+            "[[bundle]] has no `output`: name the file it writes, relative to the output root"
+                .into(),
+        ));
+    };
+    let at = output.span().start;
+    let written = output.get_ref().trim_start_matches("./");
+    super::paths::components(written)
+        .map_err(|m| err(at, format!("[[bundle]] output: {}", capped(&m, MAX_ECHO))))?;
+    let want = match format {
+        Format::Glb => "glb",
+        Format::Gltf => "gltf",
+    };
+    let file = written.rsplit('/').next().unwrap_or(written);
+    let output = match file.rsplit_once('.') {
+        Some((stem, ext)) if !stem.is_empty() && ext.eq_ignore_ascii_case(want) => {
+            written.to_string()
+        }
+        Some((stem, ext))
+            if !stem.is_empty()
+                && (ext.eq_ignore_ascii_case("glb") || ext.eq_ignore_ascii_case("gltf")) =>
+        {
+            return Err(err(
+                at,
+                format!(
+                    "[[bundle]] output: `{}` is not a .{want} file, and [output] format is \"{want}\"",
+                    capped(written, MAX_ECHO)
+                ),
+            ));
+        }
+        _ => format!("{written}.{want}"),
+    };
+    if let Some(other) = earlier.get(&output.to_lowercase()) {
+        return Err(err(
+            at,
+            format!(
+                "[[bundle]] output: `{}` is also the output of the [[bundle]] at line {other}",
+                capped(&output, MAX_ECHO),
+            ),
+        ));
+    }
+    let Some(list) = &raw.inputs else {
+        return Err(err(
+            start,
+            "[[bundle]] has no `inputs`: list its clips (paths or globs relative to an input root)"
+                .into(),
+        ));
+    };
+    if list.get_ref().is_empty() {
+        return Err(err(
+            list.span().start,
+            "[[bundle]] inputs is empty: list at least one clip".into(),
+        ));
+    }
+    let mut sets = Vec::with_capacity(list.get_ref().len());
+    for g in list.get_ref() {
+        let one = parse_glob(g.get_ref())
+            .map_err(|m| err(g.span().start, format!("[[bundle]] inputs: {m}")))?;
+        let set = GlobSets::new(&[(one, g.get_ref().as_str())])
+            .map_err(|(_, m)| err(g.span().start, format!("[[bundle]] inputs: {m}")))?;
+        sets.push(set);
+    }
+    earlier.insert(output.to_lowercase(), line);
+    let mut settings = convert.clone();
+    settings.apply(&raw.patch);
+    // each clip is named by its file stem, also when [convert] names animations
+    settings.name = None;
+    Ok(Bundle {
+        output,
+        inputs: list.get_ref().iter().map(|g| g.get_ref().clone()).collect(),
+        line,
+        settings,
+        sets,
+    })
 }
 
 /// The canonical text of everything that decides an output: the settings' own text
@@ -722,6 +947,11 @@ fn line_range(text: &[u8], line: usize) -> Option<std::ops::Range<usize>> {
         .position(|&b| b == b'\n')
         .map_or(text.len(), |k| start + k);
     Some(start..end)
+}
+
+/// True when a table header lies after 1-based line `from` and up to line `to` of `text`.
+fn header_between(text: &str, from: usize, to: usize) -> bool {
+    (from + 1..=to).any(|l| is_header(text.as_bytes(), l))
 }
 
 /// True when 1-based line `line` of `text` is a table header (`[x]` or `[[x]]`).
@@ -989,6 +1219,71 @@ mod tests {
             settings_text(&plain, Format::Glb),
             settings_text(&plain, Format::Gltf)
         );
+    }
+
+    #[test]
+    fn bundles_take_convert_and_their_own_keys_not_rules() {
+        let c = parse(
+            "[convert]\nkeys = \"all\"\nname = \"x\"\n\
+             [[rule]]\nglob = \"*.bvh\"\nup = \"z\"\n\
+             [[bundle]]\noutput = \"chars/hero\"\ninputs = [\"hero/*.bvh\", \"idle.bvh\"]\nthreshold = 12\n\
+             [[bundle]]\noutput = \"b.GLB\"\ninputs = [\"b.bvh\"]\n",
+        )
+        .unwrap();
+        let b = &c.bundles[0];
+        assert_eq!((b.output.as_str(), b.line), ("chars/hero.glb", 7));
+        assert_eq!(b.name(), "[[bundle]] chars/hero.glb");
+        assert_eq!(b.settings.keys, KeyMode::All);
+        assert_eq!(b.settings.detection.threshold_deg, 12.0);
+        assert_eq!(b.settings.up, UpAxis::Y, "rules do not apply to bundles");
+        assert_eq!(b.settings.name, None, "each clip is named by its file");
+        assert_eq!(b.entry_matching("hero/walk.bvh"), Some(0));
+        assert_eq!(b.entry_matching("a/idle.bvh"), Some(1));
+        assert_eq!(b.entry_matching("walk.bvh"), None);
+        assert_eq!(c.bundles[1].output, "b.GLB");
+        // many bundles: each at its line
+        let many: String = (0..5_000)
+            .map(|k| format!("[[bundle]]\noutput = \"b{k}.glb\"\ninputs = [\"b{k}/*.bvh\"]\n"))
+            .collect();
+        let c = parse(&many).unwrap();
+        assert_eq!(c.bundles.len(), 5_000);
+        assert_eq!(
+            (c.bundles[4_321].line, c.bundles[4_321].output.as_str()),
+            (12_964, "b4321.glb")
+        );
+        for (text, want_line, want) in [
+            ("[[bundle]]\ninputs = [\"a.bvh\"]\n", 1, "has no `output`"),
+            ("[[bundle]]\noutput = \"a.glb\"\n", 1, "has no `inputs`"),
+            (
+                "[[bundle]]\noutput = \"a.glb\"\ninputs = []\n",
+                3,
+                "inputs is empty",
+            ),
+            (
+                "[[bundle]]\noutput = \"/a.glb\"\ninputs = [\"a.bvh\"]\n",
+                2,
+                "[[bundle]] output",
+            ),
+            (
+                "[[bundle]]\noutput = \"a.txt.gltf\"\ninputs = [\"a.bvh\"]\n",
+                2,
+                ".glb file",
+            ),
+            (
+                "[[bundle]]\noutput = \"a.glb\"\ninputs = [\"a/[\"]\n",
+                3,
+                "[[bundle]] inputs: bad glob",
+            ),
+            (
+                "[[bundle]]\noutput = \"a.glb\"\ninputs = [\"a.bvh\"]\nkeys = \"some\"\n",
+                4,
+                "[[bundle]] keys",
+            ),
+        ] {
+            let (line, m) = error_of(text);
+            assert_eq!(line, want_line, "{text}: {m}");
+            assert!(m.contains(want), "{text}: {m}");
+        }
     }
 
     #[test]
