@@ -83,6 +83,37 @@ fn build_converts_a_nested_tree_and_reports_the_broken_file() {
 }
 
 #[test]
+#[cfg(target_os = "linux")]
+fn an_output_root_that_cannot_be_written_is_one_error_line() {
+    // A folder no one can create files in, not even root: /proc/self (a read-only output root
+    // used to print the manifest's path twice and no summary line).
+    let root = Path::new("/proc/self");
+    assert!(
+        std::fs::write(root.join("bvh2gltf-probe"), b"x").is_err(),
+        "/proc/self is writable here: the test needs a folder that is not"
+    );
+    let p = tree();
+    p.config("[input]\nroots = [\"in\"]\n\n[output]\nroot = \"/proc/self\"\n");
+    let o = p.run(&["build"]);
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(lines.len(), 1, "one line, got: {err}");
+    assert!(
+        lines[0].starts_with("bvh2gltf: error: /proc/self/"),
+        "{err}"
+    );
+    assert!(lines[0].contains("lock of the output root"), "{err}");
+    assert!(out.is_empty(), "{out}");
+    // check only reads: it finds nothing built there, says so per asset and in its summary
+    let o = p.run(&["check"]);
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{out}{err}");
+    assert!(out.contains("not built yet"), "{out}");
+    assert!(out.contains("0 passed, 3 failed of 3 assets"), "{out}");
+}
+
+#[test]
 fn second_build_converts_nothing_and_says_so() {
     let p = tree();
     assert_code(&p.run(&["build"]), 0);
