@@ -70,7 +70,7 @@ if [ "$build" = 1 ]; then [ -d "$corpus" ] || die "--build needs $corpus"; fi
 for tool in cargo node git awk realpath /usr/bin/time; do
   command -v "$tool" >/dev/null || die "missing tool: $tool"
 done
-[ -d /dev/shm ] && [ -w /dev/shm ] || die "/dev/shm (a tmpfs) is needed for the outputs"
+{ [ -d /dev/shm ] && [ -w /dev/shm ]; } || die "/dev/shm (a tmpfs) is needed for the outputs"
 
 cd "$root"
 shm=$(mktemp -d /dev/shm/bvh2gltf-bench.XXXXXX)

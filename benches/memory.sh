@@ -44,7 +44,7 @@ done
 for tool in cargo awk /usr/bin/time; do
   command -v "$tool" >/dev/null || die "missing tool: $tool"
 done
-[ -d /dev/shm ] && [ -w /dev/shm ] || die "/dev/shm (a tmpfs) is needed"
+{ [ -d /dev/shm ] && [ -w /dev/shm ]; } || die "/dev/shm (a tmpfs) is needed"
 avail=$(df -Pk /dev/shm | awk 'NR == 2 { print $4 }')
 [ "$avail" -gt $((size * 1000 * 2)) ] || die "/dev/shm has only $((avail / 1000)) MB free; ${size} MB of input and its output need about twice that"
 
@@ -95,10 +95,12 @@ fi
 t1=$EPOCHREALTIME
 rss_kb=$(awk -F': ' '/Maximum resident set size/ { print $2 }' "$work/time.txt")
 out_bytes=$(stat -c %s "$work/out.glb")
+commit=$(git rev-parse --short HEAD 2>/dev/null || echo '?')
+if [ -n "$(git status --porcelain --untracked-files=no 2>/dev/null)" ]; then commit="$commit (dirty)"; fi
 
 awk -v tb="$text_bytes" -v f="$frames" -v c="$channels" -v rss="$rss_kb" -v t0="$t0" -v t1="$t1" \
     -v ob="$out_bytes" -v sample="${sample#"$root/"}" -v jobs="${JOBS:-default (one per core)}" \
-    -v load="$(cut -d' ' -f1-3 /proc/loadavg)" -v commit="$(git rev-parse --short HEAD 2>/dev/null || echo '?')" '
+    -v load="$(cut -d' ' -f1-3 /proc/loadavg)" -v commit="$commit" -v nproc="$(nproc)" '
   BEGIN {
     num = f * c * 4; r = rss * 1024
     printf "clip:         %.1f MB of text (%s motion repeated), %d frames x %d channels\n", tb / 1e6, sample, f, c
@@ -106,6 +108,6 @@ awk -v tb="$text_bytes" -v f="$frames" -v c="$channels" -v rss="$rss_kb" -v t0="
     printf "convert:      %.2f s wall (whole process, default keys, output %.1f MB in /dev/shm)\n", t1 - t0, ob / 1e6
     printf "peak RSS:     %.1f MB\n", r / 1e6
     printf "ratio:        peak RSS / numeric data = %.2f (target <= 3); peak RSS / text = %.2f\n", r / num, r / tb
-    printf "threads %s; load average %s; tree %s\n", jobs, load, commit
+    printf "machine:      nproc %s, load average %s; threads %s; tree %s\n", nproc, load, jobs, commit
   }'
 echo "report: $(tail -n 1 "$work/convert.log")"
