@@ -26,10 +26,12 @@
 #   disk flush is counted. Peak RSS comes from one more run of each conversion under
 #   `/usr/bin/time -f %M` (KiB; printed as MB = 10^6 bytes, like the file sizes).
 #
-# JOBS: `bvh2gltf convert` and `info` take no --jobs option (only build/check/watch do), so
-# JOBS=N is passed to them as RAYON_NUM_THREADS=N: every worker thread of the conversion comes
-# from rayon's global pool, so this caps them. JOBS does not apply to --build, which always
-# compares --jobs 1 with the default (one worker per core).
+# JOBS=N caps the threads of our process (issue 9: "--jobs N caps every thread the process
+# uses"): `convert` gets --jobs N when the binary has that option (since 00bf4a6; the script
+# checks `bvh2gltf convert --help`), and RAYON_NUM_THREADS=N is set for convert and info either
+# way (`info` has no --jobs; every worker thread comes from rayon's global pool, which that
+# variable sizes). JOBS does not apply to --build, which always compares --jobs 1 with the default
+# (one worker per core).
 #
 # Targets (issue 9): three.js parse / ours convert >= 10x (floor), 20x (aim) on 01_03;
 # bounded / default <= 4x; build and check on 2 cores >= 1.8x faster than --jobs 1.
@@ -85,7 +87,17 @@ bin=$root/target/release/bvh2gltf
 # the three.js side must work before anything is timed
 node "$root/benches/three-parse.mjs" --help >/dev/null || die "node cannot run benches/three-parse.mjs"
 
-if [ -n "${JOBS:-}" ]; then export RAYON_NUM_THREADS=$JOBS; fi
+jobs_arg=()
+jobs_how="default (one per core)"
+if [ -n "${JOBS:-}" ]; then
+  export RAYON_NUM_THREADS=$JOBS
+  if "$bin" convert --help | grep -q -- '--jobs'; then
+    jobs_arg=(--jobs "$JOBS")
+    jobs_how="JOBS=$JOBS (convert --jobs $JOBS; RAYON_NUM_THREADS=$JOBS for convert and info; not for --build)"
+  else
+    jobs_how="JOBS=$JOBS (RAYON_NUM_THREADS=$JOBS for convert and info: this convert has no --jobs; not for --build)"
+  fi
+fi
 
 # ---------------------------------------------------------------- helpers
 # stats MS... -> "best median" (ms, 1 decimal)
@@ -174,15 +186,15 @@ for f in "${files[@]}"; do
     three_best=FAILED three_med=-; failed=1
   fi
   out=$shm/out.glb
-  bounded=(--keys bounded --tolerance 0.1%)
+  bounded=(--keys bounded --tolerance 0.1% "${jobs_arg[@]}")
   if res=$(timed "$bin" info "$f"); then read -r info_best info_med <<<"$res"
   else info_best=FAILED info_med=-; failed=1; fi
-  if res=$(timed "$bin" convert "$f" -o "$out"); then read -r conv_best conv_med <<<"$res"
+  if res=$(timed "$bin" convert "$f" -o "$out" "${jobs_arg[@]}"); then read -r conv_best conv_med <<<"$res"
   else conv_best=FAILED conv_med=-; failed=1; fi
   if res=$(timed "$bin" convert "$f" -o "$out" "${bounded[@]}"); then read -r bnd_best bnd_med <<<"$res"
   else bnd_best=FAILED bnd_med=-; failed=1; fi
   rss_def=- rss_bnd=-
-  if [ "$conv_best" != FAILED ]; then rss_def=$(peak_rss "$bin" convert "$f" -o "$out") || { rss_def=FAILED; failed=1; }; fi
+  if [ "$conv_best" != FAILED ]; then rss_def=$(peak_rss "$bin" convert "$f" -o "$out" "${jobs_arg[@]}") || { rss_def=FAILED; failed=1; }; fi
   if [ "$bnd_best" != FAILED ]; then rss_bnd=$(peak_rss "$bin" convert "$f" -o "$out" "${bounded[@]}") || { rss_bnd=FAILED; failed=1; }; fi
   rows+=("$(printf '%s|%s|%s / %s|%s / %s|%s / %s|%s|%s / %s|%s|%s|%s' \
     "$name" "$size" "$three_best" "$three_med" "$info_best" "$info_med" \
@@ -236,11 +248,7 @@ echo
 echo "bvh2gltf compare (issue 9) — $(date -u '+%Y-%m-%d %H:%M UTC')"
 echo "machine: nproc $(nproc), $cpu; load average at start $load_start, at end $load_end"
 echo "tree:    $commit, $tree; $(rustc --version 2>/dev/null || echo 'rustc ?'); node $(node --version | tr -d v), three $three_version"
-if [ -n "${JOBS:-}" ]; then
-  echo "threads: JOBS=$JOBS (RAYON_NUM_THREADS=$JOBS for convert and info; not for --build)"
-else
-  echo "threads: default (one per core)"
-fi
+echo "threads: $jobs_how"
 echo "runs:    best / median of $runs after one warm-up; ours = whole process, start to exit, output in /dev/shm"
 echo
 {

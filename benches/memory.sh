@@ -9,7 +9,8 @@
 #   benches/memory.sh 1000        # the 1 GB clip: needs about 1 GB free in /dev/shm for the
 #                                 # input (plus the output) and the RAM of the conversion itself;
 #                                 # run it only on a machine nobody else is using
-#   JOBS=1 benches/memory.sh 200  # one thread (RAYON_NUM_THREADS=1; convert takes no --jobs)
+#   JOBS=1 benches/memory.sh 200  # one thread (convert --jobs 1 when the binary has it, and
+#                                 # RAYON_NUM_THREADS=1)
 #
 # The clip is the sample's (default samples/walk.bvh) hierarchy with its motion lines repeated
 # until the text reaches SIZE_MB x 10^6 bytes; it is written to /dev/shm, never into the
@@ -52,7 +53,11 @@ cd "$root"
 echo "building the release binary (cargo build --release) ..." >&2
 cargo build --release --quiet || die "cargo build --release failed"
 bin=$root/target/release/bvh2gltf
-if [ -n "${JOBS:-}" ]; then export RAYON_NUM_THREADS=$JOBS; fi
+jobs_arg=()
+if [ -n "${JOBS:-}" ]; then
+  export RAYON_NUM_THREADS=$JOBS
+  if "$bin" convert --help | grep -q -- '--jobs'; then jobs_arg=(--jobs "$JOBS"); fi
+fi
 
 work=$(mktemp -d /dev/shm/bvh2gltf-memory.XXXXXX)
 trap 'rm -rf "$work"' EXIT
@@ -88,7 +93,7 @@ text_bytes=$(stat -c %s "$clip")
 
 echo "converting ..." >&2
 t0=$EPOCHREALTIME
-if ! /usr/bin/time -v -o "$work/time.txt" "$bin" convert "$clip" -o "$work/out.glb" 2>"$work/convert.log"; then
+if ! /usr/bin/time -v -o "$work/time.txt" "$bin" convert "$clip" -o "$work/out.glb" "${jobs_arg[@]}" 2>"$work/convert.log"; then
   cat "$work/convert.log" >&2
   die "the conversion failed"
 fi
