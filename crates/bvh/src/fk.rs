@@ -63,24 +63,20 @@ pub fn world_transforms(bvh: &Bvh, frame: &[f64], out: &mut Vec<Transform>) {
     }
 }
 
-/// Local transforms and world positions of every joint and End Site at every frame, computed
-/// once (frames on all cores) for every stage that reads them: the same values
-/// [`local_transform`] and [`world_transforms`] give, frame by frame.
+/// World positions of every joint and End Site at every frame, with each root's world transform,
+/// computed once (frames on all cores) for every stage that reads them: the same values
+/// [`world_transforms`] gives, frame by frame.
 #[derive(Clone, Default)]
 pub struct Poses {
-    joints: usize,
-    local: Vec<Transform>,
+    roots: Vec<usize>,
+    /// `[frame][root]` world transform of each root (its local transform).
+    root_world: Vec<Vec<Transform>>,
     world: Vec<Vec<DVec3>>,
 }
 
 impl std::fmt::Debug for Poses {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "Poses({} frames x {} joints)",
-            self.frames(),
-            self.joints
-        )
+        write!(f, "Poses({} frames)", self.frames())
     }
 }
 
@@ -89,34 +85,24 @@ impl Poses {
     pub fn new(bvh: &Bvh) -> Poses {
         use rayon::prelude::*;
         let n = bvh.joints.len();
-        let mut local = vec![Transform::IDENTITY; n * bvh.frames];
-        let mut world = vec![Vec::new(); bvh.frames];
-        if n > 0 {
-            local
-                .par_chunks_mut(n)
-                .zip(world.par_iter_mut())
-                .enumerate()
-                .with_min_len(64)
-                .for_each_init(
-                    || Vec::with_capacity(n),
-                    |wt: &mut Vec<Transform>, (i, (l, w))| {
-                        let frame = bvh.frame(i);
-                        wt.clear();
-                        for (j, lj) in l.iter_mut().enumerate() {
-                            *lj = local_transform(bvh, j, frame);
-                            let t = match bvh.joints[j].parent {
-                                Some(p) => wt[p].compose(lj),
-                                None => *lj,
-                            };
-                            wt.push(t);
-                        }
-                        *w = wt.iter().map(|t| t.translation).collect();
-                    },
-                );
-        }
+        let roots: Vec<usize> = bvh.roots().collect();
+        let (root_world, world): (Vec<Vec<Transform>>, Vec<Vec<DVec3>>) = (0..bvh.frames)
+            .into_par_iter()
+            .with_min_len(64)
+            .map_init(
+                || Vec::with_capacity(n),
+                |wt: &mut Vec<Transform>, i| {
+                    world_transforms(bvh, bvh.frame(i), wt);
+                    (
+                        roots.iter().map(|&r| wt[r]).collect(),
+                        wt.iter().map(|t| t.translation).collect(),
+                    )
+                },
+            )
+            .unzip();
         Poses {
-            joints: n,
-            local,
+            roots,
+            root_world,
             world,
         }
     }
@@ -126,9 +112,10 @@ impl Poses {
         self.world.len()
     }
 
-    /// Local transform of joint `j` at frame `i`.
-    pub fn local(&self, i: usize, j: usize) -> Transform {
-        self.local[i * self.joints + j]
+    /// World transform of root joint `root` at frame `i` (None if `root` is not a root).
+    pub fn root_world(&self, i: usize, root: usize) -> Option<Transform> {
+        let k = self.roots.iter().position(|&r| r == root)?;
+        Some(self.root_world[i][k])
     }
 
     /// World positions of every joint at every frame: `[frame][joint]`.

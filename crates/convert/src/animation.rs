@@ -14,7 +14,7 @@ use glam::{DMat4, DQuat, DVec3};
 
 use crate::effectors::Effector;
 use crate::units::Conversion;
-use bvh2gltf_bvh::fk::{local_transform, Poses, Transform};
+use bvh2gltf_bvh::fk::{local_transform, Transform};
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_core::tree;
 use bvh2gltf_runtime::extras::{AnimationExtras, IkChainExtra};
@@ -242,22 +242,7 @@ pub fn ik_target_for(nodes: &[Node], e: &Effector) -> (String, IkChainExtra) {
 /// `<effector>_ik_target`) keyed at the same times with the effector's pose relative to the root,
 /// and the animation's `extras.bvh2gltf.ik` lists effector, chain, target node and solver.
 pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str, ik: &[Effector]) -> Model {
-    build_with(bvh, None, conv, kept, name, ik)
-}
-
-/// [`build`] reading the local transforms from `poses` (the same values, computed once) when given.
-pub fn build_with(
-    bvh: &Bvh,
-    poses: Option<&Poses>,
-    conv: &Conversion,
-    kept: &[usize],
-    name: &str,
-    ik: &[Effector],
-) -> Model {
-    let local_at = |j: usize, i: usize| match poses {
-        Some(p) => to_gltf(bvh, conv, j, p.local(i, j)),
-        None => gltf_local(bvh, conv, j, i),
-    };
+    let local_at = |j: usize, i: usize| gltf_local(bvh, conv, j, i);
     let n = bvh.joints.len();
     let mut nodes = Vec::with_capacity(n);
     let mut rest_world: Vec<Transform> = Vec::with_capacity(n);

@@ -381,7 +381,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
         height,
     );
     let ik: &[Effector] = if settings.ik_targets { &effectors } else { &[] };
-    let model = animation::build_with(bvh, Some(src.poses()), &conversion, &kept, name, ik);
+    let model = animation::build(bvh, &conversion, &kept, name, ik);
     Ok(Prepared {
         model,
         kept,

@@ -67,7 +67,6 @@ pub fn trajectories(
         .iter()
         .map(|e| tree::root_of(&parents, e.joint))
         .collect();
-    // a root has no parent: its world transform is its local one
     let world = poses.world_positions();
     let mut out: Vec<Vec<DVec3>> = effectors
         .iter()
@@ -78,7 +77,9 @@ pub fn trajectories(
                     let p = world[i][e.joint];
                     match space {
                         Space::World => p,
-                        Space::Root => poses.local(i, root).inverse().apply(p),
+                        Space::Root => poses
+                            .root_world(i, root)
+                            .map_or(p, |w| w.inverse().apply(p)),
                     }
                 })
                 .collect()
