@@ -5,6 +5,7 @@
 # usage (from the repository root):
 #   benches/compare.sh [--runs N] [--long FRAMES] [--build] [FILE.bvh ...]
 #   JOBS=1 benches/compare.sh ...          # cap the threads of our convert/info (see below)
+#   BVH2GLTF_BIN=path benches/compare.sh   # time that binary instead of building this tree
 #
 #   FILE.bvh ...    files to compare (default ../shared/corpus/cmu-cgspeed-via-assimp/01_03.bvh)
 #   --runs N        timed runs per measurement after one warm-up run (default 5)
@@ -80,9 +81,14 @@ build_dir=""
 cleanup() { rm -rf "$shm"; [ -z "$build_dir" ] || rm -rf "$build_dir"; }
 trap cleanup EXIT
 
-echo "building the release binary (cargo build --release) ..." >&2
-cargo build --release --quiet || die "cargo build --release failed"
-bin=$root/target/release/bvh2gltf
+if [ -n "${BVH2GLTF_BIN:-}" ]; then
+  bin=$BVH2GLTF_BIN # an earlier build, for a before/after table
+  [ -x "$bin" ] || die "BVH2GLTF_BIN=$bin is not an executable"
+else
+  echo "building the release binary (cargo build --release) ..." >&2
+  cargo build --release --quiet || die "cargo build --release failed"
+  bin=$root/target/release/bvh2gltf
+fi
 [ -x "$bin" ] || die "no binary at $bin"
 # the three.js side must work before anything is timed
 node "$root/benches/three-parse.mjs" --help >/dev/null || die "node cannot run benches/three-parse.mjs"
