@@ -200,7 +200,6 @@ pub struct Outcome {
 struct Source {
     n: usize,
     frames: usize,
-    frame_time: f64,
     times: Vec<f32>,
     /// `[joint][frame]` unit local rotations, hemisphere-continuous.
     rot: Vec<Vec<DQuat>>,
@@ -343,7 +342,6 @@ impl Source {
         Source {
             n,
             frames,
-            frame_time: bvh.frame_time,
             times: (0..frames).map(|i| key_time(i, bvh.frame_time)).collect(),
             rot,
             wrot,
@@ -677,10 +675,10 @@ impl<'a> Pose<'a> {
             |cursors: &mut Vec<[playback::Cursor; 2]>, i: usize| -> (f64, Vec<(usize, usize)>) {
                 cursors.resize(n, [playback::Cursor::default(); 2]);
                 let mut over = Vec::new();
-                let t = match runtime {
-                    Runtime::Normalized => src.times[i] as f64,
-                    Runtime::Raw => i as f64 * src.frame_time,
-                };
+                // both models at the frame's float32 time, where its keys are (a player that
+                // samples between, e.g. at the exact f64 frame time of a clip over 512 s long,
+                // sees a jump of the motion across that gap too; no key set changes that)
+                let t = src.times[i] as f64;
                 let mut wm: Vec<glam::DMat3> = Vec::with_capacity(n);
                 let mut wp: Vec<DVec3> = Vec::with_capacity(n);
                 let mut worst = 0.0f64;
@@ -1835,6 +1833,41 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_clip_longer_than_512_seconds_with_jumps_meets_the_bound() {
+        // 16,000 frames at 30 fps (533 s); the root walks 6 units a frame and jumps back 5.34 m
+        // every 90 frames. Beyond 512 s a frame's exact f64 time is up to 3e-5 s from its float32 key
+        // time: checked there, no key set passed ("no key set meets the tolerance").
+        let frames = 16_000;
+        let mut t = String::from(
+            "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 3 Xposition Yposition Zposition\n\
+             End Site\n{\nOFFSET 0 170 0\n}\n}\nMOTION\n",
+        );
+        t.push_str(&format!("Frames: {frames}\nFrame Time: 0.0333333\n"));
+        for i in 0..frames {
+            t.push_str(&format!("{} 90 0\n", (i % 90) * 6));
+        }
+        let bvh = parse(t.as_bytes(), &ParseOptions::default()).unwrap();
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        let height = bvh2gltf_bvh::fk::height(&bvh);
+        let opts = Options {
+            tolerance: 0.001 * height * 0.01,
+            seed: vec![],
+            margin: DEFAULT_MARGIN,
+            ik: vec![],
+            contacts: vec![],
+        };
+        let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");
+        let glb =
+            crate::write::glb_bytes(&crate::write::encode(&out.model, None).unwrap()).unwrap();
+        let err =
+            crate::measure::measure_glb(&bvh, &glb, &conv, height, std::path::Path::new("t"), &[])
+                .unwrap();
+        assert!(err.sampler.max_pct <= 0.1, "{}", err.sampler.max_pct);
+        // every jump is keyed on both sides: far fewer keys than frames otherwise
+        assert!(out.stats.keys < frames / 20, "{} keys", out.stats.keys);
     }
 
     #[test]
