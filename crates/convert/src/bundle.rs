@@ -9,13 +9,12 @@
 //! itself (a track that does not move, or a bounded fit's static value) and that constant differs
 //! from the base's node, the clip gets a one-key track holding it, so every clip plays exactly as
 //! in its own file. Compressed (`EXT_meshopt_compression`) documents are not joined as they are:
-//! [`plain_clip`] gives a clip's key data uncompressed, and [`compressed`] compresses the joined
+//! [`crate::convert::convert_files`] joins each clip's uncompressed fit and compresses the joined
 //! file as a whole.
 
 use gltf_json as json;
 use json::validation::{Checked::Valid, USize64};
 
-use crate::convert::{MeshoptReport, Prepared};
 use crate::error::{Error, Result};
 use crate::write::accessor;
 use bvh2gltf_bvh::Bvh;
@@ -43,88 +42,12 @@ fn read(part: &Part) -> Result<(json::Root, Vec<u8>)> {
         .any(|e| e == "EXT_meshopt_compression")
     {
         return Err(bad(format!(
-            "clip `{}` is compressed: join its plain key data (`plain_clip`), then compress the joined file (`compressed`)",
+            "clip `{}` is compressed: join the clips' uncompressed key data, then compress the joined file",
             part.name
         )));
     }
     let bin = glb.bin.map(|b| b.into_owned()).unwrap_or_default();
     Ok((root, bin))
-}
-
-/// A clip's GLB with its key data uncompressed (the fit a compressed clip's search chose, with
-/// the preview mesh when asked): what [`bundle`] joins before the joined file is [`compressed`].
-pub fn plain_clip(c: &Prepared, preview_mesh: bool) -> Result<Vec<u8>> {
-    let glb = crate::write::glb_bytes(&crate::write::encode(&c.model, None)?)?;
-    if preview_mesh {
-        crate::preview::with_preview_mesh(&glb, &c.model, c.height * c.conversion.scale)
-    } else {
-        Ok(glb)
-    }
-}
-
-/// One clip of a joined file to compress: its source, its conversion, its bound and what its own
-/// compression chose.
-pub struct Joined<'a> {
-    /// The clip's BVH (as converted).
-    pub bvh: &'a Bvh,
-    /// Its conversion.
-    pub prepared: &'a Prepared,
-    /// Its bound in output units (bounded keys), None when its values stay exact.
-    pub tolerance: Option<f64>,
-    /// What its own compression chose.
-    pub meshopt: Option<&'a MeshoptReport>,
-}
-
-/// Compresses a joined file (`plain`, from [`bundle`] of [`plain_clip`]s) with
-/// `EXT_meshopt_compression` ([`crate::compress::meshopt_joined`]: the smallest of the clips' own
-/// filter settings under which every clip still plays within its bound, else every filter off).
-/// Returns the bytes and each clip's meshopt report for the joined file.
-#[cfg(feature = "meshopt")]
-pub fn compressed(plain: &[u8], clips: &[Joined]) -> Result<(Vec<u8>, Vec<MeshoptReport>)> {
-    use bvh2gltf_runtime::meshopt::Options;
-    let joined: Vec<crate::compress::JoinedClip> = clips
-        .iter()
-        .map(|c| crate::compress::JoinedClip {
-            bvh: c.bvh,
-            conversion: &c.prepared.conversion,
-            height: c.prepared.height,
-            tolerance: c.tolerance,
-            chosen: c
-                .meshopt
-                .filter(|m| !m.lossless && c.tolerance.is_some())
-                .map(|m| Options {
-                    rotation_bits: m.rotation_bits,
-                    vector_bits: m.translation_bits,
-                    time_bits: m.time_bits,
-                    ..Options::default()
-                }),
-        })
-        .collect();
-    let guard = crate::compress::Search::default().guard;
-    let (glb, used) = crate::compress::meshopt_joined(plain, &joined, guard)?;
-    let lossless =
-        used.rotation_bits.is_none() && used.vector_bits.is_none() && used.time_bits.is_none();
-    let reports = clips
-        .iter()
-        .map(|c| MeshoptReport {
-            lossless,
-            tolerance_share: c.meshopt.and_then(|m| m.tolerance_share),
-            dense: c.meshopt.is_some_and(|m| m.dense),
-            rotation_bits: used.rotation_bits,
-            translation_bits: used.vector_bits,
-            time_bits: used.time_bits,
-            uncompressed_bytes: plain.len() as u64,
-        })
-        .collect();
-    Ok((glb, reports))
-}
-
-/// Without the `meshopt` feature there is nothing to compress with.
-#[cfg(not(feature = "meshopt"))]
-pub fn compressed(_plain: &[u8], _clips: &[Joined]) -> Result<(Vec<u8>, Vec<MeshoptReport>)> {
-    Err(Error::Usage(
-        "this build has no meshopt support (the `meshopt` feature of bvh2gltf-convert)".to_string(),
-    ))
 }
 
 /// The first way BVH skeleton `other` differs from `first`'s, if any: joint names, hierarchy,

@@ -749,12 +749,12 @@ pub fn convert_files(
         clips.push((src, name, done));
     }
     // Compressed clips are joined as their plain key data (the fit each clip's search chose)
-    // and the joined file compressed as a whole (see `bundle::compressed`).
+    // and the joined file compressed as a whole (see `compressed`).
     let plain: Vec<Vec<u8>> = match settings.compress {
         Compress::None => Vec::new(),
         Compress::Meshopt => clips
             .iter()
-            .map(|(_, _, done)| bundle::plain_clip(&done.prepared, settings.preview_mesh))
+            .map(|(_, _, done)| plain_clip(&done.prepared, settings.preview_mesh))
             .collect::<Result<_>>()?,
     };
     let parts: Vec<bundle::Part> = clips
@@ -769,16 +769,16 @@ pub fn convert_files(
     let glb = match settings.compress {
         Compress::None => glb,
         Compress::Meshopt => {
-            let joined: Vec<bundle::Joined> = clips
+            let joined: Vec<Joined> = clips
                 .iter()
-                .map(|(src, _, done)| bundle::Joined {
+                .map(|(src, _, done)| Joined {
                     bvh: &src.bvh,
                     prepared: &done.prepared,
                     tolerance: done.tolerance_units,
                     meshopt: done.meshopt.as_ref(),
                 })
                 .collect();
-            let (compressed, reports) = bundle::compressed(&glb, &joined)?;
+            let (compressed, reports) = compressed(&glb, &joined)?;
             for ((_, _, done), r) in clips.iter_mut().zip(reports) {
                 done.meshopt = Some(r);
             }
@@ -946,4 +946,80 @@ impl Measurement {
 /// Default output path for an input: same folder and stem, `.glb`.
 pub fn default_output(input: &Path) -> PathBuf {
     input.with_extension("glb")
+}
+
+/// A clip's GLB with its key data uncompressed (the fit a compressed clip's search chose, with
+/// the preview mesh when asked): what [`bundle::bundle`] joins before the joined file is compressed.
+fn plain_clip(c: &Prepared, preview_mesh: bool) -> Result<Vec<u8>> {
+    let glb = crate::write::glb_bytes(&crate::write::encode(&c.model, None)?)?;
+    if preview_mesh {
+        crate::preview::with_preview_mesh(&glb, &c.model, c.height * c.conversion.scale)
+    } else {
+        Ok(glb)
+    }
+}
+
+/// One clip of a joined file to compress: its source, its conversion, its bound and what its own
+/// compression chose.
+struct Joined<'a> {
+    /// The clip's BVH (as converted).
+    bvh: &'a Bvh,
+    /// Its conversion.
+    prepared: &'a Prepared,
+    /// Its bound in output units (bounded keys), None when its values stay exact.
+    tolerance: Option<f64>,
+    /// What its own compression chose.
+    meshopt: Option<&'a MeshoptReport>,
+}
+
+/// Compresses a joined file (`plain`, from [`bundle::bundle`] of `plain_clip`s) with
+/// `EXT_meshopt_compression` ([`crate::compress::meshopt_joined`]: the smallest of the clips' own
+/// filter settings under which every clip still plays within its bound, else every filter off).
+/// Returns the bytes and each clip's meshopt report for the joined file.
+#[cfg(feature = "meshopt")]
+fn compressed(plain: &[u8], clips: &[Joined]) -> Result<(Vec<u8>, Vec<MeshoptReport>)> {
+    use bvh2gltf_runtime::meshopt::Options;
+    let joined: Vec<crate::compress::JoinedClip> = clips
+        .iter()
+        .map(|c| crate::compress::JoinedClip {
+            bvh: c.bvh,
+            conversion: &c.prepared.conversion,
+            height: c.prepared.height,
+            tolerance: c.tolerance,
+            chosen: c
+                .meshopt
+                .filter(|m| !m.lossless && c.tolerance.is_some())
+                .map(|m| Options {
+                    rotation_bits: m.rotation_bits,
+                    vector_bits: m.translation_bits,
+                    time_bits: m.time_bits,
+                    ..Options::default()
+                }),
+        })
+        .collect();
+    let guard = crate::compress::Search::default().guard;
+    let (glb, used) = crate::compress::meshopt_joined(plain, &joined, guard)?;
+    let lossless =
+        used.rotation_bits.is_none() && used.vector_bits.is_none() && used.time_bits.is_none();
+    let reports = clips
+        .iter()
+        .map(|c| MeshoptReport {
+            lossless,
+            tolerance_share: c.meshopt.and_then(|m| m.tolerance_share),
+            dense: c.meshopt.is_some_and(|m| m.dense),
+            rotation_bits: used.rotation_bits,
+            translation_bits: used.vector_bits,
+            time_bits: used.time_bits,
+            uncompressed_bytes: plain.len() as u64,
+        })
+        .collect();
+    Ok((glb, reports))
+}
+
+/// Without the `meshopt` feature there is nothing to compress with.
+#[cfg(not(feature = "meshopt"))]
+fn compressed(_plain: &[u8], _clips: &[Joined]) -> Result<(Vec<u8>, Vec<MeshoptReport>)> {
+    Err(Error::Usage(
+        "this build has no meshopt support (the `meshopt` feature of bvh2gltf-convert)".to_string(),
+    ))
 }
