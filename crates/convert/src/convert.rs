@@ -961,6 +961,7 @@ fn plain_clip(c: &Prepared, preview_mesh: bool) -> Result<Vec<u8>> {
 
 /// One clip of a joined file to compress: its source, its conversion, its bound and what its own
 /// compression chose.
+#[cfg_attr(not(feature = "meshopt"), allow(dead_code))] // read by the meshopt search only
 struct Joined<'a> {
     /// The clip's BVH (as converted).
     bvh: &'a Bvh,
