@@ -19,4 +19,7 @@ for f in ../samples/*.bvh; do
 done
 cp ../pipeline.toml corpus/pipeline_config/pipeline.toml
 cp ../examples/build-script/pipeline.toml corpus/pipeline_config/build-script.toml 2>/dev/null || true
+# pipeline.toml's [[bundle]] example, uncommented (the fuzzer starts from a live bundle table)
+sed -n '/^# \[\[bundle\]\]/,/^$/p' ../pipeline.toml | sed 's/^# \{0,1\}//' \
+  | cat ../pipeline.toml - > corpus/pipeline_config/bundle.toml
 echo "seeded: $(ls corpus/*/ | wc -l) files"
