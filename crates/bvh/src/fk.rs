@@ -127,18 +127,7 @@ impl Poses {
 /// World positions of every joint at every frame: `result[frame][joint]` (frames computed on all
 /// cores; each frame on its own, so the result does not depend on how they are split).
 pub fn world_positions(bvh: &Bvh) -> Vec<Vec<DVec3>> {
-    use rayon::prelude::*;
-    (0..bvh.frames)
-        .into_par_iter()
-        .with_min_len(64)
-        .map_init(
-            || Vec::with_capacity(bvh.joints.len()),
-            |scratch, i| {
-                world_transforms(bvh, bvh.frame(i), scratch);
-                scratch.iter().map(|t| t.translation).collect()
-            },
-        )
-        .collect()
+    Poses::new(bvh).world
 }
 
 /// World positions of the rest pose (OFFSETs, no rotation) of every joint.

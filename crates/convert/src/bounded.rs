@@ -45,6 +45,7 @@ use crate::effectors::Effector;
 use crate::playback::{self, quantize, QKey, Runtime};
 use crate::units::Conversion;
 use bvh2gltf_bvh::Bvh;
+use bvh2gltf_core::tree;
 use bvh2gltf_runtime::extras::{AnimationExtras, IkChainExtra};
 
 /// A position tolerance: a length in output units or a share of the skeleton height.
@@ -653,10 +654,7 @@ impl<'a> Pose<'a> {
 
     /// Played world rotation of joint `j` at every frame (spec sampler).
     fn world_rotations(&self, src: &Source, j: usize) -> Vec<DQuat> {
-        let mut line = vec![j];
-        while let Some(p) = line.last().and_then(|&a| src.parent[a]) {
-            line.push(p);
-        }
+        let line = tree::ancestors(&src.parent, j);
         (0..src.frames)
             .map(|i| {
                 line.iter()
@@ -665,6 +663,15 @@ impl<'a> Pose<'a> {
                     .normalize()
             })
             .collect()
+    }
+
+    /// The full check under both runtime models: the largest world error of each (normalized,
+    /// raw) and every (frame, joint) pair above `limit` under either.
+    fn check(&self, src: &Source, limit: f64) -> (f64, f64, Vec<(usize, usize)>) {
+        let (en, mut over) = self.max_error(src, Runtime::Normalized, limit);
+        let (er, over_raw) = self.max_error(src, Runtime::Raw, limit);
+        over.extend(over_raw);
+        (en, er, over)
     }
 
     /// Largest world error over all frames and joints under a runtime model, and the
@@ -920,10 +927,10 @@ fn share_times(times: &[f32], plans: &[Plan]) -> Option<Vec<Plan>> {
     let mut of_plan: Vec<Option<usize>> = vec![None; plans.len()];
     let mut index: HashMap<&[usize], usize> = HashMap::new();
     for (p, plan) in plans.iter().enumerate() {
-        let fr = match plan {
-            Plan::Rot(_, fr, _) | Plan::Pos(_, fr, _) => fr.as_slice(),
-            _ => continue,
-        };
+        if plan.joint().is_none() {
+            continue; // a constant folded into its node
+        }
+        let fr = plan.frames();
         let s = *index.entry(fr).or_insert_with(|| {
             sets.push(fr.to_vec());
             weight.push(0);
@@ -956,7 +963,7 @@ fn share_times(times: &[f32], plans: &[Plan]) -> Option<Vec<Plan>> {
     };
     let mut alive = vec![true; n];
     let mut parent: Vec<usize> = (0..n).collect();
-    // best partner per set (gain, partner), over partners with a higher index
+    // best partner per set: (gain, partner), ties to the lower index
     let best_of = |sets: &[Vec<usize>], weight: &[usize], alive: &[bool], a: usize| {
         (0..n)
             .filter(|&b| b != a && alive[b])
@@ -1350,9 +1357,7 @@ fn fit(
         let plans = fit_all(src, &base.nodes, &budget, cap, &forced, trust_own);
         let t1 = t0.elapsed().as_secs_f64();
         let pose = Pose::new(src, &base.nodes, &plans);
-        let (en, mut over) = pose.max_error(src, Runtime::Normalized, target);
-        let (er, over_raw) = pose.max_error(src, Runtime::Raw, target);
-        over.extend(over_raw);
+        let (en, er, mut over) = pose.check(src, target);
         if debug {
             let keys: Vec<String> = plans
                 .iter()
@@ -1376,11 +1381,7 @@ fn fit(
                 // a track whose inserted (rounded) keys put a point over the bound goes back to
                 // its own key times; the others stay shared
                 for _ in 0..4 {
-                    let p = Pose::new(src, &base.nodes, &shared);
-                    let (sn, mut over) = p.max_error(src, Runtime::Normalized, target);
-                    let (sr, o2) = p.max_error(src, Runtime::Raw, target);
-                    drop(p);
-                    over.extend(o2);
+                    let (sn, sr, over) = Pose::new(src, &base.nodes, &shared).check(src, target);
                     if debug {
                         eprintln!(
                             "shared key times: err {sn:.5} raw {sr:.5} over {}",
@@ -1391,17 +1392,18 @@ fn fit(
                         (plans, en, er) = (shared, sn, sr);
                         break;
                     }
-                    let mut reverted = false;
+                    // the joints over the bound and every joint above them
+                    let mut above = vec![false; src.n];
                     for (_, d) in over {
-                        let mut a = Some(d);
-                        while let Some(j) = a {
-                            for (s, p) in shared.iter_mut().zip(&plans) {
-                                if s.joint() == Some(j) && s.frames() != p.frames() {
-                                    *s = p.clone();
-                                    reverted = true;
-                                }
-                            }
-                            a = src.parent[j];
+                        for j in tree::ancestors(&src.parent, d) {
+                            above[j] = true;
+                        }
+                    }
+                    let mut reverted = false;
+                    for (s, p) in shared.iter_mut().zip(&plans) {
+                        if s.joint().is_some_and(|j| above[j]) && s.frames() != p.frames() {
+                            *s = p.clone();
+                            reverted = true;
                         }
                     }
                     if !reverted {
@@ -1431,13 +1433,11 @@ fn fit(
         over.dedup();
         for (i, d) in over {
             // the point's own translation fit and every fit above it
-            let mut a = Some(d);
-            while let Some(j) = a {
+            for j in tree::ancestors(&src.parent, d) {
                 let near = i.saturating_sub(1)..(i + 2).min(src.frames);
                 for x in &mut budget[j][near] {
                     *x *= 0.5;
                 }
-                a = src.parent[j];
             }
         }
         if round >= 12 {

@@ -789,8 +789,16 @@ pub fn convert_files(
     for (k, (src, _, done)) in clips.iter_mut().enumerate() {
         let c = &done.prepared;
         let limbs = effectors::limbs(&c.effectors);
-        let error =
-            measure::measure_glb_clip(&src.bvh, &glb, k, &c.conversion, c.height, output, &limbs)?;
+        let error = measure::measure_glb_against(
+            &src.bvh,
+            src.poses().world_positions(),
+            &glb,
+            k,
+            &c.conversion,
+            c.height,
+            output,
+            &limbs,
+        )?;
         let m = Measurement::new(error, c.height, c.conversion.scale, settings);
         m.check_bound(output)?;
         done.error = m.error;
@@ -877,8 +885,9 @@ pub fn measure_output_clip(
         Some(names) => effectors::from_names(&src.bvh, names).map_err(Error::Usage)?,
         None => effectors::detect(&src.bvh),
     };
-    let error = measure::measure_glb_clip(
+    let error = measure::measure_glb_against(
         &src.bvh,
+        src.poses().world_positions(),
         glb,
         clip,
         &conversion,
