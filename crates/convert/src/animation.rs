@@ -121,11 +121,7 @@ fn vec32(v: DVec3) -> [f32; 3] {
 
 /// Local transform of joint `j` at frame `i` in glTF space.
 pub fn gltf_local(bvh: &Bvh, conv: &Conversion, j: usize, i: usize) -> Transform {
-    to_gltf(bvh, conv, j, local_transform(bvh, j, bvh.frame(i)))
-}
-
-/// A local transform of joint `j` in BVH space, in glTF space.
-fn to_gltf(bvh: &Bvh, conv: &Conversion, j: usize, t: Transform) -> Transform {
+    let t = local_transform(bvh, j, bvh.frame(i));
     if bvh.joints[j].parent.is_none() {
         conv.root(&t)
     } else {
@@ -242,7 +238,6 @@ pub fn ik_target_for(nodes: &[Node], e: &Effector) -> (String, IkChainExtra) {
 /// `<effector>_ik_target`) keyed at the same times with the effector's pose relative to the root,
 /// and the animation's `extras.bvh2gltf.ik` lists effector, chain, target node and solver.
 pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str, ik: &[Effector]) -> Model {
-    let local_at = |j: usize, i: usize| gltf_local(bvh, conv, j, i);
     let n = bvh.joints.len();
     let mut nodes = Vec::with_capacity(n);
     let mut rest_world: Vec<Transform> = Vec::with_capacity(n);
@@ -257,9 +252,12 @@ pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str, ik: &[Eff
         let pos_animated = joint.has_position() && varies(bvh, j, kept, true);
         // The local transform at every kept frame, computed once (all of them only if animated).
         let locals: Vec<Transform> = if rot_animated || pos_animated {
-            kept.iter().map(|&i| local_at(j, i)).collect()
+            kept.iter().map(|&i| gltf_local(bvh, conv, j, i)).collect()
         } else {
-            kept.first().map(|&i| local_at(j, i)).into_iter().collect()
+            kept.first()
+                .map(|&i| gltf_local(bvh, conv, j, i))
+                .into_iter()
+                .collect()
         };
         let first = locals.first().copied();
         let mut node = Node {

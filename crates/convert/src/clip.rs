@@ -237,13 +237,13 @@ pub struct Source<'a> {
     pub warnings: Vec<String>,
     /// What was done to the source (trim, resampling, root motion), one note each.
     pub notes: Vec<String>,
-    /// The clip's forward kinematics, computed the first time a stage asks ([`Source::poses`]).
+    /// The clip's world positions, computed the first time a stage asks ([`Source::poses`]).
     poses: std::sync::OnceLock<Poses>,
 }
 
 impl Source<'_> {
-    /// Local and world transforms of the clip at every frame, computed once for every stage
-    /// (the model, the feature detection and the measurement's reference).
+    /// World positions of the clip at every frame, computed once for the stages that read them
+    /// (the feature detection and the measurement's reference).
     pub fn poses(&self) -> &Poses {
         self.poses.get_or_init(|| Poses::new(&self.bvh))
     }

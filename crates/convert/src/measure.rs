@@ -185,9 +185,9 @@ pub fn for_each_point(
     // Played back on all cores in runs of frames; the errors are then taken in frame order.
     use rayon::prelude::*;
     let frames = reference.len();
-    let run = 256;
-    for start in (0..frames).step_by(run * rayon::current_num_threads().max(1)) {
-        let end = (start + run * rayon::current_num_threads().max(1)).min(frames);
+    let block = 256 * rayon::current_num_threads().max(1);
+    for start in (0..frames).step_by(block) {
+        let end = (start + block).min(frames);
         let played: Vec<Vec<DVec3>> = (start..end)
             .into_par_iter()
             .with_min_len(32)

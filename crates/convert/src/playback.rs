@@ -132,7 +132,9 @@ impl Cursor {
         // times[k] <= t < times[k + 1], with 0 <= k < n - 1
         let mut k = self.0.min(n - 2);
         if times[k] as f64 > t {
-            return self.found(locate(times, t));
+            let found = locate(times, t);
+            self.0 = found.0;
+            return found;
         }
         while times[k + 1] as f64 <= t {
             k += 1;
@@ -140,11 +142,6 @@ impl Cursor {
         self.0 = k;
         let (a, b) = (times[k] as f64, times[k + 1] as f64);
         (k, (t - a) / (b - a))
-    }
-
-    fn found(&mut self, r: (usize, f64)) -> (usize, f64) {
-        self.0 = r.0;
-        r
     }
 }
 
