@@ -711,6 +711,47 @@ enum Values {
     Count(usize),
 }
 
+/// Exact powers of ten up to 1e22 (every one is a double).
+const POW10: [f64; 23] = [
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
+    1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
+];
+
+/// The common motion value (`-12.3456`: a sign, at most 19 digits with one `.`, no exponent,
+/// then a blank or the end) parsed exactly, with the bytes it used; None for anything else,
+/// which the general parser then reads. The digits form an integer m <= 2^53 and the value is
+/// m / 10^k with k <= 22: both are doubles, so one correctly rounded division gives the
+/// correctly rounded value, the same double as the general parser's.
+fn short_decimal(s: &[u8]) -> Option<(f64, usize)> {
+    let (neg, mut i) = match s.first() {
+        Some(b'-') => (true, 1),
+        Some(b'+') => (false, 1),
+        _ => (false, 0),
+    };
+    let (mut m, mut digits, mut frac, mut dot) = (0u64, 0usize, 0usize, false);
+    while let Some(&b) = s.get(i) {
+        match b {
+            b'0'..=b'9' => {
+                digits += 1;
+                if digits > 19 {
+                    return None;
+                }
+                m = m * 10 + u64::from(b - b'0');
+                frac += usize::from(dot);
+            }
+            b'.' if !dot => dot = true,
+            b' ' | b'\t' | 0x0b | 0x0c => break,
+            _ => return None,
+        }
+        i += 1;
+    }
+    if digits == 0 || m > 1 << 53 || frac >= POW10.len() {
+        return None;
+    }
+    let v = m as f64 / POW10[frac];
+    Some((if neg { -v } else { v }, i))
+}
+
 /// Parses the numbers of one line into `out`; on a bad token returns (byte column, message).
 fn parse_values(line: &[u8], n: usize, out: &mut Vec<f64>) -> Result<Values, (usize, String)> {
     let mut i = 0;
@@ -724,7 +765,7 @@ fn parse_values(line: &[u8], n: usize, out: &mut Vec<f64>) -> Result<Values, (us
             break;
         }
         let rest = &line[i..];
-        match fast_float2::parse_partial::<f64, _>(rest) {
+        match short_decimal(rest).map_or_else(|| fast_float2::parse_partial::<f64, _>(rest), Ok) {
             Ok((v, used))
                 if used > 0
                     && (used == rest.len() || matches!(rest[used], b' ' | b'\t' | 0x0b | 0x0c)) =>
@@ -791,6 +832,57 @@ fn next_line_start(text: &[u8], end: usize) -> usize {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn short_decimals_parse_to_the_same_double_as_the_general_parser() {
+        // Random decimals of every shape the fast path takes (signs, 1-19 digits, the dot
+        // anywhere, leading zeros), and shapes it must leave to the general parser.
+        let mut rng = bvh2gltf_core::rng::Rng::new(7);
+        let mut fast = 0;
+        for _ in 0..200_000 {
+            let digits = 1 + rng.below(19);
+            let mut t = String::new();
+            match rng.below(3) {
+                0 => t.push('-'),
+                1 => t.push('+'),
+                _ => {}
+            }
+            let dot = rng.below(digits + 2);
+            for k in 0..digits {
+                if k == dot {
+                    t.push('.');
+                }
+                t.push((b'0' + rng.below(10) as u8) as char);
+            }
+            if dot == digits {
+                t.push('.');
+            }
+            let want: f64 = fast_float2::parse_partial::<f64, _>(t.as_bytes())
+                .unwrap()
+                .0;
+            if let Some((got, used)) = short_decimal(t.as_bytes()) {
+                fast += 1;
+                assert_eq!(used, t.len(), "{t}");
+                assert_eq!(got.to_bits(), want.to_bits(), "{t}: {got} vs {want}");
+            }
+        }
+        assert!(fast > 100_000, "the fast path took only {fast} of 200000");
+        for other in [
+            "1e5",
+            "1.5E-3",
+            "inf",
+            "nan",
+            ".",
+            "-",
+            "1.2.3",
+            "0x10",
+            "12345678901234567890",
+        ] {
+            assert_eq!(short_decimal(other.as_bytes()), None, "{other}");
+        }
+        // it stops at a blank, as a token ends there
+        assert_eq!(short_decimal(b"-1.25 7"), Some((-1.25, 5)));
+    }
     use super::*;
 
     const SMALL: &str = "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n JOINT Spine_end\n {\n  OFFSET 0 1 0\n  CHANNELS 1 Zrotation\n  End Site\n  {\n   OFFSET 0 1 0\n  }\n }\n End Site\n {\n  OFFSET 1 0 0\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n0 0 0 5\n";
