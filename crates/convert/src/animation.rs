@@ -232,55 +232,71 @@ pub fn ik_target_for(nodes: &[Node], e: &Effector) -> (String, IkChainExtra) {
     (target_name, extra)
 }
 
+/// Joint `j`'s node (static transform) and its rotation and translation tracks over `kept`.
+fn joint_tracks(bvh: &Bvh, conv: &Conversion, kept: &[usize], j: usize) -> (Node, Vec<Track>) {
+    let joint = &bvh.joints[j];
+    let rest = gltf_rest(bvh, conv, j);
+    let rot_animated = joint.has_rotation() && varies(bvh, j, kept, false);
+    let pos_animated = joint.has_position() && varies(bvh, j, kept, true);
+    // The local transform at every kept frame, computed once (all of them only if animated).
+    let locals: Vec<Transform> = if rot_animated || pos_animated {
+        kept.iter().map(|&i| gltf_local(bvh, conv, j, i)).collect()
+    } else {
+        kept.first()
+            .map(|&i| gltf_local(bvh, conv, j, i))
+            .into_iter()
+            .collect()
+    };
+    let mut node = Node {
+        name: joint.name.clone(),
+        parent: joint.parent,
+        translation: vec32(rest.translation),
+        rotation: quat32(rest.rotation),
+    };
+    if let Some(f) = locals.first() {
+        if joint.has_rotation() && !rot_animated {
+            node.rotation = quat32(f.rotation);
+        }
+        if joint.has_position() && !pos_animated {
+            node.translation = vec32(f.translation);
+        }
+    }
+    let mut tracks = Vec::new();
+    if rot_animated {
+        tracks.push(rotation_track(j, locals.iter().map(|t| t.rotation)));
+    }
+    if pos_animated {
+        tracks.push(translation_track(j, locals.iter().map(|t| t.translation)));
+    }
+    (node, tracks)
+}
+
 /// Builds the output model for the given kept frames (sorted, unique, within range).
 ///
 /// With effectors in `ik`, each gets an IK target node (a child of its skeleton's root, named
 /// `<effector>_ik_target`) keyed at the same times with the effector's pose relative to the root,
 /// and the animation's `extras.bvh2gltf.ik` lists effector, chain, target node and solver.
 pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str, ik: &[Effector]) -> Model {
+    use rayon::prelude::*;
     let n = bvh.joints.len();
-    let mut nodes = Vec::with_capacity(n);
     let mut rest_world: Vec<Transform> = Vec::with_capacity(n);
-    let mut tracks = Vec::new();
     for (j, joint) in bvh.joints.iter().enumerate() {
         let rest = gltf_rest(bvh, conv, j);
         rest_world.push(match joint.parent {
             Some(p) => rest_world[p].compose(&rest),
             None => rest,
         });
-        let rot_animated = joint.has_rotation() && varies(bvh, j, kept, false);
-        let pos_animated = joint.has_position() && varies(bvh, j, kept, true);
-        // The local transform at every kept frame, computed once (all of them only if animated).
-        let locals: Vec<Transform> = if rot_animated || pos_animated {
-            kept.iter().map(|&i| gltf_local(bvh, conv, j, i)).collect()
-        } else {
-            kept.first()
-                .map(|&i| gltf_local(bvh, conv, j, i))
-                .into_iter()
-                .collect()
-        };
-        let first = locals.first().copied();
-        let mut node = Node {
-            name: joint.name.clone(),
-            parent: joint.parent,
-            translation: vec32(rest.translation),
-            rotation: quat32(rest.rotation),
-        };
-        if let Some(f) = first {
-            if joint.has_rotation() && !rot_animated {
-                node.rotation = quat32(f.rotation);
-            }
-            if joint.has_position() && !pos_animated {
-                node.translation = vec32(f.translation);
-            }
-        }
-        if rot_animated {
-            tracks.push(rotation_track(j, locals.iter().map(|t| t.rotation)));
-        }
-        if pos_animated {
-            tracks.push(translation_track(j, locals.iter().map(|t| t.translation)));
-        }
+    }
+    // Each joint's node and tracks on its own (joints on all cores, in joint order).
+    let per_joint: Vec<(Node, Vec<Track>)> = (0..n)
+        .into_par_iter()
+        .map(|j| joint_tracks(bvh, conv, kept, j))
+        .collect();
+    let mut nodes = Vec::with_capacity(n);
+    let mut tracks = Vec::new();
+    for (node, t) in per_joint {
         nodes.push(node);
+        tracks.extend(t);
     }
     let mut ik_chains = Vec::new();
     if !ik.is_empty() && !kept.is_empty() {

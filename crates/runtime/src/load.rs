@@ -116,9 +116,10 @@ impl Rig {
     /// Reads animation `clip` of a file (see [`Rig::from_slice_clip`]).
     fn read(bytes: &[u8], path: &Path, clip: usize) -> Result<Rig, LoadError> {
         let plain = decompressed(bytes, path)?;
-        let gltf = gltf::Gltf::from_slice(&plain).map_err(|e| gltf_err(path, e.to_string()))?;
+        let mut gltf = gltf::Gltf::from_slice(&plain).map_err(|e| gltf_err(path, e.to_string()))?;
+        let mut blob = gltf.blob.take();
         let doc = &gltf.document;
-        let buffers = load_buffers(&gltf, path).map_err(|m| gltf_err(path, m))?;
+        let buffers = buffers_of(doc, || blob.take(), path).map_err(|m| gltf_err(path, m))?;
         let mut nodes: Vec<RigNode> = doc
             .nodes()
             .map(|n| {
@@ -245,28 +246,38 @@ impl Rig {
                 let times: std::sync::Arc<[f32]> = match shared_times.get(&input) {
                     Some(t) => std::sync::Arc::clone(t),
                     None => {
-                        let t: std::sync::Arc<[f32]> = reader
-                            .read_inputs()
-                            .ok_or_else(|| {
-                                gltf_err(path, "animation sampler input cannot be read")
-                            })?
-                            .collect();
+                        let t: std::sync::Arc<[f32]> = match plain_floats(root, input, &buffers, 1)
+                        {
+                            Some(t) => t.into(),
+                            None => reader
+                                .read_inputs()
+                                .ok_or_else(|| {
+                                    gltf_err(path, "animation sampler input cannot be read")
+                                })?
+                                .collect(),
+                        };
                         shared_times.insert(input, std::sync::Arc::clone(&t));
                         t
                     }
                 };
-                let values: Vec<f32> = match reader
-                    .read_outputs()
-                    .ok_or_else(|| gltf_err(path, "animation sampler output cannot be read"))?
-                {
-                    gltf::animation::util::ReadOutputs::Translations(it) => it.flatten().collect(),
-                    gltf::animation::util::ReadOutputs::Scales(it) => it.flatten().collect(),
-                    gltf::animation::util::ReadOutputs::Rotations(r) => {
-                        r.into_f32().flatten().collect()
-                    }
-                    gltf::animation::util::ReadOutputs::MorphTargetWeights(_) => continue,
-                };
                 let width = if target == Target::Rotation { 4 } else { 3 };
+                let fast = plain_floats(root, s_json.output.value(), &buffers, width);
+                let values: Vec<f32> = match fast {
+                    Some(v) => v,
+                    None => match reader
+                        .read_outputs()
+                        .ok_or_else(|| gltf_err(path, "animation sampler output cannot be read"))?
+                    {
+                        gltf::animation::util::ReadOutputs::Translations(it) => {
+                            it.flatten().collect()
+                        }
+                        gltf::animation::util::ReadOutputs::Scales(it) => it.flatten().collect(),
+                        gltf::animation::util::ReadOutputs::Rotations(r) => {
+                            r.into_f32().flatten().collect()
+                        }
+                        gltf::animation::util::ReadOutputs::MorphTargetWeights(_) => continue,
+                    },
+                };
                 if times.is_empty() || values.len() != times.len() * width {
                     return Err(gltf_err(
                         path,
@@ -320,6 +331,60 @@ impl Rig {
             .filter_map(|c| c.times.last())
             .fold(0.0f64, |a, &t| a.max(t as f64))
     }
+}
+
+/// The values of a plain accessor (FLOAT, or SHORT decoded as normalized int16 the way the `gltf`
+/// crate's rotation reader does; no sparse part; within its buffer view) as f32, `width` per
+/// element; None for any other accessor, which the `gltf` crate's reader then reads. The same
+/// values as that reader, read as slices rather than element by element.
+fn plain_floats(
+    root: &gltf::json::Root,
+    accessor: usize,
+    buffers: &[Vec<u8>],
+    width: usize,
+) -> Option<Vec<f32>> {
+    use gltf::json::accessor::{ComponentType as C, GenericComponentType as G};
+    use gltf::json::validation::Checked;
+    let a = root.accessors.get(accessor)?;
+    if a.sparse.is_some() {
+        return None;
+    }
+    let comp = match a.component_type {
+        Checked::Valid(G(C::F32)) => 4,
+        Checked::Valid(G(C::I16)) if width == 4 => 2,
+        _ => return None,
+    };
+    let view = root.buffer_views.get(a.buffer_view?.value())?;
+    let buffer = buffers.get(view.buffer.value())?;
+    let elem = comp * width;
+    let stride = view.byte_stride.map_or(elem, |s| s.0);
+    let count = usize::try_from(a.count.0).ok().filter(|&c| c > 0)?;
+    let view_start = usize::try_from(view.byte_offset.map_or(0, |o| o.0)).ok()?;
+    let view_len = usize::try_from(view.byte_length.0).ok()?;
+    let bytes = buffer.get(view_start..view_start.checked_add(view_len)?)?;
+    let start = usize::try_from(a.byte_offset.map_or(0, |o| o.0)).ok()?;
+    let end = stride
+        .checked_mul(count - 1)?
+        .checked_add(elem)?
+        .checked_add(start)?;
+    if stride < elem || end > bytes.len() {
+        return None;
+    }
+    let mut out = Vec::with_capacity(count * width);
+    for k in 0..count {
+        let e = &bytes[start + k * stride..start + k * stride + elem];
+        if comp == 4 {
+            out.extend(
+                e.chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+            );
+        } else {
+            out.extend(e.chunks_exact(2).map(|b| {
+                (i16::from_le_bytes([b[0], b[1]]) as f32 * 32767.0_f32.recip()).max(-1.0)
+            }));
+        }
+    }
+    Some(out)
 }
 
 /// True when key times are finite and strictly increasing, as glTF requires of sampler inputs.
@@ -394,10 +459,19 @@ fn read_beside(uri: &str, buffer: usize, path: &Path) -> Result<Vec<u8>, String>
 /// by a plain relative URI (no `..`, no absolute path, no `data:`: a runtime must not read
 /// arbitrary files because a downloaded asset names them).
 pub fn load_buffers(gltf: &gltf::Gltf, path: &Path) -> Result<Vec<Vec<u8>>, String> {
+    buffers_of(&gltf.document, || gltf.blob.clone(), path)
+}
+
+/// [`load_buffers`] of a document whose GLB BIN chunk `bin` gives (once per buffer that uses it).
+fn buffers_of(
+    doc: &gltf::Document,
+    mut bin: impl FnMut() -> Option<Vec<u8>>,
+    path: &Path,
+) -> Result<Vec<Vec<u8>>, String> {
     let mut out = Vec::new();
-    for b in gltf.document.buffers() {
+    for b in doc.buffers() {
         let data = match b.source() {
-            gltf::buffer::Source::Bin => gltf.blob.clone().ok_or_else(|| {
+            gltf::buffer::Source::Bin => bin().ok_or_else(|| {
                 format!("buffer {} uses a GLB BIN chunk that is missing", b.index())
             })?,
             gltf::buffer::Source::Uri(uri) => read_beside(uri, b.index(), path)?,
