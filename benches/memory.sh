@@ -9,6 +9,7 @@
 #   benches/memory.sh 1000        # the 1 GB clip: needs about 1 GB free in /dev/shm for the
 #                                 # input (plus the output) and the RAM of the conversion itself;
 #                                 # run it only on a machine nobody else is using
+#   BVH2GLTF_BIN=path benches/memory.sh 50   # measure that binary instead of building this tree
 #   JOBS=1 benches/memory.sh 200  # one thread (convert --jobs 1 when the binary has it, and
 #                                 # RAYON_NUM_THREADS=1)
 #
@@ -50,9 +51,14 @@ avail=$(df -Pk /dev/shm | awk 'NR == 2 { print $4 }')
 [ "$avail" -gt $((size * 1000 * 2)) ] || die "/dev/shm has only $((avail / 1000)) MB free; ${size} MB of input and its output need about twice that"
 
 cd "$root"
-echo "building the release binary (cargo build --release) ..." >&2
-cargo build --release --quiet || die "cargo build --release failed"
-bin=$root/target/release/bvh2gltf
+if [ -n "${BVH2GLTF_BIN:-}" ]; then
+  bin=$BVH2GLTF_BIN
+  [ -x "$bin" ] || die "BVH2GLTF_BIN=$bin is not an executable"
+else
+  echo "building the release binary (cargo build --release) ..." >&2
+  cargo build --release --quiet || die "cargo build --release failed"
+  bin=$root/target/release/bvh2gltf
+fi
 jobs_arg=()
 if [ -n "${JOBS:-}" ]; then
   export RAYON_NUM_THREADS=$JOBS
