@@ -13,13 +13,18 @@ use crate::model::{Bvh, Channel};
 pub fn rotation_of(channels: &[Channel], values: &[f64]) -> DQuat {
     let mut q = DQuat::IDENTITY;
     for (c, &v) in channels.iter().zip(values) {
-        let a = v.to_radians();
-        q *= match c {
-            Channel::Xrotation => DQuat::from_rotation_x(a),
-            Channel::Yrotation => DQuat::from_rotation_y(a),
-            Channel::Zrotation => DQuat::from_rotation_z(a),
+        let axis = match c {
+            Channel::Xrotation => 0,
+            Channel::Yrotation => 1,
+            Channel::Zrotation => 2,
             _ => continue,
         };
+        // glam's from_rotation_{x,y,z}, written out so that the sine and cosine of the half
+        // angle are taken in one place (one `sincos` call where the platform has it)
+        let (s, w) = (v.to_radians() * 0.5).sin_cos();
+        let mut xyz = [0.0; 3];
+        xyz[axis] = s;
+        q *= DQuat::from_xyzw(xyz[0], xyz[1], xyz[2], w);
     }
     q
 }
@@ -216,6 +221,37 @@ mod tests {
         let q = rotation_of(&[Channel::Xrotation, Channel::Zrotation], &[90.0, 90.0]);
         let v = q * DVec3::Y;
         assert!((v + DVec3::X).length() < 1e-12, "{v}");
+    }
+
+    #[test]
+    fn rotations_are_glams_axis_rotations_bit_for_bit() {
+        // rotation_of takes sine and cosine together (a `sincos` call on glibc); the reference
+        // takes each on its own (black_box keeps the compiler from pairing them), through glam.
+        use std::hint::black_box;
+        let separate = |axis: usize, a: f64| {
+            let h = a * 0.5;
+            let (s, c) = (black_box(h).sin(), black_box(h).cos());
+            match axis {
+                0 => DQuat::from_xyzw(s, 0.0, 0.0, c),
+                1 => DQuat::from_xyzw(0.0, s, 0.0, c),
+                _ => DQuat::from_xyzw(0.0, 0.0, s, c),
+            }
+        };
+        let mut rng = bvh2gltf_core::rng::Rng::new(11);
+        let axes = [Channel::Xrotation, Channel::Yrotation, Channel::Zrotation];
+        for _ in 0..300_000 {
+            let axis = rng.below(3);
+            // degrees as BVH files hold them: mostly within a turn, some far beyond
+            let deg = (rng.below(2_000_001) as f64 - 1_000_000.0)
+                * if rng.below(8) == 0 { 1e-1 } else { 3.6e-4 };
+            let got = rotation_of(&axes[axis..=axis], &[deg]);
+            let want = DQuat::IDENTITY * separate(axis, deg.to_radians());
+            assert_eq!(
+                got.to_array().map(f64::to_bits),
+                want.to_array().map(f64::to_bits),
+                "{deg} degrees about axis {axis}"
+            );
+        }
     }
 
     #[test]
