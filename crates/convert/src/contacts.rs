@@ -82,22 +82,85 @@ pub fn contacts(
 /// it stood at the contact's first frame, in BVH units. `positions[frame][k]` holds the
 /// position of `effectors[k]`.
 pub fn largest_slide(contacts: &[Contact], effectors: &[usize], positions: &[Vec<DVec3>]) -> f64 {
-    let mut worst = 0.0f64;
-    for c in contacts {
-        let Some(k) = effectors.iter().position(|&e| e == c.joint) else {
-            continue;
-        };
-        let Some(start) = positions.get(c.first).and_then(|p| p.get(k)) else {
-            continue;
-        };
-        for p in positions.iter().take(c.last + 1).skip(c.first) {
-            if let Some(q) = p.get(k) {
-                let d = (*q - *start).length();
-                worst = worst.max(if d.is_nan() { f64::INFINITY } else { d });
-            }
+    let mut meter = SlideMeter::new(contacts, effectors);
+    for (i, row) in positions.iter().enumerate() {
+        for (k, &p) in row.iter().enumerate() {
+            meter.add(i, k, p);
         }
     }
-    worst
+    meter.worst()
+}
+
+/// [`largest_slide`] fed one position at a time, frames in increasing order per effector, so
+/// that the positions need not be kept.
+#[derive(Clone, Debug)]
+pub struct SlideMeter {
+    /// Per effector slot: its contacts (first, last), by first frame.
+    spans: Vec<Vec<(usize, usize)>>,
+    /// Per effector slot: its first contact not yet over.
+    next: Vec<usize>,
+    /// Per effector slot and contact: where the effector stood at the contact's first frame.
+    start: Vec<Vec<DVec3>>,
+    worst: f64,
+}
+
+impl SlideMeter {
+    /// A meter of the `contacts` of `effectors` (slot `k` is `effectors[k]`).
+    pub fn new(contacts: &[Contact], effectors: &[usize]) -> SlideMeter {
+        let mut spans: Vec<Vec<(usize, usize)>> = effectors
+            .iter()
+            .map(|&e| {
+                contacts
+                    .iter()
+                    .filter(|c| c.joint == e)
+                    .map(|c| (c.first, c.last))
+                    .collect()
+            })
+            .collect();
+        // a joint watched twice counts in its first slot, as `largest_slide` always did
+        for k in 0..effectors.len() {
+            if effectors[..k].contains(&effectors[k]) {
+                spans[k].clear();
+            }
+        }
+        spans.iter_mut().for_each(|s| s.sort_unstable());
+        let start = spans.iter().map(|s| vec![DVec3::ZERO; s.len()]).collect();
+        SlideMeter {
+            next: vec![0; spans.len()],
+            spans,
+            start,
+            worst: 0.0,
+        }
+    }
+
+    /// The position `p` of slot `k`'s effector at `frame`.
+    pub fn add(&mut self, frame: usize, k: usize, p: DVec3) {
+        let Some(spans) = self.spans.get(k) else {
+            return;
+        };
+        let next = &mut self.next[k];
+        while spans.get(*next).is_some_and(|&(_, last)| last < frame) {
+            *next += 1;
+        }
+        for (x, &(first, last)) in spans.iter().enumerate().skip(*next) {
+            if first > frame {
+                break;
+            }
+            if frame > last {
+                continue;
+            }
+            if frame == first {
+                self.start[k][x] = p;
+            }
+            let d = (p - self.start[k][x]).length();
+            self.worst = self.worst.max(if d.is_nan() { f64::INFINITY } else { d });
+        }
+    }
+
+    /// The largest travel so far (BVH units).
+    pub fn worst(&self) -> f64 {
+        self.worst
+    }
 }
 
 #[cfg(test)]
@@ -117,6 +180,49 @@ mod tests {
                 vec![DVec3::ZERO, p]
             })
             .collect()
+    }
+
+    #[test]
+    fn the_slide_meter_finds_each_contacts_farthest_travel_from_its_start() {
+        // two effectors; slot 0 has two contacts, slot 1 one that overlaps them in time
+        let contacts = [
+            Contact {
+                joint: 7,
+                first: 2,
+                last: 4,
+            },
+            Contact {
+                joint: 9,
+                first: 0,
+                last: 9,
+            },
+            Contact {
+                joint: 7,
+                first: 6,
+                last: 8,
+            },
+        ];
+        let pos = |i: usize, k: usize| DVec3::new(i as f64 * (k + 1) as f64, 0.0, 0.0);
+        let mut meter = SlideMeter::new(&contacts, &[7, 9]);
+        for i in 0..12 {
+            for k in 0..2 {
+                meter.add(i, k, pos(i, k));
+            }
+        }
+        // slot 0: 2 units (frames 2..4 and 6..8, 1 per frame); slot 1: 9 frames x 2 = 18
+        assert_eq!(meter.worst(), 18.0);
+        let mut only_first = SlideMeter::new(&contacts[..1], &[7, 9]);
+        (0..12).for_each(|i| only_first.add(i, 0, pos(i, 0)));
+        assert_eq!(only_first.worst(), 2.0);
+        // a NaN position during a contact is the worst slide, not hidden
+        let mut nan = SlideMeter::new(&contacts[..1], &[7]);
+        nan.add(2, 0, DVec3::ZERO);
+        nan.add(3, 0, DVec3::NAN);
+        assert_eq!(nan.worst(), f64::INFINITY);
+        // positions outside every contact do not count
+        let mut outside = SlideMeter::new(&contacts[..1], &[7]);
+        (5..12).for_each(|i| outside.add(i, 0, pos(i, 0)));
+        assert_eq!(outside.worst(), 0.0);
     }
 
     #[test]

@@ -10,7 +10,7 @@ use glam::DVec3;
 use std::path::Path;
 
 use crate::animation::key_time;
-use crate::contacts::{contacts, largest_slide};
+use crate::contacts::{contacts, Contact, SlideMeter};
 use crate::error::{Error, Result};
 use crate::units::Conversion;
 use bvh2gltf_bvh::fk as skeleton;
@@ -125,11 +125,12 @@ pub fn compare_with(
     height: f64,
     ik: bool,
 ) -> Result<ErrorStats, String> {
-    compare_tracking(bvh, reference, rig, conv, height, ik, &[]).map(|(stats, _)| stats)
+    compare_tracking(bvh, reference, rig, conv, height, ik, &[], &[]).map(|(stats, _)| stats)
 }
 
-/// [`compare_with`], also returning the played positions (BVH space) of the `tracked` joints,
-/// `[frame][k]`.
+/// [`compare_with`], also measuring the largest slide (BVH units) of the `tracked` joints during
+/// their `contacts` as played (see [`SlideMeter`]).
+#[allow(clippy::too_many_arguments)]
 fn compare_tracking(
     bvh: &Bvh,
     reference: &[Vec<DVec3>],
@@ -138,28 +139,27 @@ fn compare_tracking(
     height: f64,
     ik: bool,
     tracked: &[usize],
-) -> Result<(ErrorStats, Vec<Vec<DVec3>>), String> {
+    found: &[Contact],
+) -> Result<(ErrorStats, f64), String> {
     let names: Vec<String> = bvh.joints.iter().map(|j| j.name.clone()).collect();
     let mut acc = ErrorAccumulator::default();
     // slot of each tracked joint (a joint may be tracked once)
     let mut slot = vec![None; bvh.joints.len()];
     for (k, &j) in tracked.iter().enumerate() {
         if let Some(s) = slot.get_mut(j) {
-            *s = Some(k);
+            if s.is_none() {
+                *s = Some(k);
+            }
         }
     }
-    let mut played: Vec<Vec<DVec3>> = if tracked.is_empty() {
-        Vec::new()
-    } else {
-        vec![vec![DVec3::ZERO; tracked.len()]; reference.len()]
-    };
+    let mut slide = SlideMeter::new(found, tracked);
     for_each_point(bvh, reference, rig, conv, ik, |i, j, err, got| {
         acc.add(err, i, j);
         if let Some(k) = slot.get(j).copied().flatten() {
-            played[i][k] = got;
+            slide.add(i, k, got);
         }
     })?;
-    Ok((acc.finish(height, conv.scale, &names), played))
+    Ok((acc.finish(height, conv.scale, &names), slide.worst()))
 }
 
 /// Plays `rig` back at every BVH frame time (as float32; with the IK pass when `ik`) and calls
@@ -383,32 +383,34 @@ pub fn measure_glb_against(
         path: path.to_path_buf(),
         message,
     };
-    let (sampler, played) =
-        compare_tracking(bvh, reference, &rig, conv, height, false, effectors).map_err(err)?;
-    let (ik, played_ik) = if rig.ik.is_empty() {
+    let found = if effectors.is_empty() {
+        Vec::new()
+    } else {
+        contacts(reference, effectors, conv, height, bvh.frame_time)
+    };
+    let (sampler, played_slide) =
+        compare_tracking(bvh, reference, &rig, conv, height, false, effectors, &found)
+            .map_err(err)?;
+    let (ik, ik_slide) = if rig.ik.is_empty() {
         (None, None)
     } else {
-        let (s, p) =
-            compare_tracking(bvh, reference, &rig, conv, height, true, effectors).map_err(err)?;
+        let (s, p) = compare_tracking(bvh, reference, &rig, conv, height, true, effectors, &found)
+            .map_err(err)?;
         (Some(s), Some(p))
     };
     let sliding = (!effectors.is_empty()).then(|| {
-        let found = contacts(reference, effectors, conv, height, bvh.frame_time);
-        let source: Vec<Vec<DVec3>> = reference
-            .iter()
-            .map(|r| {
-                effectors
-                    .iter()
-                    .map(|&j| r.get(j).copied().unwrap_or_default())
-                    .collect()
-            })
-            .collect();
-        let cm = |p: &[Vec<DVec3>]| largest_slide(&found, effectors, p) * conv.scale * 100.0;
+        let mut source = SlideMeter::new(&found, effectors);
+        for (i, r) in reference.iter().enumerate() {
+            for (k, &j) in effectors.iter().enumerate() {
+                source.add(i, k, r.get(j).copied().unwrap_or_default());
+            }
+        }
+        let cm = |d: f64| d * conv.scale * 100.0;
         Sliding {
             contacts: found.len(),
-            source_cm: cm(&source),
-            sampler_cm: cm(&played),
-            ik_cm: played_ik.as_deref().map(cm),
+            source_cm: cm(source.worst()),
+            sampler_cm: cm(played_slide),
+            ik_cm: ik_slide.map(cm),
         }
     });
     Ok(ErrorReport {
