@@ -383,3 +383,39 @@ fn features_output_keys_a_subset_of_frames_in_one_shared_accessor() {
     assert!(report.removed_pct > 0.0 && report.error.sampler.max_pct > 0.0);
     assert!(report.error.ik.is_none(), "no IK targets asked for");
 }
+
+/// The model's tracks are the same whether its local rotations come from the forward-kinematics
+/// pass that gives the world positions (`LocalRotations`) or are computed again.
+fn models_from_held_rotations_equal_those_computed_again(files: &[PathBuf]) {
+    use bvh2gltf_bvh::fk::Poses;
+    use bvh2gltf_convert::animation::{build, build_with, LocalRotations};
+    use bvh2gltf_convert::units::{Conversion, UpAxis};
+    assert!(!files.is_empty());
+    for f in files {
+        let text = std::fs::read(f).unwrap();
+        let bvh = bvh2gltf_bvh::parse(&text, &Default::default()).unwrap();
+        let (_, rows) = Poses::with_locals(&bvh, LocalRotations::keep(&bvh));
+        let held = LocalRotations::new(&bvh, rows);
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        // every frame, and every third
+        for kept in [
+            (0..bvh.frames).collect::<Vec<_>>(),
+            (0..bvh.frames).step_by(3).collect(),
+        ] {
+            let want = build(&bvh, &conv, &kept, "x", &[]);
+            let got = build_with(&bvh, &conv, &kept, "x", &[], Some(&held));
+            assert!(got == want, "{}: the models differ", f.display());
+        }
+    }
+}
+
+#[test]
+fn the_models_rotations_from_the_shared_pass_are_those_computed_again() {
+    models_from_held_rotations_equal_those_computed_again(&crate::util::samples());
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn the_models_rotations_from_the_shared_pass_are_those_computed_again_on_the_corpus() {
+    models_from_held_rotations_equal_those_computed_again(&crate::util::corpus());
+}

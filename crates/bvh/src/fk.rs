@@ -88,28 +88,60 @@ impl std::fmt::Debug for Poses {
 impl Poses {
     /// The poses of every frame of `bvh`.
     pub fn new(bvh: &Bvh) -> Poses {
+        Poses::with_locals(bvh, |_, _| ()).0
+    }
+
+    /// The poses of every frame of `bvh`, and per frame what `keep(frame, locals)` makes of the
+    /// frame's local transforms (`locals[joint]`, [`local_transform`]): the trigonometry of one
+    /// pass serves both.
+    pub fn with_locals<T: Send>(
+        bvh: &Bvh,
+        keep: impl Fn(usize, &[Transform]) -> T + Sync,
+    ) -> (Poses, Vec<T>) {
         use rayon::prelude::*;
         let n = bvh.joints.len();
         let roots: Vec<usize> = bvh.roots().collect();
-        let (root_world, world): (Vec<Vec<Transform>>, Vec<Vec<DVec3>>) = (0..bvh.frames)
+        let per_frame: Vec<(Vec<Transform>, Vec<DVec3>, T)> = (0..bvh.frames)
             .into_par_iter()
             .with_min_len(64)
             .map_init(
-                || Vec::with_capacity(n),
-                |wt: &mut Vec<Transform>, i| {
-                    world_transforms(bvh, bvh.frame(i), wt);
+                || (Vec::with_capacity(n), Vec::with_capacity(n)),
+                |(local, wt): &mut (Vec<Transform>, Vec<Transform>), i| {
+                    let frame = bvh.frame(i);
+                    local.clear();
+                    local.extend((0..n).map(|j| local_transform(bvh, j, frame)));
+                    wt.clear();
+                    for (j, l) in local.iter().enumerate() {
+                        let world = match bvh.joints[j].parent {
+                            Some(p) => wt[p].compose(l),
+                            None => *l,
+                        };
+                        wt.push(world);
+                    }
                     (
                         roots.iter().map(|&r| wt[r]).collect(),
                         wt.iter().map(|t| t.translation).collect(),
+                        keep(i, local),
                     )
                 },
             )
-            .unzip();
-        Poses {
-            roots,
-            root_world,
-            world,
+            .collect();
+        let mut root_world = Vec::with_capacity(per_frame.len());
+        let mut world = Vec::with_capacity(per_frame.len());
+        let mut kept = Vec::with_capacity(per_frame.len());
+        for (r, w, k) in per_frame {
+            root_world.push(r);
+            world.push(w);
+            kept.push(k);
         }
+        (
+            Poses {
+                roots,
+                root_world,
+                world,
+            },
+            kept,
+        )
     }
 
     /// Number of frames.

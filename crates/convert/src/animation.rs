@@ -14,7 +14,7 @@ use glam::{DMat4, DQuat, DVec3};
 
 use crate::effectors::Effector;
 use crate::units::Conversion;
-use bvh2gltf_bvh::fk::{local_transform, Transform};
+use bvh2gltf_bvh::fk::{local_transform, local_translation, Transform};
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_core::tree;
 use bvh2gltf_runtime::extras::{AnimationExtras, IkChainExtra};
@@ -129,6 +129,19 @@ pub fn gltf_local(bvh: &Bvh, conv: &Conversion, j: usize, i: usize) -> Transform
     }
 }
 
+/// The translation of [`gltf_local`] alone (no rotation computed).
+fn gltf_local_translation(bvh: &Bvh, conv: &Conversion, j: usize, i: usize) -> DVec3 {
+    let t = Transform {
+        rotation: DQuat::IDENTITY,
+        translation: local_translation(bvh, j, bvh.frame(i)),
+    };
+    if bvh.joints[j].parent.is_none() {
+        conv.root(&t).translation
+    } else {
+        conv.child(&t).translation
+    }
+}
+
 /// Rest-pose local transform of joint `j` in glTF space (OFFSET, no rotation).
 pub fn gltf_rest(bvh: &Bvh, conv: &Conversion, j: usize) -> Transform {
     let t = Transform {
@@ -173,6 +186,59 @@ fn rotation_track(node: usize, qs: impl Iterator<Item = DQuat>) -> Track {
         property: Property::Rotation,
         times: 0,
         values,
+    }
+}
+
+/// Every frame's local rotations of the joints that have a parent (their glTF local rotations,
+/// [`gltf_local`]), kept from the forward-kinematics pass that also gives the world positions
+/// (see [`LocalRotations::keep`]), so the model's tracks need no trigonometry of their own.
+#[derive(Clone, Debug, Default)]
+pub struct LocalRotations {
+    /// Per joint its column in a row (None for roots).
+    slot: Vec<Option<usize>>,
+    /// `rows[frame][slot]`.
+    rows: Vec<Vec<DQuat>>,
+}
+
+impl LocalRotations {
+    /// The most joint-frames held (32 bytes each: 32 MiB), so that a long clip's peak memory
+    /// does not grow by them.
+    pub const MAX_HELD: usize = 1 << 20;
+
+    /// What [`bvh2gltf_bvh::fk::Poses::with_locals`] keeps of a frame for these rotations.
+    pub fn keep(bvh: &Bvh) -> impl Fn(usize, &[Transform]) -> Vec<DQuat> + Sync + '_ {
+        move |_, locals| {
+            bvh.joints
+                .iter()
+                .zip(locals)
+                .filter(|(joint, _)| joint.parent.is_some())
+                .map(|(_, l)| l.rotation)
+                .collect()
+        }
+    }
+
+    /// The rotations from the rows [`LocalRotations::keep`] made, frame by frame.
+    pub fn new(bvh: &Bvh, rows: Vec<Vec<DQuat>>) -> LocalRotations {
+        let mut next = 0;
+        let slot = bvh
+            .joints
+            .iter()
+            .map(|j| {
+                j.parent.map(|_| {
+                    next += 1;
+                    next - 1
+                })
+            })
+            .collect();
+        LocalRotations { slot, rows }
+    }
+
+    /// The local rotation of joint `j` at every frame of `kept`, if all are held (not for a root).
+    fn of(&self, j: usize, kept: &[usize]) -> Option<Vec<DQuat>> {
+        let s = (*self.slot.get(j)?)?;
+        kept.iter()
+            .map(|&i| self.rows.get(i)?.get(s).copied())
+            .collect()
     }
 }
 
@@ -232,28 +298,26 @@ pub fn ik_target_for(nodes: &[Node], e: &Effector) -> (String, IkChainExtra) {
     (target_name, extra)
 }
 
-/// Joint `j`'s node (static transform) and its rotation and translation tracks over `kept`.
-fn joint_tracks(bvh: &Bvh, conv: &Conversion, kept: &[usize], j: usize) -> (Node, Vec<Track>) {
+/// Joint `j`'s node (static transform) and its rotation and translation tracks over `kept`, its
+/// local rotations taken from `cached` when it holds them.
+fn joint_tracks(
+    bvh: &Bvh,
+    conv: &Conversion,
+    kept: &[usize],
+    j: usize,
+    cached: Option<&LocalRotations>,
+) -> (Node, Vec<Track>) {
     let joint = &bvh.joints[j];
     let rest = gltf_rest(bvh, conv, j);
     let rot_animated = joint.has_rotation() && varies(bvh, j, kept, false);
     let pos_animated = joint.has_position() && varies(bvh, j, kept, true);
-    // The local transform at every kept frame, computed once (all of them only if animated).
-    let locals: Vec<Transform> = if rot_animated || pos_animated {
-        kept.iter().map(|&i| gltf_local(bvh, conv, j, i)).collect()
-    } else {
-        kept.first()
-            .map(|&i| gltf_local(bvh, conv, j, i))
-            .into_iter()
-            .collect()
-    };
     let mut node = Node {
         name: joint.name.clone(),
         parent: joint.parent,
         translation: vec32(rest.translation),
         rotation: quat32(rest.rotation),
     };
-    if let Some(f) = locals.first() {
+    if let Some(f) = kept.first().map(|&i| gltf_local(bvh, conv, j, i)) {
         if joint.has_rotation() && !rot_animated {
             node.rotation = quat32(f.rotation);
         }
@@ -263,10 +327,20 @@ fn joint_tracks(bvh: &Bvh, conv: &Conversion, kept: &[usize], j: usize) -> (Node
     }
     let mut tracks = Vec::new();
     if rot_animated {
-        tracks.push(rotation_track(j, locals.iter().map(|t| t.rotation)));
+        tracks.push(match cached.and_then(|c| c.of(j, kept)) {
+            Some(rotations) => rotation_track(j, rotations.into_iter()),
+            None => rotation_track(
+                j,
+                kept.iter().map(|&i| gltf_local(bvh, conv, j, i).rotation),
+            ),
+        });
     }
     if pos_animated {
-        tracks.push(translation_track(j, locals.iter().map(|t| t.translation)));
+        tracks.push(translation_track(
+            j,
+            kept.iter()
+                .map(|&i| gltf_local_translation(bvh, conv, j, i)),
+        ));
     }
     (node, tracks)
 }
@@ -277,6 +351,18 @@ fn joint_tracks(bvh: &Bvh, conv: &Conversion, kept: &[usize], j: usize) -> (Node
 /// `<effector>_ik_target`) keyed at the same times with the effector's pose relative to the root,
 /// and the animation's `extras.bvh2gltf.ik` lists effector, chain, target node and solver.
 pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str, ik: &[Effector]) -> Model {
+    build_with(bvh, conv, kept, name, ik, None)
+}
+
+/// [`build`] with the local rotations already computed (see [`LocalRotations`]), when given.
+pub fn build_with(
+    bvh: &Bvh,
+    conv: &Conversion,
+    kept: &[usize],
+    name: &str,
+    ik: &[Effector],
+    cached: Option<&LocalRotations>,
+) -> Model {
     use rayon::prelude::*;
     let n = bvh.joints.len();
     let mut rest_world: Vec<Transform> = Vec::with_capacity(n);
@@ -290,7 +376,7 @@ pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str, ik: &[Eff
     // Each joint's node and tracks on its own (joints on all cores, in joint order).
     let per_joint: Vec<(Node, Vec<Track>)> = (0..n)
         .into_par_iter()
-        .map(|j| joint_tracks(bvh, conv, kept, j))
+        .map(|j| joint_tracks(bvh, conv, kept, j, cached))
         .collect();
     let mut nodes = Vec::with_capacity(n);
     let mut tracks = Vec::new();

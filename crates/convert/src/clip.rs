@@ -247,6 +247,20 @@ impl Source<'_> {
     pub fn poses(&self) -> &Poses {
         self.poses.get_or_init(|| Poses::new(&self.bvh))
     }
+
+    /// [`Source::poses`], computed now with per frame what `keep` makes of the frame's local
+    /// transforms (see [`Poses::with_locals`]); None when the poses were already computed.
+    pub fn poses_with<T: Send>(
+        &self,
+        keep: impl Fn(usize, &[bvh2gltf_bvh::fk::Transform]) -> T + Sync,
+    ) -> Option<Vec<T>> {
+        if self.poses.get().is_some() {
+            return None;
+        }
+        let (poses, kept) = Poses::with_locals(&self.bvh, keep);
+        self.poses.set(poses).ok()?;
+        Some(kept)
+    }
 }
 
 /// The most channel values a resampled clip may hold (`--fps` far above the source's rate

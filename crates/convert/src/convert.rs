@@ -371,6 +371,12 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
             bounded: Some(out.stats),
         });
     }
+    // the local rotations of the model come from the pass that gives the world positions, on
+    // clips whose rotations fit in a few tens of MB (a long clip computes them again instead)
+    let cached = (bvh.frames * bvh.joints.len() <= animation::LocalRotations::MAX_HELD)
+        .then(|| src.poses_with(animation::LocalRotations::keep(bvh)))
+        .flatten()
+        .map(|rows| animation::LocalRotations::new(bvh, rows));
     let kept = keys::select(
         bvh,
         src.poses(),
@@ -381,7 +387,8 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
         height,
     );
     let ik: &[Effector] = if settings.ik_targets { &effectors } else { &[] };
-    let model = animation::build(bvh, &conversion, &kept, name, ik);
+    let model = animation::build_with(bvh, &conversion, &kept, name, ik, cached.as_ref());
+    drop(cached);
     Ok(Prepared {
         model,
         kept,
