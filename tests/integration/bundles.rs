@@ -6,7 +6,7 @@ use std::path::Path;
 
 use bvh2gltf_runtime::Rig;
 
-use crate::clips::played;
+use crate::clips::farthest_from_own_file;
 use crate::util::project::{sample, text, Project, CONFIG};
 
 /// `in/hero/{walk,jump,wave}.bvh` (one skeleton) and `in/solo/mixed.bvh` (another one).
@@ -124,7 +124,6 @@ fn a_bundle_is_one_output_whose_clips_play_as_their_own_files() {
     assert!(m["entries"]["hero/walk.glb"].is_null());
     // every clip plays as the same input converted on its own, and exactly (keys = all) against
     // its BVH
-    let bytes = std::fs::read(&file).unwrap();
     for (k, n) in names.iter().enumerate() {
         let input = p.path(&format!("in/hero/{n}.bvh"));
         let own = format!("own/{n}.glb");
@@ -138,17 +137,7 @@ fn a_bundle_is_one_output_whose_clips_play_as_their_own_files() {
         ]);
         assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
         let bvh = bvh2gltf_convert::convert::read_bvh(&input, false).unwrap();
-        let in_bundle = Rig::from_slice_clip(&bytes, &file, k).unwrap();
-        let alone = Rig::load(&p.path(&own)).unwrap();
-        let (a, b) = (
-            played(&in_bundle, bvh.frames, bvh.frame_time),
-            played(&alone, bvh.frames, bvh.frame_time),
-        );
-        let worst = a
-            .iter()
-            .zip(&b)
-            .flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (*p - *q).length()))
-            .fold(0.0f64, f64::max);
+        let worst = farthest_from_own_file(&file, k, &p.path(&own), &bvh);
         assert!(
             worst < 1.7e-6,
             "{n}: plays {worst} m away from its own file"
@@ -494,7 +483,6 @@ fn compressed_bundles_keep_every_clip_within_its_bound() {
             .map(|l| serde_json::from_slice(l).unwrap())
             .collect();
         let file = p.path("out/hero.glb");
-        let bytes = std::fs::read(&file).unwrap();
         let doc = glb_json(&file);
         assert!(
             doc["extensionsUsed"]
@@ -527,21 +515,7 @@ fn compressed_bundles_keep_every_clip_within_its_bound() {
                     ]);
                     assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
                     let bvh = bvh2gltf_convert::convert::read_bvh(&input, false).unwrap();
-                    let a = played(
-                        &Rig::from_slice_clip(&bytes, &file, k).unwrap(),
-                        bvh.frames,
-                        bvh.frame_time,
-                    );
-                    let b = played(
-                        &Rig::load(&p.path(&own)).unwrap(),
-                        bvh.frames,
-                        bvh.frame_time,
-                    );
-                    let worst = a
-                        .iter()
-                        .zip(&b)
-                        .flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (*p - *q).length()))
-                        .fold(0.0f64, f64::max);
+                    let worst = farthest_from_own_file(&file, k, &p.path(&own), &bvh);
                     assert!(worst < 1.7e-6, "{n}: {worst} m from its own file");
                 }
             }

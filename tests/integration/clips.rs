@@ -250,6 +250,28 @@ pub(crate) fn played(
         .collect()
 }
 
+/// The largest distance (m) between the nodes of clip `clip` of `file` and those of the clip's
+/// own file `own`, both played at every frame time of `bvh`.
+pub(crate) fn farthest_from_own_file(
+    file: &std::path::Path,
+    clip: usize,
+    own: &std::path::Path,
+    bvh: &bvh2gltf_bvh::Bvh,
+) -> f64 {
+    use bvh2gltf_runtime::Rig;
+    let bytes = std::fs::read(file).unwrap();
+    let in_file = Rig::from_slice_clip(&bytes, file, clip).unwrap();
+    let alone = Rig::load(own).unwrap();
+    let (a, b) = (
+        played(&in_file, bvh.frames, bvh.frame_time),
+        played(&alone, bvh.frames, bvh.frame_time),
+    );
+    a.iter()
+        .zip(&b)
+        .flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (*p - *q).length()))
+        .fold(0.0f64, f64::max)
+}
+
 #[test]
 fn several_clips_go_into_one_file_and_each_plays_as_in_its_own() {
     use bvh2gltf_runtime::Rig;
@@ -303,16 +325,7 @@ fn several_clips_go_into_one_file_and_each_plays_as_in_its_own() {
                 .unwrap();
             let path = p.path("out/hero.glb");
             let in_file = Rig::from_slice_clip(&merged, &path, k).unwrap();
-            let alone = Rig::load(&p.path(&own)).unwrap();
-            let (a, b) = (
-                played(&in_file, bvh.frames, bvh.frame_time),
-                played(&alone, bvh.frames, bvh.frame_time),
-            );
-            let worst = a
-                .iter()
-                .zip(&b)
-                .flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (*p - *q).length()))
-                .fold(0.0f64, f64::max);
+            let worst = farthest_from_own_file(&path, k, &p.path(&own), &bvh);
             // the same float32 values, but a constant the clip kept in a node is a one-key track
             // in the joined file, and the runtime normalizes sampled rotations (not node ones):
             // rounding apart (1e-6 of the 1.7 m height), the clip plays as in its own file
