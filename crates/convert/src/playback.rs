@@ -85,16 +85,40 @@ pub fn quantize(q: DQuat, near: Option<DQuat>) -> QKey {
         let hi = lo.saturating_add(1);
         grid[k] = [(lo, decode_i16(lo) as f64), (hi, decode_i16(hi) as f64)];
     }
+    let value_of = |mask: u32| {
+        let v = |k: usize| grid[k][((mask >> k) & 1) as usize].1;
+        DQuat::from_xyzw(v(0), v(1), v(2), v(3))
+    };
+    let cost_of = |value: DQuat, len2: f64| {
+        let dir = value / len2.sqrt();
+        2.0 * (dir - q).length() + (len2 - 1.0).abs()
+    };
+    // The cost of the mask rounding each component to its nearer neighbour bounds the minimum;
+    // a mask whose unit-length error alone exceeds it cannot be the first minimum (the
+    // direction term is >= 0 and float addition is monotone), so its direction is not computed.
+    let near_mask = (0..4).fold(0u32, |m, k| {
+        let [(_, lo), (_, hi)] = grid[k];
+        m | (((hi - comps[k]).abs() < (comps[k] - lo).abs()) as u32) << k
+    });
+    let nearest = value_of(near_mask);
+    let near_len2 = nearest.length_squared();
+    let bound = if near_len2 > 0.0 {
+        cost_of(nearest, near_len2)
+    } else {
+        f64::INFINITY
+    };
     let mut best: Option<(f64, u32)> = None;
     for mask in 0..16u32 {
-        let v = |k: usize| grid[k][((mask >> k) & 1) as usize].1;
-        let value = DQuat::from_xyzw(v(0), v(1), v(2), v(3));
+        let value = value_of(mask);
         let len2 = value.length_squared();
-        if len2 <= 0.0 {
+        if len2 <= 0.0 || (len2 - 1.0).abs() > bound {
             continue;
         }
-        let dir = value / len2.sqrt();
-        let cost = 2.0 * (dir - q).length() + (len2 - 1.0).abs();
+        let cost = if mask == near_mask {
+            bound
+        } else {
+            cost_of(value, len2)
+        };
         if best.as_ref().is_none_or(|(c, _)| cost < *c) {
             best = Some((cost, mask));
         }
@@ -227,6 +251,78 @@ mod tests {
         assert!((k.value.length() - 1.0).abs() < 4e-5);
         assert!(k.code.iter().all(|&c| c > -32768));
         assert!(k.negated().negated() == k);
+    }
+
+    /// [`quantize`] as it was before masks were skipped: every mask's cost, first minimum.
+    fn quantize_all_masks(q: DQuat, near: Option<DQuat>) -> QKey {
+        let mut q = q.normalize();
+        if !q.is_finite() {
+            q = DQuat::IDENTITY;
+        }
+        if near.is_some_and(|n| n.dot(q) < 0.0) {
+            q = -q;
+        }
+        let comps = [q.x, q.y, q.z, q.w];
+        let mut grid = [[(0i16, 0.0f64); 2]; 4];
+        for k in 0..4 {
+            let lo = (comps[k] * 32767.0).floor().clamp(-32767.0, 32767.0) as i16;
+            let hi = lo.saturating_add(1);
+            grid[k] = [(lo, decode_i16(lo) as f64), (hi, decode_i16(hi) as f64)];
+        }
+        let mut best: Option<(f64, u32)> = None;
+        for mask in 0..16u32 {
+            let v = |k: usize| grid[k][((mask >> k) & 1) as usize].1;
+            let value = DQuat::from_xyzw(v(0), v(1), v(2), v(3));
+            let len2 = value.length_squared();
+            if len2 <= 0.0 {
+                continue;
+            }
+            let dir = value / len2.sqrt();
+            let cost = 2.0 * (dir - q).length() + (len2 - 1.0).abs();
+            if best.as_ref().is_none_or(|(c, _)| cost < *c) {
+                best = Some((cost, mask));
+            }
+        }
+        let code =
+            best.map(|(_, mask)| [0, 1, 2, 3].map(|k| grid[k][((mask >> k) & 1) as usize].0));
+        let mut key = QKey::from_code(code.unwrap_or([0, 0, 0, 32767]));
+        if let Some(n) = near {
+            if n.dot(key.value) < 0.0 {
+                key = key.negated();
+            }
+        }
+        key
+    }
+
+    #[test]
+    fn skipping_masks_keeps_every_quantized_key() {
+        let mut rng = bvh2gltf_core::rng::Rng::new(7u64);
+        let mut r = || rng.signed_unit();
+        for i in 0..400_000 {
+            // random rotations, some near the axes and on grid points, some tiny or huge
+            let mut c = [r(), r(), r(), r()];
+            if i % 5 == 0 {
+                c[i % 4] = 0.0;
+            }
+            if i % 7 == 0 {
+                c = c.map(|x| (x * 32767.0).round() / 32767.0);
+            }
+            let scale = [1.0, 1e-3, 1e3][i % 3];
+            let q = DQuat::from_xyzw(c[0] * scale, c[1] * scale, c[2] * scale, c[3] * scale);
+            let near = (i % 2 == 0).then(|| DQuat::from_xyzw(r(), r(), r(), r()));
+            assert_eq!(
+                quantize(q, near),
+                quantize_all_masks(q, near),
+                "{q} near {near:?}"
+            );
+        }
+        for q in [
+            DQuat::IDENTITY,
+            -DQuat::IDENTITY,
+            DQuat::from_xyzw(0.5, 0.5, 0.5, 0.5),
+        ] {
+            assert_eq!(quantize(q, None), quantize_all_masks(q, None));
+        }
     }
 
     #[test]
