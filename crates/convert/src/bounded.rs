@@ -42,7 +42,7 @@ use rayon::prelude::*;
 use crate::animation::{self, key_time, Clip, Model, Property, RotationEncoding, Track};
 use crate::contacts::Contact;
 use crate::effectors::Effector;
-use crate::playback::{self, quantize, QKey, Runtime};
+use crate::playback::{self, quantize, QKey};
 use crate::units::Conversion;
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_core::tree;
@@ -296,8 +296,8 @@ impl Source {
     fn new(bvh: &Bvh, conv: &Conversion) -> Source {
         let n = bvh.joints.len();
         let frames = bvh.frames;
-        let mut rot = vec![Vec::with_capacity(frames); n];
-        let mut pos = vec![Vec::with_capacity(frames); n];
+        let mut rot: Vec<Vec<DQuat>> = (0..n).map(|_| Vec::with_capacity(frames)).collect();
+        let mut pos: Vec<Vec<DVec3>> = (0..n).map(|_| Vec::with_capacity(frames)).collect();
         let mut world = Vec::with_capacity(frames * n);
         let mut wrot = Vec::with_capacity(frames * n);
         let mut wt: Vec<bvh2gltf_core::Transform> = Vec::with_capacity(n);
@@ -666,86 +666,90 @@ impl<'a> Pose<'a> {
     }
 
     /// The full check under both runtime models: the largest world error of each (normalized,
-    /// raw) and every (frame, joint) pair above `limit` under either.
+    /// raw) and every (frame, joint) pair above `limit` under either (normalized ones first).
     fn check(&self, src: &Source, limit: f64) -> (f64, f64, Vec<(usize, usize)>) {
-        let (en, mut over) = self.max_error(src, Runtime::Normalized, limit);
-        let (er, over_raw) = self.max_error(src, Runtime::Raw, limit);
-        over.extend(over_raw);
-        (en, er, over)
-    }
-
-    /// Largest world error over all frames and joints under a runtime model, and the
-    /// (frame, joint) pairs above `limit`.
-    fn max_error(&self, src: &Source, runtime: Runtime, limit: f64) -> (f64, Vec<(usize, usize)>) {
         let n = src.n;
-        let per_frame =
-            |cursors: &mut Vec<[playback::Cursor; 2]>, i: usize| -> (f64, Vec<(usize, usize)>) {
-                cursors.resize(n, [playback::Cursor::default(); 2]);
-                let mut over = Vec::new();
-                // both models at the frame's float32 time, where its keys are (a player that
-                // samples between, e.g. at the exact f64 frame time of a clip over 512 s long,
-                // sees a jump of the motion across that gap too; no key set changes that)
-                let t = src.times[i] as f64;
-                let mut wm: Vec<glam::DMat3> = Vec::with_capacity(n);
-                let mut wp: Vec<DVec3> = Vec::with_capacity(n);
-                let mut worst = 0.0f64;
-                for (j, cur) in cursors.iter_mut().enumerate() {
-                    let q = match &self.rot_track[j] {
-                        None => self.rot_static[j],
-                        Some((times, keys)) => {
-                            let (k, u) = cur[0].locate(times, t);
-                            let a = keys[k].value;
-                            if u == 0.0 {
-                                match runtime {
-                                    Runtime::Normalized => a.normalize(),
-                                    Runtime::Raw => a,
-                                }
-                            } else {
-                                let b = keys[k + 1].value;
-                                match runtime {
-                                    Runtime::Normalized => playback::slerp_norm(a, b, u),
-                                    Runtime::Raw => playback::slerp_raw(a, b, u),
-                                }
-                            }
+        let per_frame = |s: &mut CheckScratch, i: usize| -> FrameCheck {
+            s.cursors.resize(n, [playback::Cursor::default(); 2]);
+            for m in 0..2 {
+                s.wm[m].clear();
+                s.wp[m].clear();
+            }
+            let mut over = [Vec::new(), Vec::new()];
+            // both models at the frame's float32 time, where its keys are (a player that
+            // samples between, e.g. at the exact f64 frame time of a clip over 512 s long,
+            // sees a jump of the motion across that gap too; no key set changes that)
+            let t = src.times[i] as f64;
+            let mut worst = [0.0f64; 2];
+            for (j, cur) in s.cursors.iter_mut().enumerate() {
+                // [normalized, raw]
+                let q = match &self.rot_track[j] {
+                    None => [self.rot_static[j]; 2],
+                    Some((times, keys)) => {
+                        let (k, u) = cur[0].locate(times, t);
+                        let a = keys[k].value;
+                        if u == 0.0 {
+                            [a.normalize(), a]
+                        } else {
+                            let b = keys[k + 1].value;
+                            [playback::slerp_norm(a, b, u), playback::slerp_raw(a, b, u)]
                         }
-                    };
-                    let tr = match &self.pos_track[j] {
-                        None => self.pos_static[j],
-                        Some((times, keys)) => {
-                            let (k, u) = cur[1].locate(times, t);
-                            let a = d3(keys[k]);
-                            if u == 0.0 {
-                                a
-                            } else {
-                                a + (d3(keys[k + 1]) - a) * u
-                            }
+                    }
+                };
+                let tr = match &self.pos_track[j] {
+                    None => self.pos_static[j],
+                    Some((times, keys)) => {
+                        let (k, u) = cur[1].locate(times, t);
+                        let a = d3(keys[k]);
+                        if u == 0.0 {
+                            a
+                        } else {
+                            a + (d3(keys[k + 1]) - a) * u
                         }
-                    };
-                    let m = match runtime {
-                        Runtime::Normalized => glam::DMat3::from_quat(q),
-                        Runtime::Raw => playback::matrix_raw(q),
-                    };
-                    let (m, p) = match src.parent[j] {
-                        Some(par) => (wm[par] * m, wp[par] + wm[par] * tr),
-                        None => (m, tr),
+                    }
+                };
+                let local = [glam::DMat3::from_quat(q[0]), playback::matrix_raw(q[1])];
+                for (m, local) in local.into_iter().enumerate() {
+                    let (wm, wp) = (&mut s.wm[m], &mut s.wp[m]);
+                    let (mm, p) = match src.parent[j] {
+                        Some(par) => (wm[par] * local, wp[par] + wm[par] * tr),
+                        None => (local, tr),
                     };
                     let e = (p - src.world[i * n + j]).length();
-                    worst = worst.max(e);
+                    worst[m] = worst[m].max(e);
                     if e.is_nan() || e > limit {
-                        over.push((i, j));
+                        over[m].push((i, j));
                     }
-                    wm.push(m);
+                    wm.push(mm);
                     wp.push(p);
                 }
-                (worst, over)
-            };
-        let per: Vec<(f64, Vec<(usize, usize)>)> = (0..src.frames)
+            }
+            (worst, over)
+        };
+        let per: Vec<FrameCheck> = (0..src.frames)
             .into_par_iter()
-            .map_init(Vec::new, per_frame)
+            .map_init(CheckScratch::default, per_frame)
             .collect();
-        let worst = per.iter().fold(0.0f64, |a, p| a.max(p.0));
-        (worst, per.into_iter().flat_map(|p| p.1).collect())
+        let en = per.iter().fold(0.0f64, |a, p| a.max(p.0[0]));
+        let er = per.iter().fold(0.0f64, |a, p| a.max(p.0[1]));
+        let mut over: Vec<(usize, usize)> =
+            per.iter().flat_map(|p| p.1[0].iter().copied()).collect();
+        over.extend(per.iter().flat_map(|p| p.1[1].iter().copied()));
+        (en, er, over)
     }
+}
+
+/// One frame's result of [`Pose::check`] per runtime model (normalized, raw): the largest
+/// error and the joints over the limit.
+type FrameCheck = ([f64; 2], [Vec<(usize, usize)>; 2]);
+
+/// Per-thread buffers of [`Pose::check`]: key cursors and the world transforms of one frame
+/// under each runtime model.
+#[derive(Default)]
+struct CheckScratch {
+    cursors: Vec<[playback::Cursor; 2]>,
+    wm: [Vec<glam::DMat3>; 2],
+    wp: [Vec<DVec3>; 2],
 }
 
 /// Compensated local rotation targets of joint `j` and its placed points, given the played
@@ -1087,9 +1091,13 @@ fn fit_joint(
 ) -> (Vec<Plan>, JointPlay) {
     let f = src.frames;
     let seeded = (1..f).any(|i| forced[i]);
-    let (wpr, wpp): (Vec<DQuat>, Vec<DVec3>) = match src.parent[j] {
-        Some(p) => (played[p].rot.clone(), played[p].pos.clone()),
-        None => (vec![DQuat::IDENTITY; f], vec![DVec3::ZERO; f]),
+    let root_frame;
+    let (wpr, wpp): (&[DQuat], &[DVec3]) = match src.parent[j] {
+        Some(p) => (&played[p].rot, &played[p].pos),
+        None => {
+            root_frame = (vec![DQuat::IDENTITY; f], vec![DVec3::ZERO; f]);
+            (&root_frame.0, &root_frame.1)
+        }
     };
     let mut plans = Vec::new();
     // translation
@@ -1144,7 +1152,7 @@ fn fit_joint(
             plans.push(Plan::StaticRot(j, c));
             vec![dq(c).normalize(); f]
         } else {
-            let mut curve = rot_curve(src, j, &wpr, &pos, budget, cap);
+            let mut curve = rot_curve(src, j, wpr, &pos, budget, cap);
             let mean = curve
                 .target
                 .iter()
