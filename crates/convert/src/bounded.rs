@@ -364,6 +364,28 @@ trait Curve: Sync {
     fn tangent(&self, base: &Self::K, i: usize) -> DVec3;
     fn retract(&self, base: &Self::K, y: DVec3) -> Self::K;
     fn err(&self, a: &Self::K, b: &Self::K, u: f64, i: usize) -> f64;
+    /// Whether two keys are the same bit for bit.
+    fn same(a: &Self::K, b: &Self::K) -> bool;
+    /// Whether the curve reads the same values at frame `i` as `old` does, bit for bit.
+    fn same_frame(&self, old: &Self, i: usize) -> bool;
+}
+
+/// Bitwise equality of float slices.
+fn same_bits(a: &[f64], b: &[f64]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
+/// Bitwise equality of vector slices.
+fn same_vecs(a: &[DVec3], b: &[DVec3]) -> bool {
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|(x, y)| x.to_array().map(f64::to_bits) == y.to_array().map(f64::to_bits))
+}
+
+/// Bitwise equality of two quaternions.
+fn same_quat(a: DQuat, b: DQuat) -> bool {
+    a.to_array().map(f64::to_bits) == b.to_array().map(f64::to_bits)
 }
 
 /// A rotation track against compensated targets: the error at frame `i` of a played local
@@ -433,6 +455,29 @@ impl Curve for RotCurve {
     fn err(&self, a: &QKey, b: &QKey, u: f64, i: usize) -> f64 {
         self.err_of(i, playback::slerp_norm(a.value, b.value, u))
     }
+    fn same(a: &QKey, b: &QKey) -> bool {
+        a.code == b.code && same_quat(a.value, b.value)
+    }
+    fn same_frame(&self, old: &RotCurve, i: usize) -> bool {
+        same_quat(self.target[i], old.target[i]) && self.same_frame_but_target(old, i)
+    }
+}
+
+impl RotCurve {
+    /// [`Curve::same_frame`] but for the target rotation.
+    fn same_frame_but_target(&self, old: &RotCurve, i: usize) -> bool {
+        let (k, m) = (self.points, self.look.len());
+        if k != old.points || self.look != old.look {
+            return false;
+        }
+        let (pk, pm) = (i * k..(i + 1) * k, i * m..(i + 1) * m);
+        same_vecs(&self.o[pk.clone()], &old.o[pk.clone()])
+            && same_vecs(&self.r[pk.clone()], &old.r[pk.clone()])
+            && same_bits(&self.allow[pk.clone()], &old.allow[pk])
+            && same_vecs(&self.look_q[pm.clone()], &old.look_q[pm.clone()])
+            && same_bits(&self.look_len[pm.clone()], &old.look_len[pm.clone()])
+            && same_bits(&self.look_allow[pm.clone()], &old.look_allow[pm])
+    }
 }
 
 /// A translation track against compensated targets (the joint's world position error).
@@ -466,19 +511,91 @@ impl Curve for PosCurve {
         let p = if u == 0.0 { a } else { a + (d3(*b) - a) * u };
         (p - self.target[i]).length() - self.allow[i]
     }
+    fn same(a: &[f32; 3], b: &[f32; 3]) -> bool {
+        a.map(f32::to_bits) == b.map(f32::to_bits)
+    }
+    fn same_frame(&self, old: &PosCurve, i: usize) -> bool {
+        same_vecs(&self.target[i..=i], &old.target[i..=i])
+            && self.allow[i].to_bits() == old.allow[i].to_bits()
+    }
 }
 
 /// Greedy forward keying with free key values (see the module docs). Returns key frames and values.
 fn greedy<C: Curve>(c: &C, times: &[f32], forced: &[bool]) -> (Vec<usize>, Vec<C::K>) {
+    greedy_replay(c, times, forced, None, &mut Vec::new())
+}
+
+/// One step of [`greedy`] as taken: from the key at frame `a` (value `va`, after a segment of
+/// `len` frames) to the key at frame `b` (value `vb`), having read the curve at frames up to
+/// `reach` (and none at or before `a`).
+#[derive(Clone, Copy, Debug)]
+struct Step<K> {
+    a: usize,
+    va: K,
+    len: usize,
+    b: usize,
+    vb: K,
+    reach: usize,
+}
+
+/// The steps of an earlier [`greedy`] run on the same times and forced frames, and per frame
+/// the count of frames before it whose curve values changed since (`dirty[i]`, `f + 1` long).
+struct Replay<'a, K> {
+    steps: &'a [Step<K>],
+    dirty: &'a [usize],
+}
+
+/// `dirty` counts of [`Replay`] for `new` against the curve `old` an earlier run read.
+fn dirty_counts<C: Curve>(new: &C, old: &C, f: usize) -> Vec<usize> {
+    let mut d = Vec::with_capacity(f + 1);
+    d.push(0);
+    for i in 0..f {
+        let x = d[i] + usize::from(!new.same_frame(old, i));
+        d.push(x);
+    }
+    d
+}
+
+/// [`greedy`], taking a step of an earlier run as it was wherever it starts from the same key
+/// after the same segment length and every frame it read is unchanged (the step is a function
+/// of exactly those); records its steps in `steps`.
+fn greedy_replay<C: Curve>(
+    c: &C,
+    times: &[f32],
+    forced: &[bool],
+    replay: Option<Replay<'_, C::K>>,
+    steps: &mut Vec<Step<C::K>>,
+) -> (Vec<usize>, Vec<C::K>) {
     let f = times.len();
+    steps.clear();
     let mut frames = vec![0];
     let mut keys = vec![c.pin(0, None)];
     let mut a = 0;
     let mut tang: Vec<DVec3> = Vec::new();
     let mut last_len = 1;
+    let mut next_old = 0;
     while a + 1 < f {
-        let lim = (a + 1..f).find(|&i| forced[i]).unwrap_or(f - 1);
         let va = keys[keys.len() - 1];
+        if let Some(r) = &replay {
+            while next_old < r.steps.len() && r.steps[next_old].a < a {
+                next_old += 1;
+            }
+            if let Some(s) = r.steps.get(next_old) {
+                if s.a == a
+                    && s.len == last_len
+                    && C::same(&s.va, &va)
+                    && r.dirty[s.reach + 1] == r.dirty[a + 1]
+                {
+                    steps.push(*s);
+                    last_len = s.b - a;
+                    frames.push(s.b);
+                    keys.push(s.vb);
+                    a = s.b;
+                    continue;
+                }
+            }
+        }
+        let lim = (a + 1..f).find(|&i| forced[i]).unwrap_or(f - 1);
         tang.clear();
         let attempt = |b: usize, tang: &mut Vec<DVec3>| -> Option<C::K> {
             while tang.len() < b - a {
@@ -542,6 +659,14 @@ fn greedy<C: Curve>(c: &C, times: &[f32], forced: &[bool]) -> (Vec<usize>, Vec<C
         // nothing passes (the target itself is out of reach): key the next frame; the full
         // check finds the point and tightens the fits above it
         let (b, vb) = good.unwrap_or_else(|| (a + 1, c.pin(a + 1, Some(&va))));
+        steps.push(Step {
+            a,
+            va,
+            len: last_len,
+            b,
+            vb,
+            reach: a + tang.len(),
+        });
         last_len = b - a;
         frames.push(b);
         keys.push(vb);
@@ -1070,6 +1195,22 @@ const LOOKAHEAD: f64 = 0.85;
 /// Share of the bound the fits aim at (the full check is against the bound itself).
 const FIT_HEADROOM: f64 = 0.985;
 
+/// What a joint's fits of one round leave to the next: the curves its greedy fits read and
+/// their steps (replayed where nothing they read changed).
+#[derive(Default)]
+struct JointMemo {
+    pos: Option<(PosCurve, Vec<Step<[f32; 3]>>)>,
+    rot: Option<RotMemo>,
+}
+
+/// The rotation part of a [`JointMemo`]: the compensated curve, the steps of its fit, and
+/// those of the fit to the source's own rotations on the same curve (empty when not run).
+struct RotMemo {
+    curve: RotCurve,
+    steps: Vec<Step<QKey>>,
+    own_steps: Vec<Step<QKey>>,
+}
+
 /// Played world transforms of one joint at every frame.
 struct JointPlay {
     rot: Vec<DQuat>,
@@ -1087,7 +1228,7 @@ fn fit_joint(
     j: usize,
     budget: &[f64],
     cap: f64,
-    (forced, trust_own): (&[bool], bool),
+    (forced, trust_own, memo): (&[bool], bool, &mut JointMemo),
 ) -> (Vec<Plan>, JointPlay) {
     let f = src.frames;
     let seeded = (1..f).any(|i| forced[i]);
@@ -1127,7 +1268,18 @@ fn fit_joint(
                 vec![d3(c); f]
             }
             None => {
-                let (fr, keys) = densify(&curve, greedy(&curve, &src.times, forced), f, 12);
+                let mut steps = Vec::new();
+                let old = memo.pos.take();
+                let dirty = old.as_ref().map(|(c, _)| dirty_counts(&curve, c, f));
+                let replay = old
+                    .as_ref()
+                    .zip(dirty.as_deref())
+                    .map(|((_, st), d)| Replay {
+                        steps: st,
+                        dirty: d,
+                    });
+                let fit = greedy_replay(&curve, &src.times, forced, replay, &mut steps);
+                let (fr, keys) = densify(&curve, fit, f, 12);
                 let out = play(&src.times, &fr, &keys, |a, b, u| {
                     let a = d3(*a);
                     if u == 0.0 {
@@ -1137,6 +1289,7 @@ fn fit_joint(
                     }
                 });
                 plans.push(Plan::Pos(j, fr, keys));
+                memo.pos = Some((curve, steps));
                 out
             }
         }
@@ -1169,7 +1322,15 @@ fn fit_joint(
                     vec![dq(c).normalize(); f]
                 }
                 None => {
-                    let mut fit = greedy(&curve, &src.times, forced);
+                    let old = memo.rot.take();
+                    let dirty = old.as_ref().map(|m| dirty_counts(&curve, &m.curve, f));
+                    let mut steps = Vec::new();
+                    let replay = old.as_ref().zip(dirty.as_deref()).map(|(m, d)| Replay {
+                        steps: &m.steps,
+                        dirty: d,
+                    });
+                    let mut fit = greedy_replay(&curve, &src.times, forced, replay, &mut steps);
+                    let mut own_steps = Vec::new();
                     // The compensated targets follow what the ancestors' sparse keys got wrong;
                     // the source's own local rotations may need far fewer keys where the
                     // ancestors' error leaves room (a held pose under a moving arm): the
@@ -1183,8 +1344,23 @@ fn fit_joint(
                             };
                             own.push(q);
                         }
+                        // the own targets are the same every round: only the other values
+                        // of the curve can have changed
                         let compensated = std::mem::replace(&mut curve.target, own);
-                        let alt = greedy(&curve, &src.times, forced);
+                        let own_dirty = old.as_ref().map(|m| {
+                            let mut d = Vec::with_capacity(f + 1);
+                            d.push(0);
+                            for i in 0..f {
+                                let same = curve.same_frame_but_target(&m.curve, i);
+                                d.push(d[i] + usize::from(!same));
+                            }
+                            d
+                        });
+                        let replay = old.as_ref().zip(own_dirty.as_deref()).map(|(m, d)| Replay {
+                            steps: &m.own_steps,
+                            dirty: d,
+                        });
+                        let alt = greedy_replay(&curve, &src.times, forced, replay, &mut own_steps);
                         curve.target = compensated;
                         // (pinned keys are not checked by the greedy fit: check every frame,
                         // unless the caller trusts the full check's repair rounds with it)
@@ -1205,6 +1381,11 @@ fn fit_joint(
                         playback::slerp_norm(a.value, b.value, u)
                     });
                     plans.push(Plan::Rot(j, fr, keys));
+                    memo.rot = Some(RotMemo {
+                        curve,
+                        steps,
+                        own_steps,
+                    });
                     out
                 }
             }
@@ -1225,6 +1406,7 @@ fn fit_all(
     cap: f64,
     forced: &[bool],
     trust_own: bool,
+    memo: &mut [JointMemo],
 ) -> Vec<Plan> {
     let mut played: Vec<JointPlay> = (0..src.n)
         .map(|_| JointPlay {
@@ -1234,17 +1416,29 @@ fn fit_all(
         .collect();
     let mut by_joint: Vec<Vec<Plan>> = vec![Vec::new(); src.n];
     for level in &src.levels {
-        let done: Vec<(usize, Vec<Plan>, JointPlay)> = level
-            .par_iter()
-            .map(|&j| {
-                let (p, jp) =
-                    fit_joint(src, nodes, &played, j, &budget[j], cap, (forced, trust_own));
-                (j, p, jp)
+        let taken: Vec<(usize, JointMemo)> = level
+            .iter()
+            .map(|&j| (j, std::mem::take(&mut memo[j])))
+            .collect();
+        let done: Vec<(usize, Vec<Plan>, JointPlay, JointMemo)> = taken
+            .into_par_iter()
+            .map(|(j, mut m)| {
+                let (p, jp) = fit_joint(
+                    src,
+                    nodes,
+                    &played,
+                    j,
+                    &budget[j],
+                    cap,
+                    (forced, trust_own, &mut m),
+                );
+                (j, p, jp, m)
             })
             .collect();
-        for (j, p, jp) in done {
+        for (j, p, jp, m) in done {
             by_joint[j] = p;
             played[j] = jp;
+            memo[j] = m;
         }
     }
     // node order, rotation before translation
@@ -1359,10 +1553,19 @@ fn fit(
     // the fits aim a little below the bound: what they do not model (non-unit decoded
     // quaternions, float32 statics) stays under it
     let mut cap = target * FIT_HEADROOM;
+    let mut memo: Vec<JointMemo> = (0..src.n).map(|_| JointMemo::default()).collect();
     for round in 0..24 {
         fits += 1;
         let t0 = std::time::Instant::now();
-        let plans = fit_all(src, &base.nodes, &budget, cap, &forced, trust_own);
+        let plans = fit_all(
+            src,
+            &base.nodes,
+            &budget,
+            cap,
+            &forced,
+            trust_own,
+            &mut memo,
+        );
         let t1 = t0.elapsed().as_secs_f64();
         let pose = Pose::new(src, &base.nodes, &plans);
         let (en, er, mut over) = pose.check(src, target);
