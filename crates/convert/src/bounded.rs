@@ -480,6 +480,35 @@ impl RotCurve {
     }
 }
 
+/// A rotation curve read with other target rotations (the source's own), everything else
+/// as the base curve's.
+struct Retargeted<'a> {
+    base: &'a RotCurve,
+    target: &'a [DQuat],
+}
+
+impl Curve for Retargeted<'_> {
+    type K = QKey;
+    fn pin(&self, i: usize, near: Option<&QKey>) -> QKey {
+        quantize(self.target[i], near.map(|k| k.value))
+    }
+    fn tangent(&self, base: &QKey, i: usize) -> DVec3 {
+        log_q(base.value.normalize().conjugate() * self.target[i])
+    }
+    fn retract(&self, base: &QKey, y: DVec3) -> QKey {
+        self.base.retract(base, y)
+    }
+    fn err(&self, a: &QKey, b: &QKey, u: f64, i: usize) -> f64 {
+        self.base.err(a, b, u, i)
+    }
+    fn same(a: &QKey, b: &QKey) -> bool {
+        RotCurve::same(a, b)
+    }
+    fn same_frame(&self, old: &Self, i: usize) -> bool {
+        same_quat(self.target[i], old.target[i]) && self.base.same_frame_but_target(old.base, i)
+    }
+}
+
 /// A translation track against compensated targets (the joint's world position error).
 struct PosCurve {
     target: Vec<DVec3>,
@@ -1305,7 +1334,7 @@ fn fit_joint(
             plans.push(Plan::StaticRot(j, c));
             vec![dq(c).normalize(); f]
         } else {
-            let mut curve = rot_curve(src, j, wpr, &pos, budget, cap);
+            let curve = rot_curve(src, j, wpr, &pos, budget, cap);
             let mean = curve
                 .target
                 .iter()
@@ -1329,39 +1358,52 @@ fn fit_joint(
                         steps: &m.steps,
                         dirty: d,
                     });
-                    let mut fit = greedy_replay(&curve, &src.times, forced, replay, &mut steps);
-                    let mut own_steps = Vec::new();
                     // The compensated targets follow what the ancestors' sparse keys got wrong;
                     // the source's own local rotations may need far fewer keys where the
                     // ancestors' error leaves room (a held pose under a moving arm): the
-                    // allowances are the same, so either passes the checks.
-                    if fit.0.len() > 2 {
-                        let mut own: Vec<DQuat> = Vec::with_capacity(f);
-                        for &q in &src.rot[j] {
-                            let q = match own.last() {
-                                Some(p) if p.dot(q) < 0.0 => -q,
-                                _ => q,
-                            };
-                            own.push(q);
+                    // allowances are the same, so either passes the checks. Both are fitted
+                    // at once (the second is used only when the first needs over two keys).
+                    let mut own: Vec<DQuat> = Vec::with_capacity(f);
+                    for &q in &src.rot[j] {
+                        let q = match own.last() {
+                            Some(p) if p.dot(q) < 0.0 => -q,
+                            _ => q,
+                        };
+                        own.push(q);
+                    }
+                    // the own targets are the same every round: only the other values of the
+                    // curve can have changed
+                    let own_dirty = old.as_ref().map(|m| {
+                        let mut d = Vec::with_capacity(f + 1);
+                        d.push(0);
+                        for i in 0..f {
+                            let same = curve.same_frame_but_target(&m.curve, i);
+                            d.push(d[i] + usize::from(!same));
                         }
-                        // the own targets are the same every round: only the other values
-                        // of the curve can have changed
-                        let compensated = std::mem::replace(&mut curve.target, own);
-                        let own_dirty = old.as_ref().map(|m| {
-                            let mut d = Vec::with_capacity(f + 1);
-                            d.push(0);
-                            for i in 0..f {
-                                let same = curve.same_frame_but_target(&m.curve, i);
-                                d.push(d[i] + usize::from(!same));
-                            }
-                            d
-                        });
-                        let replay = old.as_ref().zip(own_dirty.as_deref()).map(|(m, d)| Replay {
-                            steps: &m.own_steps,
-                            dirty: d,
-                        });
-                        let alt = greedy_replay(&curve, &src.times, forced, replay, &mut own_steps);
-                        curve.target = compensated;
+                        d
+                    });
+                    let own_replay = old.as_ref().zip(own_dirty.as_deref()).map(|(m, d)| Replay {
+                        steps: &m.own_steps,
+                        dirty: d,
+                    });
+                    let own_curve = Retargeted {
+                        base: &curve,
+                        target: &own,
+                    };
+                    let mut own_steps = Vec::new();
+                    let (mut fit, alt) = rayon::join(
+                        || greedy_replay(&curve, &src.times, forced, replay, &mut steps),
+                        || {
+                            greedy_replay(
+                                &own_curve,
+                                &src.times,
+                                forced,
+                                own_replay,
+                                &mut own_steps,
+                            )
+                        },
+                    );
+                    if fit.0.len() > 2 {
                         // (pinned keys are not checked by the greedy fit: check every frame,
                         // unless the caller trusts the full check's repair rounds with it)
                         if alt.0.len() < fit.0.len()
