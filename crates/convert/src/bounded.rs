@@ -42,7 +42,7 @@ use rayon::prelude::*;
 use crate::animation::{self, key_time, Clip, Model, Property, RotationEncoding, Track};
 use crate::contacts::Contact;
 use crate::effectors::Effector;
-use crate::playback::{self, quantize, QKey, Runtime};
+use crate::playback::{self, quantize, QKey};
 use crate::units::Conversion;
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_core::tree;
@@ -296,8 +296,8 @@ impl Source {
     fn new(bvh: &Bvh, conv: &Conversion) -> Source {
         let n = bvh.joints.len();
         let frames = bvh.frames;
-        let mut rot = vec![Vec::with_capacity(frames); n];
-        let mut pos = vec![Vec::with_capacity(frames); n];
+        let mut rot: Vec<Vec<DQuat>> = (0..n).map(|_| Vec::with_capacity(frames)).collect();
+        let mut pos: Vec<Vec<DVec3>> = (0..n).map(|_| Vec::with_capacity(frames)).collect();
         let mut world = Vec::with_capacity(frames * n);
         let mut wrot = Vec::with_capacity(frames * n);
         let mut wt: Vec<bvh2gltf_core::Transform> = Vec::with_capacity(n);
@@ -364,6 +364,28 @@ trait Curve: Sync {
     fn tangent(&self, base: &Self::K, i: usize) -> DVec3;
     fn retract(&self, base: &Self::K, y: DVec3) -> Self::K;
     fn err(&self, a: &Self::K, b: &Self::K, u: f64, i: usize) -> f64;
+    /// Whether two keys are the same bit for bit.
+    fn same(a: &Self::K, b: &Self::K) -> bool;
+    /// Whether the curve reads the same values at frame `i` as `old` does, bit for bit.
+    fn same_frame(&self, old: &Self, i: usize) -> bool;
+}
+
+/// Bitwise equality of float slices.
+fn same_bits(a: &[f64], b: &[f64]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
+/// Bitwise equality of vector slices.
+fn same_vecs(a: &[DVec3], b: &[DVec3]) -> bool {
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|(x, y)| x.to_array().map(f64::to_bits) == y.to_array().map(f64::to_bits))
+}
+
+/// Bitwise equality of two quaternions.
+fn same_quat(a: DQuat, b: DQuat) -> bool {
+    a.to_array().map(f64::to_bits) == b.to_array().map(f64::to_bits)
 }
 
 /// A rotation track against compensated targets: the error at frame `i` of a played local
@@ -433,6 +455,58 @@ impl Curve for RotCurve {
     fn err(&self, a: &QKey, b: &QKey, u: f64, i: usize) -> f64 {
         self.err_of(i, playback::slerp_norm(a.value, b.value, u))
     }
+    fn same(a: &QKey, b: &QKey) -> bool {
+        a.code == b.code && same_quat(a.value, b.value)
+    }
+    fn same_frame(&self, old: &RotCurve, i: usize) -> bool {
+        same_quat(self.target[i], old.target[i]) && self.same_frame_but_target(old, i)
+    }
+}
+
+impl RotCurve {
+    /// [`Curve::same_frame`] but for the target rotation.
+    fn same_frame_but_target(&self, old: &RotCurve, i: usize) -> bool {
+        let (k, m) = (self.points, self.look.len());
+        if k != old.points || self.look != old.look {
+            return false;
+        }
+        let (pk, pm) = (i * k..(i + 1) * k, i * m..(i + 1) * m);
+        same_vecs(&self.o[pk.clone()], &old.o[pk.clone()])
+            && same_vecs(&self.r[pk.clone()], &old.r[pk.clone()])
+            && same_bits(&self.allow[pk.clone()], &old.allow[pk])
+            && same_vecs(&self.look_q[pm.clone()], &old.look_q[pm.clone()])
+            && same_bits(&self.look_len[pm.clone()], &old.look_len[pm.clone()])
+            && same_bits(&self.look_allow[pm.clone()], &old.look_allow[pm])
+    }
+}
+
+/// A rotation curve read with other target rotations (the source's own), everything else
+/// as the base curve's.
+struct Retargeted<'a> {
+    base: &'a RotCurve,
+    target: &'a [DQuat],
+}
+
+impl Curve for Retargeted<'_> {
+    type K = QKey;
+    fn pin(&self, i: usize, near: Option<&QKey>) -> QKey {
+        quantize(self.target[i], near.map(|k| k.value))
+    }
+    fn tangent(&self, base: &QKey, i: usize) -> DVec3 {
+        log_q(base.value.normalize().conjugate() * self.target[i])
+    }
+    fn retract(&self, base: &QKey, y: DVec3) -> QKey {
+        self.base.retract(base, y)
+    }
+    fn err(&self, a: &QKey, b: &QKey, u: f64, i: usize) -> f64 {
+        self.base.err(a, b, u, i)
+    }
+    fn same(a: &QKey, b: &QKey) -> bool {
+        RotCurve::same(a, b)
+    }
+    fn same_frame(&self, old: &Self, i: usize) -> bool {
+        same_quat(self.target[i], old.target[i]) && self.base.same_frame_but_target(old.base, i)
+    }
 }
 
 /// A translation track against compensated targets (the joint's world position error).
@@ -466,19 +540,91 @@ impl Curve for PosCurve {
         let p = if u == 0.0 { a } else { a + (d3(*b) - a) * u };
         (p - self.target[i]).length() - self.allow[i]
     }
+    fn same(a: &[f32; 3], b: &[f32; 3]) -> bool {
+        a.map(f32::to_bits) == b.map(f32::to_bits)
+    }
+    fn same_frame(&self, old: &PosCurve, i: usize) -> bool {
+        same_vecs(&self.target[i..=i], &old.target[i..=i])
+            && self.allow[i].to_bits() == old.allow[i].to_bits()
+    }
 }
 
 /// Greedy forward keying with free key values (see the module docs). Returns key frames and values.
 fn greedy<C: Curve>(c: &C, times: &[f32], forced: &[bool]) -> (Vec<usize>, Vec<C::K>) {
+    greedy_replay(c, times, forced, None, &mut Vec::new())
+}
+
+/// One step of [`greedy`] as taken: from the key at frame `a` (value `va`, after a segment of
+/// `len` frames) to the key at frame `b` (value `vb`), having read the curve at frames up to
+/// `reach` (and none at or before `a`).
+#[derive(Clone, Copy, Debug)]
+struct Step<K> {
+    a: usize,
+    va: K,
+    len: usize,
+    b: usize,
+    vb: K,
+    reach: usize,
+}
+
+/// The steps of an earlier [`greedy`] run on the same times and forced frames, and per frame
+/// the count of frames before it whose curve values changed since (`dirty[i]`, `f + 1` long).
+struct Replay<'a, K> {
+    steps: &'a [Step<K>],
+    dirty: &'a [usize],
+}
+
+/// `dirty` counts of [`Replay`] for `new` against the curve `old` an earlier run read.
+fn dirty_counts<C: Curve>(new: &C, old: &C, f: usize) -> Vec<usize> {
+    let mut d = Vec::with_capacity(f + 1);
+    d.push(0);
+    for i in 0..f {
+        let x = d[i] + usize::from(!new.same_frame(old, i));
+        d.push(x);
+    }
+    d
+}
+
+/// [`greedy`], taking a step of an earlier run as it was wherever it starts from the same key
+/// after the same segment length and every frame it read is unchanged (the step is a function
+/// of exactly those); records its steps in `steps`.
+fn greedy_replay<C: Curve>(
+    c: &C,
+    times: &[f32],
+    forced: &[bool],
+    replay: Option<Replay<'_, C::K>>,
+    steps: &mut Vec<Step<C::K>>,
+) -> (Vec<usize>, Vec<C::K>) {
     let f = times.len();
+    steps.clear();
     let mut frames = vec![0];
     let mut keys = vec![c.pin(0, None)];
     let mut a = 0;
     let mut tang: Vec<DVec3> = Vec::new();
     let mut last_len = 1;
+    let mut next_old = 0;
     while a + 1 < f {
-        let lim = (a + 1..f).find(|&i| forced[i]).unwrap_or(f - 1);
         let va = keys[keys.len() - 1];
+        if let Some(r) = &replay {
+            while next_old < r.steps.len() && r.steps[next_old].a < a {
+                next_old += 1;
+            }
+            if let Some(s) = r.steps.get(next_old) {
+                if s.a == a
+                    && s.len == last_len
+                    && C::same(&s.va, &va)
+                    && r.dirty[s.reach + 1] == r.dirty[a + 1]
+                {
+                    steps.push(*s);
+                    last_len = s.b - a;
+                    frames.push(s.b);
+                    keys.push(s.vb);
+                    a = s.b;
+                    continue;
+                }
+            }
+        }
+        let lim = (a + 1..f).find(|&i| forced[i]).unwrap_or(f - 1);
         tang.clear();
         let attempt = |b: usize, tang: &mut Vec<DVec3>| -> Option<C::K> {
             while tang.len() < b - a {
@@ -542,6 +688,14 @@ fn greedy<C: Curve>(c: &C, times: &[f32], forced: &[bool]) -> (Vec<usize>, Vec<C
         // nothing passes (the target itself is out of reach): key the next frame; the full
         // check finds the point and tightens the fits above it
         let (b, vb) = good.unwrap_or_else(|| (a + 1, c.pin(a + 1, Some(&va))));
+        steps.push(Step {
+            a,
+            va,
+            len: last_len,
+            b,
+            vb,
+            reach: a + tang.len(),
+        });
         last_len = b - a;
         frames.push(b);
         keys.push(vb);
@@ -666,86 +820,90 @@ impl<'a> Pose<'a> {
     }
 
     /// The full check under both runtime models: the largest world error of each (normalized,
-    /// raw) and every (frame, joint) pair above `limit` under either.
+    /// raw) and every (frame, joint) pair above `limit` under either (normalized ones first).
     fn check(&self, src: &Source, limit: f64) -> (f64, f64, Vec<(usize, usize)>) {
-        let (en, mut over) = self.max_error(src, Runtime::Normalized, limit);
-        let (er, over_raw) = self.max_error(src, Runtime::Raw, limit);
-        over.extend(over_raw);
-        (en, er, over)
-    }
-
-    /// Largest world error over all frames and joints under a runtime model, and the
-    /// (frame, joint) pairs above `limit`.
-    fn max_error(&self, src: &Source, runtime: Runtime, limit: f64) -> (f64, Vec<(usize, usize)>) {
         let n = src.n;
-        let per_frame =
-            |cursors: &mut Vec<[playback::Cursor; 2]>, i: usize| -> (f64, Vec<(usize, usize)>) {
-                cursors.resize(n, [playback::Cursor::default(); 2]);
-                let mut over = Vec::new();
-                // both models at the frame's float32 time, where its keys are (a player that
-                // samples between, e.g. at the exact f64 frame time of a clip over 512 s long,
-                // sees a jump of the motion across that gap too; no key set changes that)
-                let t = src.times[i] as f64;
-                let mut wm: Vec<glam::DMat3> = Vec::with_capacity(n);
-                let mut wp: Vec<DVec3> = Vec::with_capacity(n);
-                let mut worst = 0.0f64;
-                for (j, cur) in cursors.iter_mut().enumerate() {
-                    let q = match &self.rot_track[j] {
-                        None => self.rot_static[j],
-                        Some((times, keys)) => {
-                            let (k, u) = cur[0].locate(times, t);
-                            let a = keys[k].value;
-                            if u == 0.0 {
-                                match runtime {
-                                    Runtime::Normalized => a.normalize(),
-                                    Runtime::Raw => a,
-                                }
-                            } else {
-                                let b = keys[k + 1].value;
-                                match runtime {
-                                    Runtime::Normalized => playback::slerp_norm(a, b, u),
-                                    Runtime::Raw => playback::slerp_raw(a, b, u),
-                                }
-                            }
+        let per_frame = |s: &mut CheckScratch, i: usize| -> FrameCheck {
+            s.cursors.resize(n, [playback::Cursor::default(); 2]);
+            for m in 0..2 {
+                s.wm[m].clear();
+                s.wp[m].clear();
+            }
+            let mut over = [Vec::new(), Vec::new()];
+            // both models at the frame's float32 time, where its keys are (a player that
+            // samples between, e.g. at the exact f64 frame time of a clip over 512 s long,
+            // sees a jump of the motion across that gap too; no key set changes that)
+            let t = src.times[i] as f64;
+            let mut worst = [0.0f64; 2];
+            for (j, cur) in s.cursors.iter_mut().enumerate() {
+                // [normalized, raw]
+                let q = match &self.rot_track[j] {
+                    None => [self.rot_static[j]; 2],
+                    Some((times, keys)) => {
+                        let (k, u) = cur[0].locate(times, t);
+                        let a = keys[k].value;
+                        if u == 0.0 {
+                            [a.normalize(), a]
+                        } else {
+                            let b = keys[k + 1].value;
+                            [playback::slerp_norm(a, b, u), playback::slerp_raw(a, b, u)]
                         }
-                    };
-                    let tr = match &self.pos_track[j] {
-                        None => self.pos_static[j],
-                        Some((times, keys)) => {
-                            let (k, u) = cur[1].locate(times, t);
-                            let a = d3(keys[k]);
-                            if u == 0.0 {
-                                a
-                            } else {
-                                a + (d3(keys[k + 1]) - a) * u
-                            }
+                    }
+                };
+                let tr = match &self.pos_track[j] {
+                    None => self.pos_static[j],
+                    Some((times, keys)) => {
+                        let (k, u) = cur[1].locate(times, t);
+                        let a = d3(keys[k]);
+                        if u == 0.0 {
+                            a
+                        } else {
+                            a + (d3(keys[k + 1]) - a) * u
                         }
-                    };
-                    let m = match runtime {
-                        Runtime::Normalized => glam::DMat3::from_quat(q),
-                        Runtime::Raw => playback::matrix_raw(q),
-                    };
-                    let (m, p) = match src.parent[j] {
-                        Some(par) => (wm[par] * m, wp[par] + wm[par] * tr),
-                        None => (m, tr),
+                    }
+                };
+                let local = [glam::DMat3::from_quat(q[0]), playback::matrix_raw(q[1])];
+                for (m, local) in local.into_iter().enumerate() {
+                    let (wm, wp) = (&mut s.wm[m], &mut s.wp[m]);
+                    let (mm, p) = match src.parent[j] {
+                        Some(par) => (wm[par] * local, wp[par] + wm[par] * tr),
+                        None => (local, tr),
                     };
                     let e = (p - src.world[i * n + j]).length();
-                    worst = worst.max(e);
+                    worst[m] = worst[m].max(e);
                     if e.is_nan() || e > limit {
-                        over.push((i, j));
+                        over[m].push((i, j));
                     }
-                    wm.push(m);
+                    wm.push(mm);
                     wp.push(p);
                 }
-                (worst, over)
-            };
-        let per: Vec<(f64, Vec<(usize, usize)>)> = (0..src.frames)
+            }
+            (worst, over)
+        };
+        let per: Vec<FrameCheck> = (0..src.frames)
             .into_par_iter()
-            .map_init(Vec::new, per_frame)
+            .map_init(CheckScratch::default, per_frame)
             .collect();
-        let worst = per.iter().fold(0.0f64, |a, p| a.max(p.0));
-        (worst, per.into_iter().flat_map(|p| p.1).collect())
+        let en = per.iter().fold(0.0f64, |a, p| a.max(p.0[0]));
+        let er = per.iter().fold(0.0f64, |a, p| a.max(p.0[1]));
+        let mut over: Vec<(usize, usize)> =
+            per.iter().flat_map(|p| p.1[0].iter().copied()).collect();
+        over.extend(per.iter().flat_map(|p| p.1[1].iter().copied()));
+        (en, er, over)
     }
+}
+
+/// One frame's result of [`Pose::check`] per runtime model (normalized, raw): the largest
+/// error and the joints over the limit.
+type FrameCheck = ([f64; 2], [Vec<(usize, usize)>; 2]);
+
+/// Per-thread buffers of [`Pose::check`]: key cursors and the world transforms of one frame
+/// under each runtime model.
+#[derive(Default)]
+struct CheckScratch {
+    cursors: Vec<[playback::Cursor; 2]>,
+    wm: [Vec<glam::DMat3>; 2],
+    wp: [Vec<DVec3>; 2],
 }
 
 /// Compensated local rotation targets of joint `j` and its placed points, given the played
@@ -1066,6 +1224,22 @@ const LOOKAHEAD: f64 = 0.85;
 /// Share of the bound the fits aim at (the full check is against the bound itself).
 const FIT_HEADROOM: f64 = 0.985;
 
+/// What a joint's fits of one round leave to the next: the curves its greedy fits read and
+/// their steps (replayed where nothing they read changed).
+#[derive(Default)]
+struct JointMemo {
+    pos: Option<(PosCurve, Vec<Step<[f32; 3]>>)>,
+    rot: Option<RotMemo>,
+}
+
+/// The rotation part of a [`JointMemo`]: the compensated curve, the steps of its fit, and
+/// those of the fit to the source's own rotations on the same curve (empty when not run).
+struct RotMemo {
+    curve: RotCurve,
+    steps: Vec<Step<QKey>>,
+    own_steps: Vec<Step<QKey>>,
+}
+
 /// Played world transforms of one joint at every frame.
 struct JointPlay {
     rot: Vec<DQuat>,
@@ -1083,13 +1257,17 @@ fn fit_joint(
     j: usize,
     budget: &[f64],
     cap: f64,
-    (forced, trust_own): (&[bool], bool),
+    (forced, trust_own, memo): (&[bool], bool, &mut JointMemo),
 ) -> (Vec<Plan>, JointPlay) {
     let f = src.frames;
     let seeded = (1..f).any(|i| forced[i]);
-    let (wpr, wpp): (Vec<DQuat>, Vec<DVec3>) = match src.parent[j] {
-        Some(p) => (played[p].rot.clone(), played[p].pos.clone()),
-        None => (vec![DQuat::IDENTITY; f], vec![DVec3::ZERO; f]),
+    let root_frame;
+    let (wpr, wpp): (&[DQuat], &[DVec3]) = match src.parent[j] {
+        Some(p) => (&played[p].rot, &played[p].pos),
+        None => {
+            root_frame = (vec![DQuat::IDENTITY; f], vec![DVec3::ZERO; f]);
+            (&root_frame.0, &root_frame.1)
+        }
     };
     let mut plans = Vec::new();
     // translation
@@ -1119,7 +1297,18 @@ fn fit_joint(
                 vec![d3(c); f]
             }
             None => {
-                let (fr, keys) = densify(&curve, greedy(&curve, &src.times, forced), f, 12);
+                let mut steps = Vec::new();
+                let old = memo.pos.take();
+                let dirty = old.as_ref().map(|(c, _)| dirty_counts(&curve, c, f));
+                let replay = old
+                    .as_ref()
+                    .zip(dirty.as_deref())
+                    .map(|((_, st), d)| Replay {
+                        steps: st,
+                        dirty: d,
+                    });
+                let fit = greedy_replay(&curve, &src.times, forced, replay, &mut steps);
+                let (fr, keys) = densify(&curve, fit, f, 12);
                 let out = play(&src.times, &fr, &keys, |a, b, u| {
                     let a = d3(*a);
                     if u == 0.0 {
@@ -1129,6 +1318,7 @@ fn fit_joint(
                     }
                 });
                 plans.push(Plan::Pos(j, fr, keys));
+                memo.pos = Some((curve, steps));
                 out
             }
         }
@@ -1144,7 +1334,7 @@ fn fit_joint(
             plans.push(Plan::StaticRot(j, c));
             vec![dq(c).normalize(); f]
         } else {
-            let mut curve = rot_curve(src, j, &wpr, &pos, budget, cap);
+            let curve = rot_curve(src, j, wpr, &pos, budget, cap);
             let mean = curve
                 .target
                 .iter()
@@ -1161,23 +1351,59 @@ fn fit_joint(
                     vec![dq(c).normalize(); f]
                 }
                 None => {
-                    let mut fit = greedy(&curve, &src.times, forced);
+                    let old = memo.rot.take();
+                    let dirty = old.as_ref().map(|m| dirty_counts(&curve, &m.curve, f));
+                    let mut steps = Vec::new();
+                    let replay = old.as_ref().zip(dirty.as_deref()).map(|(m, d)| Replay {
+                        steps: &m.steps,
+                        dirty: d,
+                    });
                     // The compensated targets follow what the ancestors' sparse keys got wrong;
                     // the source's own local rotations may need far fewer keys where the
                     // ancestors' error leaves room (a held pose under a moving arm): the
-                    // allowances are the same, so either passes the checks.
-                    if fit.0.len() > 2 {
-                        let mut own: Vec<DQuat> = Vec::with_capacity(f);
-                        for &q in &src.rot[j] {
-                            let q = match own.last() {
-                                Some(p) if p.dot(q) < 0.0 => -q,
-                                _ => q,
-                            };
-                            own.push(q);
+                    // allowances are the same, so either passes the checks. Both are fitted
+                    // at once (the second is used only when the first needs over two keys).
+                    let mut own: Vec<DQuat> = Vec::with_capacity(f);
+                    for &q in &src.rot[j] {
+                        let q = match own.last() {
+                            Some(p) if p.dot(q) < 0.0 => -q,
+                            _ => q,
+                        };
+                        own.push(q);
+                    }
+                    // the own targets are the same every round: only the other values of the
+                    // curve can have changed
+                    let own_dirty = old.as_ref().map(|m| {
+                        let mut d = Vec::with_capacity(f + 1);
+                        d.push(0);
+                        for i in 0..f {
+                            let same = curve.same_frame_but_target(&m.curve, i);
+                            d.push(d[i] + usize::from(!same));
                         }
-                        let compensated = std::mem::replace(&mut curve.target, own);
-                        let alt = greedy(&curve, &src.times, forced);
-                        curve.target = compensated;
+                        d
+                    });
+                    let own_replay = old.as_ref().zip(own_dirty.as_deref()).map(|(m, d)| Replay {
+                        steps: &m.own_steps,
+                        dirty: d,
+                    });
+                    let own_curve = Retargeted {
+                        base: &curve,
+                        target: &own,
+                    };
+                    let mut own_steps = Vec::new();
+                    let (mut fit, alt) = rayon::join(
+                        || greedy_replay(&curve, &src.times, forced, replay, &mut steps),
+                        || {
+                            greedy_replay(
+                                &own_curve,
+                                &src.times,
+                                forced,
+                                own_replay,
+                                &mut own_steps,
+                            )
+                        },
+                    );
+                    if fit.0.len() > 2 {
                         // (pinned keys are not checked by the greedy fit: check every frame,
                         // unless the caller trusts the full check's repair rounds with it)
                         if alt.0.len() < fit.0.len()
@@ -1197,6 +1423,11 @@ fn fit_joint(
                         playback::slerp_norm(a.value, b.value, u)
                     });
                     plans.push(Plan::Rot(j, fr, keys));
+                    memo.rot = Some(RotMemo {
+                        curve,
+                        steps,
+                        own_steps,
+                    });
                     out
                 }
             }
@@ -1217,6 +1448,7 @@ fn fit_all(
     cap: f64,
     forced: &[bool],
     trust_own: bool,
+    memo: &mut [JointMemo],
 ) -> Vec<Plan> {
     let mut played: Vec<JointPlay> = (0..src.n)
         .map(|_| JointPlay {
@@ -1226,17 +1458,29 @@ fn fit_all(
         .collect();
     let mut by_joint: Vec<Vec<Plan>> = vec![Vec::new(); src.n];
     for level in &src.levels {
-        let done: Vec<(usize, Vec<Plan>, JointPlay)> = level
-            .par_iter()
-            .map(|&j| {
-                let (p, jp) =
-                    fit_joint(src, nodes, &played, j, &budget[j], cap, (forced, trust_own));
-                (j, p, jp)
+        let taken: Vec<(usize, JointMemo)> = level
+            .iter()
+            .map(|&j| (j, std::mem::take(&mut memo[j])))
+            .collect();
+        let done: Vec<(usize, Vec<Plan>, JointPlay, JointMemo)> = taken
+            .into_par_iter()
+            .map(|(j, mut m)| {
+                let (p, jp) = fit_joint(
+                    src,
+                    nodes,
+                    &played,
+                    j,
+                    &budget[j],
+                    cap,
+                    (forced, trust_own, &mut m),
+                );
+                (j, p, jp, m)
             })
             .collect();
-        for (j, p, jp) in done {
+        for (j, p, jp, m) in done {
             by_joint[j] = p;
             played[j] = jp;
+            memo[j] = m;
         }
     }
     // node order, rotation before translation
@@ -1351,10 +1595,19 @@ fn fit(
     // the fits aim a little below the bound: what they do not model (non-unit decoded
     // quaternions, float32 statics) stays under it
     let mut cap = target * FIT_HEADROOM;
+    let mut memo: Vec<JointMemo> = (0..src.n).map(|_| JointMemo::default()).collect();
     for round in 0..24 {
         fits += 1;
         let t0 = std::time::Instant::now();
-        let plans = fit_all(src, &base.nodes, &budget, cap, &forced, trust_own);
+        let plans = fit_all(
+            src,
+            &base.nodes,
+            &budget,
+            cap,
+            &forced,
+            trust_own,
+            &mut memo,
+        );
         let t1 = t0.elapsed().as_secs_f64();
         let pose = Pose::new(src, &base.nodes, &plans);
         let (en, er, mut over) = pose.check(src, target);
