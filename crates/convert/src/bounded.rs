@@ -440,13 +440,23 @@ fn log_q(q: DQuat) -> DVec3 {
     v * (2.0 * s.atan2(q.w) / s)
 }
 
+/// The int16 key of a target rotation, in the hemisphere of the key before ([`Curve::pin`]).
+fn pin_rotation(target: DQuat, near: Option<&QKey>) -> QKey {
+    quantize(target, near.map(|k| k.value))
+}
+
+/// The rotation vector from a key to a target rotation ([`Curve::tangent`]).
+fn rotation_tangent(base: &QKey, target: DQuat) -> DVec3 {
+    log_q(base.value.normalize().conjugate() * target)
+}
+
 impl Curve for RotCurve {
     type K = QKey;
     fn pin(&self, i: usize, near: Option<&QKey>) -> QKey {
-        quantize(self.target[i], near.map(|k| k.value))
+        pin_rotation(self.target[i], near)
     }
     fn tangent(&self, base: &QKey, i: usize) -> DVec3 {
-        log_q(base.value.normalize().conjugate() * self.target[i])
+        rotation_tangent(base, self.target[i])
     }
     fn retract(&self, base: &QKey, y: DVec3) -> QKey {
         let b = base.value.normalize() * DQuat::from_scaled_axis(y);
@@ -490,10 +500,10 @@ struct Retargeted<'a> {
 impl Curve for Retargeted<'_> {
     type K = QKey;
     fn pin(&self, i: usize, near: Option<&QKey>) -> QKey {
-        quantize(self.target[i], near.map(|k| k.value))
+        pin_rotation(self.target[i], near)
     }
     fn tangent(&self, base: &QKey, i: usize) -> DVec3 {
-        log_q(base.value.normalize().conjugate() * self.target[i])
+        rotation_tangent(base, self.target[i])
     }
     fn retract(&self, base: &QKey, y: DVec3) -> QKey {
         self.base.retract(base, y)

@@ -65,11 +65,9 @@ impl QKey {
     }
 }
 
-/// Quantizes a rotation to int16, in the hemisphere of `near` when given (dot >= 0).
-///
-/// Of the 16 floor/ceil combinations, the one with the smallest direction error plus unit-length
-/// error is kept (the second matters to runtimes that do not renormalize).
-pub fn quantize(q: DQuat, near: Option<DQuat>) -> QKey {
+/// Per component of `q` (normalized, identity if not finite, in the hemisphere of `near`) its two
+/// int16 grid neighbours (code, decoded value); also that `q`.
+fn grid_around(q: DQuat, near: Option<DQuat>) -> (DQuat, [[(i16, f64); 2]; 4]) {
     let mut q = q.normalize();
     if !q.is_finite() {
         q = DQuat::IDENTITY;
@@ -78,13 +76,22 @@ pub fn quantize(q: DQuat, near: Option<DQuat>) -> QKey {
         q = -q;
     }
     let comps = [q.x, q.y, q.z, q.w];
-    // per component its two grid neighbours (code, decoded value): decoded once, not per mask
     let mut grid = [[(0i16, 0.0f64); 2]; 4];
     for k in 0..4 {
         let lo = (comps[k] * 32767.0).floor().clamp(-32767.0, 32767.0) as i16;
         let hi = lo.saturating_add(1);
         grid[k] = [(lo, decode_i16(lo) as f64), (hi, decode_i16(hi) as f64)];
     }
+    (q, grid)
+}
+
+/// Quantizes a rotation to int16, in the hemisphere of `near` when given (dot >= 0).
+///
+/// Of the 16 floor/ceil combinations, the one with the smallest direction error plus unit-length
+/// error is kept (the second matters to runtimes that do not renormalize).
+pub fn quantize(q: DQuat, near: Option<DQuat>) -> QKey {
+    let (q, grid) = grid_around(q, near);
+    let comps = [q.x, q.y, q.z, q.w];
     let value_of = |mask: u32| {
         let v = |k: usize| grid[k][((mask >> k) & 1) as usize].1;
         DQuat::from_xyzw(v(0), v(1), v(2), v(3))
@@ -255,20 +262,7 @@ mod tests {
 
     /// [`quantize`] as it was before masks were skipped: every mask's cost, first minimum.
     fn quantize_all_masks(q: DQuat, near: Option<DQuat>) -> QKey {
-        let mut q = q.normalize();
-        if !q.is_finite() {
-            q = DQuat::IDENTITY;
-        }
-        if near.is_some_and(|n| n.dot(q) < 0.0) {
-            q = -q;
-        }
-        let comps = [q.x, q.y, q.z, q.w];
-        let mut grid = [[(0i16, 0.0f64); 2]; 4];
-        for k in 0..4 {
-            let lo = (comps[k] * 32767.0).floor().clamp(-32767.0, 32767.0) as i16;
-            let hi = lo.saturating_add(1);
-            grid[k] = [(lo, decode_i16(lo) as f64), (hi, decode_i16(hi) as f64)];
-        }
+        let (q, grid) = grid_around(q, near);
         let mut best: Option<(f64, u32)> = None;
         for mask in 0..16u32 {
             let v = |k: usize| grid[k][((mask >> k) & 1) as usize].1;
