@@ -200,7 +200,14 @@ pub fn check(config: &Config, jobs: Option<usize>) -> Result<CheckReport> {
         what: "cannot start worker threads".into(),
         source: e.into(),
     })?;
-    let jobs = plan.jobs();
+    let mut jobs = plan.jobs();
+    // Largest inputs first (as `build` does), so a big file does not start last and leave the
+    // other workers idle; the verdicts are sorted below.
+    let size = |i: &Input| {
+        let bytes = |p: &std::path::Path| std::fs::metadata(p).map_or(0, |m| m.len());
+        bytes(&i.path) + i.clips.iter().map(|c| bytes(&c.path)).sum::<u64>()
+    };
+    jobs.sort_by_cached_key(|i| std::cmp::Reverse(size(i)));
     let mut assets: Vec<Asset> = pool.install(|| {
         jobs.par_iter()
             .with_max_len(1)
