@@ -20,7 +20,8 @@ pub fn rotation_of(channels: &[Channel], values: &[f64]) -> DQuat {
             _ => continue,
         };
         // glam's from_rotation_{x,y,z}, written out so that the sine and cosine of the half
-        // angle are taken in one place (one `sincos` call where the platform has it)
+        // angle are taken in one place: the compiler pairs them into one `sincos` call here
+        // (glibc), which it did not through glam's three constructors in a match
         let (s, w) = (v.to_radians() * 0.5).sin_cos();
         let mut xyz = [0.0; 3];
         xyz[axis] = s;
@@ -57,12 +58,17 @@ pub fn local_transform(bvh: &Bvh, j: usize, frame: &[f64]) -> Transform {
 
 /// World transforms of every joint in one frame, written into `out` (resized to the joint count).
 pub fn world_transforms(bvh: &Bvh, frame: &[f64], out: &mut Vec<Transform>) {
+    compose_world(bvh, |j| local_transform(bvh, j, frame), out);
+}
+
+/// World transforms of every joint from its local transform `local(joint)`, into `out`.
+fn compose_world(bvh: &Bvh, local: impl Fn(usize) -> Transform, out: &mut Vec<Transform>) {
     out.clear();
     for j in 0..bvh.joints.len() {
-        let local = local_transform(bvh, j, frame);
+        let l = local(j);
         let world = match bvh.joints[j].parent {
-            Some(p) => out[p].compose(&local),
-            None => local,
+            Some(p) => out[p].compose(&l),
+            None => l,
         };
         out.push(world);
     }
@@ -110,14 +116,7 @@ impl Poses {
                     let frame = bvh.frame(i);
                     local.clear();
                     local.extend((0..n).map(|j| local_transform(bvh, j, frame)));
-                    wt.clear();
-                    for (j, l) in local.iter().enumerate() {
-                        let world = match bvh.joints[j].parent {
-                            Some(p) => wt[p].compose(l),
-                            None => *l,
-                        };
-                        wt.push(world);
-                    }
+                    compose_world(bvh, |j| local[j], wt);
                     (
                         roots.iter().map(|&r| wt[r]).collect(),
                         wt.iter().map(|t| t.translation).collect(),

@@ -882,6 +882,32 @@ mod tests {
         }
         // it stops at a blank, as a token ends there
         assert_eq!(short_decimal(b"-1.25 7"), Some((-1.25, 5)));
+        // the edges: 2^53 and one past it, 22 and 23 decimals, signed zeros, bare dots
+        for t in [
+            "9007199254740992",
+            "9007199254740993",
+            "0.0000000000000000000001",
+            "0.00000000000000000000001",
+            "1.2345678901234567890",
+            "-0",
+            "-0.0",
+            "+.5",
+            "5.",
+            "007.50",
+        ] {
+            let want: f64 = fast_float2::parse_partial::<f64, _>(t.as_bytes())
+                .unwrap()
+                .0;
+            if let Some((got, used)) = short_decimal(t.as_bytes()) {
+                assert_eq!(used, t.len(), "{t}");
+                assert_eq!(got.to_bits(), want.to_bits(), "{t}");
+            }
+        }
+        assert_eq!(short_decimal(b"+"), None);
+        assert_eq!(
+            short_decimal(b"-0").map(|v| v.0.to_bits()),
+            Some((-0.0f64).to_bits())
+        );
     }
     use super::*;
 

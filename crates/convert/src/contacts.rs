@@ -78,21 +78,10 @@ pub fn contacts(
     out
 }
 
-/// Largest travel of an effector during one of the `contacts`: the farthest it gets from where
-/// it stood at the contact's first frame, in BVH units. `positions[frame][k]` holds the
-/// position of `effectors[k]`.
-pub fn largest_slide(contacts: &[Contact], effectors: &[usize], positions: &[Vec<DVec3>]) -> f64 {
-    let mut meter = SlideMeter::new(contacts, effectors);
-    for (i, row) in positions.iter().enumerate() {
-        for (k, &p) in row.iter().enumerate() {
-            meter.add(i, k, p);
-        }
-    }
-    meter.worst()
-}
-
-/// [`largest_slide`] fed one position at a time, frames in increasing order per effector, so
-/// that the positions need not be kept.
+/// Largest travel of an effector during one of its contacts: the farthest it gets from where it
+/// stood at the contact's first frame (BVH units), fed one position at a time, frames in
+/// increasing order per effector, so that the positions need not be kept. A contact whose first
+/// frame is never fed does not count.
 #[derive(Clone, Debug)]
 pub struct SlideMeter {
     /// Per effector slot: its contacts (first, last), by first frame.
@@ -100,7 +89,7 @@ pub struct SlideMeter {
     /// Per effector slot: its first contact not yet over.
     next: Vec<usize>,
     /// Per effector slot and contact: where the effector stood at the contact's first frame.
-    start: Vec<Vec<DVec3>>,
+    start: Vec<Vec<Option<DVec3>>>,
     worst: f64,
 }
 
@@ -124,7 +113,7 @@ impl SlideMeter {
             }
         }
         spans.iter_mut().for_each(|s| s.sort_unstable());
-        let start = spans.iter().map(|s| vec![DVec3::ZERO; s.len()]).collect();
+        let start = spans.iter().map(|s| vec![None; s.len()]).collect();
         SlideMeter {
             next: vec![0; spans.len()],
             spans,
@@ -150,10 +139,12 @@ impl SlideMeter {
                 continue;
             }
             if frame == first {
-                self.start[k][x] = p;
+                self.start[k][x] = Some(p);
             }
-            let d = (p - self.start[k][x]).length();
-            self.worst = self.worst.max(if d.is_nan() { f64::INFINITY } else { d });
+            if let Some(start) = self.start[k][x] {
+                let d = (p - start).length();
+                self.worst = self.worst.max(if d.is_nan() { f64::INFINITY } else { d });
+            }
         }
     }
 
@@ -219,10 +210,13 @@ mod tests {
         nan.add(2, 0, DVec3::ZERO);
         nan.add(3, 0, DVec3::NAN);
         assert_eq!(nan.worst(), f64::INFINITY);
-        // positions outside every contact do not count
+        // positions outside every contact do not count, nor a contact whose start is not seen
         let mut outside = SlideMeter::new(&contacts[..1], &[7]);
         (5..12).for_each(|i| outside.add(i, 0, pos(i, 0)));
         assert_eq!(outside.worst(), 0.0);
+        let mut late = SlideMeter::new(&contacts[..1], &[7]);
+        (3..12).for_each(|i| late.add(i, 0, pos(i, 0)));
+        assert_eq!(late.worst(), 0.0);
     }
 
     #[test]
@@ -238,8 +232,11 @@ mod tests {
             (30..=31).contains(&c.first) && (68..=69).contains(&c.last),
             "{c:?}"
         );
-        let positions: Vec<Vec<DVec3>> = steps().iter().map(|f| vec![f[1]]).collect();
-        let slide = largest_slide(&found, &[1], &positions);
+        let mut meter = SlideMeter::new(&found, &[1]);
+        for (i, f) in steps().iter().enumerate() {
+            meter.add(i, 0, f[1]);
+        }
+        let slide = meter.worst();
         assert!(
             (slide - 0.1 * (c.last - c.first) as f64).abs() < 1e-9,
             "{slide}"

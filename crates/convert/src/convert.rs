@@ -388,7 +388,6 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
     );
     let ik: &[Effector] = if settings.ik_targets { &effectors } else { &[] };
     let model = animation::build_with(bvh, &conversion, &kept, name, ik, cached.as_ref());
-    drop(cached);
     Ok(Prepared {
         model,
         kept,

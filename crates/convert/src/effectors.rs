@@ -348,7 +348,8 @@ fn feet_of(found: &[(Part, usize, usize)]) -> Vec<usize> {
         .collect()
 }
 
-/// Effectors named by the user: exact joint names; an error names the first that is missing.
+/// Effectors named by the user: exact joint names, each once (a repeated name counts once); an
+/// error names the first that is missing.
 pub fn from_names(bvh: &Bvh, names: &[String]) -> Result<Vec<Effector>, String> {
     let feet: Vec<usize> = detect(bvh)
         .iter()
@@ -357,7 +358,9 @@ pub fn from_names(bvh: &Bvh, names: &[String]) -> Result<Vec<Effector>, String> 
         .collect();
     names
         .iter()
-        .map(|n| {
+        .enumerate()
+        .filter(|(k, n)| !names[..*k].contains(n))
+        .map(|(_, n)| {
             let joint = bvh
                 .joints
                 .iter()
@@ -609,6 +612,16 @@ mod tests {
                 assert_eq!(classify(name), None, "{scheme}: {name}");
             }
         }
+    }
+
+    #[test]
+    fn a_name_given_twice_is_one_effector_and_a_missing_one_is_named() {
+        let bvh = skeleton(&[("Hips", None), ("Spine", Some(0)), ("Head", Some(1))]);
+        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let e = from_names(&bvh, &names(&["Head", "Spine", "Head"])).unwrap();
+        assert_eq!(e.iter().map(|e| e.joint).collect::<Vec<_>>(), vec![2, 1]);
+        let err = from_names(&bvh, &names(&["Head", "Tail"])).unwrap_err();
+        assert!(err.contains("'Tail'"), "{err}");
     }
 
     /// A BVH of the given joints (name, parent index), every joint with 3 rotation channels,

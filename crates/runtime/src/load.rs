@@ -468,9 +468,13 @@ fn buffers_of(
     mut bin: impl FnMut() -> Option<Vec<u8>>,
     path: &Path,
 ) -> Result<Vec<Vec<u8>>, String> {
-    let mut out = Vec::new();
+    let mut out: Vec<Vec<u8>> = Vec::new();
+    let mut bin_at: Option<usize> = None; // the buffer that holds the BIN chunk
     for b in doc.buffers() {
         let data = match b.source() {
+            gltf::buffer::Source::Bin if bin_at.is_some() => {
+                bin_at.and_then(|k| out.get(k)).cloned().unwrap_or_default()
+            }
             gltf::buffer::Source::Bin => bin().ok_or_else(|| {
                 format!("buffer {} uses a GLB BIN chunk that is missing", b.index())
             })?,
@@ -483,6 +487,9 @@ fn buffers_of(
                 data.len(),
                 b.length()
             ));
+        }
+        if bin_at.is_none() && matches!(b.source(), gltf::buffer::Source::Bin) {
+            bin_at = Some(out.len());
         }
         out.push(data);
     }
