@@ -106,7 +106,7 @@ impl SlideMeter {
                     .collect()
             })
             .collect();
-        // a joint watched twice counts in its first slot, as `largest_slide` always did
+        // a joint watched twice counts once, in its first slot
         for k in 0..effectors.len() {
             if effectors[..k].contains(&effectors[k]) {
                 spans[k].clear();
