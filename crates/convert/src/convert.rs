@@ -561,20 +561,7 @@ fn encode_measured(
     } else {
         glb
     };
-    let limbs = effectors::limbs(&c.effectors);
-    let error = measure::measure_glb_against(
-        &src.bvh,
-        src.poses().world_positions(),
-        &glb,
-        0,
-        &c.conversion,
-        c.height,
-        output,
-        &limbs,
-    )?;
-    let m = Measurement::new(error, c.height, c.conversion.scale, settings);
-    // The final check, on the encoded bytes: a file breaking the bound is never emitted.
-    m.check_bound(output)?;
+    let m = measured_within_bound(src, &c, &glb, 0, settings, output)?;
     Ok(Measured {
         prepared: c,
         glb,
@@ -582,6 +569,32 @@ fn encode_measured(
         tolerance_units: m.tolerance_units,
         meshopt,
     })
+}
+
+/// Animation `clip` of encoded bytes measured against its clip `src` as prepared in `c`; a
+/// bounded file over its bound is an error (the final check, on the encoded bytes: such a file
+/// is never emitted).
+fn measured_within_bound(
+    src: &Source,
+    c: &Prepared,
+    glb: &[u8],
+    clip: usize,
+    settings: &Settings,
+    output: &Path,
+) -> Result<Measurement> {
+    let error = measure::measure_glb_against(
+        &src.bvh,
+        src.poses().world_positions(),
+        glb,
+        clip,
+        &c.conversion,
+        c.height,
+        output,
+        &effectors::limbs(&c.effectors),
+    )?;
+    let m = Measurement::new(error, c.height, c.conversion.scale, settings);
+    m.check_bound(output)?;
+    Ok(m)
 }
 
 impl Measured {
@@ -793,21 +806,7 @@ pub fn convert_files(
     };
     // each clip measured again, from the joined bytes
     for (k, (src, _, done)) in clips.iter_mut().enumerate() {
-        let c = &done.prepared;
-        let limbs = effectors::limbs(&c.effectors);
-        let error = measure::measure_glb_against(
-            &src.bvh,
-            src.poses().world_positions(),
-            &glb,
-            k,
-            &c.conversion,
-            c.height,
-            output,
-            &limbs,
-        )?;
-        let m = Measurement::new(error, c.height, c.conversion.scale, settings);
-        m.check_bound(output)?;
-        done.error = m.error;
+        done.error = measured_within_bound(src, &done.prepared, &glb, k, settings, output)?.error;
     }
     if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|source| Error::Write {
