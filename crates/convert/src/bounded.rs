@@ -584,12 +584,13 @@ struct Replay<'a, K> {
     dirty: &'a [usize],
 }
 
-/// `dirty` counts of [`Replay`] for `new` against the curve `old` an earlier run read.
-fn dirty_counts<C: Curve>(new: &C, old: &C, f: usize) -> Vec<usize> {
+/// `dirty` counts of [`Replay`] over `f` frames, `same(i)` telling whether frame `i`'s curve
+/// values are those an earlier run read.
+fn dirty_counts(f: usize, same: impl Fn(usize) -> bool) -> Vec<usize> {
     let mut d = Vec::with_capacity(f + 1);
     d.push(0);
     for i in 0..f {
-        let x = d[i] + usize::from(!new.same_frame(old, i));
+        let x = d[i] + usize::from(!same(i));
         d.push(x);
     }
     d
@@ -1309,7 +1310,9 @@ fn fit_joint(
             None => {
                 let mut steps = Vec::new();
                 let old = memo.pos.take();
-                let dirty = old.as_ref().map(|(c, _)| dirty_counts(&curve, c, f));
+                let dirty = old
+                    .as_ref()
+                    .map(|(c, _)| dirty_counts(f, |i| curve.same_frame(c, i)));
                 let replay = old
                     .as_ref()
                     .zip(dirty.as_deref())
@@ -1362,7 +1365,9 @@ fn fit_joint(
                 }
                 None => {
                     let old = memo.rot.take();
-                    let dirty = old.as_ref().map(|m| dirty_counts(&curve, &m.curve, f));
+                    let dirty = old
+                        .as_ref()
+                        .map(|m| dirty_counts(f, |i| curve.same_frame(&m.curve, i)));
                     let mut steps = Vec::new();
                     let replay = old.as_ref().zip(dirty.as_deref()).map(|(m, d)| Replay {
                         steps: &m.steps,
@@ -1383,15 +1388,9 @@ fn fit_joint(
                     }
                     // the own targets are the same every round: only the other values of the
                     // curve can have changed
-                    let own_dirty = old.as_ref().map(|m| {
-                        let mut d = Vec::with_capacity(f + 1);
-                        d.push(0);
-                        for i in 0..f {
-                            let same = curve.same_frame_but_target(&m.curve, i);
-                            d.push(d[i] + usize::from(!same));
-                        }
-                        d
-                    });
+                    let own_dirty = old
+                        .as_ref()
+                        .map(|m| dirty_counts(f, |i| curve.same_frame_but_target(&m.curve, i)));
                     let own_replay = old.as_ref().zip(own_dirty.as_deref()).map(|(m, d)| Replay {
                         steps: &m.own_steps,
                         dirty: d,
