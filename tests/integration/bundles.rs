@@ -7,7 +7,7 @@ use std::path::Path;
 use bvh2gltf_runtime::Rig;
 
 use crate::clips::farthest_from_own_file;
-use crate::util::project::{sample, text, Project, CONFIG};
+use crate::util::project::{json_lines, sample, text, Project, CONFIG};
 
 /// `in/hero/{walk,jump,wave}.bvh` (one skeleton) and `in/solo/mixed.bvh` (another one).
 fn hero() -> Project {
@@ -153,6 +153,19 @@ fn a_bundle_is_one_output_whose_clips_play_as_their_own_files() {
     );
 }
 
+/// The rows of `check`'s JSON (out/check.json) for the bundle's output, out/hero.glb.
+fn hero_rows(p: &Project) -> Vec<serde_json::Value> {
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(p.path("out/check.json")).unwrap()).unwrap();
+    j["assets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|a| a["output"] == "out/hero.glb")
+        .cloned()
+        .collect()
+}
+
 #[test]
 fn check_gives_one_row_per_clip_and_fails_the_clip_over_its_budget() {
     let p = hero();
@@ -213,14 +226,7 @@ fn check_gives_one_row_per_clip_and_fails_the_clip_over_its_budget() {
         "{out}"
     );
     // the JSON: the same rows, with each clip's own figures
-    let j: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(p.path("out/check.json")).unwrap()).unwrap();
-    let rows: Vec<&serde_json::Value> = j["assets"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|a| a["output"] == "out/hero.glb")
-        .collect();
+    let rows = hero_rows(&p);
     assert_eq!(rows.len(), 3);
     for (n, e) in names.iter().zip(&errors) {
         let r = rows.iter().find(|r| r["clip"] == *n).unwrap();
@@ -476,12 +482,7 @@ fn compressed_bundles_keep_every_clip_within_its_bound() {
         args.extend(mode);
         let o = p.run(&args);
         assert_eq!(o.status.code(), Some(0), "{mode:?}: {:?}", text(&o));
-        let reports: Vec<serde_json::Value> = o
-            .stdout
-            .split(|&b| b == b'\n')
-            .filter(|l| !l.is_empty())
-            .map(|l| serde_json::from_slice(l).unwrap())
-            .collect();
+        let reports = json_lines(&o);
         let file = p.path("out/hero.glb");
         let doc = glb_json(&file);
         assert!(
@@ -530,14 +531,7 @@ fn compressed_bundles_keep_every_clip_within_its_bound() {
     assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
     let o = p.run(&["check", "--json", "out/check.json"]);
     assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
-    let j: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(p.path("out/check.json")).unwrap()).unwrap();
-    let rows: Vec<&serde_json::Value> = j["assets"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|a| a["output"] == "out/hero.glb")
-        .collect();
+    let rows = hero_rows(&p);
     assert_eq!(rows.len(), 3);
     for r in rows {
         let n = r["clip"].as_str().unwrap();

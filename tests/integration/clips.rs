@@ -2,7 +2,7 @@
 //! pipeline.toml keys, their usage errors, and `check` agreeing with `build` on every clip.
 
 use crate::util::bin;
-use crate::util::project::{sample, text, Project};
+use crate::util::project::{json_lines, sample, text, Project};
 
 /// `samples/walk.bvh` as iClone writes position channels: the hips OFFSET holds the standing
 /// height (88) and the Yposition channel only the motion around it.
@@ -291,12 +291,7 @@ fn several_clips_go_into_one_file_and_each_plays_as_in_its_own() {
         args.extend(mode);
         let o = p.run(&args);
         assert_eq!(o.status.code(), Some(0), "{mode:?}: {:?}", text(&o));
-        let reports: Vec<serde_json::Value> = o
-            .stdout
-            .split(|&b| b == b'\n')
-            .filter(|l| !l.is_empty())
-            .map(|l| serde_json::from_slice(l).unwrap())
-            .collect();
+        let reports = json_lines(&o);
         assert_eq!(reports.len(), 3, "one report per clip");
         let merged = std::fs::read(p.path("out/hero.glb")).unwrap();
         let doc = gltf::Gltf::from_slice(&merged).unwrap();

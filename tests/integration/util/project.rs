@@ -104,6 +104,16 @@ pub fn text(o: &Output) -> (String, String) {
     )
 }
 
+/// The JSON values a run printed on standard output, one per non-empty line
+/// (`convert --report json` prints one report per clip).
+pub fn json_lines(o: &Output) -> Vec<serde_json::Value> {
+    o.stdout
+        .split(|&b| b == b'\n')
+        .filter(|l| !l.is_empty())
+        .map(|l| serde_json::from_slice(l).unwrap())
+        .collect()
+}
+
 /// Polls `f` every 20 ms until it is true or `limit` has passed; returns whether it became true.
 pub fn wait_for(limit: Duration, mut f: impl FnMut() -> bool) -> bool {
     let end = Instant::now() + limit;
