@@ -250,6 +250,20 @@ fi
 load_end=$(loadavg)
 
 # ---------------------------------------------------------------- report
+# table RULE: '|'-separated lines on stdin as aligned columns (first left, the others right);
+# RULE=1 draws a line of dashes under the header.
+table() {
+  awk -F'|' -v rule="$1" '
+    { for (i = 1; i <= NF; i++) { cell[NR, i] = $i; if (length($i) > w[i]) w[i] = length($i) } n = NF }
+    END {
+      for (r = 1; r <= NR; r++) {
+        line = ""
+        for (i = 1; i <= n; i++) line = line sprintf(i == 1 ? "%-*s" : "  %*s", w[i], cell[r, i])
+        print line
+        if (r == 1 && rule) { s = ""; for (i = 1; i <= n; i++) { d = sprintf("%*s", w[i], ""); gsub(/ /, "-", d); s = s (i == 1 ? "" : "  ") d } print s }
+      }
+    }'
+}
 echo
 echo "bvh2gltf compare (issue 9) — $(date -u '+%Y-%m-%d %H:%M UTC')"
 echo "machine: nproc $(nproc), $cpu; load average at start $load_start, at end $load_end"
@@ -260,16 +274,7 @@ echo
 {
   echo "file|size MB|three.js parse ms|ours info ms|ours convert ms|three/convert|bounded 0.1% ms|bounded/default|peak RSS MB default|peak RSS MB bounded"
   printf '%s\n' "${rows[@]}"
-} | awk -F'|' '
-  { for (i = 1; i <= NF; i++) { cell[NR, i] = $i; if (length($i) > w[i]) w[i] = length($i) } n = NF }
-  END {
-    for (r = 1; r <= NR; r++) {
-      line = ""
-      for (i = 1; i <= n; i++) line = line sprintf(i == 1 ? "%-*s" : "  %*s", w[i], cell[r, i])
-      print line
-      if (r == 1) { s = ""; for (i = 1; i <= n; i++) { d = sprintf("%*s", w[i], ""); gsub(/ /, "-", d); s = s (i == 1 ? "" : "  ") d } print s }
-    }
-  }'
+} | table 1
 echo
 echo "targets: three/convert >= 10x floor, 20x aim (01_03); bounded/default <= 4x; ratios of best times"
 if [ ${#build_rows[@]} -gt 0 ]; then
@@ -277,15 +282,7 @@ if [ ${#build_rows[@]} -gt 0 ]; then
   {
     echo "command ($ninputs corpus files)|--jobs 1 ms best / median|default ($default_jobs) ms best / median|speed-up (medians)|speed-up (best)"
     printf '%s\n' "${build_rows[@]}"
-  } | awk -F'|' '
-    { for (i = 1; i <= NF; i++) { cell[NR, i] = $i; if (length($i) > w[i]) w[i] = length($i) } n = NF }
-    END {
-      for (r = 1; r <= NR; r++) {
-        line = ""
-        for (i = 1; i <= n; i++) line = line sprintf(i == 1 ? "%-*s" : "  %*s", w[i], cell[r, i])
-        print line
-      }
-    }'
+  } | table 0
   echo
   echo "target: build (and check) >= 1.8x faster with one worker per core (2) than with --jobs 1"
 fi
