@@ -189,12 +189,13 @@ fn rotation_track(node: usize, qs: impl Iterator<Item = DQuat>) -> Track {
     }
 }
 
-/// Every frame's local rotations of the joints that have a parent (their glTF local rotations,
-/// [`gltf_local`]), kept from the forward-kinematics pass that also gives the world positions
-/// (see [`LocalRotations::keep`]), so the model's tracks need no trigonometry of their own.
+/// Every frame's local rotations of the joints with rotation channels that have a parent (their
+/// glTF local rotations, [`gltf_local`]), kept from the forward-kinematics pass that also gives
+/// the world positions (see [`LocalRotations::keep`]), so the model's tracks need no
+/// trigonometry of their own.
 #[derive(Clone, Debug, Default)]
 pub struct LocalRotations {
-    /// Per joint its column in a row (None for roots).
+    /// Per joint its column in a row (None for roots and joints without rotation channels).
     slot: Vec<Option<usize>>,
     /// `rows[frame][slot]`.
     rows: Vec<Vec<DQuat>>,
@@ -211,10 +212,16 @@ impl LocalRotations {
             bvh.joints
                 .iter()
                 .zip(locals)
-                .filter(|(joint, _)| joint.parent.is_some())
+                .filter(|(joint, _)| Self::held(joint))
                 .map(|(_, l)| l.rotation)
                 .collect()
         }
+    }
+
+    /// True for the joints whose rotations are held: rotation channels and a parent (a root's
+    /// glTF rotation also holds the axis change).
+    fn held(joint: &bvh2gltf_bvh::Joint) -> bool {
+        joint.parent.is_some() && joint.has_rotation()
     }
 
     /// The rotations from the rows [`LocalRotations::keep`] made, frame by frame.
@@ -224,7 +231,7 @@ impl LocalRotations {
             .joints
             .iter()
             .map(|j| {
-                j.parent.map(|_| {
+                Self::held(j).then(|| {
                     next += 1;
                     next - 1
                 })
@@ -233,7 +240,7 @@ impl LocalRotations {
         LocalRotations { slot, rows }
     }
 
-    /// The local rotation of joint `j` at every frame of `kept`, if all are held (not for a root).
+    /// The local rotation of joint `j` at every frame of `kept`, if all are held.
     fn of(&self, j: usize, kept: &[usize]) -> Option<Vec<DQuat>> {
         let s = (*self.slot.get(j)?)?;
         kept.iter()
