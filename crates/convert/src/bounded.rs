@@ -608,12 +608,26 @@ fn greedy_replay<C: Curve>(
 ) -> (Vec<usize>, Vec<C::K>) {
     let f = times.len();
     steps.clear();
-    let mut frames = vec![0];
-    let mut keys = vec![c.pin(0, None)];
+    // room for a key at every frame up front: growing these one key at a time reallocated
+    // (and the kernel zeroed fresh pages for) most of the fit's memory traffic
+    steps.reserve(f);
+    let mut frames = Vec::with_capacity(f);
+    frames.push(0);
+    let mut keys = Vec::with_capacity(f);
+    keys.push(c.pin(0, None));
     let mut a = 0;
     let mut tang: Vec<DVec3> = Vec::new();
     let mut last_len = 1;
     let mut next_old = 0;
+    // the first forced frame after each frame (`f - 1` when none): a segment ends there
+    let mut next_forced = vec![f.saturating_sub(1); f];
+    for i in (0..f.saturating_sub(1)).rev() {
+        next_forced[i] = if forced[i + 1] {
+            i + 1
+        } else {
+            next_forced[i + 1]
+        };
+    }
     while a + 1 < f {
         let va = keys[keys.len() - 1];
         if let Some(r) = &replay {
@@ -635,7 +649,7 @@ fn greedy_replay<C: Curve>(
                 }
             }
         }
-        let lim = (a + 1..f).find(|&i| forced[i]).unwrap_or(f - 1);
+        let lim = next_forced[a];
         tang.clear();
         let attempt = |b: usize, tang: &mut Vec<DVec3>| -> Option<C::K> {
             while tang.len() < b - a {

@@ -114,13 +114,16 @@ pub fn quantize(q: DQuat, near: Option<DQuat>) -> QKey {
     } else {
         f64::INFINITY
     };
+    // the squares of the neighbours, summed in `length_squared`'s order: the same bits
+    let sq = grid.map(|[(_, lo), (_, hi)]| [lo * lo, hi * hi]);
     let mut best: Option<(f64, u32)> = None;
     for mask in 0..16u32 {
-        let value = value_of(mask);
-        let len2 = value.length_squared();
+        let s = |k: usize| sq[k][((mask >> k) & 1) as usize];
+        let len2 = ((s(0) + s(1)) + s(2)) + s(3);
         if len2 <= 0.0 || (len2 - 1.0).abs() > bound {
             continue;
         }
+        let value = value_of(mask);
         let cost = if mask == near_mask {
             bound
         } else {
