@@ -127,6 +127,16 @@ pub fn quantize(q: DQuat, near: Option<DQuat>) -> QKey {
         let cost = if mask == near_mask {
             bound
         } else {
+            // A lower bound without square roots: |dir - q| >= |value - q| - |len2 - 1|, so
+            // cost >= 2 |value - q| - |len2 - 1|. A mask surely above the smaller of the running
+            // minimum and the nearest mask's cost is never the first minimum (with a relative
+            // margin far above the rounding of either side).
+            let thr = best.map_or(bound, |(c, _)| c.min(bound));
+            let e = (len2 - 1.0).abs();
+            let half = 0.5 * (thr + e);
+            if (value - q).length_squared() > half * half * (1.0 + 1e-9) {
+                continue;
+            }
             cost_of(value, len2)
         };
         if best.as_ref().is_none_or(|(c, _)| cost < *c) {
