@@ -296,32 +296,54 @@ impl Source {
     fn new(bvh: &Bvh, conv: &Conversion) -> Source {
         let n = bvh.joints.len();
         let frames = bvh.frames;
-        let mut rot: Vec<Vec<DQuat>> = (0..n).map(|_| Vec::with_capacity(frames)).collect();
-        let mut pos: Vec<Vec<DVec3>> = (0..n).map(|_| Vec::with_capacity(frames)).collect();
-        let mut world = Vec::with_capacity(frames * n);
-        let mut wrot = Vec::with_capacity(frames * n);
-        let mut wt: Vec<bvh2gltf_core::Transform> = Vec::with_capacity(n);
-        for i in 0..frames {
-            wt.clear();
-            for j in 0..n {
-                let l = animation::gltf_local(bvh, conv, j, i);
-                let mut q = l.rotation.normalize();
-                if let Some(&p) = rot[j].last() {
-                    if q.dot(p) < 0.0 {
-                        q = -q;
+        // every frame's local and world transforms, on all cores
+        let mut local_rot = vec![DQuat::IDENTITY; frames * n];
+        let mut local_pos = vec![DVec3::ZERO; frames * n];
+        let mut world = vec![DVec3::ZERO; frames * n];
+        let mut wrot = vec![DQuat::IDENTITY; frames * n];
+        local_rot
+            .par_chunks_mut(n.max(1))
+            .zip(local_pos.par_chunks_mut(n.max(1)))
+            .zip(world.par_chunks_mut(n.max(1)))
+            .zip(wrot.par_chunks_mut(n.max(1)))
+            .enumerate()
+            .with_min_len(64)
+            .for_each_init(
+                || Vec::with_capacity(n),
+                |wt: &mut Vec<bvh2gltf_core::Transform>, (i, (((lr, lp), w), wr))| {
+                    wt.clear();
+                    for j in 0..n {
+                        let l = animation::gltf_local(bvh, conv, j, i);
+                        lr[j] = l.rotation.normalize();
+                        lp[j] = l.translation;
+                        let t = match bvh.joints[j].parent {
+                            Some(p) => wt[p].compose(&l),
+                            None => l,
+                        };
+                        wt.push(t);
+                        w[j] = t.translation;
+                        wr[j] = t.rotation.normalize();
                     }
+                },
+            );
+        // per joint, the local rotations kept in one hemisphere from frame to frame
+        let (rot, pos): (Vec<Vec<DQuat>>, Vec<Vec<DVec3>>) = (0..n)
+            .into_par_iter()
+            .map(|j| {
+                let mut r: Vec<DQuat> = Vec::with_capacity(frames);
+                for i in 0..frames {
+                    let mut q = local_rot[i * n + j];
+                    if let Some(&p) = r.last() {
+                        if q.dot(p) < 0.0 {
+                            q = -q;
+                        }
+                    }
+                    r.push(q);
                 }
-                rot[j].push(q);
-                pos[j].push(l.translation);
-                let w = match bvh.joints[j].parent {
-                    Some(p) => wt[p].compose(&l),
-                    None => l,
-                };
-                wt.push(w);
-                world.push(w.translation);
-                wrot.push(w.rotation.normalize());
-            }
-        }
+                (r, (0..frames).map(|i| local_pos[i * n + j]).collect())
+            })
+            .unzip();
+        drop((local_rot, local_pos));
         let parent: Vec<Option<usize>> = bvh.joints.iter().map(|j| j.parent).collect();
         let children = bvh.child_lists();
         let rot_anim: Vec<bool> = (0..n)
