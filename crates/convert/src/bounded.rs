@@ -385,7 +385,11 @@ trait Curve: Sync {
     fn pin(&self, i: usize, near: Option<&Self::K>) -> Self::K;
     fn tangent(&self, base: &Self::K, i: usize) -> DVec3;
     fn retract(&self, base: &Self::K, y: DVec3) -> Self::K;
-    fn err(&self, a: &Self::K, b: &Self::K, u: f64, i: usize) -> f64;
+    /// A segment from key `a` to key `b`, prepared for [`Curve::err_at`] at many frames.
+    type Seg;
+    fn segment(&self, a: &Self::K, b: &Self::K) -> Self::Seg;
+    /// Excess of the error at frame `i` over its allowance, played at factor `u` of `seg`.
+    fn err_at(&self, seg: &Self::Seg, u: f64, i: usize) -> f64;
     /// Whether two keys are the same bit for bit.
     fn same(a: &Self::K, b: &Self::K) -> bool;
     /// Whether the curve reads the same values at frame `i` as `old` does, bit for bit.
@@ -484,8 +488,12 @@ impl Curve for RotCurve {
         let b = base.value.normalize() * DQuat::from_scaled_axis(y);
         quantize(b, Some(base.value))
     }
-    fn err(&self, a: &QKey, b: &QKey, u: f64, i: usize) -> f64 {
-        self.err_of(i, playback::slerp_norm(a.value, b.value, u))
+    type Seg = (DQuat, playback::SlerpNorm);
+    fn segment(&self, a: &QKey, b: &QKey) -> Self::Seg {
+        (a.value, playback::SlerpNorm::new(a.value, b.value))
+    }
+    fn err_at(&self, (a, seg): &Self::Seg, u: f64, i: usize) -> f64 {
+        self.err_of(i, seg.at(*a, u))
     }
     fn same(a: &QKey, b: &QKey) -> bool {
         a.code == b.code && same_quat(a.value, b.value)
@@ -530,8 +538,12 @@ impl Curve for Retargeted<'_> {
     fn retract(&self, base: &QKey, y: DVec3) -> QKey {
         self.base.retract(base, y)
     }
-    fn err(&self, a: &QKey, b: &QKey, u: f64, i: usize) -> f64 {
-        self.base.err(a, b, u, i)
+    type Seg = (DQuat, playback::SlerpNorm);
+    fn segment(&self, a: &QKey, b: &QKey) -> Self::Seg {
+        self.base.segment(a, b)
+    }
+    fn err_at(&self, seg: &Self::Seg, u: f64, i: usize) -> f64 {
+        self.base.err_at(seg, u, i)
     }
     fn same(a: &QKey, b: &QKey) -> bool {
         RotCurve::same(a, b)
@@ -567,9 +579,12 @@ impl Curve for PosCurve {
     fn retract(&self, base: &[f32; 3], y: DVec3) -> [f32; 3] {
         f32x3(d3(*base) + y)
     }
-    fn err(&self, a: &[f32; 3], b: &[f32; 3], u: f64, i: usize) -> f64 {
-        let a = d3(*a);
-        let p = if u == 0.0 { a } else { a + (d3(*b) - a) * u };
+    type Seg = (DVec3, DVec3);
+    fn segment(&self, a: &[f32; 3], b: &[f32; 3]) -> Self::Seg {
+        (d3(*a), d3(*b))
+    }
+    fn err_at(&self, &(a, b): &Self::Seg, u: f64, i: usize) -> f64 {
+        let p = if u == 0.0 { a } else { a + (b - a) * u };
         (p - self.target[i]).length() - self.allow[i]
     }
     fn same(a: &[f32; 3], b: &[f32; 3]) -> bool {
@@ -687,10 +702,11 @@ fn greedy_replay<C: Curve>(
                 den += u * u;
             }
             let vb = c.retract(&va, num / den);
+            let seg = c.segment(&va, &vb);
             // check the far end first: it fails most often
             let ok = (a + 1..=b).rev().all(|i| {
                 let u = (times[i] as f64 - ta) / span;
-                c.err(&va, &vb, u, i) <= 0.0
+                c.err_at(&seg, u, i) <= 0.0
             });
             ok.then_some(vb)
         };

@@ -247,6 +247,25 @@ pub fn slerp_norm(a: DQuat, b: DQuat, u: f64) -> DQuat {
     bvh2gltf_runtime::slerp_quat(a, b, u)
 }
 
+/// [`slerp_norm`] from `a` to `b` prepared once for many factors (the same values bit for bit).
+#[derive(Clone, Copy, Debug)]
+pub struct SlerpNorm(bvh2gltf_runtime::Slerp);
+
+impl SlerpNorm {
+    /// The interpolation between two decoded keys.
+    pub fn new(a: DQuat, b: DQuat) -> SlerpNorm {
+        SlerpNorm(bvh2gltf_runtime::Slerp::new(a, b))
+    }
+
+    /// [`slerp_norm`]`(a, b, u)`.
+    pub fn at(&self, a: DQuat, u: f64) -> DQuat {
+        if u == 0.0 {
+            return a.normalize();
+        }
+        self.0.at(u)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

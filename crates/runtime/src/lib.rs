@@ -27,4 +27,4 @@ pub mod sample;
 pub use error::LoadError;
 pub use extras::{IkChain, Solver};
 pub use load::{decompressed, load_buffers, strictly_increasing, Channel, Rig, RigNode, Target};
-pub use sample::{slerp_quat, NodePose, Pose};
+pub use sample::{slerp_quat, NodePose, Pose, Slerp};

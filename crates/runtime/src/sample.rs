@@ -150,16 +150,44 @@ fn slerp(v: &[f32], k: usize, u: f64) -> DQuat {
 
 /// Spherical linear interpolation from `a` to `b` along the shorter arc, as the glTF spec writes it.
 pub fn slerp_quat(a: DQuat, b: DQuat, u: f64) -> DQuat {
-    let d = a.dot(b);
-    let (b, d) = if d < 0.0 { (-b, -d) } else { (b, d) };
-    if d > 1.0 - 1e-12 {
-        return (a + (b - a) * u).normalize();
+    Slerp::new(a, b).at(u)
+}
+
+/// [`slerp_quat`] from `a` to `b` prepared once for many factors (the same values bit for bit).
+#[derive(Clone, Copy, Debug)]
+pub struct Slerp {
+    a: DQuat,
+    /// `b` on `a`'s side of the sphere.
+    b: DQuat,
+    /// Angle between them and its sine; `None` where they are so close that a normalized lerp is
+    /// used.
+    arc: Option<(f64, f64)>,
+}
+
+impl Slerp {
+    /// The interpolation from `a` to `b`.
+    pub fn new(a: DQuat, b: DQuat) -> Slerp {
+        let d = a.dot(b);
+        let (b, d) = if d < 0.0 { (-b, -d) } else { (b, d) };
+        let arc = (d <= 1.0 - 1e-12).then(|| {
+            let theta = d.min(1.0).acos();
+            (theta, theta.sin())
+        });
+        Slerp { a, b, arc }
     }
-    let theta = d.min(1.0).acos();
-    let s = theta.sin();
-    let wa = ((1.0 - u) * theta).sin() / s;
-    let wb = (u * theta).sin() / s;
-    (a * wa + b * wb).normalize()
+
+    /// The normalized rotation at factor `u` (0 at `a`, 1 at `b`).
+    pub fn at(&self, u: f64) -> DQuat {
+        let (a, b) = (self.a, self.b);
+        match self.arc {
+            None => (a + (b - a) * u).normalize(),
+            Some((theta, s)) => {
+                let wa = ((1.0 - u) * theta).sin() / s;
+                let wb = (u * theta).sin() / s;
+                (a * wa + b * wb).normalize()
+            }
+        }
+    }
 }
 
 #[cfg(test)]
