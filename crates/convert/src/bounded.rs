@@ -392,8 +392,6 @@ trait Curve: Sync {
     fn err_at(&self, seg: &Self::Seg, u: f64, i: usize) -> f64;
     /// Whether two keys are the same bit for bit.
     fn same(a: &Self::K, b: &Self::K) -> bool;
-    /// Whether the curve reads the same values at frame `i` as `old` does, bit for bit.
-    fn same_frame(&self, old: &Self, i: usize) -> bool;
 }
 
 /// Bitwise equality of float slices.
@@ -498,18 +496,28 @@ impl Curve for RotCurve {
     fn same(a: &QKey, b: &QKey) -> bool {
         a.code == b.code && same_quat(a.value, b.value)
     }
-    fn same_frame(&self, old: &RotCurve, i: usize) -> bool {
-        same_quat(self.target[i], old.target[i]) && self.same_frame_but_target(old, i)
-    }
 }
 
 impl RotCurve {
-    /// [`Curve::same_frame`] but for the target rotation.
-    fn same_frame_but_target(&self, old: &RotCurve, i: usize) -> bool {
-        let (k, m) = (self.points, self.look.len());
-        if k != old.points || self.look != old.look {
-            return false;
+    /// The [`Replay`] dirty counts of this curve against the `old` one of an earlier round:
+    /// the values a fit reads at each frame, the target rotations included only when
+    /// `with_target` (the fit to the source's own rotations reads other targets, the same every
+    /// round).
+    fn dirty_against(&self, old: &RotCurve, with_target: bool) -> Vec<usize> {
+        let f = self.target.len();
+        if self.points != old.points || self.look != old.look || f != old.target.len() {
+            return dirty_counts(f, |_| false);
         }
+        dirty_counts(f, |i| {
+            (!with_target || same_quat(self.target[i], old.target[i]))
+                && self.same_values_at(old, i)
+        })
+    }
+
+    /// Whether the points, allowances and lookahead values at frame `i` are those of `old`
+    /// (same layout), bit for bit.
+    fn same_values_at(&self, old: &RotCurve, i: usize) -> bool {
+        let (k, m) = (self.points, self.look.len());
         let (pk, pm) = (i * k..(i + 1) * k, i * m..(i + 1) * m);
         same_vecs(&self.o[pk.clone()], &old.o[pk.clone()])
             && same_vecs(&self.r[pk.clone()], &old.r[pk.clone()])
@@ -547,9 +555,6 @@ impl Curve for Retargeted<'_> {
     }
     fn same(a: &QKey, b: &QKey) -> bool {
         RotCurve::same(a, b)
-    }
-    fn same_frame(&self, old: &Self, i: usize) -> bool {
-        same_quat(self.target[i], old.target[i]) && self.base.same_frame_but_target(old.base, i)
     }
 }
 
@@ -590,9 +595,19 @@ impl Curve for PosCurve {
     fn same(a: &[f32; 3], b: &[f32; 3]) -> bool {
         a.map(f32::to_bits) == b.map(f32::to_bits)
     }
-    fn same_frame(&self, old: &PosCurve, i: usize) -> bool {
-        same_vecs(&self.target[i..=i], &old.target[i..=i])
-            && self.allow[i].to_bits() == old.allow[i].to_bits()
+}
+
+impl PosCurve {
+    /// The [`Replay`] dirty counts of this curve against the `old` one of an earlier round.
+    fn dirty_against(&self, old: &PosCurve) -> Vec<usize> {
+        let f = self.target.len();
+        if f != old.target.len() {
+            return dirty_counts(f, |_| false);
+        }
+        dirty_counts(f, |i| {
+            same_vecs(&self.target[i..=i], &old.target[i..=i])
+                && self.allow[i].to_bits() == old.allow[i].to_bits()
+        })
     }
 }
 
@@ -1362,9 +1377,7 @@ fn fit_joint(
             None => {
                 let mut steps = Vec::new();
                 let old = memo.pos.take();
-                let dirty = old
-                    .as_ref()
-                    .map(|(c, _)| dirty_counts(f, |i| curve.same_frame(c, i)));
+                let dirty = old.as_ref().map(|(c, _)| curve.dirty_against(c));
                 let replay = old
                     .as_ref()
                     .zip(dirty.as_deref())
@@ -1417,9 +1430,7 @@ fn fit_joint(
                 }
                 None => {
                     let old = memo.rot.take();
-                    let dirty = old
-                        .as_ref()
-                        .map(|m| dirty_counts(f, |i| curve.same_frame(&m.curve, i)));
+                    let dirty = old.as_ref().map(|m| curve.dirty_against(&m.curve, true));
                     let mut steps = Vec::new();
                     let replay = old.as_ref().zip(dirty.as_deref()).map(|(m, d)| Replay {
                         steps: &m.steps,
@@ -1440,9 +1451,7 @@ fn fit_joint(
                     }
                     // the own targets are the same every round: only the other values of the
                     // curve can have changed
-                    let own_dirty = old
-                        .as_ref()
-                        .map(|m| dirty_counts(f, |i| curve.same_frame_but_target(&m.curve, i)));
+                    let own_dirty = old.as_ref().map(|m| curve.dirty_against(&m.curve, false));
                     let own_replay = old.as_ref().zip(own_dirty.as_deref()).map(|(m, d)| Replay {
                         steps: &m.own_steps,
                         dirty: d,
