@@ -385,6 +385,11 @@ trait Curve: Sync {
     fn pin(&self, i: usize, near: Option<&Self::K>) -> Self::K;
     fn tangent(&self, base: &Self::K, i: usize) -> DVec3;
     fn retract(&self, base: &Self::K, y: DVec3) -> Self::K;
+    /// Whether the key `retract(base, y)`, ending a segment at frame `i`, surely puts a point
+    /// over its allowance there, told without making the key (false: it may not).
+    fn surely_over(&self, _base: &Self::K, _y: DVec3, _i: usize) -> bool {
+        false
+    }
     /// A segment from key `a` to key `b`, prepared for [`Curve::err_at`] at many frames.
     type Seg;
     fn segment(&self, a: &Self::K, b: &Self::K) -> Self::Seg;
@@ -453,6 +458,12 @@ impl RotCurve {
     }
 }
 
+/// Largest distance (as unit 4-vectors) between a unit rotation and its int16 key normalized,
+/// with a margin: the nearest rounding is within 9.3e-5 and [`quantize`] keeps a key of no more
+/// cost, so within half of the nearest one's (each component off by at most half a step, 1/65534,
+/// plus float32 decoding).
+const QUANTIZED_CHORD: f64 = 1.5e-4;
+
 /// Rotation vector of a unit quaternion (shortest way).
 fn log_q(q: DQuat) -> DVec3 {
     let q = if q.w < 0.0 { -q } else { q };
@@ -485,6 +496,19 @@ impl Curve for RotCurve {
     fn retract(&self, base: &QKey, y: DVec3) -> QKey {
         let b = base.value.normalize() * DQuat::from_scaled_axis(y);
         quantize(b, Some(base.value))
+    }
+    fn surely_over(&self, base: &QKey, y: DVec3, i: usize) -> bool {
+        // the rotation before quantization; the quantized key, normalized, is within
+        // QUANTIZED_CHORD of it, which moves a point at distance `reach` by at most twice that
+        let q = (base.value.normalize() * DQuat::from_scaled_axis(y)).normalize();
+        if !q.is_finite() {
+            return false;
+        }
+        let k = self.points;
+        let reach = self.o[i * k..(i + 1) * k]
+            .iter()
+            .fold(0.0f64, |m, o| m.max(o.length()));
+        self.err_of(i, q) > 2.0 * QUANTIZED_CHORD * reach + 1e-12
     }
     type Seg = (DQuat, playback::SlerpNorm);
     fn segment(&self, a: &QKey, b: &QKey) -> Self::Seg {
@@ -545,6 +569,9 @@ impl Curve for Retargeted<'_> {
     }
     fn retract(&self, base: &QKey, y: DVec3) -> QKey {
         self.base.retract(base, y)
+    }
+    fn surely_over(&self, base: &QKey, y: DVec3, i: usize) -> bool {
+        self.base.surely_over(base, y, i)
     }
     type Seg = (DQuat, playback::SlerpNorm);
     fn segment(&self, a: &QKey, b: &QKey) -> Self::Seg {
@@ -716,7 +743,13 @@ fn greedy_replay<C: Curve>(
                 num += tang[i - a - 1] * u;
                 den += u * u;
             }
-            let vb = c.retract(&va, num / den);
+            let y = num / den;
+            // at the far end (factor exactly 1 there) the played rotation is the key itself: a
+            // key surely over there fails without being made (about a third of all attempts)
+            if span > 0.0 && c.surely_over(&va, y, b) {
+                return None;
+            }
+            let vb = c.retract(&va, y);
             let seg = c.segment(&va, &vb);
             // check the far end first: it fails most often
             let ok = (a + 1..=b).rev().all(|i| {
@@ -2244,6 +2277,33 @@ mod tests {
         assert!("0.1".parse::<Tolerance>().is_err());
         assert!("-1%".parse::<Tolerance>().is_err());
         assert!("nan%".parse::<Tolerance>().is_err());
+    }
+
+    #[test]
+    fn quantized_keys_stay_within_the_chord_the_fit_skips_by() {
+        // what `surely_over` relies on: a unit rotation and its int16 key, normalized, are
+        // within QUANTIZED_CHORD (as 4-vectors, up to sign). The bound is the proven one with
+        // a margin; the worst case sampled is about 3.4e-5, beyond half a rounding step
+        // (1.5e-5), so the samples do reach keys rounded off their nearest grid point.
+        let mut rng = bvh2gltf_core::rng::Rng::new(11u64);
+        let mut r = || rng.signed_unit();
+        let mut worst = 0.0f64;
+        for i in 0..300_000 {
+            let mut c = [r(), r(), r(), r()];
+            if i % 5 == 0 {
+                c[i % 4] = 0.0;
+            }
+            let q = DQuat::from_xyzw(c[0], c[1], c[2], c[3]).normalize();
+            if !q.is_finite() {
+                continue;
+            }
+            let near = (i % 2 == 0).then(|| DQuat::from_xyzw(r(), r(), r(), r()));
+            let k = quantize(q, near).value.normalize();
+            let d = (k - q).length().min((k + q).length());
+            assert!(d <= QUANTIZED_CHORD, "{q}: {d}");
+            worst = worst.max(d);
+        }
+        assert!(worst > 1.5e-5, "{worst}");
     }
 
     #[test]
