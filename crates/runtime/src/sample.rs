@@ -206,6 +206,39 @@ mod tests {
     }
 
     #[test]
+    fn a_prepared_slerp_gives_the_spec_formula_bit_for_bit() {
+        // the spec slerp written out at every factor (what the converter's error figures and
+        // the bounded keys were computed with before the angle was prepared once per segment)
+        fn direct(a: DQuat, b: DQuat, u: f64) -> DQuat {
+            let d = a.dot(b);
+            let (b, d) = if d < 0.0 { (-b, -d) } else { (b, d) };
+            if d > 1.0 - 1e-12 {
+                return (a + (b - a) * u).normalize();
+            }
+            let theta = d.min(1.0).acos();
+            let s = theta.sin();
+            let wa = ((1.0 - u) * theta).sin() / s;
+            let wb = (u * theta).sin() / s;
+            (a * wa + b * wb).normalize()
+        }
+        let bits = |q: DQuat| q.to_array().map(f64::to_bits);
+        for i in 0..20_000u32 {
+            let x = i as f64;
+            let a = DQuat::from_euler(glam::EulerRot::ZYX, x * 0.37, x * 0.11, x * 0.05);
+            // far apart, close, within the lerp threshold, and in the other hemisphere
+            let step = [1.3, 1e-3, 1e-7, 0.0][(i % 4) as usize];
+            let mut b = a * DQuat::from_rotation_x(step * (1.0 + x * 1e-4));
+            if i % 3 == 0 {
+                b = -b;
+            }
+            let s = Slerp::new(a, b);
+            for u in [0.0, 1e-3, 0.25, 0.5, 0.37 + x * 1e-5, 0.999, 1.0] {
+                assert_eq!(bits(s.at(u)), bits(direct(a, b, u)), "{a} {b} {u}");
+            }
+        }
+    }
+
+    #[test]
     fn slerp_takes_the_short_way_and_halves_the_angle() {
         let a = DQuat::IDENTITY;
         let b = -DQuat::from_rotation_y(1.0); // same rotation, other hemisphere
