@@ -385,10 +385,15 @@ trait Curve: Sync {
     fn pin(&self, i: usize, near: Option<&Self::K>) -> Self::K;
     fn tangent(&self, base: &Self::K, i: usize) -> DVec3;
     fn retract(&self, base: &Self::K, y: DVec3) -> Self::K;
-    /// Whether the key `retract(base, y)`, ending a segment at frame `i`, surely puts a point
-    /// over its allowance there, told without making the key (false: it may not).
-    fn surely_over(&self, _base: &Self::K, _y: DVec3, _i: usize) -> bool {
-        false
+    /// [`Curve::retract`], or `None` when that key, played as itself at frame `end` (a segment's
+    /// far end), surely puts a point over its allowance there: told without making the key.
+    fn retract_unless_over(
+        &self,
+        base: &Self::K,
+        y: DVec3,
+        _end: Option<usize>,
+    ) -> Option<Self::K> {
+        Some(self.retract(base, y))
     }
     /// A segment from key `a` to key `b`, prepared for [`Curve::err_at`] at many frames.
     type Seg;
@@ -485,43 +490,6 @@ fn rotation_tangent(base: &QKey, target: DQuat) -> DVec3 {
     log_q(base.value.normalize().conjugate() * target)
 }
 
-impl Curve for RotCurve {
-    type K = QKey;
-    fn pin(&self, i: usize, near: Option<&QKey>) -> QKey {
-        pin_rotation(self.target[i], near)
-    }
-    fn tangent(&self, base: &QKey, i: usize) -> DVec3 {
-        rotation_tangent(base, self.target[i])
-    }
-    fn retract(&self, base: &QKey, y: DVec3) -> QKey {
-        let b = base.value.normalize() * DQuat::from_scaled_axis(y);
-        quantize(b, Some(base.value))
-    }
-    fn surely_over(&self, base: &QKey, y: DVec3, i: usize) -> bool {
-        // the rotation before quantization; the quantized key, normalized, is within
-        // QUANTIZED_CHORD of it, which moves a point at distance `reach` by at most twice that
-        let q = (base.value.normalize() * DQuat::from_scaled_axis(y)).normalize();
-        if !q.is_finite() {
-            return false;
-        }
-        let k = self.points;
-        let reach = self.o[i * k..(i + 1) * k]
-            .iter()
-            .fold(0.0f64, |m, o| m.max(o.length()));
-        self.err_of(i, q) > 2.0 * QUANTIZED_CHORD * reach + 1e-12
-    }
-    type Seg = (DQuat, playback::SlerpNorm);
-    fn segment(&self, a: &QKey, b: &QKey) -> Self::Seg {
-        (a.value, playback::SlerpNorm::new(a.value, b.value))
-    }
-    fn err_at(&self, (a, seg): &Self::Seg, u: f64, i: usize) -> f64 {
-        self.err_of(i, seg.at(*a, u))
-    }
-    fn same(a: &QKey, b: &QKey) -> bool {
-        a.code == b.code && same_quat(a.value, b.value)
-    }
-}
-
 impl RotCurve {
     /// The [`Replay`] dirty counts of this curve against the `old` one of an earlier round:
     /// the values a fit reads at each frame, the target rotations included only when
@@ -552,14 +520,30 @@ impl RotCurve {
     }
 }
 
-/// A rotation curve read with other target rotations (the source's own), everything else
-/// as the base curve's.
-struct Retargeted<'a> {
-    base: &'a RotCurve,
+/// A rotation curve as the greedy fitter keys it, toward `target`: the curve's own compensated
+/// targets ([`RotCurve::track`]) or other ones (the source's own rotations), every allowance as
+/// the curve's.
+struct RotTrack<'a> {
+    curve: &'a RotCurve,
     target: &'a [DQuat],
 }
 
-impl Curve for Retargeted<'_> {
+impl RotCurve {
+    /// The curve keyed toward its own compensated targets.
+    fn track(&self) -> RotTrack<'_> {
+        RotTrack {
+            curve: self,
+            target: &self.target,
+        }
+    }
+}
+
+/// The rotation a key `base` moved by the rotation vector `y` stands for, before quantization.
+fn rotation_step(base: &QKey, y: DVec3) -> DQuat {
+    base.value.normalize() * DQuat::from_scaled_axis(y)
+}
+
+impl Curve for RotTrack<'_> {
     type K = QKey;
     fn pin(&self, i: usize, near: Option<&QKey>) -> QKey {
         pin_rotation(self.target[i], near)
@@ -568,20 +552,36 @@ impl Curve for Retargeted<'_> {
         rotation_tangent(base, self.target[i])
     }
     fn retract(&self, base: &QKey, y: DVec3) -> QKey {
-        self.base.retract(base, y)
+        quantize(rotation_step(base, y), Some(base.value))
     }
-    fn surely_over(&self, base: &QKey, y: DVec3, i: usize) -> bool {
-        self.base.surely_over(base, y, i)
+    fn retract_unless_over(&self, base: &QKey, y: DVec3, end: Option<usize>) -> Option<QKey> {
+        let b = rotation_step(base, y);
+        if let Some(i) = end {
+            // the quantized key, normalized, is within QUANTIZED_CHORD of `b` normalized, which
+            // moves a point at distance `reach` by at most twice that
+            let q = b.normalize();
+            if q.is_finite() {
+                let c = self.curve;
+                let k = c.points;
+                let reach = c.o[i * k..(i + 1) * k]
+                    .iter()
+                    .fold(0.0f64, |m, o| m.max(o.length()));
+                if c.err_of(i, q) > 2.0 * QUANTIZED_CHORD * reach + 1e-12 {
+                    return None;
+                }
+            }
+        }
+        Some(quantize(b, Some(base.value)))
     }
     type Seg = (DQuat, playback::SlerpNorm);
     fn segment(&self, a: &QKey, b: &QKey) -> Self::Seg {
-        self.base.segment(a, b)
+        (a.value, playback::SlerpNorm::new(a.value, b.value))
     }
-    fn err_at(&self, seg: &Self::Seg, u: f64, i: usize) -> f64 {
-        self.base.err_at(seg, u, i)
+    fn err_at(&self, (a, seg): &Self::Seg, u: f64, i: usize) -> f64 {
+        self.curve.err_of(i, seg.at(*a, u))
     }
     fn same(a: &QKey, b: &QKey) -> bool {
-        RotCurve::same(a, b)
+        a.code == b.code && same_quat(a.value, b.value)
     }
 }
 
@@ -743,13 +743,9 @@ fn greedy_replay<C: Curve>(
                 num += tang[i - a - 1] * u;
                 den += u * u;
             }
-            let y = num / den;
             // at the far end (factor exactly 1 there) the played rotation is the key itself: a
             // key surely over there fails without being made (about a third of all attempts)
-            if span > 0.0 && c.surely_over(&va, y, b) {
-                return None;
-            }
-            let vb = c.retract(&va, y);
+            let vb = c.retract_unless_over(&va, num / den, (span > 0.0).then_some(b))?;
             let seg = c.segment(&va, &vb);
             // check the far end first: it fails most often
             let ok = (a + 1..=b).rev().all(|i| {
@@ -1489,13 +1485,13 @@ fn fit_joint(
                         steps: &m.own_steps,
                         dirty: d,
                     });
-                    let own_curve = Retargeted {
-                        base: &curve,
+                    let own_curve = RotTrack {
+                        curve: &curve,
                         target: &own,
                     };
                     let mut own_steps = Vec::new();
                     let (mut fit, alt) = rayon::join(
-                        || greedy_replay(&curve, &src.times, forced, replay, &mut steps),
+                        || greedy_replay(&curve.track(), &src.times, forced, replay, &mut steps),
                         || {
                             greedy_replay(
                                 &own_curve,
@@ -1521,7 +1517,7 @@ fn fit_joint(
                             fit = alt;
                         }
                     }
-                    let (fr, keys) = densify(&curve, fit, f, 8);
+                    let (fr, keys) = densify(&curve.track(), fit, f, 8);
                     let out = play(&src.times, &fr, &keys, |a, b, u| {
                         playback::slerp_norm(a.value, b.value, u)
                     });
@@ -1914,7 +1910,8 @@ fn add_targets(
         match played.get(opts.ik.iter().position(|x| x == e).unwrap_or(0)) {
             Some(pr) if k > 0 && pr.len() == f => {
                 let rot = world_rotation_curve(src, j, &below, |i| pr[i], allow);
-                let (fr, keys) = densify(&rot, greedy(&rot, &src.times, &forced), f, 8);
+                let track = rot.track();
+                let (fr, keys) = densify(&track, greedy(&track, &src.times, &forced), f, 8);
                 if fr.len() == 1 {
                     plans.push(Plan::StaticRot(node, keys[0].floats()));
                 } else {
@@ -2078,7 +2075,7 @@ pub(crate) fn ik_bound_estimate(bvh: &Bvh, conv: &Conversion, out: &Outcome, tol
         let k = pts.len();
         let rot = world_rotation_curve(&src, c, pts, |i| src.wrot[i * n + c], cap * 0.4);
         let r_keys = if k > 0 {
-            greedy(&rot, &src.times, &forced).0.len()
+            greedy(&rot.track(), &src.times, &forced).0.len()
         } else {
             0
         };
@@ -2281,7 +2278,7 @@ mod tests {
 
     #[test]
     fn quantized_keys_stay_within_the_chord_the_fit_skips_by() {
-        // what `surely_over` relies on: a unit rotation and its int16 key, normalized, are
+        // what `retract_unless_over` relies on: a unit rotation and its int16 key, normalized, are
         // within QUANTIZED_CHORD (as 4-vectors, up to sign). The bound is the proven one with
         // a margin; the worst case sampled is about 3.4e-5, beyond half a rounding step
         // (1.5e-5), so the samples do reach keys rounded off their nearest grid point.
