@@ -1470,14 +1470,8 @@ fn fit_joint(
                     // ancestors' error leaves room (a held pose under a moving arm): the
                     // allowances are the same, so either passes the checks. Both are fitted
                     // at once (the second is used only when the first needs over two keys).
-                    let mut own: Vec<DQuat> = Vec::with_capacity(f);
-                    for &q in &src.rot[j] {
-                        let q = match own.last() {
-                            Some(p) if p.dot(q) < 0.0 => -q,
-                            _ => q,
-                        };
-                        own.push(q);
-                    }
+                    // (kept in one hemisphere from frame to frame by Source::new)
+                    let own = &src.rot[j];
                     // the own targets are the same every round: only the other values of the
                     // curve can have changed
                     let own_dirty = old.as_ref().map(|m| curve.dirty_against(&m.curve, false));
@@ -1487,7 +1481,7 @@ fn fit_joint(
                     });
                     let own_curve = RotTrack {
                         curve: &curve,
-                        target: &own,
+                        target: own,
                     };
                     let mut own_steps = Vec::new();
                     let (mut fit, alt) = rayon::join(
