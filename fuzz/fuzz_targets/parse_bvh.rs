@@ -5,7 +5,7 @@ use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
     if let Ok(bvh) = bvh2gltf_bvh::parse(data, &Default::default()) {
-        if bvh.motion.iter().all(|v| v.is_finite()) && bvh.frame_time.is_finite() {
+        if bvh.motion.to_vec().iter().all(|v| v.is_finite()) && bvh.frame_time.is_finite() {
             let text = bvh2gltf_bvh::write::to_text(&bvh);
             let back = bvh2gltf_bvh::parse(text.as_bytes(), &Default::default())
                 .expect("written BVH parses");

@@ -139,7 +139,7 @@ fn check_trailer_rules(rel: &str, declared: usize, kind: &str, not_kind: &str, f
         .map(|t| t.parse().unwrap())
         .collect();
     assert_eq!(
-        bvh.frame(declared - 1),
+        &*bvh.frame(declared - 1),
         &last[..],
         "{rel}: last frame values"
     );
@@ -278,7 +278,7 @@ fn rotation_first_root_keeps_channel_order_and_positions_replace_offset() {
     assert_eq!(firsts[4], 12);
 
     let expected = frames_from_text(&text);
-    assert_eq!(bvh.frame(0), &expected[0][..]);
+    assert_eq!(&*bvh.frame(0), &expected[0][..]);
     let world = skeleton::world_positions(&bvh);
     assert_eq!(world.len(), 4);
     for (f, values) in expected.iter().enumerate() {
@@ -331,7 +331,7 @@ fn full_precision_frame_time_is_kept_exactly() {
     assert_eq!(bvh.channels, 9);
     let expected = frames_from_text(&text);
     for (f, values) in expected.iter().enumerate() {
-        assert_eq!(bvh.frame(f), &values[..], "frame {f}");
+        assert_eq!(&*bvh.frame(f), &values[..], "frame {f}");
     }
 }
 
@@ -358,8 +358,8 @@ fn test_simple_has_two_joints_and_an_end_site_named_after_its_parent() {
     assert_eq!((base.line, joint.line, end.line), (2, 6, 10));
     assert_eq!(bvh.frames, 2);
     assert_eq!(bvh.channels, 9);
-    assert_eq!(bvh.frame(0), [0.0; 9]);
-    assert_eq!(bvh.frame(1), [1.0; 9]);
+    assert_eq!(&*bvh.frame(0), [0.0; 9]);
+    assert_eq!(&*bvh.frame(1), [1.0; 9]);
     assert_eq!(bvh.frame_time, 0.033333333);
     assert_eq!(frames_from_text(&text)[1], [1.0; 9]);
 }

@@ -74,7 +74,7 @@ fn assert_consistent(text: &[u8], b: &Bvh, what: &str) {
     assert_eq!(b.motion.len(), b.frames * b.channels, "{what}: motion size");
     assert!(b.frame_time.is_finite() && b.frame_time > 0.0, "{what}");
     assert!(
-        b.motion.iter().all(|v| v.is_finite()),
+        b.motion.to_vec().iter().all(|v| v.is_finite()),
         "{what}: finite values"
     );
     let mut next = 0;
@@ -354,15 +354,16 @@ fn check_truncations(text: &[u8], name: &str, seed: u64) {
                 assert_eq!(b.joints, full.joints, "{what}");
                 assert_eq!(b.frames, full.frames, "{what}");
                 let n = b.motion.len();
-                assert_eq!(b.motion[..n - 1], full.motion[..n - 1], "{what}");
+                let (bm, fm) = (b.motion.to_vec(), full.motion.to_vec());
+                assert_eq!(bm[..n - 1], fm[..n - 1], "{what}");
                 if q == trimmed {
-                    assert_eq!(b.motion[n - 1], full.motion[n - 1], "{what}");
+                    assert_eq!(bm[n - 1], fm[n - 1], "{what}");
                 } else {
                     cut_numbers += 1;
                     let v = partial.unwrap_or_else(|| {
                         panic!("{what}: accepted a partial token that is no number")
                     });
-                    assert_eq!(b.motion[n - 1], v, "{what}: the cut last number");
+                    assert_eq!(bm[n - 1], v, "{what}: the cut last number");
                 }
             }
             Err(e) => {
@@ -573,7 +574,7 @@ fn check_flip(text: &[u8], full: &Bvh, tok: Tok, kind: Kind, garbage: &str, what
         Kind::Structure => {}
         Kind::FrameValue { frame, index } => match (garbage, result) {
             ("-0", Ok(b)) => {
-                let v = b.motion[frame * n + index];
+                let v = b.motion.at(frame * n + index);
                 assert!(v == 0.0 && v.is_sign_negative(), "{what}: {v}");
                 assert_eq!(b.frames, full.frames, "{what}");
             }

@@ -121,7 +121,7 @@ fn random_bvh(n: usize, frames: usize, seed: u64) -> Bvh {
         frame_time,
         frames,
         channels,
-        motion,
+        motion: bvh2gltf_bvh::Motion::new(channels, motion),
         warnings: Vec::new(),
     }
 }
@@ -156,7 +156,7 @@ fn skeletons() -> impl Strategy<Value = Bvh> {
 fn own_fk(bvh: &Bvh) -> Vec<Vec<DVec3>> {
     (0..bvh.frames)
         .map(|i| {
-            let values = &bvh.motion[i * bvh.channels..(i + 1) * bvh.channels];
+            let values = &*bvh.frame(i);
             let mut world: Vec<(DMat3, DVec3)> = Vec::with_capacity(bvh.joints.len());
             for j in &bvh.joints {
                 let mut r = DMat3::IDENTITY;

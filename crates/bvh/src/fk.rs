@@ -7,7 +7,7 @@ use glam::{DQuat, DVec3};
 
 pub use bvh2gltf_core::Transform;
 
-use crate::model::{Bvh, Channel};
+use crate::model::{Bvh, Channel, Joint};
 
 /// Rotation of the given channels' values in channel order (intrinsic: `R = R1 * R2 * R3`).
 pub fn rotation_of(channels: &[Channel], values: &[f64]) -> DQuat {
@@ -33,11 +33,15 @@ pub fn rotation_of(channels: &[Channel], values: &[f64]) -> DQuat {
 /// Local translation of joint `j` in a frame: the position channels if it has any, else its OFFSET.
 pub fn local_translation(bvh: &Bvh, j: usize, frame: &[f64]) -> DVec3 {
     let joint = &bvh.joints[j];
+    translation_of(joint, &frame[joint.columns()])
+}
+
+/// Local translation of `joint` from its own channel values.
+fn translation_of(joint: &Joint, values: &[f64]) -> DVec3 {
     if !joint.has_position() {
         return DVec3::from(joint.offset);
     }
     let mut t = DVec3::ZERO;
-    let values = &frame[joint.first_channel..joint.first_channel + joint.channels.len()];
     for (c, &v) in joint.channels.iter().zip(values) {
         if c.is_position() {
             t[c.axis()] = v;
@@ -49,11 +53,32 @@ pub fn local_translation(bvh: &Bvh, j: usize, frame: &[f64]) -> DVec3 {
 /// Local transform of joint `j` in a frame (channel values of that frame).
 pub fn local_transform(bvh: &Bvh, j: usize, frame: &[f64]) -> Transform {
     let joint = &bvh.joints[j];
-    let values = &frame[joint.first_channel..joint.first_channel + joint.channels.len()];
+    transform_of(joint, &frame[joint.columns()])
+}
+
+/// Local transform of `joint` from its own channel values.
+fn transform_of(joint: &Joint, values: &[f64]) -> Transform {
     Transform {
         rotation: rotation_of(&joint.channels, values),
-        translation: local_translation(bvh, j, frame),
+        translation: translation_of(joint, values),
     }
+}
+
+/// [`local_transform`] of joint `j` at frame `i`, reading only that joint's values.
+pub fn local_transform_at(bvh: &Bvh, j: usize, i: usize) -> Transform {
+    let joint = &bvh.joints[j];
+    bvh.motion
+        .with_values(i, joint.columns(), |v| transform_of(joint, v))
+}
+
+/// [`local_translation`] of joint `j` at frame `i`, reading only that joint's values.
+pub fn local_translation_at(bvh: &Bvh, j: usize, i: usize) -> DVec3 {
+    let joint = &bvh.joints[j];
+    if !joint.has_position() {
+        return DVec3::from(joint.offset);
+    }
+    bvh.motion
+        .with_values(i, joint.columns(), |v| translation_of(joint, v))
 }
 
 /// World transforms of every joint in one frame, written into `out` (resized to the joint count).
@@ -111,9 +136,9 @@ impl Poses {
             .into_par_iter()
             .with_min_len(64)
             .map_init(
-                || (Vec::with_capacity(n), Vec::with_capacity(n)),
-                |(local, wt): &mut (Vec<Transform>, Vec<Transform>), i| {
-                    let frame = bvh.frame(i);
+                || (Vec::with_capacity(n), Vec::with_capacity(n), Vec::new()),
+                |(local, wt, row): &mut (Vec<Transform>, Vec<Transform>, Vec<f64>), i| {
+                    let frame = bvh.motion.row_in(i, row);
                     local.clear();
                     local.extend((0..n).map(|j| local_transform(bvh, j, frame)));
                     compose_world(bvh, |j| local[j], wt);
@@ -226,7 +251,7 @@ pub fn height(bvh: &Bvh) -> f64 {
     let mut scratch = Vec::new();
     let mut lo_hi = Vec::new();
     for i in 0..bvh.frames {
-        world_transforms(bvh, bvh.frame(i), &mut scratch);
+        world_transforms(bvh, &bvh.frame(i), &mut scratch);
         lo_hi.extend(scratch.iter().map(|t| t.translation));
     }
     extent(lo_hi)

@@ -16,9 +16,11 @@
 pub mod error;
 pub mod fk;
 pub mod model;
+pub mod motion;
 pub mod parse;
 pub mod write;
 
 pub use error::{Location, ParseError};
 pub use model::{Bvh, Channel, Joint, Warning};
+pub use motion::Motion;
 pub use parse::{parse, ParseOptions};

@@ -12,6 +12,7 @@
 //!   joint with position channels also has a non-zero OFFSET).
 //! - A joint without position channels has the local translation OFFSET.
 
+pub use crate::motion::Motion;
 /// One of the six BVH channel kinds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Channel {
@@ -105,6 +106,11 @@ impl Joint {
     pub fn has_rotation(&self) -> bool {
         self.channels.iter().any(|c| !c.is_position())
     }
+
+    /// The columns of this joint's channel values in a frame.
+    pub fn columns(&self) -> std::ops::Range<usize> {
+        self.first_channel..self.first_channel + self.channels.len()
+    }
 }
 
 /// A non-fatal oddity of the input that was accepted by a documented rule.
@@ -128,15 +134,15 @@ pub struct Bvh {
     /// Number of channel values per frame.
     pub channels: usize,
     /// Channel values, frame after frame (`frames * channels` numbers).
-    pub motion: Vec<f64>,
+    pub motion: Motion,
     /// Oddities accepted while reading.
     pub warnings: Vec<Warning>,
 }
 
 impl Bvh {
-    /// The channel values of one frame.
-    pub fn frame(&self, i: usize) -> &[f64] {
-        &self.motion[i * self.channels..(i + 1) * self.channels]
+    /// The channel values of one frame (borrowed unless the motion is held compact).
+    pub fn frame(&self, i: usize) -> std::borrow::Cow<'_, [f64]> {
+        self.motion.row(i)
     }
 
     /// Indices of the ROOT joints.

@@ -12,6 +12,7 @@
 
 use crate::error::{Location, ParseError};
 use crate::model::{Bvh, Channel, Joint, Warning};
+use crate::motion::{self, Motion};
 
 /// How tolerant the reader is.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -498,7 +499,7 @@ impl<'a> Parser<'a> {
         &mut self,
         frames: usize,
         options: &ParseOptions,
-    ) -> Result<(Vec<f64>, Vec<Warning>), ParseError> {
+    ) -> Result<(Motion, Vec<Warning>), ParseError> {
         let text = self.text;
         let n = self.channels;
         // The rest of the Frame Time line must be empty.
@@ -516,7 +517,9 @@ impl<'a> Parser<'a> {
         if pos > self.pos {
             line += 1;
         }
-        if let Some((motion, end, lines)) = frames_in_parallel(text, pos, frames, n) {
+        if let Some((motion, end, lines)) =
+            frames_in_parallel(text, pos, frames, n, Motion::COMPACT_FROM)
+        {
             let warnings = self.trailer(end, line + lines, frames, options)?;
             return Ok((motion, warnings));
         }
@@ -564,6 +567,12 @@ impl<'a> Parser<'a> {
             line += 1;
         }
         let warnings = self.trailer(pos, line, frames, options)?;
+        let motion = Motion::new(n, motion);
+        let motion = if motion.len() >= Motion::COMPACT_FROM {
+            motion.compact()
+        } else {
+            motion
+        };
         Ok((motion, warnings))
     }
 
@@ -635,17 +644,18 @@ impl<'a> Parser<'a> {
 const CHUNK_LINES: usize = 512;
 
 /// The fast path of [`Parser::frames`] for a large clip: the first `frames` lines from `pos`
-/// parsed in chunks on all cores, straight into one buffer. It applies only when every one of
-/// those lines holds exactly `n` values; anything else (a blank line, a bad value, a short file)
-/// returns `None` and the sequential reading, which locates every error, runs instead. Returns
-/// the values, the offset after the last frame line and the number of lines read.
+/// parsed in chunks on all cores, straight into one buffer (of decimal mantissas from
+/// `compact_from` values on, when every column can be held so). It applies only when
+/// every one of those lines holds exactly `n` values; anything else (a blank line, a bad value, a
+/// short file) returns `None` and the sequential reading, which locates every error, runs
+/// instead. Returns the values, the offset after the last frame line and the number of lines read.
 fn frames_in_parallel(
     text: &[u8],
     pos: usize,
     frames: usize,
     n: usize,
-) -> Option<(Vec<f64>, usize, usize)> {
-    use rayon::prelude::*;
+    compact_from: usize,
+) -> Option<(Motion, usize, usize)> {
     if n == 0 || frames < 2 * CHUNK_LINES || rayon::current_num_threads() < 2 {
         return None;
     }
@@ -676,29 +686,133 @@ fn frames_in_parallel(
     if values > body.len() / 2 + 1 {
         return None;
     }
-    let mut motion = vec![0.0f64; values];
-    let ok = motion
-        .par_chunks_mut(CHUNK_LINES * n)
-        .enumerate()
-        .all(|(c, out)| {
-            let next = starts.get(c + 1).copied().unwrap_or(after);
-            let mut scratch = Vec::with_capacity(n);
-            let mut p = starts[c];
-            for row in out.chunks_mut(n) {
-                if p >= next {
-                    return false;
+    let lines = Lines {
+        body,
+        starts: &starts,
+        after,
+        n,
+    };
+    let compact = if values >= compact_from {
+        lines.decimal(values)?
+    } else {
+        None
+    };
+    let motion = match compact {
+        Some(m) => m,
+        None => {
+            let mut motion = vec![0.0f64; values];
+            lines
+                .each_row(&mut motion, |row, out| out.copy_from_slice(row))
+                .then_some(())?;
+            Motion::new(n, motion)
+        }
+    };
+    Some((motion, pos + after, frames))
+}
+
+/// The frame lines of [`frames_in_parallel`], in chunks of [`CHUNK_LINES`].
+struct Lines<'a> {
+    body: &'a [u8],
+    /// Offset of each chunk's first line.
+    starts: &'a [usize],
+    /// Offset after the last frame line.
+    after: usize,
+    /// Values per line.
+    n: usize,
+}
+
+impl Lines<'_> {
+    /// Parses every line on all cores, `store(values, out_row)` filling its row of `out`;
+    /// false when a line is not a frame line of `n` values.
+    fn each_row<T: Send>(&self, out: &mut [T], store: impl Fn(&[f64], &mut [T]) + Sync) -> bool {
+        use rayon::prelude::*;
+        let (body, n) = (self.body, self.n);
+        out.par_chunks_mut(CHUNK_LINES * n)
+            .enumerate()
+            .all(|(c, out)| {
+                let next = self.starts.get(c + 1).copied().unwrap_or(self.after);
+                let mut scratch = Vec::with_capacity(n);
+                let mut p = self.starts[c];
+                for row in out.chunks_mut(n) {
+                    if p >= next {
+                        return false;
+                    }
+                    let e = line_end(body, p);
+                    scratch.clear();
+                    match parse_values(&body[p..e], n, &mut scratch) {
+                        Ok(Values::Frame) => store(&scratch, row),
+                        _ => return false,
+                    }
+                    p = next_line_start(body, e);
                 }
-                let e = line_end(body, p);
-                scratch.clear();
-                match parse_values(&body[p..e], n, &mut scratch) {
-                    Ok(Values::Frame) => row.copy_from_slice(&scratch),
-                    _ => return false,
-                }
-                p = next_line_start(body, e);
+                p == next
+            })
+    }
+
+    /// The values as decimal mantissas ([`Motion`]): the decimals of each column from the
+    /// first chunk's lines, grown where a later value needs more (another pass); `Some(None)`
+    /// when a column cannot be held so, None when a line is not a frame line.
+    fn decimal(&self, values: usize) -> Option<Option<Motion>> {
+        use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+        let n = self.n;
+        let mut ks = vec![0u8; n];
+        let first_end = self.starts.get(1).copied().unwrap_or(self.after);
+        let mut p = 0;
+        let mut scratch = Vec::with_capacity(n);
+        while p < first_end {
+            let e = line_end(self.body, p);
+            scratch.clear();
+            match parse_values(&self.body[p..e], n, &mut scratch) {
+                Ok(Values::Frame) => {}
+                _ => return None,
             }
-            p == next
-        });
-    ok.then_some((motion, pos + after, frames))
+            for (k, &v) in ks.iter_mut().zip(&scratch) {
+                match motion::decimals(v) {
+                    Some(d) => *k = (*k).max(d),
+                    None => return Some(None),
+                }
+            }
+            p = next_line_start(self.body, e);
+        }
+        let mut m = vec![0i32; values];
+        // at most a few passes: each one that fails raises a column's decimals
+        for _ in 0..4 {
+            let need: Vec<AtomicU8> = ks.iter().map(|&k| AtomicU8::new(k)).collect();
+            let (failed, plain) = (AtomicBool::new(false), AtomicBool::new(false));
+            let lines_ok = self.each_row(&mut m, |row, out| {
+                for (c, (&v, o)) in row.iter().zip(out.iter_mut()).enumerate() {
+                    match motion::encode(v, ks[c]) {
+                        Some(x) => *o = x,
+                        None => {
+                            failed.store(true, Ordering::Relaxed);
+                            match motion::decimals(v) {
+                                Some(d) => {
+                                    need[c].fetch_max(d, Ordering::Relaxed);
+                                }
+                                None => plain.store(true, Ordering::Relaxed),
+                            }
+                        }
+                    }
+                }
+            });
+            if !lines_ok {
+                return None;
+            }
+            if plain.into_inner() {
+                return Some(None);
+            }
+            if !failed.into_inner() {
+                return Some(Motion::from_mantissas(&ks, m));
+            }
+            let grown: Vec<u8> = need.into_iter().map(AtomicU8::into_inner).collect();
+            if grown == ks {
+                // more decimals did not help (the mantissas outgrow 32 bits)
+                return Some(None);
+            }
+            ks = grown;
+        }
+        Some(None)
+    }
 }
 
 /// What one motion line held.
@@ -980,13 +1094,16 @@ mod tests {
             let [one, many] = both(&text);
             let one = one.unwrap();
             assert_eq!(one.motion.len(), 5000 * 4);
-            assert_eq!(one.motion[4 * 4321 + 2], -(4321.0 * 0.37));
+            assert_eq!(one.motion.at(4 * 4321 + 2), -(4321.0 * 0.37));
             assert_eq!(Ok(one), many);
             // (and the chunked reading is the one that ran on several threads)
             let first = text.find("Frame Time: 0.1").unwrap_or(0) + 15 + eol.len();
             let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build();
-            let fast =
-                pool.map(|p| p.install(|| frames_in_parallel(text.as_bytes(), first, 5000, 4)));
+            let fast = pool.map(|p| {
+                p.install(|| {
+                    frames_in_parallel(text.as_bytes(), first, 5000, 4, Motion::COMPACT_FROM)
+                })
+            });
             assert!(fast
                 .is_ok_and(|f| f.is_some_and(|(m, end, _)| m.len() == 20000 && end == text.len())));
             // without the last newline, and with extra lines after the frames (a warning)
@@ -999,6 +1116,65 @@ mod tests {
             assert_eq!(a.warnings.len(), 1, "{:?}", a.warnings);
             assert_eq!(Ok(a), b);
         }
+    }
+
+    #[test]
+    fn a_long_clip_held_as_decimals_reads_as_the_doubles_of_the_sequential_reading() {
+        let head = SMALL.split("Frames:").next().unwrap_or_default();
+        let clip = |frames: usize, odd: Option<(usize, &str)>| {
+            let mut t = format!("{head}Frames: {frames}\nFrame Time: 0.1\n");
+            for i in 0..frames {
+                let x = i as f64;
+                // one decimal, then (after the first chunk) three; -0; big; six decimals
+                let a = if i < 1500 {
+                    format!("{:.1}", x * 0.1 - 7.0)
+                } else {
+                    format!("{:.3}", x * 0.001 - 7.0)
+                };
+                let b = if i % 7 == 0 {
+                    "-0.000".to_string()
+                } else {
+                    format!("{}", i % 360)
+                };
+                let c = format!("{:.1}", 123456.7 - x);
+                let d = format!("{:.6}", (x * 0.01).sin() * 180.0);
+                let line = match odd {
+                    Some((at, v)) if at == i => format!("{a} {b} {c} {v}"),
+                    _ => format!("{a} {b} {c} {d}"),
+                };
+                t.push_str(&line);
+                t.push('\n');
+            }
+            t
+        };
+        let bits = |m: &Motion| m.to_vec().iter().map(|v| v.to_bits()).collect::<Vec<u64>>();
+        let first = |t: &str| t.find("Frame Time: 0.1").unwrap_or(0) + 16;
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(3)
+            .build()
+            .expect("a thread pool");
+        let text = clip(3000, None);
+        let [one, _] = both(&text);
+        let one = one.expect("parses");
+        assert!(!one.motion.is_compact(), "a short clip stays plain");
+        let (m, end, lines) = pool
+            .install(|| frames_in_parallel(text.as_bytes(), first(&text), 3000, 4, 0))
+            .expect("the fast path");
+        assert!(m.is_compact());
+        assert_eq!((end, lines), (text.len(), 3000));
+        assert_eq!(bits(&m), bits(&one.motion));
+        assert!(m.at(4 * 7 + 1).is_sign_negative(), "-0 kept");
+        assert_eq!(m.bytes() * 2, one.motion.bytes());
+        // a value no decimal column holds (ten decimals) keeps the clip plain, same values
+        let text = clip(3000, Some((2500, "0.1234567891")));
+        let [one, _] = both(&text);
+        let one = one.expect("parses");
+        let (m, _, _) = pool
+            .install(|| frames_in_parallel(text.as_bytes(), first(&text), 3000, 4, 0))
+            .expect("the fast path");
+        assert!(!m.is_compact());
+        assert_eq!(bits(&m), bits(&one.motion));
+        assert_eq!(bits(&one.motion.clone().compact()), bits(&one.motion));
     }
 
     #[test]

@@ -14,7 +14,7 @@ use glam::{DMat4, DQuat, DVec3};
 
 use crate::effectors::Effector;
 use crate::units::Conversion;
-use bvh2gltf_bvh::fk::{local_transform, local_translation, Transform};
+use bvh2gltf_bvh::fk::{local_transform_at, local_translation_at, Transform};
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_core::tree;
 use bvh2gltf_runtime::extras::{AnimationExtras, IkChainExtra};
@@ -121,7 +121,7 @@ fn vec32(v: DVec3) -> [f32; 3] {
 
 /// Local transform of joint `j` at frame `i` in glTF space.
 pub fn gltf_local(bvh: &Bvh, conv: &Conversion, j: usize, i: usize) -> Transform {
-    let t = local_transform(bvh, j, bvh.frame(i));
+    let t = local_transform_at(bvh, j, i);
     if bvh.joints[j].parent.is_none() {
         conv.root(&t)
     } else {
@@ -133,7 +133,7 @@ pub fn gltf_local(bvh: &Bvh, conv: &Conversion, j: usize, i: usize) -> Transform
 fn gltf_local_translation(bvh: &Bvh, conv: &Conversion, j: usize, i: usize) -> DVec3 {
     let t = Transform {
         rotation: DQuat::IDENTITY,
-        translation: local_translation(bvh, j, bvh.frame(i)),
+        translation: local_translation_at(bvh, j, i),
     };
     if bvh.joints[j].parent.is_none() {
         conv.root(&t).translation
@@ -273,10 +273,9 @@ fn varies(bvh: &Bvh, j: usize, kept: &[usize], position: bool) -> bool {
         .filter(|(_, c)| c.is_position() == position)
         .map(|(k, _)| joint.first_channel + k)
         .collect();
-    let f0 = bvh.frame(first);
     kept.iter().any(|&i| {
-        let f = bvh.frame(i);
-        cols.iter().any(|&c| f[c].to_bits() != f0[c].to_bits())
+        cols.iter()
+            .any(|&c| bvh.motion.value(i, c).to_bits() != bvh.motion.value(first, c).to_bits())
     })
 }
 

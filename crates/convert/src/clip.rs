@@ -15,7 +15,7 @@ use glam::{DQuat, DVec3};
 use crate::error::{Error, Result};
 use crate::units::UpAxis;
 use bvh2gltf_bvh::fk::{self as skeleton, Poses};
-use bvh2gltf_bvh::{Bvh, Channel};
+use bvh2gltf_bvh::{Bvh, Channel, Motion};
 
 /// How position channels relate to the OFFSET of their joint.
 #[derive(
@@ -81,12 +81,12 @@ fn lowest_points(bvh: &Bvh, up: usize) -> (f64, f64) {
     }
     let added = to_replace(bvh);
     let mut scratch = Vec::new();
-    skeleton::world_transforms(bvh, bvh.frame(0), &mut scratch);
+    skeleton::world_transforms(bvh, &bvh.frame(0), &mut scratch);
     low.0 = scratch
         .iter()
         .map(|t| t.translation[up])
         .fold(f64::INFINITY, f64::min);
-    skeleton::world_transforms(&added, added.frame(0), &mut scratch);
+    skeleton::world_transforms(&added, &added.frame(0), &mut scratch);
     low.1 = scratch
         .iter()
         .map(|t| t.translation[up])
@@ -119,7 +119,7 @@ pub fn choose_positions(bvh: &Bvh, up: UpAxis, height: f64) -> PositionsChoice {
     let (mut like_offset, mut like_zero) = (0usize, 0usize);
     for &j in joints.iter().filter(|&&j| bvh.joints[j].parent.is_some()) {
         let joint = &bvh.joints[j];
-        let t = skeleton::local_translation(bvh, j, frame);
+        let t = skeleton::local_translation(bvh, j, &frame);
         let o = DVec3::from(joint.offset);
         if (t - o).length() <= near {
             like_offset += 1;
@@ -207,16 +207,17 @@ fn relayout(
         j.channels = c;
     }
     out.channels = first;
-    out.motion = vec![0.0; first * bvh.frames];
+    let mut motion = vec![0.0; first * bvh.frames];
     for i in 0..bvh.frames {
         let old = bvh.frame(i);
-        let row = &mut out.motion[i * first..(i + 1) * first];
+        let row = &mut motion[i * first..(i + 1) * first];
         for (j, (oj, nj)) in bvh.joints.iter().zip(&out.joints).enumerate() {
             let o = &old[oj.first_channel..oj.first_channel + oj.channels.len()];
             let n = &mut row[nj.first_channel..nj.first_channel + nj.channels.len()];
             fill(j, o, &nj.channels, n);
         }
     }
+    out.motion = Motion::new(first, motion);
     out
 }
 
@@ -344,7 +345,7 @@ pub fn resample(bvh: &Bvh, fps: f64) -> Bvh {
     let mut out = relayout(bvh, layouts, |_, _, _, _| {});
     out.frames = m;
     out.frame_time = 1.0 / fps;
-    out.motion = vec![0.0; m * out.channels];
+    let mut motion = vec![0.0; m * out.channels];
     for k in 0..m {
         let s = (k as f64 / fps) / bvh.frame_time;
         let mut i = (s + 1e-9).floor() as usize;
@@ -356,7 +357,7 @@ pub fn resample(bvh: &Bvh, fps: f64) -> Bvh {
         let u = u.clamp(0.0, 1.0);
         let a = bvh.frame(i);
         let b = bvh.frame((i + 1).min(n - 1));
-        let row = &mut out.motion[k * out.channels..(k + 1) * out.channels];
+        let row = &mut motion[k * out.channels..(k + 1) * out.channels];
         for (oj, nj) in bvh.joints.iter().zip(&out.joints) {
             let va = &a[oj.first_channel..oj.first_channel + oj.channels.len()];
             let vb = &b[oj.first_channel..oj.first_channel + oj.channels.len()];
@@ -382,6 +383,7 @@ pub fn resample(bvh: &Bvh, fps: f64) -> Bvh {
             }
         }
     }
+    out.motion = Motion::new(out.channels, motion);
     out
 }
 
@@ -462,7 +464,7 @@ fn without_heading(bvh: &Bvh, root: usize, up: UpAxis) -> Option<(Bvh, Vec<f64>)
     for (i, d) in deltas.iter().enumerate() {
         let q = DQuat::from_axis_angle(u, -d) * rot(i);
         let (x, y, z) = q.to_euler(glam::EulerRot::XYZ);
-        let row = &mut out.motion[i * out.channels..(i + 1) * out.channels];
+        let row = &mut out.motion.plain_mut()[i * out.channels..(i + 1) * out.channels];
         row[at..at + 3].copy_from_slice(&[x.to_degrees(), y.to_degrees(), z.to_degrees()]);
     }
     Some((out, deltas.iter().map(|d| d.to_degrees()).collect()))
@@ -509,7 +511,7 @@ fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis, heading: bool) -> (Optio
     // The horizontal part of the root's translation per frame, zeroed in the clip.
     let mut travel = Vec::with_capacity(bvh.frames);
     for i in 0..bvh.frames {
-        let row = &mut out.motion[i * bvh.channels..(i + 1) * bvh.channels];
+        let row = &mut out.motion.plain_mut()[i * bvh.channels..(i + 1) * bvh.channels];
         let mut t = DVec3::ZERO;
         for (k, c) in joint.channels.iter().enumerate() {
             if c.is_position() && axes.contains(&c.axis()) {
@@ -572,12 +574,12 @@ fn root_motion(bvh: &Bvh, mode: RootMotion, up: UpAxis, heading: bool) -> (Optio
         if let Some(turns) = turns {
             motion.push(turns[i]);
         }
-        motion.extend_from_slice(&out.motion[i * bvh.channels..(i + 1) * bvh.channels]);
+        motion.extend_from_slice(&out.motion.row(i));
     }
     let clip = Bvh {
         joints,
         channels,
-        motion,
+        motion: Motion::new(channels, motion),
         ..out
     };
     (
@@ -757,7 +759,10 @@ pub fn prepare<'a>(bvh: &'a Bvh, settings: &ClipSettings) -> Result<Source<'a>> 
                 last as f64 * clip.frame_time
             ));
             let c = clip.to_mut();
-            c.motion = c.motion[first * c.channels..(last + 1) * c.channels].to_vec();
+            let kept = (first..=last)
+                .flat_map(|i| c.frame(i).into_owned())
+                .collect();
+            c.motion = Motion::new(c.channels, kept);
             c.frames = last + 1 - first;
         }
     }

@@ -404,8 +404,8 @@ fn pose_at(bvh: &bvh2gltf_bvh::Bvh, s: f64) -> Vec<DVec3> {
     let j1 = (i + 1).min(bvh.frames - 1);
     let mut world: Vec<fk::Transform> = Vec::new();
     for j in 0..bvh.joints.len() {
-        let a = fk::local_transform(bvh, j, bvh.frame(i));
-        let b = fk::local_transform(bvh, j, bvh.frame(j1));
+        let a = fk::local_transform(bvh, j, &bvh.frame(i));
+        let b = fk::local_transform(bvh, j, &bvh.frame(j1));
         let local = fk::Transform {
             rotation: a.rotation.slerp(b.rotation, u),
             translation: a.translation.lerp(b.translation, u),
@@ -610,9 +610,9 @@ fn an_absurd_fps_is_a_usage_error_not_an_allocation() {
 fn heading(bvh: &bvh2gltf_bvh::Bvh, i: usize) -> f64 {
     let mut w = Vec::new();
     let yaw = |q: glam::DQuat| 2.0 * q.y.atan2(q.w);
-    fk::world_transforms(bvh, bvh.frame(0), &mut w);
+    fk::world_transforms(bvh, &bvh.frame(0), &mut w);
     let first = yaw(w[0].rotation);
-    fk::world_transforms(bvh, bvh.frame(i), &mut w);
+    fk::world_transforms(bvh, &bvh.frame(i), &mut w);
     yaw(w[0].rotation) - first
 }
 
