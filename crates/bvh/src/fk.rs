@@ -99,14 +99,11 @@ fn compose_world(bvh: &Bvh, local: impl Fn(usize) -> Transform, out: &mut Vec<Tr
     }
 }
 
-/// World positions of every joint and End Site at every frame, with each root's world transform,
-/// computed once (frames on all cores) for every stage that reads them: the same values
-/// [`world_transforms`] gives, frame by frame.
+/// World positions of every joint and End Site at every frame, computed once (frames on all
+/// cores) for every stage that reads them: the same values [`world_transforms`] gives, frame by
+/// frame.
 #[derive(Clone, Default)]
 pub struct Poses {
-    roots: Vec<usize>,
-    /// `[frame][root]` world transform of each root (its local transform).
-    root_world: Vec<Vec<Transform>>,
     world: Vec<Vec<DVec3>>,
 }
 
@@ -122,6 +119,16 @@ impl Poses {
         Poses::with_locals(bvh, |_, _| ()).0
     }
 
+    /// The most world positions (joints x frames, 24 bytes each: 48 MiB) a clip's stages hold;
+    /// a longer clip computes them again where they are read ([`Reference::Computed`]), so that
+    /// its peak memory stays a small multiple of its motion.
+    pub const MAX_HELD: usize = 1 << 21;
+
+    /// True when the positions of `bvh` are few enough to hold ([`Poses::MAX_HELD`]).
+    pub fn fit(bvh: &Bvh) -> bool {
+        bvh.frames.saturating_mul(bvh.joints.len()) <= Poses::MAX_HELD
+    }
+
     /// The poses of every frame of `bvh`, and per frame what `keep(frame, locals)` makes of the
     /// frame's local transforms (`locals[joint]`, [`local_transform`]): the trigonometry of one
     /// pass serves both.
@@ -131,8 +138,7 @@ impl Poses {
     ) -> (Poses, Vec<T>) {
         use rayon::prelude::*;
         let n = bvh.joints.len();
-        let roots: Vec<usize> = bvh.roots().collect();
-        let per_frame: Vec<(Vec<Transform>, Vec<DVec3>, T)> = (0..bvh.frames)
+        let per_frame: Vec<(Vec<DVec3>, T)> = (0..bvh.frames)
             .into_par_iter()
             .with_min_len(64)
             .map_init(
@@ -142,30 +148,12 @@ impl Poses {
                     local.clear();
                     local.extend((0..n).map(|j| local_transform(bvh, j, frame)));
                     compose_world(bvh, |j| local[j], wt);
-                    (
-                        roots.iter().map(|&r| wt[r]).collect(),
-                        wt.iter().map(|t| t.translation).collect(),
-                        keep(i, local),
-                    )
+                    (wt.iter().map(|t| t.translation).collect(), keep(i, local))
                 },
             )
             .collect();
-        let mut root_world = Vec::with_capacity(per_frame.len());
-        let mut world = Vec::with_capacity(per_frame.len());
-        let mut kept = Vec::with_capacity(per_frame.len());
-        for (r, w, k) in per_frame {
-            root_world.push(r);
-            world.push(w);
-            kept.push(k);
-        }
-        (
-            Poses {
-                roots,
-                root_world,
-                world,
-            },
-            kept,
-        )
+        let (world, kept) = per_frame.into_iter().unzip();
+        (Poses { world }, kept)
     }
 
     /// Number of frames.
@@ -173,15 +161,88 @@ impl Poses {
         self.world.len()
     }
 
-    /// World transform of root joint `root` at frame `i` (None if `root` is not a root).
-    pub fn root_world(&self, i: usize, root: usize) -> Option<Transform> {
-        let k = self.roots.iter().position(|&r| r == root)?;
-        Some(self.root_world[i][k])
-    }
-
     /// World positions of every joint at every frame: `[frame][joint]`.
     pub fn world_positions(&self) -> &[Vec<DVec3>] {
         &self.world
+    }
+}
+
+/// The source's world positions `[frame][joint]` for a stage that reads them: held (see
+/// [`Poses`]), or computed again from the clip block by block where they are read.
+#[derive(Clone, Copy, Debug)]
+pub enum Reference<'a> {
+    /// Every frame's positions, held.
+    Held(&'a [Vec<DVec3>]),
+    /// The positions of this clip, computed (frames on all cores) when read.
+    Computed(&'a Bvh),
+}
+
+impl<'a> From<&'a [Vec<DVec3>]> for Reference<'a> {
+    fn from(held: &'a [Vec<DVec3>]) -> Reference<'a> {
+        Reference::Held(held)
+    }
+}
+
+impl<'a> From<&'a Vec<Vec<DVec3>>> for Reference<'a> {
+    fn from(held: &'a Vec<Vec<DVec3>>) -> Reference<'a> {
+        Reference::Held(held)
+    }
+}
+
+impl<'a> Reference<'a> {
+    /// Frames read at a time by [`Reference::tracks`] when computed.
+    pub const BLOCK: usize = 4096;
+
+    /// Number of frames.
+    pub fn frames(&self) -> usize {
+        match self {
+            Reference::Held(w) => w.len(),
+            Reference::Computed(bvh) => bvh.frames,
+        }
+    }
+
+    /// The positions of frames `range`: `[frame - range.start][joint]` (borrowed when held;
+    /// the same values either way).
+    pub fn block(&self, range: std::ops::Range<usize>) -> std::borrow::Cow<'a, [Vec<DVec3>]> {
+        use rayon::prelude::*;
+        match *self {
+            Reference::Held(w) => std::borrow::Cow::Borrowed(&w[range]),
+            Reference::Computed(bvh) => std::borrow::Cow::Owned(
+                range
+                    .into_par_iter()
+                    .with_min_len(64)
+                    .map_init(
+                        || (Vec::new(), Vec::new()),
+                        |(row, wt): &mut (Vec<f64>, Vec<Transform>), i| {
+                            world_transforms(bvh, bvh.motion.row_in(i, row), wt);
+                            wt.iter().map(|t| t.translation).collect()
+                        },
+                    )
+                    .collect(),
+            ),
+        }
+    }
+
+    /// The positions of joints `joints` at every frame: `[k][frame]` for `joints[k]` (a joint
+    /// out of range reads as the origin).
+    pub fn tracks(&self, joints: &[usize]) -> Vec<Vec<DVec3>> {
+        let frames = self.frames();
+        let mut out: Vec<Vec<DVec3>> = joints.iter().map(|_| Vec::with_capacity(frames)).collect();
+        let step = match self {
+            Reference::Held(_) => frames.max(1),
+            Reference::Computed(_) => Reference::BLOCK,
+        };
+        for start in (0..frames).step_by(step) {
+            let block = self.block(start..(start + step).min(frames));
+            for (track, &j) in out.iter_mut().zip(joints) {
+                track.extend(
+                    block
+                        .iter()
+                        .map(|row| row.get(j).copied().unwrap_or_default()),
+                );
+            }
+        }
+        out
     }
 }
 

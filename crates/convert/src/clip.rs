@@ -14,7 +14,7 @@ use glam::{DQuat, DVec3};
 
 use crate::error::{Error, Result};
 use crate::units::UpAxis;
-use bvh2gltf_bvh::fk::{self as skeleton, Poses};
+use bvh2gltf_bvh::fk::{self as skeleton, Poses, Reference};
 use bvh2gltf_bvh::{Bvh, Channel, Motion};
 
 /// How position channels relate to the OFFSET of their joint.
@@ -247,6 +247,16 @@ impl Source<'_> {
     /// (the feature detection and the measurement's reference).
     pub fn poses(&self) -> &Poses {
         self.poses.get_or_init(|| Poses::new(&self.bvh))
+    }
+
+    /// The clip's world positions for a stage that reads them: [`Source::poses`] when the clip
+    /// is short enough to hold them ([`Poses::fit`]), else computed again where they are read.
+    pub fn reference(&self) -> Reference<'_> {
+        if Poses::fit(&self.bvh) {
+            Reference::Held(self.poses().world_positions())
+        } else {
+            Reference::Computed(&self.bvh)
+        }
     }
 
     /// [`Source::poses`], computed now with per frame what `keep` makes of the frame's local

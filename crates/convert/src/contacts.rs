@@ -29,18 +29,19 @@ pub struct Contact {
     pub last: usize,
 }
 
-/// The contacts of the `effectors` in the BVH forward kinematics (`reference[frame][joint]`):
+/// The contacts of the `effectors` in the BVH forward kinematics (`tracks[k][frame]`, the
+/// positions of `effectors[k]`, [`bvh2gltf_bvh::fk::Reference::tracks`]):
 /// runs of at least [`CONTACT_MIN_FRAMES`] frames (and 0.1 s) where the effector moves slower
 /// than [`CONTACT_SPEED`] heights per second and sits within [`CONTACT_HEIGHT`] heights of its
 /// own lowest point along the source's up axis.
 pub fn contacts(
-    reference: &[Vec<DVec3>],
+    tracks: &[Vec<DVec3>],
     effectors: &[usize],
     conv: &Conversion,
     height: f64,
     frame_time: f64,
 ) -> Vec<Contact> {
-    let f = reference.len();
+    let f = tracks.first().map_or(0, Vec::len);
     let mut out = Vec::new();
     if f < 2 || height.is_nan() || height <= 0.0 || frame_time.is_nan() || frame_time <= 0.0 {
         return out;
@@ -48,8 +49,8 @@ pub fn contacts(
     // the source's up axis in BVH space
     let up = conv.rotation.inverse() * DVec3::Y;
     let min_frames = CONTACT_MIN_FRAMES.max((0.1 / frame_time).ceil() as usize);
-    for &j in effectors {
-        let at = |i: usize| reference[i].get(j).copied().unwrap_or(DVec3::ZERO);
+    for (&j, track) in effectors.iter().zip(tracks) {
+        let at = |i: usize| track.get(i).copied().unwrap_or(DVec3::ZERO);
         let lowest = (0..f).map(|i| at(i).dot(up)).fold(f64::INFINITY, f64::min);
         let still = |i: usize| {
             let (a, b) = (i.saturating_sub(1), (i + 1).min(f - 1));
@@ -223,7 +224,8 @@ mod tests {
     fn a_planted_foot_is_one_contact_and_its_drift_is_the_slide() {
         let conv = Conversion::new(1.0, UpAxis::Y);
         // height 170, 30 fps: still means slower than 17 units/s, i.e. 0.57 per frame
-        let found = contacts(&steps(), &[1], &conv, 170.0, 1.0 / 30.0);
+        let tracks = bvh2gltf_bvh::fk::Reference::from(&steps()).tracks(&[1]);
+        let found = contacts(&tracks, &[1], &conv, 170.0, 1.0 / 30.0);
         assert_eq!(found.len(), 1, "{found:?}");
         let c = found[0];
         assert_eq!(c.joint, 1);
@@ -242,6 +244,6 @@ mod tests {
             "{slide}"
         );
         // the root never moves, but it is not watched
-        assert!(contacts(&steps(), &[], &conv, 170.0, 1.0 / 30.0).is_empty());
+        assert!(contacts(&[], &[], &conv, 170.0, 1.0 / 30.0).is_empty());
     }
 }

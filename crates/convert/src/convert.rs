@@ -346,9 +346,10 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
                 Vec::new()
             },
             contacts: if settings.ik_targets {
+                let limbs = effectors::limbs(&effectors);
                 contacts::contacts(
-                    src.poses().world_positions(),
-                    &effectors::limbs(&effectors),
+                    &src.reference().tracks(&limbs),
+                    &limbs,
                     &conversion,
                     height,
                     bvh.frame_time,
@@ -379,7 +380,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
         .map(|rows| animation::LocalRotations::new(bvh, rows));
     let kept = keys::select(
         bvh,
-        src.poses(),
+        src.reference(),
         settings.keys,
         &effectors,
         settings.space,
@@ -584,7 +585,7 @@ fn measured_within_bound(
 ) -> Result<Measurement> {
     let error = measure::measure_glb_against(
         &src.bvh,
-        src.poses().world_positions(),
+        src.reference(),
         glb,
         clip,
         &c.conversion,
@@ -892,7 +893,7 @@ pub fn measure_output_clip(
     };
     let error = measure::measure_glb_against(
         &src.bvh,
-        src.poses().world_positions(),
+        src.reference(),
         glb,
         clip,
         &conversion,

@@ -8,7 +8,7 @@ use glam::DVec3;
 
 use crate::effectors::Effector;
 use crate::features::{self, FeatureSettings};
-use bvh2gltf_bvh::fk::Poses;
+use bvh2gltf_bvh::fk::{local_transform_at, Reference};
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_core::tree;
 
@@ -58,36 +58,29 @@ pub enum Space {
 /// path in [`Space::Root`].
 pub fn trajectories(
     bvh: &Bvh,
-    poses: &Poses,
+    reference: Reference,
     effectors: &[Effector],
     space: Space,
 ) -> Vec<Vec<DVec3>> {
     let parents = bvh.parents();
-    let roots: Vec<usize> = effectors
+    let frames = reference.frames();
+    let first_root = bvh
+        .roots()
+        .next()
+        .filter(|_| space == Space::Root && frames > 0);
+    let joints: Vec<usize> = effectors
         .iter()
-        .map(|e| tree::root_of(&parents, e.joint))
+        .map(|e| e.joint)
+        .chain(first_root)
         .collect();
-    let world = poses.world_positions();
-    let mut out: Vec<Vec<DVec3>> = effectors
-        .iter()
-        .zip(&roots)
-        .map(|(e, &root)| {
-            (0..poses.frames())
-                .map(|i| {
-                    let p = world[i][e.joint];
-                    match space {
-                        Space::World => p,
-                        Space::Root => poses
-                            .root_world(i, root)
-                            .map_or(p, |w| w.inverse().apply(p)),
-                    }
-                })
-                .collect()
-        })
-        .collect();
-    if space == Space::Root && poses.frames() > 0 {
-        if let Some(r) = bvh.roots().next() {
-            out.push((0..poses.frames()).map(|i| world[i][r]).collect());
+    let mut out = reference.tracks(&joints);
+    if space == Space::Root {
+        for (track, e) in out.iter_mut().zip(effectors) {
+            // a root's world transform is its local transform
+            let root = tree::root_of(&parents, e.joint);
+            for (i, p) in track.iter_mut().enumerate() {
+                *p = local_transform_at(bvh, root, i).inverse().apply(*p);
+            }
         }
     }
     out
@@ -96,7 +89,7 @@ pub fn trajectories(
 /// The kept frames (sorted, unique) for a mode.
 pub fn select(
     bvh: &Bvh,
-    poses: &Poses,
+    reference: Reference,
     mode: KeyMode,
     effectors: &[Effector],
     space: Space,
@@ -107,7 +100,7 @@ pub fn select(
         // Bounded keys are chosen per track by `crate::bounded`; as whole frames: all of them.
         KeyMode::All | KeyMode::Bounded => (0..bvh.frames).collect(),
         KeyMode::Features => {
-            let traj = trajectories(bvh, poses, effectors, space);
+            let traj = trajectories(bvh, reference, effectors, space);
             if traj.is_empty() {
                 // No effector to watch: nothing marks a feature; keep the ends.
                 return match bvh.frames {

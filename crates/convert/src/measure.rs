@@ -13,7 +13,7 @@ use crate::animation::key_time;
 use crate::contacts::{contacts, Contact, SlideMeter};
 use crate::error::{Error, Result};
 use crate::units::Conversion;
-use bvh2gltf_bvh::fk as skeleton;
+use bvh2gltf_bvh::fk::{self as skeleton, Reference};
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_runtime::Rig;
 
@@ -106,9 +106,9 @@ pub fn match_nodes(bvh: &Bvh, rig: &Rig) -> Vec<Option<usize>> {
 
 /// Error of `rig` sampled at every BVH frame time (as float32) against the BVH forward kinematics `reference`
 /// (`reference[frame][joint]`, BVH units). Joints without a node of their name count as errors.
-pub fn compare(
+pub fn compare<'r>(
     bvh: &Bvh,
-    reference: &[Vec<DVec3>],
+    reference: impl Into<Reference<'r>>,
     rig: &Rig,
     conv: &Conversion,
     height: f64,
@@ -117,15 +117,15 @@ pub fn compare(
 }
 
 /// Like [`compare`], with the runtime IK pass applied after sampling when `ik` is true.
-pub fn compare_with(
+pub fn compare_with<'r>(
     bvh: &Bvh,
-    reference: &[Vec<DVec3>],
+    reference: impl Into<Reference<'r>>,
     rig: &Rig,
     conv: &Conversion,
     height: f64,
     ik: bool,
 ) -> Result<ErrorStats, String> {
-    compare_tracking(bvh, reference, rig, conv, height, ik, &[], &[]).map(|(stats, _)| stats)
+    compare_tracking(bvh, reference.into(), rig, conv, height, ik, &[], &[]).map(|(stats, _)| stats)
 }
 
 /// [`compare_with`], also measuring the largest slide (BVH units) of the `tracked` joints during
@@ -133,7 +133,7 @@ pub fn compare_with(
 #[allow(clippy::too_many_arguments)]
 fn compare_tracking(
     bvh: &Bvh,
-    reference: &[Vec<DVec3>],
+    reference: Reference,
     rig: &Rig,
     conv: &Conversion,
     height: f64,
@@ -167,14 +167,15 @@ fn compare_tracking(
 /// played-back position `played` (mapped back into BVH space) and `reference[frame][joint]`.
 /// [`compare_with`] sums these; the HTML report draws them. Joints without a node of their name
 /// are an error.
-pub fn for_each_point(
+pub fn for_each_point<'r>(
     bvh: &Bvh,
-    reference: &[Vec<DVec3>],
+    reference: impl Into<Reference<'r>>,
     rig: &Rig,
     conv: &Conversion,
     ik: bool,
     mut f: impl FnMut(usize, usize, f64, DVec3),
 ) -> Result<(), String> {
+    let reference = reference.into();
     let matched = match_nodes(bvh, rig);
     if let Some(j) = matched.iter().position(|m| m.is_none()) {
         return Err(format!(
@@ -184,7 +185,7 @@ pub fn for_each_point(
     }
     // Played back on all cores in runs of frames; the errors are then taken in frame order.
     use rayon::prelude::*;
-    let frames = reference.len();
+    let frames = reference.frames();
     let block = 256 * rayon::current_num_threads().max(1);
     for start in (0..frames).step_by(block) {
         let end = (start + block).min(frames);
@@ -209,8 +210,9 @@ pub fn for_each_point(
                 },
             )
             .collect();
-        for (i, row) in (start..end).zip(played) {
-            for (j, (&want, got)) in reference[i].iter().zip(row).enumerate() {
+        let wanted = reference.block(start..end);
+        for ((i, row), want_row) in (start..end).zip(played).zip(wanted.iter()) {
+            for (j, (&want, got)) in want_row.iter().zip(row).enumerate() {
                 f(i, j, (got - want).length(), got);
             }
         }
@@ -361,6 +363,10 @@ pub fn measure_glb_clip(
     path: &Path,
     effectors: &[usize],
 ) -> Result<ErrorReport> {
+    if !skeleton::Poses::fit(bvh) {
+        let reference = Reference::Computed(bvh);
+        return measure_glb_against(bvh, reference, glb, clip, conv, height, path, effectors);
+    }
     let reference = skeleton::world_positions(bvh);
     measure_glb_against(bvh, &reference, glb, clip, conv, height, path, effectors)
 }
@@ -368,9 +374,9 @@ pub fn measure_glb_clip(
 /// [`measure_glb_clip`] against given reference positions (`reference[frame][joint]`, the BVH
 /// forward kinematics of `bvh`, when already computed).
 #[allow(clippy::too_many_arguments)]
-pub fn measure_glb_against(
+pub fn measure_glb_against<'r>(
     bvh: &Bvh,
-    reference: &[Vec<DVec3>],
+    reference: impl Into<Reference<'r>>,
     glb: &[u8],
     clip: usize,
     conv: &Conversion,
@@ -378,15 +384,18 @@ pub fn measure_glb_against(
     path: &Path,
     effectors: &[usize],
 ) -> Result<ErrorReport> {
+    let reference = reference.into();
     let rig = Rig::from_slice_clip(glb, path, clip)?;
     let err = |message| Error::Gltf {
         path: path.to_path_buf(),
         message,
     };
+    // the effectors' source paths, for their contacts and the source's own sliding
+    let tracks = reference.tracks(effectors);
     let found = if effectors.is_empty() {
         Vec::new()
     } else {
-        contacts(reference, effectors, conv, height, bvh.frame_time)
+        contacts(&tracks, effectors, conv, height, bvh.frame_time)
     };
     let (sampler, played_slide) =
         compare_tracking(bvh, reference, &rig, conv, height, false, effectors, &found)
@@ -400,9 +409,9 @@ pub fn measure_glb_against(
     };
     let sliding = (!effectors.is_empty()).then(|| {
         let mut source = SlideMeter::new(&found, effectors);
-        for (i, r) in reference.iter().enumerate() {
-            for (k, &j) in effectors.iter().enumerate() {
-                source.add(i, k, r.get(j).copied().unwrap_or_default());
+        for i in 0..reference.frames() {
+            for (k, track) in tracks.iter().enumerate() {
+                source.add(i, k, track[i]);
             }
         }
         let cm = |d: f64| d * conv.scale * 100.0;
