@@ -419,3 +419,97 @@ fn the_models_rotations_from_the_shared_pass_are_those_computed_again() {
 fn the_models_rotations_from_the_shared_pass_are_those_computed_again_on_the_corpus() {
     models_from_held_rotations_equal_those_computed_again(&crate::util::corpus());
 }
+
+/// A long clip's stages read its world positions computed again block by block
+/// (`Reference::Computed`) and its motion held as decimal mantissas (`Motion::compact`): both
+/// must give exactly what the held positions and the plain doubles give — the same key frames
+/// (world and root space), the same file bytes and the same error figures.
+fn long_clip_readings_equal_the_held_ones(files: &[PathBuf]) {
+    use bvh2gltf_bvh::fk::{self, Reference};
+    use bvh2gltf_convert::convert::convert_bvh;
+    use bvh2gltf_convert::keys::{self, Space};
+    use bvh2gltf_convert::measure::measure_glb_against;
+    use bvh2gltf_convert::units::{Conversion, UpAxis};
+    use bvh2gltf_convert::{effectors, write};
+    assert!(!files.is_empty());
+    let mut compacted = 0;
+    for f in files {
+        let text = std::fs::read(f).unwrap();
+        let plain = bvh2gltf_bvh::parse(&text, &Default::default()).unwrap();
+        let mut compact = plain.clone();
+        compact.motion = compact.motion.compact();
+        compacted += usize::from(compact.motion.is_compact());
+        let held = fk::world_positions(&plain);
+        let found = effectors::detect(&plain);
+        let height = fk::height(&plain);
+        let settings = Settings::default();
+        for space in [Space::World, Space::Root] {
+            let select = |bvh, reference| {
+                keys::select(
+                    bvh,
+                    reference,
+                    KeyMode::Features,
+                    &found,
+                    space,
+                    &settings.detection,
+                    height,
+                )
+            };
+            let want = select(&plain, Reference::from(&held));
+            assert_eq!(
+                select(&plain, Reference::Computed(&plain)),
+                want,
+                "{}",
+                f.display()
+            );
+            assert_eq!(
+                select(&compact, Reference::Computed(&compact)),
+                want,
+                "{}",
+                f.display()
+            );
+        }
+        let glb = |bvh| {
+            let c = convert_bvh(bvh, "x", &settings).unwrap();
+            write::glb_bytes(&write::encode(&c.model, None).unwrap()).unwrap()
+        };
+        let bytes = glb(&plain);
+        assert!(glb(&compact) == bytes, "{}: the files differ", f.display());
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        let limbs = effectors::limbs(&found);
+        let measure = |bvh, reference| {
+            let path = Path::new("x.glb");
+            measure_glb_against(bvh, reference, &bytes, 0, &conv, height, path, &limbs).unwrap()
+        };
+        let want = measure(&plain, Reference::from(&held));
+        assert_eq!(
+            measure(&plain, Reference::Computed(&plain)),
+            want,
+            "{}",
+            f.display()
+        );
+        assert_eq!(
+            measure(&compact, Reference::Computed(&compact)),
+            want,
+            "{}",
+            f.display()
+        );
+    }
+    // the decimal mantissas were in play: most files are short decimals throughout
+    assert!(
+        compacted * 2 > files.len(),
+        "{compacted} of {} compacted",
+        files.len()
+    );
+}
+
+#[test]
+fn long_clip_readings_give_the_held_keys_bytes_and_figures() {
+    long_clip_readings_equal_the_held_ones(&crate::util::samples());
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn long_clip_readings_give_the_held_keys_bytes_and_figures_on_the_corpus() {
+    long_clip_readings_equal_the_held_ones(&crate::util::corpus());
+}
