@@ -471,7 +471,11 @@ fn long_clip_readings_equal_the_held_ones(files: &[PathBuf]) {
         }
         let glb = |bvh| {
             let c = convert_bvh(bvh, "x", &settings).unwrap();
-            write::glb_bytes(&write::encode(&c.model, None).unwrap()).unwrap()
+            let enc = write::encode(&c.model, None).unwrap();
+            let copied = write::glb_bytes(&enc).unwrap();
+            // the GLB made in the buffer's own allocation is the same file
+            assert!(write::into_glb(enc).unwrap() == copied, "{}", f.display());
+            copied
         };
         let bytes = glb(&plain);
         assert!(glb(&compact) == bytes, "{}: the files differ", f.display());

@@ -241,7 +241,7 @@ pub fn removed_pct(frames: usize, kept: usize) -> f64 {
 
 /// Reads and parses a BVH file; parse errors carry the path, line and column.
 pub fn read_bvh(path: &Path, strict: bool) -> Result<Bvh> {
-    let text = std::fs::read(path).map_err(|source| Error::Read {
+    let text = read_text(path).map_err(|source| Error::Read {
         path: path.to_path_buf(),
         source,
     })?;
@@ -249,6 +249,59 @@ pub fn read_bvh(path: &Path, strict: bool) -> Result<Bvh> {
         path: path.to_path_buf(),
         source,
     })
+}
+
+/// Files from this size on are read into memory of their own from the system (an anonymous
+/// mapping, a copy of the file: not the file mapped, which a writer could truncate under us),
+/// returned to it as soon as the text is parsed; the allocator would keep a freed heap copy
+/// resident for later, beside the clip's motion.
+const OWN_MAPPING_FROM: u64 = 64 << 20;
+
+/// The bytes of a file.
+fn read_text(path: &Path) -> std::io::Result<Text> {
+    use std::io::Read;
+    let mut file = std::fs::File::open(path)?;
+    let len = file.metadata()?.len();
+    if len < OWN_MAPPING_FROM {
+        let mut v = Vec::new();
+        file.read_to_end(&mut v)?;
+        return Ok(Text::Heap(v));
+    }
+    let size = usize::try_from(len).map_err(|_| std::io::ErrorKind::OutOfMemory)?;
+    let mut map = memmap2::MmapMut::map_anon(size)?;
+    let mut got = 0;
+    while got < size {
+        match file.read(&mut map[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    let mut more = [0u8; 1];
+    if got < size || file.read(&mut more)? > 0 {
+        // the file changed size while read: read it whole, as a smaller file is
+        let mut v = Vec::new();
+        std::fs::File::open(path)?.read_to_end(&mut v)?;
+        return Ok(Text::Heap(v));
+    }
+    Ok(Text::Mapped(map))
+}
+
+/// The bytes of an input file.
+enum Text {
+    Heap(Vec<u8>),
+    Mapped(memmap2::MmapMut),
+}
+
+impl std::ops::Deref for Text {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            Text::Heap(v) => v,
+            Text::Mapped(m) => m,
+        }
+    }
 }
 
 /// A clip ready to encode: the model and the choices made.
@@ -454,7 +507,7 @@ pub fn convert(bvh: &[u8], name: &str, settings: &Settings) -> Result<Converted>
     let output = PathBuf::from(format!("{name}.glb"));
     let parsed = parse_bvh(bvh, Path::new(name), settings.strict)?;
     let src = source(&parsed, settings)?;
-    let done = encode_measured(&src, name, settings, &output)?;
+    let done = encode_measured(&src, name, settings, &output, Keep::GlbOnly)?;
     let bytes = done.glb.len() as u64;
     let report = done.report(&src, settings, name, &output, Format::Glb, bytes, start);
     Ok(Converted {
@@ -470,6 +523,8 @@ struct Measured {
     error: ErrorReport,
     tolerance_units: Option<f64>,
     meshopt: Option<MeshoptReport>,
+    /// The model's keys per joint (counted before its animation may be released).
+    keys_per_joint: Vec<JointKeys>,
 }
 
 /// `--compress meshopt`: bounded keys with the bound shared between the fit and the filters
@@ -542,17 +597,28 @@ fn encode_meshopt(
     ))
 }
 
+/// Whether [`encode_measured`]'s caller reads the model's animation after the GLB is made.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Keep {
+    /// It writes or joins the model itself (`.gltf` output, a bundle).
+    Model,
+    /// The GLB bytes are all it writes: the animation is released before the measurement, so
+    /// that a long clip does not hold its keys twice (the report keeps their counts).
+    GlbOnly,
+}
+
 /// Selects keys, encodes a GLB and measures it; a bounded file over its bound is an error.
 fn encode_measured(
     src: &Source,
     name: &str,
     settings: &Settings,
     output: &Path,
+    keep: Keep,
 ) -> Result<Measured> {
-    let (c, glb, meshopt) = match settings.compress {
+    let (mut c, glb, meshopt) = match settings.compress {
         Compress::None => {
             let c = convert_source(src, name, settings)?;
-            let glb = write::glb_bytes(&write::encode(&c.model, None)?)?;
+            let glb = write::into_glb(write::encode(&c.model, None)?)?;
             (c, glb, None)
         }
         Compress::Meshopt => encode_meshopt(src, name, settings)?,
@@ -562,6 +628,10 @@ fn encode_measured(
     } else {
         glb
     };
+    let keys_per_joint = keys_per_joint(&c.model);
+    if keep == Keep::GlbOnly {
+        c.model.clip = None;
+    }
     let m = measured_within_bound(src, &c, &glb, 0, settings, output)?;
     Ok(Measured {
         prepared: c,
@@ -569,6 +639,7 @@ fn encode_measured(
         error: m.error,
         tolerance_units: m.tolerance_units,
         meshopt,
+        keys_per_joint,
     })
 }
 
@@ -670,7 +741,7 @@ impl Measured {
             bounded: c.bounded.clone(),
             compress: settings.compress,
             meshopt: self.meshopt.clone(),
-            keys_per_joint: keys_per_joint(&c.model),
+            keys_per_joint: self.keys_per_joint.clone(),
             bytes_by_kind: measure::bytes_by_kind(&self.glb).unwrap_or_default(),
         }
     }
@@ -693,8 +764,12 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
     let bvh = read_bvh(input, settings.strict)?;
     let src = source(&bvh, settings)?;
     let name = clip_name(input);
-    let done = encode_measured(&src, &name, settings, output)?;
     let format = Format::from_path(output);
+    let keep = match format {
+        Format::Glb => Keep::GlbOnly,
+        Format::Gltf => Keep::Model,
+    };
+    let done = encode_measured(&src, &name, settings, output, keep)?;
     if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|source| Error::Write {
             path: dir.to_path_buf(),
@@ -765,7 +840,7 @@ pub fn convert_files(
     for (input, bvh) in inputs.iter().zip(&bvhs) {
         let src = source(bvh, settings)?;
         let name = clip_name(input);
-        let done = encode_measured(&src, &name, settings, output)?;
+        let done = encode_measured(&src, &name, settings, output, Keep::Model)?;
         clips.push((src, name, done));
     }
     // Compressed clips are joined as their plain key data (the fit each clip's search chose)

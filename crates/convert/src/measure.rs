@@ -390,12 +390,22 @@ pub fn measure_glb_against<'r>(
         path: path.to_path_buf(),
         message,
     };
-    // the effectors' source paths, for their contacts and the source's own sliding
-    let tracks = reference.tracks(effectors);
-    let found = if effectors.is_empty() {
-        Vec::new()
-    } else {
-        contacts(&tracks, effectors, conv, height, bvh.frame_time)
+    // the effectors' source paths give their contacts and the source's own sliding, and are
+    // let go before the file is played (a long clip does not hold them beside the playback)
+    let (found, source_slide) = {
+        let tracks = reference.tracks(effectors);
+        let found = if effectors.is_empty() {
+            Vec::new()
+        } else {
+            contacts(&tracks, effectors, conv, height, bvh.frame_time)
+        };
+        let mut source = SlideMeter::new(&found, effectors);
+        for i in 0..reference.frames() {
+            for (k, track) in tracks.iter().enumerate() {
+                source.add(i, k, track[i]);
+            }
+        }
+        (found, source.worst())
     };
     let (sampler, played_slide) =
         compare_tracking(bvh, reference, &rig, conv, height, false, effectors, &found)
@@ -408,16 +418,10 @@ pub fn measure_glb_against<'r>(
         (Some(s), Some(p))
     };
     let sliding = (!effectors.is_empty()).then(|| {
-        let mut source = SlideMeter::new(&found, effectors);
-        for i in 0..reference.frames() {
-            for (k, track) in tracks.iter().enumerate() {
-                source.add(i, k, track[i]);
-            }
-        }
         let cm = |d: f64| d * conv.scale * 100.0;
         Sliding {
             contacts: found.len(),
-            source_cm: cm(source.worst()),
+            source_cm: cm(source_slide),
             sampler_cm: cm(played_slide),
             ik_cm: ik_slide.map(cm),
         }

@@ -106,7 +106,8 @@ pub fn encode(model: &Model, buffer_uri: Option<&str>) -> Result<Encoded> {
         },
         ..Default::default()
     };
-    let mut bin = Vec::new();
+    // room for the whole GLB, so that [`into_glb`] puts the header and JSON in front in place
+    let mut bin = Vec::with_capacity(bin_capacity(model));
     // Two unnamed views: the inverse bind matrices (the validator wants a view used as IBM to
     // hold nothing else) and every animation accessor (each more view or name adds only JSON);
     // their lengths are set once the data is in.
@@ -411,6 +412,52 @@ pub fn glb_bytes(enc: &Encoded) -> Result<Vec<u8>> {
     };
     glb.to_vec()
         .map_err(|e| Error::Encode(format!("GLB container: {e}")))
+}
+
+/// Bytes [`encode`] reserves for the buffer: every key time and value as 4 bytes, each
+/// accessor padded, the inverse bind matrices, and room for the GLB header and JSON.
+fn bin_capacity(model: &Model) -> usize {
+    let clip = model.clip.as_ref();
+    let times: usize = clip.map_or(0, |c| c.time_sets.iter().map(|t| 4 * t.len() + 4).sum());
+    let values: usize = clip.map_or(0, |c| c.tracks.iter().map(|t| 4 * t.values.len() + 4).sum());
+    times + values + 64 * model.inverse_bind.len() + GLB_ROOM
+}
+
+/// What [`bin_capacity`] leaves for the GLB header and JSON.
+const GLB_ROOM: usize = 1 << 16;
+
+/// [`glb_bytes`] of `enc`, made in the buffer's own allocation when it has the room (no copy
+/// of the buffer); the same bytes.
+pub fn into_glb(enc: Encoded) -> Result<Vec<u8>> {
+    let Encoded { json, mut bin } = enc;
+    let pad = |n: usize| (4 - n % 4) % 4;
+    let json_chunk = json.len() + pad(json.len());
+    let bin_chunk = bin.len() + pad(bin.len());
+    let head = 12 + 8 + json_chunk + if bin.is_empty() { 0 } else { 8 };
+    if bin.is_empty() || bin.capacity() - bin.len() < head + pad(bin.len()) {
+        return glb_bytes(&Encoded { json, bin });
+    }
+    let total = head + bin_chunk;
+    let (Ok(total32), Ok(json32), Ok(bin32)) = (
+        u32::try_from(total),
+        u32::try_from(json_chunk),
+        u32::try_from(bin_chunk),
+    ) else {
+        return glb_bytes(&Encoded { json, bin });
+    };
+    let mut front = Vec::with_capacity(head);
+    front.extend_from_slice(b"glTF");
+    front.extend_from_slice(&2u32.to_le_bytes());
+    front.extend_from_slice(&total32.to_le_bytes());
+    front.extend_from_slice(&json32.to_le_bytes());
+    front.extend_from_slice(b"JSON");
+    front.extend_from_slice(&json);
+    front.resize(12 + 8 + json_chunk, b' ');
+    front.extend_from_slice(&bin32.to_le_bytes());
+    front.extend_from_slice(b"BIN\0");
+    bin.resize(bin_chunk, 0);
+    bin.splice(0..0, front);
+    Ok(bin)
 }
 
 /// The `.bin` path earlier versions wrote beside a `.gltf` output (`walk.bin`; now the name
