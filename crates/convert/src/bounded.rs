@@ -30,9 +30,10 @@
 //!
 //! Tracks that fit one constant value become the node's static transform; tracks that never move
 //! are not written. Identical key-time sets share one accessor, and sets are merged where one
-//! accessor fewer saves more JSON than the added keys cost (the merged tracks are checked again). A rotation whose compensated fit needs more keys than the source's own local
-//! rotations under the same allowances takes the latter; small clips are also fitted trusting
-//! those rotations to the repair rounds, and the smaller file is kept.
+//! accessor fewer saves more JSON than the added keys cost (the merged tracks are checked again).
+//! Small clips (up to 100,000 joint-frames) are fitted a second time keying a rotation
+//! from the source's own local rotations wherever that needs fewer keys than its compensated fit
+//! (their misses left to the repair rounds), and the smaller file is kept.
 
 use std::collections::HashMap;
 
@@ -1340,7 +1341,8 @@ struct JointMemo {
 }
 
 /// The rotation part of a [`JointMemo`]: the compensated curve, the steps of its fit, and
-/// those of the fit to the source's own rotations on the same curve (empty when not run).
+/// those of the fit to the source's own rotations on the same curve (empty when not run: a fit
+/// that does not trust them).
 struct RotMemo {
     curve: RotCurve,
     steps: Vec<Step<QKey>>,
@@ -1460,57 +1462,63 @@ fn fit_joint(
                 None => {
                     let old = memo.rot.take();
                     let dirty = old.as_ref().map(|m| curve.dirty_against(&m.curve, true));
-                    let mut steps = Vec::new();
+                    let (mut steps, mut own_steps) = (Vec::new(), Vec::new());
                     let replay = old.as_ref().zip(dirty.as_deref()).map(|(m, d)| Replay {
                         steps: &m.steps,
                         dirty: d,
                     });
                     // The compensated targets follow what the ancestors' sparse keys got wrong;
                     // the source's own local rotations may need far fewer keys where the
-                    // ancestors' error leaves room (a held pose under a moving arm): the
-                    // allowances are the same, so either passes the checks. Both are fitted
-                    // at once (the second is used only when the first needs over two keys).
-                    // (kept in one hemisphere from frame to frame by Source::new)
-                    let own = &src.rot[j];
-                    // the own targets are the same every round: only the other values of the
-                    // curve can have changed
-                    let own_dirty = old.as_ref().map(|m| curve.dirty_against(&m.curve, false));
-                    let own_replay = old.as_ref().zip(own_dirty.as_deref()).map(|(m, d)| Replay {
-                        steps: &m.own_steps,
-                        dirty: d,
-                    });
-                    let own_curve = RotTrack {
-                        curve: &curve,
-                        target: own,
-                    };
-                    let mut own_steps = Vec::new();
-                    let (mut fit, alt) = rayon::join(
-                        || greedy_replay(&curve.track(), &src.times, forced, replay, &mut steps),
-                        || {
-                            greedy_replay(
-                                &own_curve,
-                                &src.times,
-                                forced,
-                                own_replay,
-                                &mut own_steps,
-                            )
-                        },
-                    );
-                    if fit.0.len() > 2 {
-                        // (pinned keys are not checked by the greedy fit: check every frame,
-                        // unless the caller trusts the full check's repair rounds with it)
-                        if alt.0.len() < fit.0.len()
-                            && (trust_own
-                                || play(&src.times, &alt.0, &alt.1, |a, b, u| {
-                                    playback::slerp_norm(a.value, b.value, u)
-                                })
-                                .iter()
-                                .enumerate()
-                                .all(|(i, &q)| curve.err_of(i, q) <= 0.0))
-                        {
-                            fit = alt;
+                    // ancestors' error leaves room (a held pose under a moving arm). Only the
+                    // fit that trusts them (a small clip's second fit, see [`fit_smallest`])
+                    // keys them, at once with the compensated one, and takes them whenever
+                    // they need fewer keys (over two), their misses left to the full check's
+                    // repair rounds; elsewhere they won so rarely and by so few keys (27 of
+                    // 1,826 at best on the corpus) that fitting them doubled the rotation fits'
+                    // cost for nothing.
+                    let fit = if trust_own {
+                        // (kept in one hemisphere from frame to frame by Source::new)
+                        let own = &src.rot[j];
+                        // the own targets are the same every round: only the other values of
+                        // the curve can have changed
+                        let own_dirty = old.as_ref().map(|m| curve.dirty_against(&m.curve, false));
+                        let own_replay =
+                            old.as_ref().zip(own_dirty.as_deref()).map(|(m, d)| Replay {
+                                steps: &m.own_steps,
+                                dirty: d,
+                            });
+                        let own_curve = RotTrack {
+                            curve: &curve,
+                            target: own,
+                        };
+                        let (fit, alt) = rayon::join(
+                            || {
+                                greedy_replay(
+                                    &curve.track(),
+                                    &src.times,
+                                    forced,
+                                    replay,
+                                    &mut steps,
+                                )
+                            },
+                            || {
+                                greedy_replay(
+                                    &own_curve,
+                                    &src.times,
+                                    forced,
+                                    own_replay,
+                                    &mut own_steps,
+                                )
+                            },
+                        );
+                        if fit.0.len() > 2 && alt.0.len() < fit.0.len() {
+                            alt
+                        } else {
+                            fit
                         }
-                    }
+                    } else {
+                        greedy_replay(&curve.track(), &src.times, forced, replay, &mut steps)
+                    };
                     let (fr, keys) = densify(&curve.track(), fit, f, 8);
                     let out = play(&src.times, &fr, &keys, |a, b, u| {
                         playback::slerp_norm(a.value, b.value, u)
