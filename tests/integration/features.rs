@@ -456,18 +456,10 @@ fn long_clip_readings_equal_the_held_ones(files: &[PathBuf]) {
                 )
             };
             let want = select(&plain, Reference::from(&held));
-            assert_eq!(
-                select(&plain, Reference::Computed(&plain)),
-                want,
-                "{}",
-                f.display()
-            );
-            assert_eq!(
-                select(&compact, Reference::Computed(&compact)),
-                want,
-                "{}",
-                f.display()
-            );
+            for bvh in [&plain, &compact] {
+                let got = select(bvh, Reference::Computed(bvh));
+                assert_eq!(got, want, "{}", f.display());
+            }
         }
         let glb = |bvh| {
             let c = convert_bvh(bvh, "x", &settings).unwrap();
@@ -486,18 +478,10 @@ fn long_clip_readings_equal_the_held_ones(files: &[PathBuf]) {
             measure_glb_against(bvh, reference, &bytes, 0, &conv, height, path, &limbs).unwrap()
         };
         let want = measure(&plain, Reference::from(&held));
-        assert_eq!(
-            measure(&plain, Reference::Computed(&plain)),
-            want,
-            "{}",
-            f.display()
-        );
-        assert_eq!(
-            measure(&compact, Reference::Computed(&compact)),
-            want,
-            "{}",
-            f.display()
-        );
+        for bvh in [&plain, &compact] {
+            let got = measure(bvh, Reference::Computed(bvh));
+            assert_eq!(got, want, "{}", f.display());
+        }
     }
     // the decimal mantissas were in play: most files are short decimals throughout
     assert!(
