@@ -483,9 +483,10 @@ fn long_clip_readings_equal_the_held_ones(files: &[PathBuf]) {
             assert_eq!(got, want, "{}", f.display());
         }
     }
-    // the decimal mantissas were in play: most files are short decimals throughout
+    // the decimal codes were in play: nearly every file is short decimals throughout (44 of
+    // the 47 corpus files; the others hold numerical zeros such as 6.6e-19)
     assert!(
-        compacted * 2 > files.len(),
+        compacted * 10 >= files.len() * 9,
         "{compacted} of {} compacted",
         files.len()
     );

@@ -1,22 +1,32 @@
 //! The channel values of a clip, frame after frame: plain doubles, or, for a long clip whose
-//! values are short decimals (nearly every BVH file), 32-bit decimal mantissas that give back
+//! values are short decimals (nearly every BVH file), 32-bit decimal codes that give back
 //! exactly the same doubles in half the memory.
 //!
-//! A value `v` is held as the integer `m` with `m / 10^k == v` bit for bit, `k` (0..=9) one per
-//! channel column: the division of two doubles is correctly rounded, so `m / 10^k` is the double
-//! nearest the decimal, which is what the parser made of its text. Every mantissa is checked by
-//! decoding it when it is stored; a column that cannot be held so keeps the whole clip plain.
+//! A value `v` is held as an integer `m` and a decimal count `k` with `m / 10^k == v` bit for
+//! bit: the division of two doubles is correctly rounded, so `m / 10^k` is the double nearest the
+//! decimal, which is what the parser made of its text. Two layouts: one `k` (0..=9) per channel
+//! column and a 32-bit `m` per value (fixed-point writers: `%.6f`), or a `k` (0..=22) in each
+//! value's low 5 bits beside a 27-bit `m` (`%g` writers: six significant digits, tiny values
+//! as `5.1072e-06`). Every code is checked by decoding it when it is stored; a clip that fits
+//! neither layout stays plain.
 
 use std::borrow::Cow;
 
-/// Exact powers of ten, the divisors of the decimal columns.
-const POW10: [f64; 10] = [1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9];
+/// Exact powers of ten, the divisors of the decimal codes.
+const POW10: [f64; 23] = [
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
+    1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
+];
 
 /// The most decimals a compact column holds.
 pub const MAX_DECIMALS: u8 = 9;
 
-/// The mantissa standing for -0.0 (real mantissas stay within +-i32::MAX).
+/// The code standing for -0.0 in both layouts (real mantissas stay within +-i32::MAX, and
+/// within +-(2^26 - 1) beside a decimal count).
 const NEG_ZERO: i32 = i32::MIN;
+
+/// The largest mantissa held beside its own decimal count (seven digits).
+const MAX_OWN: i32 = (1 << 26) - 1;
 
 /// The channel values of a clip, `channels` per frame.
 #[derive(Clone, Debug, Default)]
@@ -28,12 +38,15 @@ pub struct Motion {
 #[derive(Clone, Debug)]
 enum Store {
     Plain(Vec<f64>),
-    Decimal {
+    /// One decimal count per column.
+    Columns {
         /// `10^k` of each column.
         pow: Vec<f64>,
         /// The mantissas, frame after frame.
         m: Vec<i32>,
     },
+    /// Each value with its own decimal count ([`encode_own`]), frame after frame.
+    Own(Vec<i32>),
 }
 
 impl Default for Store {
@@ -47,7 +60,7 @@ pub fn encode(v: f64, k: u8) -> Option<i32> {
     if v == 0.0 && v.is_sign_negative() {
         return Some(NEG_ZERO);
     }
-    let pow = *POW10.get(usize::from(k))?;
+    let pow = *POW10.get(usize::from(k)).filter(|_| k <= MAX_DECIMALS)?;
     let m = (v * pow).round();
     // (NaN fails this too)
     if m.is_nan() || m.abs() > f64::from(i32::MAX) {
@@ -62,6 +75,22 @@ pub fn decimals(v: f64) -> Option<u8> {
     (0..=MAX_DECIMALS).find(|&k| encode(v, k).is_some())
 }
 
+/// `v` as a mantissa of at most 27 bits and its own decimal count (0..=22) in one code, when
+/// that decodes to `v` exactly.
+pub fn encode_own(v: f64) -> Option<i32> {
+    if v == 0.0 && v.is_sign_negative() {
+        return Some(NEG_ZERO);
+    }
+    (0..POW10.len()).find_map(|k| {
+        let m = (v * POW10[k]).round();
+        if m.is_nan() || m.abs() > f64::from(MAX_OWN) {
+            return None;
+        }
+        let code = ((m as i32) << 5) | k as i32;
+        (decode_own(code).to_bits() == v.to_bits()).then_some(code)
+    })
+}
+
 /// The value of mantissa `m` in a column of divisor `pow`.
 #[inline]
 fn decode(m: i32, pow: f64) -> f64 {
@@ -69,6 +98,16 @@ fn decode(m: i32, pow: f64) -> f64 {
         -0.0
     } else {
         f64::from(m) / pow
+    }
+}
+
+/// The value of a code of [`encode_own`].
+#[inline]
+fn decode_own(code: i32) -> f64 {
+    if code == NEG_ZERO {
+        -0.0
+    } else {
+        f64::from(code >> 5) / POW10[(code & 31) as usize]
     }
 }
 
@@ -94,15 +133,24 @@ impl Motion {
         }
         let pow = decimals
             .iter()
-            .map(|&k| POW10.get(usize::from(k)).copied())
+            .map(|&k| (k <= MAX_DECIMALS).then(|| POW10[usize::from(k)]))
             .collect::<Option<Vec<f64>>>()?;
         Some(Motion {
             channels,
-            store: Store::Decimal { pow, m },
+            store: Store::Columns { pow, m },
         })
     }
 
-    /// The same values held compact when every column can be (see the module), else unchanged.
+    /// Compact values: codes of [`encode_own`], `channels` per frame; None when the lengths
+    /// disagree.
+    pub fn from_own_codes(channels: usize, codes: Vec<i32>) -> Option<Motion> {
+        (channels > 0 && codes.len() % channels == 0).then_some(Motion {
+            channels,
+            store: Store::Own(codes),
+        })
+    }
+
+    /// The same values held compact when they can be (see the module), else unchanged.
     pub fn compact(self) -> Motion {
         let Store::Plain(values) = &self.store else {
             return self;
@@ -111,30 +159,34 @@ impl Motion {
         if n == 0 {
             return self;
         }
-        let mut ks = vec![0u8; n];
-        for row in values.chunks(n) {
-            for (k, &v) in ks.iter_mut().zip(row) {
-                match decimals(v) {
-                    Some(d) => *k = (*k).max(d),
-                    None => return self,
+        let columns = || {
+            let mut ks = vec![0u8; n];
+            for row in values.chunks(n) {
+                for (k, &v) in ks.iter_mut().zip(row) {
+                    *k = (*k).max(decimals(v)?);
                 }
             }
-        }
-        let mut m = Vec::with_capacity(values.len());
-        for row in values.chunks(n) {
-            for (&k, &v) in ks.iter().zip(row) {
-                match encode(v, k) {
-                    Some(x) => m.push(x),
-                    None => return self,
+            let mut m = Vec::with_capacity(values.len());
+            for row in values.chunks(n) {
+                for (&k, &v) in ks.iter().zip(row) {
+                    m.push(encode(v, k)?);
                 }
             }
-        }
-        Motion::from_mantissas(&ks, m).unwrap_or(self)
+            Motion::from_mantissas(&ks, m)
+        };
+        let own = || {
+            let codes = values
+                .iter()
+                .map(|&v| encode_own(v))
+                .collect::<Option<Vec<i32>>>()?;
+            Motion::from_own_codes(n, codes)
+        };
+        columns().or_else(own).unwrap_or(self)
     }
 
-    /// True when the values are held as decimal mantissas.
+    /// True when the values are held as decimal codes.
     pub fn is_compact(&self) -> bool {
-        matches!(self.store, Store::Decimal { .. })
+        !matches!(self.store, Store::Plain(_))
     }
 
     /// Values per frame.
@@ -146,7 +198,7 @@ impl Motion {
     pub fn len(&self) -> usize {
         match &self.store {
             Store::Plain(v) => v.len(),
-            Store::Decimal { m, .. } => m.len(),
+            Store::Columns { m, .. } | Store::Own(m) => m.len(),
         }
     }
 
@@ -159,7 +211,7 @@ impl Motion {
     pub fn bytes(&self) -> usize {
         match &self.store {
             Store::Plain(v) => v.len() * 8,
-            Store::Decimal { m, .. } => m.len() * 4,
+            Store::Columns { m, .. } | Store::Own(m) => m.len() * 4,
         }
     }
 
@@ -174,7 +226,8 @@ impl Motion {
     pub fn at(&self, k: usize) -> f64 {
         match &self.store {
             Store::Plain(v) => v[k],
-            Store::Decimal { pow, m } => decode(m[k], pow[k % self.channels]),
+            Store::Columns { pow, m } => decode(m[k], pow[k % self.channels]),
+            Store::Own(m) => decode_own(m[k]),
         }
     }
 
@@ -183,10 +236,7 @@ impl Motion {
         let base = i * self.channels;
         match &self.store {
             Store::Plain(v) => Cow::Borrowed(&v[base + cols.start..base + cols.end]),
-            Store::Decimal { pow, m } => Cow::Owned(
-                cols.map(|c| decode(m[base + c], pow[c]))
-                    .collect::<Vec<f64>>(),
-            ),
+            _ => Cow::Owned(cols.map(|c| self.at(base + c)).collect::<Vec<f64>>()),
         }
     }
 
@@ -202,14 +252,14 @@ impl Motion {
         let base = i * self.channels;
         match &self.store {
             Store::Plain(v) => f(&v[base + cols.start..base + cols.end]),
-            Store::Decimal { pow, m } if cols.len() <= 16 => {
+            _ if cols.len() <= 16 => {
                 let mut buf = [0.0f64; 16];
                 for (b, c) in buf.iter_mut().zip(cols.clone()) {
-                    *b = decode(m[base + c], pow[c]);
+                    *b = self.at(base + c);
                 }
                 f(&buf[..cols.len()])
             }
-            Store::Decimal { .. } => f(&self.values(i, cols)),
+            _ => f(&self.values(i, cols)),
         }
     }
 
@@ -223,14 +273,9 @@ impl Motion {
         let base = i * self.channels;
         match &self.store {
             Store::Plain(v) => &v[base..base + self.channels],
-            Store::Decimal { pow, m } => {
+            _ => {
                 buf.clear();
-                buf.extend(
-                    m[base..base + self.channels]
-                        .iter()
-                        .zip(pow)
-                        .map(|(&x, &p)| decode(x, p)),
-                );
+                buf.extend((base..base + self.channels).map(|k| self.at(k)));
                 buf
             }
         }
@@ -240,7 +285,7 @@ impl Motion {
     pub fn to_vec(&self) -> Vec<f64> {
         match &self.store {
             Store::Plain(v) => v.clone(),
-            Store::Decimal { .. } => (0..self.len()).map(|k| self.at(k)).collect(),
+            _ => (0..self.len()).map(|k| self.at(k)).collect(),
         }
     }
 
@@ -251,7 +296,7 @@ impl Motion {
         }
         match &mut self.store {
             Store::Plain(v) => v,
-            Store::Decimal { .. } => unreachable!("made plain above"),
+            _ => unreachable!("made plain above"),
         }
     }
 }
@@ -307,6 +352,39 @@ mod tests {
         assert_eq!(decimals(0.1 + 0.2), None, "not a short decimal");
         assert_eq!(encode(3e9, 0), None, "beyond 32 bits");
         assert_eq!(encode(f64::NAN, 0), None);
+    }
+
+    #[test]
+    fn own_decimal_codes_give_back_every_six_digit_value_bit_for_bit() {
+        let mut rng = Rng::new(11);
+        for _ in 0..300_000 {
+            // what a `%g` writer prints: six significant digits, exponents for tiny values
+            let mag = 10f64.powi((rng.next_u64() % 20) as i32 - 16);
+            let x = (rng.unit() * 2.0 - 1.0) * 999.0 * mag;
+            let text = format!("{x:.5e}");
+            let v: f64 = text.parse().expect("a number");
+            if v != 0.0 && v.abs() < 1e-17 {
+                // six digits below 1e-17 need over 22 decimals: beyond the codes (such a clip
+                // stays plain)
+                assert_eq!(encode_own(v), None, "{text}");
+                continue;
+            }
+            let code = encode_own(v).unwrap_or_else(|| panic!("{text}"));
+            assert_eq!(decode_own(code).to_bits(), v.to_bits(), "{text}");
+        }
+        assert_eq!(encode_own(-0.0), Some(NEG_ZERO));
+        assert_eq!(decode_own(NEG_ZERO).to_bits(), (-0.0f64).to_bits());
+        assert_eq!(
+            encode_own(-179.999995),
+            None,
+            "nine digits need a column of their own"
+        );
+        assert_eq!(encode_own(0.1 + 0.2), None, "not a short decimal");
+        let g = [5.1072e-06, -5.51765e-07, 92.3601, -0.406207, 0.0, 180.0];
+        let m = Motion::new(3, g.repeat(10)).compact();
+        assert!(m.is_compact(), "a %g clip is held with codes of their own");
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
+        assert_eq!(bits(&m.to_vec()), bits(&g.repeat(10)));
     }
 
     #[test]

@@ -644,8 +644,8 @@ impl<'a> Parser<'a> {
 const CHUNK_LINES: usize = 512;
 
 /// The fast path of [`Parser::frames`] for a large clip: the first `frames` lines from `pos`
-/// parsed in chunks on all cores, straight into one buffer (of decimal mantissas from
-/// `compact_from` values on, when every column can be held so). It applies only when
+/// parsed in chunks on all cores, straight into one buffer (of decimal codes from
+/// `compact_from` values on, when the values can be held so: [`Motion`]). It applies only when
 /// every one of those lines holds exactly `n` values; anything else (a blank line, a bad value, a
 /// short file) returns `None` and the sequential reading, which locates every error, runs
 /// instead. Returns the values, the offset after the last frame line and the number of lines read.
@@ -693,7 +693,10 @@ fn frames_in_parallel(
         n,
     };
     let compact = if values >= compact_from {
-        lines.decimal(values)?
+        match lines.decimal(values)? {
+            Some(m) => Some(m),
+            None => lines.own_decimals(values)?,
+        }
     } else {
         None
     };
@@ -747,6 +750,30 @@ impl Lines<'_> {
                 }
                 p == next
             })
+    }
+
+    /// The values as codes with their own decimal counts ([`motion::encode_own`]): `Some(None)`
+    /// when a value cannot be held so, None when a line is not a frame line.
+    fn own_decimals(&self, values: usize) -> Option<Option<Motion>> {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let mut m = vec![0i32; values];
+        let plain = AtomicBool::new(false);
+        let lines_ok = self.each_row(&mut m, |row, out| {
+            for (&v, o) in row.iter().zip(out.iter_mut()) {
+                match motion::encode_own(v) {
+                    Some(x) => *o = x,
+                    None => plain.store(true, Ordering::Relaxed),
+                }
+            }
+        });
+        if !lines_ok {
+            return None;
+        }
+        Some(
+            (!plain.into_inner())
+                .then(|| Motion::from_own_codes(self.n, m))
+                .flatten(),
+        )
     }
 
     /// The values as decimal mantissas ([`Motion`]): the decimals of each column from the
@@ -1175,6 +1202,24 @@ mod tests {
         assert!(!m.is_compact());
         assert_eq!(bits(&m), bits(&one.motion));
         assert_eq!(bits(&one.motion.clone().compact()), bits(&one.motion));
+        // `%g` values (six digits, tiny ones with exponents) are held with decimal counts of
+        // their own
+        let mut text = format!("{head}Frames: 3000\nFrame Time: 0.1\n");
+        for i in 0..3000 {
+            let x = i as f64 * 0.1;
+            let vals: Vec<String> = (0..4)
+                .map(|c| format!("{:.5e}", x.sin() * 10f64.powi(2 - 3 * c)))
+                .collect();
+            text.push_str(&vals.join(" "));
+            text.push('\n');
+        }
+        let [one, _] = both(&text);
+        let one = one.expect("parses");
+        let (m, _, _) = pool
+            .install(|| frames_in_parallel(text.as_bytes(), first(&text), 3000, 4, 0))
+            .expect("the fast path");
+        assert!(m.is_compact());
+        assert_eq!(bits(&m), bits(&one.motion));
     }
 
     #[test]
