@@ -153,6 +153,26 @@ pub struct Options {
     pub ik: Vec<Effector>,
     /// Contacts of those effectors: their targets stand still through each one.
     pub contacts: Vec<Contact>,
+    /// Also fit each rotation to the source's own local rotations in the first fit, taking
+    /// that where it needs fewer keys and passes every frame: a few % fewer keys on some clips,
+    /// at about twice the rotation fits' time (the meshopt search, which runs several fits and
+    /// whose filter bits can step on a few keys, sets it; see [`OwnFit`]).
+    pub own_rotations: bool,
+}
+
+/// Whether and how a fit also keys a rotation from the source's own local rotations (which may
+/// need far fewer keys than the compensated targets where the ancestors' error leaves room: a
+/// held pose under a moving arm).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum OwnFit {
+    /// Not fitted (the default first fit: on the corpus it won 27 keys of 1,826 at best and
+    /// doubled the rotation fits' cost).
+    Skip,
+    /// Fitted, taken where it needs fewer keys and passes every frame.
+    Checked,
+    /// Fitted, taken wherever it needs fewer keys, its misses left to the repair rounds (a
+    /// small clip's second fit, see [`fit_smallest`]).
+    Trusted,
 }
 
 /// Figures of a bounded fit.
@@ -1357,8 +1377,8 @@ struct JointPlay {
 
 /// Fits joint `j`'s tracks (translation, then rotation) against targets compensating what its
 /// ancestors' fits already do; returns the plans and the joint's played world transforms.
-/// `forced` frames are kept; with `trust_own`, a rotation keyed from the source's own local
-/// rotations is taken whenever it needs fewer keys, even where it misses (see [`fit_smallest`]).
+/// `forced` frames are kept; `own` says whether a rotation is also keyed from the source's own
+/// local rotations ([`OwnFit`]).
 fn fit_joint(
     src: &Source,
     nodes: &[animation::Node],
@@ -1366,7 +1386,7 @@ fn fit_joint(
     j: usize,
     budget: &[f64],
     cap: f64,
-    (forced, trust_own, memo): (&[bool], bool, &mut JointMemo),
+    (forced, own_fit, memo): (&[bool], OwnFit, &mut JointMemo),
 ) -> (Vec<Plan>, JointPlay) {
     let f = src.frames;
     let seeded = (1..f).any(|i| forced[i]);
@@ -1468,15 +1488,10 @@ fn fit_joint(
                         dirty: d,
                     });
                     // The compensated targets follow what the ancestors' sparse keys got wrong;
-                    // the source's own local rotations may need far fewer keys where the
-                    // ancestors' error leaves room (a held pose under a moving arm). Only the
-                    // fit that trusts them (a small clip's second fit, see [`fit_smallest`])
-                    // keys them, at once with the compensated one, and takes them whenever
-                    // they need fewer keys (over two), their misses left to the full check's
-                    // repair rounds; elsewhere they won so rarely and by so few keys (27 of
-                    // 1,826 at best on the corpus) that fitting them doubled the rotation fits'
-                    // cost for nothing.
-                    let fit = if trust_own {
+                    // the source's own local rotations (see [`OwnFit`]) are fitted at once
+                    // with them when asked, and used only when the compensated fit needs over
+                    // two keys.
+                    let fit = if own_fit != OwnFit::Skip {
                         // (kept in one hemisphere from frame to frame by Source::new)
                         let own = &src.rot[j];
                         // the own targets are the same every round: only the other values of
@@ -1511,7 +1526,18 @@ fn fit_joint(
                                 )
                             },
                         );
-                        if fit.0.len() > 2 && alt.0.len() < fit.0.len() {
+                        // (pinned keys are not checked by the greedy fit: check every frame,
+                        // unless the repair rounds are trusted with it)
+                        let passes = |alt: &(Vec<usize>, Vec<QKey>)| {
+                            own_fit == OwnFit::Trusted
+                                || play(&src.times, &alt.0, &alt.1, |a, b, u| {
+                                    playback::slerp_norm(a.value, b.value, u)
+                                })
+                                .iter()
+                                .enumerate()
+                                .all(|(i, &q)| curve.err_of(i, q) <= 0.0)
+                        };
+                        if fit.0.len() > 2 && alt.0.len() < fit.0.len() && passes(&alt) {
                             alt
                         } else {
                             fit
@@ -1548,7 +1574,7 @@ fn fit_all(
     budget: &[Vec<f64>],
     cap: f64,
     forced: &[bool],
-    trust_own: bool,
+    own_fit: OwnFit,
     memo: &mut [JointMemo],
 ) -> Vec<Plan> {
     let mut played: Vec<JointPlay> = (0..src.n)
@@ -1573,7 +1599,7 @@ fn fit_all(
                     j,
                     &budget[j],
                     cap,
-                    (forced, trust_own, &mut m),
+                    (forced, own_fit, &mut m),
                 );
                 (j, p, jp, m)
             })
@@ -1652,11 +1678,16 @@ fn fit_smallest(
     opts: &Options,
     target: f64,
 ) -> crate::Result<Outcome> {
-    let first = fit(src, base.clone(), rest, name, opts, target, false);
+    let own = if opts.own_rotations {
+        OwnFit::Checked
+    } else {
+        OwnFit::Skip
+    };
+    let first = fit(src, base.clone(), rest, name, opts, target, own);
     if src.frames * src.n > SMALL_CLIP {
         return first;
     }
-    let Ok(second) = fit(src, base, rest, name, opts, target, true) else {
+    let Ok(second) = fit(src, base, rest, name, opts, target, OwnFit::Trusted) else {
         return first;
     };
     let size = |o: &Outcome| {
@@ -1679,7 +1710,7 @@ fn fit(
     name: &str,
     opts: &Options,
     target: f64,
-    trust_own: bool,
+    own_fit: OwnFit,
 ) -> crate::Result<Outcome> {
     let mut forced = vec![false; src.frames];
     for &s in &opts.seed {
@@ -1700,15 +1731,7 @@ fn fit(
     for round in 0..24 {
         fits += 1;
         let t0 = std::time::Instant::now();
-        let plans = fit_all(
-            src,
-            &base.nodes,
-            &budget,
-            cap,
-            &forced,
-            trust_own,
-            &mut memo,
-        );
+        let plans = fit_all(src, &base.nodes, &budget, cap, &forced, own_fit, &mut memo);
         let t1 = t0.elapsed().as_secs_f64();
         let pose = Pose::new(src, &base.nodes, &plans);
         let (en, er, mut over) = pose.check(src, target);
@@ -2154,6 +2177,8 @@ mod tests {
                     margin: DEFAULT_MARGIN,
                     ik: vec![],
                     contacts: vec![],
+                    // the checked fit to the source's own rotations on half the cases
+                    own_rotations: up == UpAxis::Z,
                 };
                 let out = build(&bvh, &conv, "t", &opts).unwrap();
                 let enc = crate::write::encode(&out.model, None).unwrap();
@@ -2213,6 +2238,7 @@ mod tests {
             margin: DEFAULT_MARGIN,
             ik: vec![],
             contacts: vec![],
+            own_rotations: false,
         };
         let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");
         let glb =

@@ -481,6 +481,8 @@ pub fn meshopt_within(
             margin: bounded::DEFAULT_MARGIN,
             ik: Vec::new(),
             contacts: Vec::new(),
+            // several fits run here anyway, and a few keys fewer can save a filter bit
+            own_rotations: true,
         };
         // A share too small for int16 rotations: try the next one.
         let Ok(fit) = bounded::build(bvh, conversion, name, &opts) else {

@@ -410,6 +410,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
             } else {
                 Vec::new()
             },
+            own_rotations: false,
         };
         let out = bounded::build(bvh, &conversion, name, &opts)?;
         if std::env::var_os("BVH2GLTF_IK_ESTIMATE").is_some() {
