@@ -156,7 +156,7 @@ pub struct Options {
     /// Also fit each rotation to the source's own local rotations in the first fit, taking
     /// that where it needs fewer keys and passes every frame: a few % fewer keys on some clips,
     /// at about twice the rotation fits' time (the meshopt search, which runs several fits and
-    /// whose filter bits can step on a few keys, sets it; see [`OwnFit`]).
+    /// whose filter bits can step on a few keys, sets it).
     pub own_rotations: bool,
 }
 
