@@ -1788,13 +1788,16 @@ fn fit(
                     }
                 }
             }
-            let pose = Pose::new(src, &base.nodes, &plans);
-            let played: Vec<Vec<DQuat>> = opts
-                .ik
-                .iter()
-                .map(|e| pose.world_rotations(src, e.joint.min(src.n - 1)))
-                .collect();
-            drop(pose);
+            // the played world rotations of the IK effectors (no pose to play without any)
+            let played: Vec<Vec<DQuat>> = if opts.ik.is_empty() {
+                Vec::new()
+            } else {
+                let pose = Pose::new(src, &base.nodes, &plans);
+                opts.ik
+                    .iter()
+                    .map(|e| pose.world_rotations(src, e.joint.min(src.n - 1)))
+                    .collect()
+            };
             let mut base = base;
             let mut rest = rest.to_vec();
             let chains = add_targets(src, opts, &played, cap, &mut base, &mut rest, &mut plans);
