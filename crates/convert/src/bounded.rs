@@ -1377,8 +1377,8 @@ struct JointPlay {
 
 /// Fits joint `j`'s tracks (translation, then rotation) against targets compensating what its
 /// ancestors' fits already do; returns the plans and the joint's played world transforms.
-/// `forced` frames are kept; `own` says whether a rotation is also keyed from the source's own
-/// local rotations ([`OwnFit`]).
+/// `forced` frames are kept; `own_fit` says whether a rotation is also keyed from the source's
+/// own local rotations.
 fn fit_joint(
     src: &Source,
     nodes: &[animation::Node],
@@ -1491,7 +1491,11 @@ fn fit_joint(
                     // the source's own local rotations (see [`OwnFit`]) are fitted at once
                     // with them when asked, and used only when the compensated fit needs over
                     // two keys.
-                    let fit = if own_fit != OwnFit::Skip {
+                    let compensated =
+                        || greedy_replay(&curve.track(), &src.times, forced, replay, &mut steps);
+                    let fit = if own_fit == OwnFit::Skip {
+                        compensated()
+                    } else {
                         // (kept in one hemisphere from frame to frame by Source::new)
                         let own = &src.rot[j];
                         // the own targets are the same every round: only the other values of
@@ -1506,26 +1510,15 @@ fn fit_joint(
                             curve: &curve,
                             target: own,
                         };
-                        let (fit, alt) = rayon::join(
-                            || {
-                                greedy_replay(
-                                    &curve.track(),
-                                    &src.times,
-                                    forced,
-                                    replay,
-                                    &mut steps,
-                                )
-                            },
-                            || {
-                                greedy_replay(
-                                    &own_curve,
-                                    &src.times,
-                                    forced,
-                                    own_replay,
-                                    &mut own_steps,
-                                )
-                            },
-                        );
+                        let (fit, alt) = rayon::join(compensated, || {
+                            greedy_replay(
+                                &own_curve,
+                                &src.times,
+                                forced,
+                                own_replay,
+                                &mut own_steps,
+                            )
+                        });
                         // (pinned keys are not checked by the greedy fit: check every frame,
                         // unless the repair rounds are trusted with it)
                         let passes = |alt: &(Vec<usize>, Vec<QKey>)| {
@@ -1542,8 +1535,6 @@ fn fit_joint(
                         } else {
                             fit
                         }
-                    } else {
-                        greedy_replay(&curve.track(), &src.times, forced, replay, &mut steps)
                     };
                     let (fr, keys) = densify(&curve.track(), fit, f, 8);
                     let out = play(&src.times, &fr, &keys, |a, b, u| {
