@@ -136,23 +136,7 @@ impl Poses {
         bvh: &Bvh,
         keep: impl Fn(usize, &[Transform]) -> T + Sync,
     ) -> (Poses, Vec<T>) {
-        use rayon::prelude::*;
-        let n = bvh.joints.len();
-        let per_frame: Vec<(Vec<DVec3>, T)> = (0..bvh.frames)
-            .into_par_iter()
-            .with_min_len(64)
-            .map_init(
-                || (Vec::with_capacity(n), Vec::with_capacity(n), Vec::new()),
-                |(local, wt, row): &mut (Vec<Transform>, Vec<Transform>, Vec<f64>), i| {
-                    let frame = bvh.motion.row_in(i, row);
-                    local.clear();
-                    local.extend((0..n).map(|j| local_transform(bvh, j, frame)));
-                    compose_world(bvh, |j| local[j], wt);
-                    (wt.iter().map(|t| t.translation).collect(), keep(i, local))
-                },
-            )
-            .collect();
-        let (world, kept) = per_frame.into_iter().unzip();
+        let (world, kept) = positions_with(bvh, 0..bvh.frames, keep).into_iter().unzip();
         (Poses { world }, kept)
     }
 
@@ -165,6 +149,31 @@ impl Poses {
     pub fn world_positions(&self) -> &[Vec<DVec3>] {
         &self.world
     }
+}
+
+/// The world positions of every joint at each frame of `range` (frames on all cores), each with
+/// what `keep(frame, locals)` makes of the frame's local transforms.
+fn positions_with<T: Send>(
+    bvh: &Bvh,
+    range: std::ops::Range<usize>,
+    keep: impl Fn(usize, &[Transform]) -> T + Sync,
+) -> Vec<(Vec<DVec3>, T)> {
+    use rayon::prelude::*;
+    let n = bvh.joints.len();
+    range
+        .into_par_iter()
+        .with_min_len(64)
+        .map_init(
+            || (Vec::with_capacity(n), Vec::with_capacity(n), Vec::new()),
+            |(local, wt, row): &mut (Vec<Transform>, Vec<Transform>, Vec<f64>), i| {
+                let frame = bvh.motion.row_in(i, row);
+                local.clear();
+                local.extend((0..n).map(|j| local_transform(bvh, j, frame)));
+                compose_world(bvh, |j| local[j], wt);
+                (wt.iter().map(|t| t.translation).collect(), keep(i, local))
+            },
+        )
+        .collect()
 }
 
 /// The source's world positions `[frame][joint]` for a stage that reads them: held (see
@@ -204,20 +213,12 @@ impl<'a> Reference<'a> {
     /// The positions of frames `range`: `[frame - range.start][joint]` (borrowed when held;
     /// the same values either way).
     pub fn block(&self, range: std::ops::Range<usize>) -> std::borrow::Cow<'a, [Vec<DVec3>]> {
-        use rayon::prelude::*;
         match *self {
             Reference::Held(w) => std::borrow::Cow::Borrowed(&w[range]),
             Reference::Computed(bvh) => std::borrow::Cow::Owned(
-                range
-                    .into_par_iter()
-                    .with_min_len(64)
-                    .map_init(
-                        || (Vec::new(), Vec::new()),
-                        |(row, wt): &mut (Vec<f64>, Vec<Transform>), i| {
-                            world_transforms(bvh, bvh.motion.row_in(i, row), wt);
-                            wt.iter().map(|t| t.translation).collect()
-                        },
-                    )
+                positions_with(bvh, range, |_, _| ())
+                    .into_iter()
+                    .map(|(w, ())| w)
                     .collect(),
             ),
         }
