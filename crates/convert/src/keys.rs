@@ -75,11 +75,26 @@ pub fn trajectories(
         .collect();
     let mut out = reference.tracks(&joints);
     if space == Space::Root {
-        for (track, e) in out.iter_mut().zip(effectors) {
-            // a root's world transform is its local transform
-            let root = tree::root_of(&parents, e.joint);
-            for (i, p) in track.iter_mut().enumerate() {
-                *p = local_transform_at(bvh, root, i).inverse().apply(*p);
+        // per frame, each root's world transform (its local transform) inverted once for all
+        // the effectors under it
+        let roots: Vec<usize> = effectors
+            .iter()
+            .map(|e| tree::root_of(&parents, e.joint))
+            .collect();
+        let mut distinct = roots.clone();
+        distinct.sort_unstable();
+        distinct.dedup();
+        let mut inverse = Vec::with_capacity(distinct.len());
+        for i in 0..frames {
+            inverse.clear();
+            inverse.extend(
+                distinct
+                    .iter()
+                    .map(|&r| local_transform_at(bvh, r, i).inverse()),
+            );
+            for (track, root) in out.iter_mut().zip(&roots) {
+                let k = distinct.partition_point(|r| r < root);
+                track[i] = inverse[k].apply(track[i]);
             }
         }
     }
