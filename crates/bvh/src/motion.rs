@@ -281,6 +281,23 @@ impl Motion {
         }
     }
 
+    /// The values of frames `range` alone, held as these are.
+    pub fn frames(&self, range: std::ops::Range<usize>) -> Motion {
+        let (a, b) = (range.start * self.channels, range.end * self.channels);
+        let store = match &self.store {
+            Store::Plain(v) => Store::Plain(v[a..b].to_vec()),
+            Store::Columns { pow, m } => Store::Columns {
+                pow: pow.clone(),
+                m: m[a..b].to_vec(),
+            },
+            Store::Own(m) => Store::Own(m[a..b].to_vec()),
+        };
+        Motion {
+            channels: self.channels,
+            store,
+        }
+    }
+
     /// Every value as a double, frame after frame.
     pub fn to_vec(&self) -> Vec<f64> {
         match &self.store {
@@ -385,6 +402,7 @@ mod tests {
         assert!(m.is_compact(), "a %g clip is held with codes of their own");
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
         assert_eq!(bits(&m.to_vec()), bits(&g.repeat(10)));
+        assert_eq!(bits(&m.frames(3..5).to_vec()), bits(&g.repeat(10)[9..15]));
     }
 
     #[test]
@@ -415,6 +433,9 @@ mod tests {
             });
             assert_eq!(compact.value(i, 2).to_bits(), values[i * 3 + 2].to_bits());
         }
+        let part = compact.frames(10..20);
+        assert!(part.is_compact(), "a part keeps the layout");
+        assert_eq!(bits(&part.to_vec()), bits(&values[30..60]));
         // a value that is no short decimal keeps the clip plain
         let mut odd = values;
         odd[1234] = 1.0 / 3.0;

@@ -769,10 +769,7 @@ pub fn prepare<'a>(bvh: &'a Bvh, settings: &ClipSettings) -> Result<Source<'a>> 
                 last as f64 * clip.frame_time
             ));
             let c = clip.to_mut();
-            let kept = (first..=last)
-                .flat_map(|i| c.frame(i).into_owned())
-                .collect();
-            c.motion = Motion::new(c.channels, kept);
+            c.motion = c.motion.frames(first..last + 1);
             c.frames = last + 1 - first;
         }
     }
