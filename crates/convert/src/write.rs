@@ -430,33 +430,13 @@ const GLB_ROOM: usize = 1 << 16;
 /// of the buffer); the same bytes.
 pub fn into_glb(enc: Encoded) -> Result<Vec<u8>> {
     let Encoded { json, mut bin } = enc;
-    let pad = |n: usize| (4 - n % 4) % 4;
-    let json_chunk = json.len() + pad(json.len());
-    let bin_chunk = bin.len() + pad(bin.len());
-    let head = 12 + 8 + json_chunk + if bin.is_empty() { 0 } else { 8 };
-    if bin.is_empty() || bin.capacity() - bin.len() < head + pad(bin.len()) {
-        return glb_bytes(&Encoded { json, bin });
-    }
-    let total = head + bin_chunk;
-    let (Ok(total32), Ok(json32), Ok(bin32)) = (
-        u32::try_from(total),
-        u32::try_from(json_chunk),
-        u32::try_from(bin_chunk),
-    ) else {
-        return glb_bytes(&Encoded { json, bin });
+    let bin_chunk = bin.len().div_ceil(4) * 4;
+    let head = match bvh2gltf_runtime::glb::head(&json, bin.len()) {
+        Some(h) if !bin.is_empty() && bin.capacity() >= h.len() + bin_chunk => h,
+        _ => return glb_bytes(&Encoded { json, bin }),
     };
-    let mut front = Vec::with_capacity(head);
-    front.extend_from_slice(b"glTF");
-    front.extend_from_slice(&2u32.to_le_bytes());
-    front.extend_from_slice(&total32.to_le_bytes());
-    front.extend_from_slice(&json32.to_le_bytes());
-    front.extend_from_slice(b"JSON");
-    front.extend_from_slice(&json);
-    front.resize(12 + 8 + json_chunk, b' ');
-    front.extend_from_slice(&bin32.to_le_bytes());
-    front.extend_from_slice(b"BIN\0");
     bin.resize(bin_chunk, 0);
-    bin.splice(0..0, front);
+    bin.splice(0..0, head);
     Ok(bin)
 }
 

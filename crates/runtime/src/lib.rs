@@ -17,6 +17,7 @@
 
 pub mod error;
 pub mod extras;
+pub mod glb;
 pub mod ik;
 pub mod ik_pass;
 pub mod load;

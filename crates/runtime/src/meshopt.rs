@@ -286,26 +286,11 @@ pub fn read_glb(glb: &[u8]) -> Result<(&[u8], Option<&[u8]>)> {
 
 /// Assembles a GLB file from a document and its binary chunk (chunks padded to 4 bytes).
 pub fn write_glb(root: &json::Root, bin: &[u8]) -> Result<Vec<u8>> {
-    let mut json = serde_json::to_vec(root)?;
-    while json.len() % 4 != 0 {
-        json.push(b' ');
-    }
-    let bin_len = (bin.len() + 3) & !3;
-    let total = 12 + 8 + json.len() + if bin.is_empty() { 0 } else { 8 + bin_len };
-    let total = u32::try_from(total).map_err(|_| Error::Unsupported("GLB over 4 GiB".into()))?;
-    let mut out = Vec::with_capacity(total as usize);
-    out.extend_from_slice(b"glTF");
-    out.extend_from_slice(&2u32.to_le_bytes());
-    out.extend_from_slice(&total.to_le_bytes());
-    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"JSON");
-    out.extend_from_slice(&json);
-    if !bin.is_empty() {
-        out.extend_from_slice(&(bin_len as u32).to_le_bytes());
-        out.extend_from_slice(b"BIN\0");
-        out.extend_from_slice(bin);
-        out.resize(out.len() + bin_len - bin.len(), 0);
-    }
+    let json = serde_json::to_vec(root)?;
+    let mut out = crate::glb::head(&json, bin.len())
+        .ok_or_else(|| Error::Unsupported("GLB over 4 GiB".into()))?;
+    out.extend_from_slice(bin);
+    out.resize(out.len() + bin.len().div_ceil(4) * 4 - bin.len(), 0);
     Ok(out)
 }
 
