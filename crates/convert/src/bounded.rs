@@ -36,6 +36,7 @@
 //! (their misses left to the repair rounds), and the smaller file is kept.
 
 use std::collections::HashMap;
+use std::sync::Mutex;
 
 use glam::{DQuat, DVec3};
 use rayon::prelude::*;
@@ -230,8 +231,6 @@ struct Source {
     /// `[frame * n + joint]` world positions.
     world: Vec<DVec3>,
     parent: Vec<Option<usize>>,
-    /// Joints by depth (roots first); parents always in an earlier level.
-    levels: Vec<Vec<usize>>,
     /// Points a joint's rotation places: descendants reached through joints without an animated
     /// rotation (the first joint with one, and End Sites, end a path).
     ctrl: Vec<Vec<usize>>,
@@ -373,15 +372,6 @@ impl Source {
         let pos_anim: Vec<bool> = (0..n)
             .map(|j| bvh.joints[j].has_position() && pos[j].iter().any(|p| *p != pos[j][0]))
             .collect();
-        let mut depth = vec![0usize; n];
-        let mut levels: Vec<Vec<usize>> = Vec::new();
-        for j in 0..n {
-            depth[j] = parent[j].map_or(0, |p| depth[p] + 1);
-            if levels.len() <= depth[j] {
-                levels.resize(depth[j] + 1, Vec::new());
-            }
-            levels[depth[j]].push(j);
-        }
         let ctrl = placed(&children, &rot_anim);
         Source {
             n,
@@ -391,7 +381,6 @@ impl Source {
             wrot,
             world,
             parent,
-            levels,
             ctrl,
             rot_anim,
             children,
@@ -843,6 +832,15 @@ enum Plan {
 }
 
 impl Plan {
+    /// The node a plan animates or sets.
+    fn node(&self) -> usize {
+        match self {
+            Plan::StaticRot(j, _) | Plan::StaticPos(j, _) | Plan::Rot(j, ..) | Plan::Pos(j, ..) => {
+                *j
+            }
+        }
+    }
+
     /// The keyed joint of a track plan.
     fn joint(&self) -> Option<usize> {
         match self {
@@ -947,23 +945,69 @@ impl<'a> Pose<'a> {
             .collect()
     }
 
-    /// The full check under both runtime models: the largest world error of each (normalized,
-    /// raw) and every (frame, joint) pair above `limit` under either (normalized ones first).
-    fn check(&self, src: &Source, limit: f64) -> (f64, f64, Vec<(usize, usize)>) {
+    /// The full check under both runtime models: per joint the largest world error under each
+    /// (normalized, raw), and every (frame, joint) pair above `limit` under either.
+    fn check(&self, src: &Source, limit: f64) -> Check {
+        self.check_changed(src, limit, &vec![true; src.n], &Check::default())
+    }
+
+    /// [`Pose::check`] of a pose that differs from the one `prev` checked only in the local
+    /// transforms of the joints marked in `changed`: the joints below none of them play as
+    /// before, so their figures are taken from `prev` and only the others are played again.
+    fn check_changed(&self, src: &Source, limit: f64, changed: &[bool], prev: &Check) -> Check {
         let n = src.n;
-        let per_frame = |s: &mut CheckScratch, i: usize| -> FrameCheck {
+        // played again: a changed joint and everything below it; composed: those and the
+        // joints above them (parents come before children)
+        let mut again = vec![false; n];
+        for j in 0..n {
+            again[j] = changed[j] || src.parent[j].is_some_and(|p| again[p]);
+        }
+        let mut need = again.clone();
+        for j in (0..n).rev() {
+            if need[j] {
+                if let Some(p) = src.parent[j] {
+                    need[p] = true;
+                }
+            }
+        }
+        let mut out = Check {
+            worst: (0..n)
+                .map(|j| match again[j] {
+                    true => [0.0; 2],
+                    false => prev.worst.get(j).copied().unwrap_or([0.0; 2]),
+                })
+                .collect(),
+            over: prev
+                .over
+                .iter()
+                .copied()
+                .filter(|&(_, j)| !again[j])
+                .collect(),
+        };
+        if !again.contains(&true) {
+            return out;
+        }
+        let per_frame = |s: &mut CheckScratch,
+                         i: usize,
+                         worst: &mut [[f64; 2]],
+                         over: &mut Vec<(usize, usize)>| {
             s.cursors.resize(n, [playback::Cursor::default(); 2]);
             for m in 0..2 {
                 s.wm[m].clear();
                 s.wp[m].clear();
             }
-            let mut over = [Vec::new(), Vec::new()];
             // both models at the frame's float32 time, where its keys are (a player that
             // samples between, e.g. at the exact f64 frame time of a clip over 512 s long,
             // sees a jump of the motion across that gap too; no key set changes that)
             let t = src.times[i] as f64;
-            let mut worst = [0.0f64; 2];
             for (j, cur) in s.cursors.iter_mut().enumerate() {
+                if !need[j] {
+                    for m in 0..2 {
+                        s.wm[m].push(glam::DMat3::IDENTITY);
+                        s.wp[m].push(DVec3::ZERO);
+                    }
+                    continue;
+                }
                 // [normalized, raw]
                 let q = match &self.rot_track[j] {
                     None => [self.rot_static[j]; 2],
@@ -997,33 +1041,69 @@ impl<'a> Pose<'a> {
                         Some(par) => (wm[par] * local, wp[par] + wm[par] * tr),
                         None => (local, tr),
                     };
-                    let e = (p - src.world[i * n + j]).length();
-                    worst[m] = worst[m].max(e);
-                    if e.is_nan() || e > limit {
-                        over[m].push((i, j));
+                    if again[j] {
+                        let e = (p - src.world[i * n + j]).length();
+                        worst[j][m] = worst[j][m].max(e);
+                        if e.is_nan() || e > limit {
+                            over.push((i, j));
+                        }
                     }
                     wm.push(mm);
                     wp.push(p);
                 }
             }
-            (worst, over)
         };
-        let per: Vec<FrameCheck> = (0..src.frames)
+        let (worst, over) = (0..src.frames)
             .into_par_iter()
-            .map_init(CheckScratch::default, per_frame)
-            .collect();
-        let en = per.iter().fold(0.0f64, |a, p| a.max(p.0[0]));
-        let er = per.iter().fold(0.0f64, |a, p| a.max(p.0[1]));
-        let mut over: Vec<(usize, usize)> =
-            per.iter().flat_map(|p| p.1[0].iter().copied()).collect();
-        over.extend(per.iter().flat_map(|p| p.1[1].iter().copied()));
-        (en, er, over)
+            .fold(
+                || (CheckScratch::default(), vec![[0.0; 2]; n], Vec::new()),
+                |(mut s, mut worst, mut over), i| {
+                    per_frame(&mut s, i, &mut worst, &mut over);
+                    (s, worst, over)
+                },
+            )
+            .map(|(_, worst, over)| (worst, over))
+            .reduce(
+                || (vec![[0.0; 2]; n], Vec::new()),
+                |(mut wa, mut oa), (wb, ob)| {
+                    for (a, b) in wa.iter_mut().zip(&wb) {
+                        *a = [a[0].max(b[0]), a[1].max(b[1])];
+                    }
+                    oa.extend(ob);
+                    (wa, oa)
+                },
+            );
+        for (j, w) in worst.into_iter().enumerate() {
+            if again[j] {
+                out.worst[j] = w;
+            }
+        }
+        out.over.extend(over);
+        out.over.sort_unstable();
+        out.over.dedup();
+        out
     }
 }
 
-/// One frame's result of [`Pose::check`] per runtime model (normalized, raw): the largest
-/// error and the joints over the limit.
-type FrameCheck = ([f64; 2], [Vec<(usize, usize)>; 2]);
+/// The result of [`Pose::check`]: per joint the largest world error under each runtime model
+/// (normalized, raw), and the (frame, joint) pairs over the limit under either (sorted).
+#[derive(Clone, Debug, Default)]
+struct Check {
+    worst: Vec<[f64; 2]>,
+    over: Vec<(usize, usize)>,
+}
+
+impl Check {
+    /// The largest error under runtime model `m` (0 normalized, 1 raw) over all joints.
+    fn max(&self, m: usize) -> f64 {
+        self.worst.iter().fold(0.0f64, |a, w| a.max(w[m]))
+    }
+
+    /// True when no point is over the limit and both runtime models stay within `limit`.
+    fn passes(&self, limit: f64) -> bool {
+        self.over.is_empty() && self.max(0) <= limit && self.max(1) <= limit
+    }
+}
 
 /// Per-thread buffers of [`Pose::check`]: key cursors and the world transforms of one frame
 /// under each runtime model.
@@ -1032,6 +1112,41 @@ struct CheckScratch {
     cursors: Vec<[playback::Cursor; 2]>,
     wm: [Vec<glam::DMat3>; 2],
     wp: [Vec<DVec3>; 2],
+}
+
+/// The joints whose local transform plays differently under plan sets `a` and `b` (the same
+/// tracks in the same order; any other pair marks every joint).
+fn changed_joints(n: usize, a: &[Plan], b: &[Plan]) -> Vec<bool> {
+    let mut changed = vec![a.len() != b.len(); n];
+    for (x, y) in a.iter().zip(b) {
+        if !same_plan(x, y) {
+            for j in [x.node(), y.node()] {
+                if let Some(c) = changed.get_mut(j) {
+                    *c = true;
+                }
+            }
+        }
+    }
+    changed
+}
+
+/// Bitwise equality of two track plans.
+fn same_plan(a: &Plan, b: &Plan) -> bool {
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+    match (a, b) {
+        (Plan::StaticRot(i, p), Plan::StaticRot(j, q)) => i == j && bits(p) == bits(q),
+        (Plan::StaticPos(i, p), Plan::StaticPos(j, q)) => i == j && bits(p) == bits(q),
+        (Plan::Rot(i, f, p), Plan::Rot(j, g, q)) => {
+            i == j && f == g && p.len() == q.len() && p.iter().zip(q).all(|(x, y)| x.code == y.code)
+        }
+        (Plan::Pos(i, f, p), Plan::Pos(j, g, q)) => {
+            i == j
+                && f == g
+                && p.len() == q.len()
+                && p.iter().zip(q).all(|(x, y)| bits(x) == bits(y))
+        }
+        _ => false,
+    }
 }
 
 /// Compensated local rotation targets of joint `j` and its placed points, given the played
@@ -1176,21 +1291,21 @@ fn value_bytes(plan: &Plan) -> usize {
     }
 }
 
-/// Number of frames in the union of two sorted frame lists.
-fn union_len(a: &[usize], b: &[usize]) -> usize {
-    let (mut i, mut j, mut n) = (0, 0, 0);
-    while i < a.len() && j < b.len() {
-        n += 1;
-        match a[i].cmp(&b[j]) {
-            std::cmp::Ordering::Less => i += 1,
-            std::cmp::Ordering::Greater => j += 1,
-            std::cmp::Ordering::Equal => {
-                i += 1;
-                j += 1;
-            }
-        }
+/// A sorted frame list as one bit per frame.
+fn frame_bits(frames: &[usize], count: usize) -> Vec<u64> {
+    let mut bits = vec![0u64; count.div_ceil(64)];
+    for &i in frames {
+        bits[i / 64] |= 1 << (i % 64);
     }
-    n + (a.len() - i) + (b.len() - j)
+    bits
+}
+
+/// Number of frames in the union of two frame sets ([`frame_bits`]).
+fn union_len(a: &[u64], b: &[u64]) -> usize {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x | y).count_ones() as usize)
+        .sum()
 }
 
 /// The union of two sorted frame lists.
@@ -1229,36 +1344,40 @@ fn share_times(times: &[f32], plans: &[Plan]) -> Option<Vec<Plan>> {
     if n < 2 {
         return None;
     }
+    let mut bits: Vec<Vec<u64>> = sets.iter().map(|s| frame_bits(s, times.len())).collect();
     // saving (bytes) of merging sets a and b; 0 when it does not pay
-    let gain = |sets: &[Vec<usize>], weight: &[usize], a: usize, b: usize| -> usize {
-        let (la, lb) = (sets[a].len(), sets[b].len());
-        let saved_max = TIME_SET_JSON + 4 * la.min(lb);
-        // the union has at least max(la, lb) frames: a cheap bound before the exact count
-        let (small_w, diff) = if la < lb {
-            (weight[a], lb - la)
-        } else {
-            (weight[b], la - lb)
+    let gain =
+        |sets: &[Vec<usize>], bits: &[Vec<u64>], weight: &[usize], a: usize, b: usize| -> usize {
+            let (la, lb) = (sets[a].len(), sets[b].len());
+            let saved_max = TIME_SET_JSON + 4 * la.min(lb);
+            // the union has at least max(la, lb) frames: a cheap bound before the exact count
+            let (small_w, diff) = if la < lb {
+                (weight[a], lb - la)
+            } else {
+                (weight[b], la - lb)
+            };
+            if small_w * diff >= saved_max {
+                return 0;
+            }
+            let u = union_len(&bits[a], &bits[b]);
+            let saved = TIME_SET_JSON + 4 * (la + lb - u);
+            let cost = weight[a] * (u - la) + weight[b] * (u - lb);
+            saved.saturating_sub(cost)
         };
-        if small_w * diff >= saved_max {
-            return 0;
-        }
-        let u = union_len(&sets[a], &sets[b]);
-        let saved = TIME_SET_JSON + 4 * (la + lb - u);
-        let cost = weight[a] * (u - la) + weight[b] * (u - lb);
-        saved.saturating_sub(cost)
-    };
     let mut alive = vec![true; n];
     let mut parent: Vec<usize> = (0..n).collect();
     // best partner per set: (gain, partner), ties to the lower index
-    let best_of = |sets: &[Vec<usize>], weight: &[usize], alive: &[bool], a: usize| {
-        (0..n)
-            .filter(|&b| b != a && alive[b])
-            .map(|b| (gain(sets, weight, a, b), b))
-            .max_by_key(|&(g, b)| (g, std::cmp::Reverse(b)))
-            .filter(|&(g, _)| g > 0)
-    };
-    let mut best: Vec<Option<(usize, usize)>> =
-        (0..n).map(|a| best_of(&sets, &weight, &alive, a)).collect();
+    let best_of =
+        |sets: &[Vec<usize>], bits: &[Vec<u64>], weight: &[usize], alive: &[bool], a: usize| {
+            (0..n)
+                .filter(|&b| b != a && alive[b])
+                .map(|b| (gain(sets, bits, weight, a, b), b))
+                .max_by_key(|&(g, b)| (g, std::cmp::Reverse(b)))
+                .filter(|&(g, _)| g > 0)
+        };
+    let mut best: Vec<Option<(usize, usize)>> = (0..n)
+        .map(|a| best_of(&sets, &bits, &weight, &alive, a))
+        .collect();
     let mut merged = false;
     loop {
         let pick = (0..n)
@@ -1268,6 +1387,11 @@ fn share_times(times: &[f32], plans: &[Plan]) -> Option<Vec<Plan>> {
         let Some((_, a, b)) = pick else { break };
         merged = true;
         sets[a] = union_of(&sets[a], &sets[b]);
+        let merged_bits = std::mem::take(&mut bits[b]);
+        for (x, y) in bits[a].iter_mut().zip(&merged_bits) {
+            *x |= y;
+        }
+        bits[b] = merged_bits;
         weight[a] += weight[b];
         alive[b] = false;
         parent[b] = a;
@@ -1276,9 +1400,9 @@ fn share_times(times: &[f32], plans: &[Plan]) -> Option<Vec<Plan>> {
             if !alive[c] {
                 best[c] = None;
             } else if c == a || best[c].is_some_and(|(_, p)| p == a || p == b) {
-                best[c] = best_of(&sets, &weight, &alive, c);
+                best[c] = best_of(&sets, &bits, &weight, &alive, c);
             } else {
-                let g = gain(&sets, &weight, c, a);
+                let g = gain(&sets, &bits, &weight, c, a);
                 if g > 0 && best[c].is_none_or(|(bg, _)| g > bg) {
                     best[c] = Some((g, a));
                 }
@@ -1382,7 +1506,7 @@ struct JointPlay {
 fn fit_joint(
     src: &Source,
     nodes: &[animation::Node],
-    played: &[JointPlay],
+    parent: Option<&JointPlay>,
     j: usize,
     budget: &[f64],
     cap: f64,
@@ -1391,8 +1515,8 @@ fn fit_joint(
     let f = src.frames;
     let seeded = (1..f).any(|i| forced[i]);
     let root_frame;
-    let (wpr, wpp): (&[DQuat], &[DVec3]) = match src.parent[j] {
-        Some(p) => (&played[p].rot, &played[p].pos),
+    let (wpr, wpp): (&[DQuat], &[DVec3]) = match parent {
+        Some(p) => (&p.rot, &p.pos),
         None => {
             root_frame = (vec![DQuat::IDENTITY; f], vec![DVec3::ZERO; f]);
             (&root_frame.0, &root_frame.1)
@@ -1557,8 +1681,10 @@ fn fit_joint(
     (plans, JointPlay { rot, pos })
 }
 
-/// Fits every track, level by level (parents before children); `budget[joint][frame]` is a
-/// joint's own allowed deviation, `cap` the most any point may be off.
+/// Fits every track, each joint as soon as its parent is fitted (subtrees on all cores);
+/// `budget[joint][frame]` is a joint's own allowed deviation, `cap` the most any point may be
+/// off. A joint's fit reads only its parent's played result, so the order in which the subtrees
+/// run does not change it.
 fn fit_all(
     src: &Source,
     nodes: &[animation::Node],
@@ -1568,42 +1694,28 @@ fn fit_all(
     own_fit: OwnFit,
     memo: &mut [JointMemo],
 ) -> Vec<Plan> {
-    let mut played: Vec<JointPlay> = (0..src.n)
-        .map(|_| JointPlay {
-            rot: Vec::new(),
-            pos: Vec::new(),
-        })
-        .collect();
-    let mut by_joint: Vec<Vec<Plan>> = vec![Vec::new(); src.n];
-    for level in &src.levels {
-        let taken: Vec<(usize, JointMemo)> = level
-            .iter()
-            .map(|&j| (j, std::mem::take(&mut memo[j])))
-            .collect();
-        let done: Vec<(usize, Vec<Plan>, JointPlay, JointMemo)> = taken
-            .into_par_iter()
-            .map(|(j, mut m)| {
-                let (p, jp) = fit_joint(
-                    src,
-                    nodes,
-                    &played,
-                    j,
-                    &budget[j],
-                    cap,
-                    (forced, own_fit, &mut m),
-                );
-                (j, p, jp, m)
-            })
-            .collect();
-        for (j, p, jp, m) in done {
-            by_joint[j] = p;
-            played[j] = jp;
-            memo[j] = m;
-        }
-    }
+    let tree = FitTree {
+        src,
+        nodes,
+        budget,
+        cap,
+        forced,
+        own_fit,
+        cells: memo
+            .iter_mut()
+            .map(|m| Mutex::new((std::mem::take(m), Vec::new())))
+            .collect(),
+    };
+    (0..src.n)
+        .filter(|&j| src.parent[j].is_none())
+        .collect::<Vec<_>>()
+        .into_par_iter()
+        .for_each(|r| tree.subtree(r, None));
     // node order, rotation before translation
     let mut out = Vec::new();
-    for plans in by_joint {
+    for (m, cell) in memo.iter_mut().zip(tree.cells) {
+        let (jm, plans) = cell.into_inner().unwrap_or_else(|e| e.into_inner());
+        *m = jm;
         let (r, t): (Vec<Plan>, Vec<Plan>) = plans
             .into_iter()
             .partition(|p| matches!(p, Plan::StaticRot(..) | Plan::Rot(..)));
@@ -1611,6 +1723,43 @@ fn fit_all(
         out.extend(t);
     }
     out
+}
+
+/// What [`fit_all`] fits the joints with, and per joint its memo and fitted plans (each cell
+/// locked once, by the one task that fits its joint).
+struct FitTree<'a> {
+    src: &'a Source,
+    nodes: &'a [animation::Node],
+    budget: &'a [Vec<f64>],
+    cap: f64,
+    forced: &'a [bool],
+    own_fit: OwnFit,
+    cells: Vec<Mutex<(JointMemo, Vec<Plan>)>>,
+}
+
+impl FitTree<'_> {
+    /// Fits joint `j` against its parent's played result, then its children's subtrees (in
+    /// parallel) against its own; a joint's played result is dropped once they are done.
+    fn subtree(&self, j: usize, parent: Option<&JointPlay>) {
+        let played = {
+            let mut cell = self.cells[j].lock().unwrap_or_else(|e| e.into_inner());
+            let (memo, plans) = &mut *cell;
+            let (p, jp) = fit_joint(
+                self.src,
+                self.nodes,
+                parent,
+                j,
+                &self.budget[j],
+                self.cap,
+                (self.forced, self.own_fit, memo),
+            );
+            *plans = p;
+            jp
+        };
+        self.src.children[j]
+            .par_iter()
+            .for_each(|&c| self.subtree(c, Some(&played)));
+    }
 }
 
 /// Chooses per-track keys meeting `opts.tolerance` and builds the model (int16 rotations).
@@ -1725,7 +1874,8 @@ fn fit(
         let plans = fit_all(src, &base.nodes, &budget, cap, &forced, own_fit, &mut memo);
         let t1 = t0.elapsed().as_secs_f64();
         let pose = Pose::new(src, &base.nodes, &plans);
-        let (en, er, mut over) = pose.check(src, target);
+        let checked = pose.check(src, target);
+        let (en, er) = (checked.max(0), checked.max(1));
         if debug {
             let keys: Vec<String> = plans
                 .iter()
@@ -1738,31 +1888,36 @@ fn fit(
             eprintln!(
                 "round {round} fit {t1:.3}s verify {:.3}s err {en:.5} raw {er:.5} target {target:.5} over {} keys {}",
                 t0.elapsed().as_secs_f64() - t1,
-                over.len(),
+                checked.over.len(),
                 keys.join(" ")
             );
         }
-        if over.is_empty() && en <= target && er <= target {
+        if checked.passes(target) {
             drop(pose);
             let (mut plans, mut en, mut er) = (plans, en, er);
             if let Some(mut shared) = share_times(&src.times, &plans) {
                 // a track whose inserted (rounded) keys put a point over the bound goes back to
                 // its own key times; the others stay shared
                 for _ in 0..4 {
-                    let (sn, sr, over) = Pose::new(src, &base.nodes, &shared).check(src, target);
+                    // only the joints whose tracks moved to shared times, and those below
+                    // them, play differently from the checked fit
+                    let changed = changed_joints(src.n, &plans, &shared);
+                    let c = Pose::new(src, &base.nodes, &shared)
+                        .check_changed(src, target, &changed, &checked);
+                    let (sn, sr) = (c.max(0), c.max(1));
                     if debug {
                         eprintln!(
                             "shared key times: err {sn:.5} raw {sr:.5} over {}",
-                            over.len()
+                            c.over.len()
                         );
                     }
-                    if over.is_empty() && sn <= target && sr <= target {
+                    if c.passes(target) {
                         (plans, en, er) = (shared, sn, sr);
                         break;
                     }
                     // the joints over the bound and every joint above them
                     let mut above = vec![false; src.n];
-                    for (_, d) in over {
+                    for &(_, d) in &c.over {
                         for j in tree::ancestors(&src.parent, d) {
                             above[j] = true;
                         }
@@ -1800,9 +1955,7 @@ fn fit(
             }
             return Ok(out);
         }
-        over.sort_unstable();
-        over.dedup();
-        for (i, d) in over {
+        for (i, d) in checked.over {
             // the point's own translation fit and every fit above it
             for j in tree::ancestors(&src.parent, d) {
                 let near = i.saturating_sub(1)..(i + 2).min(src.frames);
@@ -2256,7 +2409,10 @@ mod tests {
         let long = |j, w: usize| Plan::Rot(j, (0..10).step_by(w).collect(), vec![q(0.2); 10 / w]);
         let plans = vec![a.clone(), b.clone(), t.clone(), long(3, 1)];
         let shared = share_times(&times, &plans).expect("merging the short sets pays");
-        assert_eq!(union_len(&[0, 4, 9], &[0, 5, 9]), 4);
+        assert_eq!(
+            union_len(&frame_bits(&[0, 4, 9], 10), &frame_bits(&[0, 5, 9], 10)),
+            4
+        );
         // the two short rotation tracks now share [0, 4, 5, 9]; each still plays its own curve
         assert_eq!(shared[0].frames(), shared[1].frames());
         assert_eq!(shared[0].frames(), &[0, 4, 5, 9]);
