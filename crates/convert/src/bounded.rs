@@ -46,6 +46,7 @@ use crate::contacts::Contact;
 use crate::effectors::Effector;
 use crate::playback::{self, quantize, QKey};
 use crate::units::Conversion;
+use bvh2gltf_bvh::fk::local_transform_at;
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_core::tree;
 use bvh2gltf_runtime::extras::{AnimationExtras, IkChainExtra};
@@ -312,40 +313,81 @@ impl Source {
     }
 }
 
+/// One frame of a [`Source`], per joint: the unit local rotation and the local translation in
+/// glTF space, the world position and the unit world rotation.
+type FrameRow = Vec<(DQuat, DVec3, DVec3, DQuat)>;
+
+/// The [`FrameRow`] of a frame whose BVH-space local transforms are `local(joint)`.
+fn frame_row(
+    bvh: &Bvh,
+    conv: &Conversion,
+    local: impl Fn(usize) -> bvh2gltf_core::Transform,
+    wt: &mut Vec<bvh2gltf_core::Transform>,
+) -> FrameRow {
+    wt.clear();
+    (0..bvh.joints.len())
+        .map(|j| {
+            // (as animation::gltf_local)
+            let l = match bvh.joints[j].parent {
+                None => conv.root(&local(j)),
+                Some(_) => conv.child(&local(j)),
+            };
+            let t = match bvh.joints[j].parent {
+                Some(p) => wt[p].compose(&l),
+                None => l,
+            };
+            wt.push(t);
+            (l.rotation.normalize(), l.translation, t.translation, t.rotation.normalize())
+        })
+        .collect()
+}
+
 impl Source {
+    /// The source motion of `bvh` in glTF space.
     fn new(bvh: &Bvh, conv: &Conversion) -> Source {
+        // every frame's local and world transforms, on all cores
+        let rows: Vec<FrameRow> = (0..bvh.frames)
+            .into_par_iter()
+            .with_min_len(64)
+            .map_init(Vec::new, |wt, i| {
+                frame_row(bvh, conv, |j| local_transform_at(bvh, j, i), wt)
+            })
+            .collect();
+        Source::from_rows(bvh, rows)
+    }
+
+    /// The source motion of a prepared clip; when its world positions (the measurement's
+    /// reference, [`crate::clip::Source::poses`]) are to be held and are not computed yet, they
+    /// are computed in the same pass, from the same local transforms.
+    fn of_clip(clip: &crate::clip::Source, conv: &Conversion) -> Source {
+        let bvh: &Bvh = &clip.bvh;
+        if bvh2gltf_bvh::fk::Poses::fit(bvh) {
+            let rows = clip.poses_with(|_, locals| {
+                frame_row(bvh, conv, |j| locals[j], &mut Vec::with_capacity(locals.len()))
+            });
+            if let Some(rows) = rows {
+                return Source::from_rows(bvh, rows);
+            }
+        }
+        Source::new(bvh, conv)
+    }
+
+    /// The source from every frame's [`FrameRow`].
+    fn from_rows(bvh: &Bvh, rows: Vec<FrameRow>) -> Source {
         let n = bvh.joints.len();
         let frames = bvh.frames;
-        // every frame's local and world transforms, on all cores
-        let mut local_rot = vec![DQuat::IDENTITY; frames * n];
-        let mut local_pos = vec![DVec3::ZERO; frames * n];
-        let mut world = vec![DVec3::ZERO; frames * n];
-        let mut wrot = vec![DQuat::IDENTITY; frames * n];
-        local_rot
-            .par_chunks_mut(n.max(1))
-            .zip(local_pos.par_chunks_mut(n.max(1)))
-            .zip(world.par_chunks_mut(n.max(1)))
-            .zip(wrot.par_chunks_mut(n.max(1)))
-            .enumerate()
-            .with_min_len(64)
-            .for_each_init(
-                || Vec::with_capacity(n),
-                |wt: &mut Vec<bvh2gltf_core::Transform>, (i, (((lr, lp), w), wr))| {
-                    wt.clear();
-                    for j in 0..n {
-                        let l = animation::gltf_local(bvh, conv, j, i);
-                        lr[j] = l.rotation.normalize();
-                        lp[j] = l.translation;
-                        let t = match bvh.joints[j].parent {
-                            Some(p) => wt[p].compose(&l),
-                            None => l,
-                        };
-                        wt.push(t);
-                        w[j] = t.translation;
-                        wr[j] = t.rotation.normalize();
-                    }
-                },
-            );
+        let mut local_rot = Vec::with_capacity(frames * n);
+        let mut local_pos = Vec::with_capacity(frames * n);
+        let mut world = Vec::with_capacity(frames * n);
+        let mut wrot = Vec::with_capacity(frames * n);
+        for row in rows {
+            for (lr, lp, w, wr) in row {
+                local_rot.push(lr);
+                local_pos.push(lp);
+                world.push(w);
+                wrot.push(wr);
+            }
+        }
         // per joint, the local rotations kept in one hemisphere from frame to frame
         let (rot, pos): (Vec<Vec<DQuat>>, Vec<Vec<DVec3>>) = (0..n)
             .into_par_iter()
@@ -1770,6 +1812,28 @@ impl FitTree<'_> {
 /// everything is tightened). Fails, rather than return a model breaking the bound, when 24
 /// rounds do not pass (e.g. a tolerance below the int16 rotation step).
 pub fn build(bvh: &Bvh, conv: &Conversion, name: &str, opts: &Options) -> crate::Result<Outcome> {
+    build_from(bvh, conv, name, opts, || Source::new(bvh, conv))
+}
+
+/// [`build`] on a prepared clip, whose world positions (the measurement's reference) then come
+/// from the same forward-kinematics pass as the fit's source motion when they are held.
+pub fn build_clip(
+    clip: &crate::clip::Source,
+    conv: &Conversion,
+    name: &str,
+    opts: &Options,
+) -> crate::Result<Outcome> {
+    build_from(&clip.bvh, conv, name, opts, || Source::of_clip(clip, conv))
+}
+
+/// [`build`] with the source motion from `source`.
+fn build_from(
+    bvh: &Bvh,
+    conv: &Conversion,
+    name: &str,
+    opts: &Options,
+    source: impl FnOnce() -> Source,
+) -> crate::Result<Outcome> {
     let base = animation::build(bvh, conv, &[0], name, &[]);
     if bvh.frames == 0 {
         let model = animation::build(bvh, conv, &[], name, &[]);
@@ -1779,7 +1843,7 @@ pub fn build(bvh: &Bvh, conv: &Conversion, name: &str, opts: &Options) -> crate:
             stats: Stats::default(),
         });
     }
-    let src = Source::new(bvh, conv);
+    let src = source();
     let target = opts.tolerance * (1.0 - opts.margin);
     let rest = animation::build(bvh, conv, &[], name, &[]).nodes;
     // First with the barely moving joints folded (their parents then place their points); if

@@ -412,13 +412,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
             },
             own_rotations: false,
         };
-        // The measurement's reference (the source's own world positions) is computed beside the
-        // fit, on the cores the fit leaves idle (it fits a joint only after its parent).
-        let (out, _) = rayon::join(
-            || bounded::build(bvh, &conversion, name, &opts),
-            || src.reference(),
-        );
-        let out = out?;
+        let out = bounded::build_clip(src, &conversion, name, &opts)?;
         if std::env::var_os("BVH2GLTF_IK_ESTIMATE").is_some() {
             bounded::ik_bound_estimate(bvh, &conversion, &out, opts.tolerance);
         }
