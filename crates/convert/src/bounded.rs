@@ -337,7 +337,12 @@ fn frame_row(
                 None => l,
             };
             wt.push(t);
-            (l.rotation.normalize(), l.translation, t.translation, t.rotation.normalize())
+            (
+                l.rotation.normalize(),
+                l.translation,
+                t.translation,
+                t.rotation.normalize(),
+            )
         })
         .collect()
 }
@@ -363,7 +368,12 @@ impl Source {
         let bvh: &Bvh = &clip.bvh;
         if bvh2gltf_bvh::fk::Poses::fit(bvh) {
             let rows = clip.poses_with(|_, locals| {
-                frame_row(bvh, conv, |j| locals[j], &mut Vec::with_capacity(locals.len()))
+                frame_row(
+                    bvh,
+                    conv,
+                    |j| locals[j],
+                    &mut Vec::with_capacity(locals.len()),
+                )
             });
             if let Some(rows) = rows {
                 return Source::from_rows(bvh, rows);
@@ -1207,10 +1217,6 @@ fn rot_curve(
     let n = src.n;
     let pts = &src.ctrl[j];
     let k = pts.len();
-    let mut o = Vec::with_capacity(src.frames * k);
-    let mut r = Vec::with_capacity(src.frames * k);
-    let mut target: Vec<DQuat> = Vec::with_capacity(src.frames);
-    let mut allow = Vec::with_capacity(src.frames * k);
     // lookahead pairs: placed joints that place points of their own
     let mut look = Vec::new();
     let mut look_pt = Vec::new();
@@ -1223,18 +1229,18 @@ fn rot_curve(
         }
     }
     let lm = look.len();
-    let mut look_q = Vec::with_capacity(src.frames * lm);
-    let mut look_len = Vec::with_capacity(src.frames * lm);
-    let mut look_allow = Vec::with_capacity(src.frames * lm);
-    for i in 0..src.frames {
+    // One frame's placed points, allowances and lookahead values, appended to `out`, and its
+    // compensated target (before the hemisphere is chosen): each frame on its own.
+    let frame = |i: usize, out: &mut RotCurve| -> DQuat {
         let wj = src.wrot[i * n + j];
         let pj = src.world[i * n + j];
         let pinv = wpr[i].conjugate();
+        let at = out.o.len();
         for &d in pts {
-            o.push(wj.conjugate() * (src.world[i * n + d] - pj));
-            r.push(pinv * (src.world[i * n + d] - pos_j[i]));
+            out.o.push(wj.conjugate() * (src.world[i * n + d] - pj));
+            out.r.push(pinv * (src.world[i * n + d] - pos_j[i]));
         }
-        let (oi, ri) = (&o[i * k..], &r[i * k..]);
+        let (oi, ri) = (&out.o[at..], &out.r[at..]);
         let mut l = src.rot[j][i];
         for _ in 0..2 {
             let mut a = glam::DMat3::ZERO;
@@ -1265,34 +1271,60 @@ fn rot_curve(
         }
         for d in 0..k {
             let res = (l * oi[d] - ri[d]).length();
-            allow.push(cap.min(res + budget[i]));
+            out.allow.push(cap.min(res + budget[i]));
         }
         for (x, &(c, g)) in look.iter().zip(&look_pt) {
             let q = pinv * (src.world[i * n + g] - pos_j[i]);
             let len = (src.world[i * n + g] - src.world[i * n + c]).length();
             let lr = ((q - l * oi[*x]).length() - len).abs();
-            look_q.push(q);
-            look_len.push(len);
-            look_allow.push((LOOKAHEAD * cap).max(lr));
+            out.look_q.push(q);
+            out.look_len.push(len);
+            out.look_allow.push((LOOKAHEAD * cap).max(lr));
         }
-        if let Some(&p) = target.last() {
-            if l.dot(p) < 0.0 {
-                l = -l;
-            }
-        }
-        target.push(l);
-    }
-    RotCurve {
-        target,
+        l
+    };
+    let empty = |frames: usize| RotCurve {
+        target: Vec::with_capacity(frames),
         points: k,
-        o,
-        r,
-        allow,
-        look,
-        look_q,
-        look_len,
-        look_allow,
+        o: Vec::with_capacity(frames * k),
+        r: Vec::with_capacity(frames * k),
+        allow: Vec::with_capacity(frames * k),
+        look: look.clone(),
+        look_q: Vec::with_capacity(frames * lm),
+        look_len: Vec::with_capacity(frames * lm),
+        look_allow: Vec::with_capacity(frames * lm),
+    };
+    // runs of frames on all cores, joined in frame order
+    const RUN: usize = 512;
+    let runs: Vec<RotCurve> = (0..src.frames.div_ceil(RUN))
+        .into_par_iter()
+        .map(|r| {
+            let range = r * RUN..((r + 1) * RUN).min(src.frames);
+            let mut out = empty(range.len());
+            for i in range {
+                let l = frame(i, &mut out);
+                out.target.push(l);
+            }
+            out
+        })
+        .collect();
+    let mut curve = empty(src.frames);
+    for run in runs {
+        curve.target.extend(run.target);
+        curve.o.extend(run.o);
+        curve.r.extend(run.r);
+        curve.allow.extend(run.allow);
+        curve.look_q.extend(run.look_q);
+        curve.look_len.extend(run.look_len);
+        curve.look_allow.extend(run.look_allow);
     }
+    // the targets kept in one hemisphere from frame to frame
+    for i in 1..curve.target.len() {
+        if curve.target[i].dot(curve.target[i - 1]) < 0.0 {
+            curve.target[i] = -curve.target[i];
+        }
+    }
+    curve
 }
 
 /// JSON bytes of one more key-time accessor (what a track keyed at every frame saves).
