@@ -1000,19 +1000,29 @@ impl<'a> Pose<'a> {
     /// The full check under both runtime models: per joint the largest world error under each
     /// (normalized, raw), and every (frame, joint) pair above `limit` under either.
     fn check(&self, src: &Source, limit: f64) -> Check {
-        self.check_changed(src, limit, &vec![true; src.n], &Check::default())
+        self.check_changed(src, limit, &vec![true; src.n], None, &Check::default())
     }
 
     /// [`Pose::check`] of a pose that differs from the one `prev` checked only in the local
-    /// transforms of the joints marked in `changed`: the joints below none of them play as
-    /// before, so their figures are taken from `prev` and only the others are played again.
-    fn check_changed(&self, src: &Source, limit: f64, changed: &[bool], prev: &Check) -> Check {
-        let n = src.n;
+    /// transforms of the joints marked in `changed`, and (when given, and `prev` holds every
+    /// frame's figures) only at the frames marked in `frames`: the other points play as before,
+    /// so their figures are taken from `prev` and only the others are played again.
+    fn check_changed(
+        &self,
+        src: &Source,
+        limit: f64,
+        changed: &[bool],
+        frames: Option<&[bool]>,
+        prev: &Check,
+    ) -> Check {
+        let (n, f) = (src.n, src.frames);
+        let held = f.saturating_mul(n) <= Check::MAX_HELD;
+        let from_prev = held && prev.errs.len() == f * n;
         // played again: a changed joint and everything below it; composed: those and the
         // joints above them (parents come before children)
         let mut again = vec![false; n];
         for j in 0..n {
-            again[j] = changed[j] || src.parent[j].is_some_and(|p| again[p]);
+            again[j] = !from_prev && held || changed[j] || src.parent[j].is_some_and(|p| again[p]);
         }
         let mut need = again.clone();
         for j in (0..n).rev() {
@@ -1022,27 +1032,15 @@ impl<'a> Pose<'a> {
                 }
             }
         }
-        let mut out = Check {
-            worst: (0..n)
-                .map(|j| match again[j] {
-                    true => [0.0; 2],
-                    false => prev.worst.get(j).copied().unwrap_or([0.0; 2]),
-                })
-                .collect(),
-            over: prev
-                .over
-                .iter()
-                .copied()
-                .filter(|&(_, j)| !again[j])
-                .collect(),
-        };
-        if !again.contains(&true) {
-            return out;
+        let frames = frames.filter(|_| from_prev);
+        let list: Vec<usize> = (0..f).filter(|&i| frames.is_none_or(|m| m[i])).collect();
+        if !again.contains(&true) || list.is_empty() {
+            return prev.clone();
         }
-        let per_frame = |s: &mut CheckScratch,
-                         i: usize,
-                         worst: &mut [[f64; 2]],
-                         over: &mut Vec<(usize, usize)>| {
+        let eval = |s: &mut CheckScratch,
+                    i: usize,
+                    row: &mut [[f64; 2]],
+                    over: &mut Vec<(usize, usize)>| {
             s.cursors.resize(n, [playback::Cursor::default(); 2]);
             for m in 0..2 {
                 s.wm[m].clear();
@@ -1095,7 +1093,7 @@ impl<'a> Pose<'a> {
                     };
                     if again[j] {
                         let e = (p - src.world[i * n + j]).length();
-                        worst[j][m] = worst[j][m].max(e);
+                        row[j][m] = e;
                         if e.is_nan() || e > limit {
                             over.push((i, j));
                         }
@@ -1105,47 +1103,117 @@ impl<'a> Pose<'a> {
                 }
             }
         };
-        let (worst, over) = (0..src.frames)
-            .into_par_iter()
-            .fold(
-                || (CheckScratch::default(), vec![[0.0; 2]; n], Vec::new()),
-                |(mut s, mut worst, mut over), i| {
-                    per_frame(&mut s, i, &mut worst, &mut over);
-                    (s, worst, over)
-                },
-            )
-            .map(|(_, worst, over)| (worst, over))
-            .reduce(
-                || (vec![[0.0; 2]; n], Vec::new()),
-                |(mut wa, mut oa), (wb, ob)| {
-                    for (a, b) in wa.iter_mut().zip(&wb) {
-                        *a = [a[0].max(b[0]), a[1].max(b[1])];
-                    }
-                    oa.extend(ob);
-                    (wa, oa)
-                },
-            );
-        for (j, w) in worst.into_iter().enumerate() {
-            if again[j] {
-                out.worst[j] = w;
-            }
+        let mut played = vec![false; f];
+        for &i in &list {
+            played[i] = true;
         }
-        out.over.extend(over);
+        let mut over: Vec<(usize, usize)> = prev
+            .over
+            .iter()
+            .copied()
+            .filter(|&(i, j)| !(played[i] && again[j]))
+            .collect();
+        let out = if held {
+            // every frame's figures, kept for the next check
+            let mut errs = if from_prev {
+                prev.errs.clone()
+            } else {
+                vec![[0.0; 2]; f * n]
+            };
+            let rows: Vec<FrameErrors> = list
+                .par_iter()
+                .with_min_len(16)
+                .map_init(CheckScratch::default, |s, &i| {
+                    let mut row = vec![[0.0; 2]; n];
+                    let mut o = Vec::new();
+                    eval(s, i, &mut row, &mut o);
+                    (i, row, o)
+                })
+                .collect();
+            for (i, row, o) in rows {
+                for (j, e) in row.into_iter().enumerate() {
+                    if again[j] {
+                        errs[i * n + j] = e;
+                    }
+                }
+                over.extend(o);
+            }
+            let mut worst = vec![[0.0f64; 2]; n];
+            for (k, e) in errs.iter().enumerate() {
+                let w = &mut worst[k % n];
+                *w = [w[0].max(e[0]), w[1].max(e[1])];
+            }
+            Check { worst, over, errs }
+        } else {
+            // the largest per joint only (a long clip does not hold every frame's figures)
+            let (worst, more) = (0..f)
+                .into_par_iter()
+                .fold(
+                    || {
+                        (
+                            CheckScratch::default(),
+                            vec![[0.0f64; 2]; n],
+                            vec![[0.0f64; 2]; n],
+                            Vec::new(),
+                        )
+                    },
+                    |(mut s, mut row, mut worst, mut over), i| {
+                        eval(&mut s, i, &mut row, &mut over);
+                        for (w, e) in worst.iter_mut().zip(&row) {
+                            *w = [w[0].max(e[0]), w[1].max(e[1])];
+                        }
+                        (s, row, worst, over)
+                    },
+                )
+                .map(|(_, _, worst, over)| (worst, over))
+                .reduce(
+                    || (vec![[0.0f64; 2]; n], Vec::new()),
+                    |(mut wa, mut oa), (wb, ob)| {
+                        for (a, b) in wa.iter_mut().zip(&wb) {
+                            *a = [a[0].max(b[0]), a[1].max(b[1])];
+                        }
+                        oa.extend(ob);
+                        (wa, oa)
+                    },
+                );
+            over.extend(more);
+            let worst = (0..n)
+                .map(|j| match again[j] {
+                    true => worst[j],
+                    false => prev.worst.get(j).copied().unwrap_or([0.0; 2]),
+                })
+                .collect();
+            Check {
+                worst,
+                over,
+                errs: Vec::new(),
+            }
+        };
+        let mut out = out;
         out.over.sort_unstable();
         out.over.dedup();
         out
     }
 }
 
+/// One frame played by [`Pose::check_changed`]: its index, each joint's errors under both
+/// runtime models, and the points over the limit.
+type FrameErrors = (usize, Vec<[f64; 2]>, Vec<(usize, usize)>);
+
 /// The result of [`Pose::check`]: per joint the largest world error under each runtime model
-/// (normalized, raw), and the (frame, joint) pairs over the limit under either (sorted).
+/// (normalized, raw), the (frame, joint) pairs over the limit under either (sorted), and, on a
+/// clip of up to [`Check::MAX_HELD`] joint-frames, every point's errors (`[frame * n + joint]`).
 #[derive(Clone, Debug, Default)]
 struct Check {
     worst: Vec<[f64; 2]>,
     over: Vec<(usize, usize)>,
+    errs: Vec<[f64; 2]>,
 }
 
 impl Check {
+    /// The most joint-frames whose errors a check holds (16 bytes each: 64 MiB).
+    const MAX_HELD: usize = 1 << 22;
+
     /// The largest error under runtime model `m` (0 normalized, 1 raw) over all joints.
     fn max(&self, m: usize) -> f64 {
         self.worst.iter().fold(0.0f64, |a, w| a.max(w[m]))
@@ -1166,20 +1234,60 @@ struct CheckScratch {
     wp: [Vec<DVec3>; 2],
 }
 
-/// The joints whose local transform plays differently under plan sets `a` and `b` (the same
-/// tracks in the same order; any other pair marks every joint).
-fn changed_joints(n: usize, a: &[Plan], b: &[Plan]) -> Vec<bool> {
-    let mut changed = vec![a.len() != b.len(); n];
+/// Where plan sets `a` and `b` (the same tracks in the same order; any other pair marks
+/// everything) play differently: the joints whose local transform differs at some frame, and
+/// the frames where one does. A keyed track plays the same at a frame where it interpolates
+/// the same two stored keys at the same factor (or hits the same key).
+fn changed_points(src: &Source, a: &[Plan], b: &[Plan]) -> (Vec<bool>, Vec<bool>) {
+    let f = src.frames;
+    if a.len() != b.len() {
+        return (vec![true; src.n], vec![true; f]);
+    }
+    let (mut joints, mut frames) = (vec![false; src.n], vec![false; f]);
+    // per frame: the key index and the factor's bits (the inputs of the played value)
+    let inputs = |fr: &[usize]| -> Vec<(usize, u64)> {
+        let kt: Vec<f32> = fr.iter().map(|&i| src.times[i]).collect();
+        let mut cursor = playback::Cursor::default();
+        src.times
+            .iter()
+            .map(|&t| {
+                let (k, u) = cursor.locate(&kt, t as f64);
+                (k, u.to_bits())
+            })
+            .collect()
+    };
     for (x, y) in a.iter().zip(b) {
-        if !same_plan(x, y) {
-            for j in [x.node(), y.node()] {
-                if let Some(c) = changed.get_mut(j) {
-                    *c = true;
-                }
+        if same_plan(x, y) {
+            continue;
+        }
+        for j in [x.node(), y.node()] {
+            if let Some(c) = joints.get_mut(j) {
+                *c = true;
             }
         }
+        let bits = |v: [f32; 3]| v.map(f32::to_bits);
+        let same_at = |(k, u): (usize, u64), (l, v): (usize, u64)| -> bool {
+            let keys = |k: usize, l: usize| match (x, y) {
+                (Plan::Rot(_, _, p), Plan::Rot(_, _, q)) => p[k].code == q[l].code,
+                (Plan::Pos(_, _, p), Plan::Pos(_, _, q)) => bits(p[k]) == bits(q[l]),
+                _ => false,
+            };
+            u == v && keys(k, l) && (u == 0 || keys(k + 1, l + 1))
+        };
+        match (x, y) {
+            (Plan::Rot(i, fx, _), Plan::Rot(j, fy, _))
+            | (Plan::Pos(i, fx, _), Plan::Pos(j, fy, _))
+                if i == j =>
+            {
+                let (ix, iy) = (inputs(fx), inputs(fy));
+                for (m, (&p, &q)) in frames.iter_mut().zip(ix.iter().zip(&iy)) {
+                    *m |= !same_at(p, q);
+                }
+            }
+            _ => frames.iter_mut().for_each(|m| *m = true),
+        }
     }
-    changed
+    (joints, frames)
 }
 
 /// Bitwise equality of two track plans.
@@ -1995,16 +2103,24 @@ fn fit(
                 // a track whose inserted (rounded) keys put a point over the bound goes back to
                 // its own key times; the others stay shared
                 for _ in 0..4 {
-                    // only the joints whose tracks moved to shared times, and those below
-                    // them, play differently from the checked fit
-                    let changed = changed_joints(src.n, &plans, &shared);
-                    let c = Pose::new(src, &base.nodes, &shared)
-                        .check_changed(src, target, &changed, &checked);
+                    // only the points under tracks moved to shared times, at the frames where
+                    // those play differently, differ from the checked fit
+                    let (joints, frames) = changed_points(src, &plans, &shared);
+                    let c = Pose::new(src, &base.nodes, &shared).check_changed(
+                        src,
+                        target,
+                        &joints,
+                        Some(&frames),
+                        &checked,
+                    );
                     let (sn, sr) = (c.max(0), c.max(1));
                     if debug {
                         eprintln!(
-                            "shared key times: err {sn:.5} raw {sr:.5} over {}",
-                            c.over.len()
+                            "shared key times: err {sn:.5} raw {sr:.5} over {} (played again: {} of {} frames under {} joints)",
+                            c.over.len(),
+                            frames.iter().filter(|&&m| m).count(),
+                            src.frames,
+                            joints.iter().filter(|&&m| m).count()
                         );
                     }
                     if c.passes(target) {
@@ -2404,6 +2520,84 @@ mod tests {
             t.push('\n');
         }
         parse(t.as_bytes(), &ParseOptions::default()).unwrap()
+    }
+
+    #[test]
+    fn a_check_of_the_changed_points_only_equals_the_full_check() {
+        let bvh = clip(400);
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        let src = Source::new(&bvh, &conv);
+        let nodes = animation::build(&bvh, &conv, &[0], "c", &[]).nodes;
+        let target = 0.002;
+        let budget = vec![vec![target; src.frames]; src.n];
+        let mut memo: Vec<JointMemo> = (0..src.n).map(|_| JointMemo::default()).collect();
+        let plans = fit_all(
+            &src,
+            &nodes,
+            &budget,
+            target,
+            &vec![false; src.frames],
+            OwnFit::Skip,
+            &mut memo,
+        );
+        let checked = Pose::new(&src, &nodes, &plans).check(&src, target);
+        assert_eq!(checked.errs.len(), src.frames * src.n);
+        // a key inserted into one rotation track (as shared key times do), one key of another
+        // nudged: each changes some frames of some joints
+        let (mut moved, mut nudged) = (plans.clone(), plans.clone());
+        let at = |p: &Plan| match p {
+            Plan::Rot(_, fr, _) => fr.windows(2).position(|w| w[1] - w[0] > 2),
+            _ => None,
+        };
+        let r = plans
+            .iter()
+            .position(|p| at(p).is_some())
+            .expect("a rotation track with a gap");
+        if let Plan::Rot(_, fr, keys) = &mut moved[r] {
+            let k = fr.windows(2).position(|w| w[1] - w[0] > 2).unwrap_or(0);
+            fr.insert(k + 1, fr[k] + 1);
+            keys.insert(k + 1, keys[k]);
+        }
+        let mut nudges = 0;
+        for p in nudged.iter_mut().rev() {
+            if let Plan::Rot(_, _, keys) = p {
+                if nudges == 0 && keys.len() > 3 {
+                    let mut code = keys[2].code;
+                    code[0] = code[0].saturating_add(40);
+                    keys[2] = QKey::from_code(code);
+                    nudges += 1;
+                }
+            }
+        }
+        assert_eq!(nudges, 1);
+        let same_plans = |a: &[Plan], b: &[Plan]| a.iter().zip(b).all(|(x, y)| same_plan(x, y));
+        for changed in [moved, nudged, plans.clone()] {
+            let (joints, frames) = changed_points(&src, &plans, &changed);
+            let pose = Pose::new(&src, &nodes, &changed);
+            let full = pose.check(&src, target);
+            let part = pose.check_changed(&src, target, &joints, Some(&frames), &checked);
+            let played = frames.iter().filter(|&&m| m).count();
+            assert!(played < src.frames);
+            assert_eq!(played == 0, same_plans(&changed, &plans));
+            let bits = |c: &Check| {
+                c.errs
+                    .iter()
+                    .map(|e| e.map(f64::to_bits))
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&part), bits(&full));
+            assert_eq!(part.over, full.over);
+            assert_eq!(
+                part.worst
+                    .iter()
+                    .map(|w| w.map(f64::to_bits))
+                    .collect::<Vec<_>>(),
+                full.worst
+                    .iter()
+                    .map(|w| w.map(f64::to_bits))
+                    .collect::<Vec<_>>()
+            );
+        }
     }
 
     #[test]
