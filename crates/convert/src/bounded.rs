@@ -386,25 +386,24 @@ impl Source {
     fn from_rows(bvh: &Bvh, rows: Vec<FrameRow>) -> Source {
         let n = bvh.joints.len();
         let frames = bvh.frames;
-        let mut local_rot = Vec::with_capacity(frames * n);
-        let mut local_pos = Vec::with_capacity(frames * n);
-        let mut world = Vec::with_capacity(frames * n);
-        let mut wrot = Vec::with_capacity(frames * n);
-        for row in rows {
-            for (lr, lp, w, wr) in row {
-                local_rot.push(lr);
-                local_pos.push(lp);
-                world.push(w);
-                wrot.push(wr);
-            }
-        }
-        // per joint, the local rotations kept in one hemisphere from frame to frame
+        // `[frame * n + joint]`, and per joint the local rotations kept in one hemisphere from
+        // frame to frame: each written on all cores straight from the rows
+        let flat = |k: usize| &rows[k / n][k % n];
+        let (mut world, mut wrot) = (Vec::new(), Vec::new());
+        (0..frames * n)
+            .into_par_iter()
+            .map(|k| flat(k).2)
+            .collect_into_vec(&mut world);
+        (0..frames * n)
+            .into_par_iter()
+            .map(|k| flat(k).3)
+            .collect_into_vec(&mut wrot);
         let (rot, pos): (Vec<Vec<DQuat>>, Vec<Vec<DVec3>>) = (0..n)
             .into_par_iter()
             .map(|j| {
                 let mut r: Vec<DQuat> = Vec::with_capacity(frames);
-                for i in 0..frames {
-                    let mut q = local_rot[i * n + j];
+                for row in &rows {
+                    let mut q = row[j].0;
                     if let Some(&p) = r.last() {
                         if q.dot(p) < 0.0 {
                             q = -q;
@@ -412,10 +411,10 @@ impl Source {
                     }
                     r.push(q);
                 }
-                (r, (0..frames).map(|i| local_pos[i * n + j]).collect())
+                (r, rows.iter().map(|row| row[j].1).collect())
             })
             .unzip();
-        drop((local_rot, local_pos));
+        drop(rows);
         let parent: Vec<Option<usize>> = bvh.joints.iter().map(|j| j.parent).collect();
         let children = bvh.child_lists();
         let rot_anim: Vec<bool> = (0..n)
