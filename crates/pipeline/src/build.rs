@@ -544,8 +544,19 @@ impl<'a> Builder<'a> {
         }
         // Files of the previous build of this output that are not part of it any more (an
         // older `.bin` the writer could not find through the old `.gltf`).
-        let previous = self.manifest().entries.get(&inp.output).cloned();
-        for f in previous.iter().flat_map(|e| e.files.keys()) {
+        // (only this output's file list is copied out of the manifest: copying all of it for
+        // every converted file made a build of n files O(n^2))
+        let previous: Vec<String> = self
+            .manifest
+            .lock()
+            .ok()
+            .and_then(|m| {
+                m.entries
+                    .get(&inp.output)
+                    .map(|e| e.files.keys().cloned().collect())
+            })
+            .unwrap_or_default();
+        for f in &previous {
             if !hashes.contains_key(f) {
                 if let Ok(p) = paths::existing(root, f) {
                     let _ = std::fs::remove_file(p);
