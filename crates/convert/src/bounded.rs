@@ -36,7 +36,7 @@
 //! (their misses left to the repair rounds), and the smaller file is kept.
 
 use std::collections::HashMap;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use glam::{DQuat, DVec3};
 use rayon::prelude::*;
@@ -1887,11 +1887,12 @@ fn fit_all(
             .map(|m| Mutex::new((std::mem::take(m), Vec::new())))
             .collect(),
     };
-    (0..src.n)
-        .filter(|&j| src.parent[j].is_none())
-        .collect::<Vec<_>>()
-        .into_par_iter()
-        .for_each(|r| tree.subtree(r, None));
+    let t = &tree;
+    rayon::scope(|s| {
+        for r in (0..src.n).filter(|&j| src.parent[j].is_none()) {
+            s.spawn(move |s| t.subtree(s, r, None));
+        }
+    });
     // node order, rotation before translation
     let mut out = Vec::new();
     for (m, cell) in memo.iter_mut().zip(tree.cells) {
@@ -1919,27 +1920,30 @@ struct FitTree<'a> {
 }
 
 impl FitTree<'_> {
-    /// Fits joint `j` against its parent's played result, then its children's subtrees (in
-    /// parallel) against its own; a joint's played result is dropped once they are done.
-    fn subtree(&self, j: usize, parent: Option<&JointPlay>) {
+    /// Fits joint `j` against its parent's played result, then starts its children's subtrees
+    /// (as tasks of `scope`, so that a deep chain does not deepen the stack) against its own; a
+    /// joint's played result is dropped once they are done.
+    fn subtree<'s>(&'s self, scope: &rayon::Scope<'s>, j: usize, parent: Option<Arc<JointPlay>>) {
         let played = {
             let mut cell = self.cells[j].lock().unwrap_or_else(|e| e.into_inner());
             let (memo, plans) = &mut *cell;
             let (p, jp) = fit_joint(
                 self.src,
                 self.nodes,
-                parent,
+                parent.as_deref(),
                 j,
                 &self.budget[j],
                 self.cap,
                 (self.forced, self.own_fit, memo),
             );
             *plans = p;
-            jp
+            Arc::new(jp)
         };
-        self.src.children[j]
-            .par_iter()
-            .for_each(|&c| self.subtree(c, Some(&played)));
+        drop(parent);
+        for &c in &self.src.children[j] {
+            let played = Arc::clone(&played);
+            scope.spawn(move |s| self.subtree(s, c, Some(played)));
+        }
     }
 }
 
