@@ -2526,6 +2526,47 @@ mod tests {
     }
 
     #[test]
+    fn a_chain_as_deep_as_the_parser_allows_meets_the_bound() {
+        // 998 joints in one chain (the parser refuses 1,000 levels), each bending a little
+        let n = 998;
+        let mut t = String::from("HIERARCHY\nROOT J0\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n");
+        for i in 1..n {
+            t.push_str(&format!(
+                "JOINT J{i}\n{{\nOFFSET 0 1 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n"
+            ));
+        }
+        t.push_str("End Site\n{\nOFFSET 0 1 0\n}\n");
+        t.push_str(&"}\n".repeat(n));
+        let frames = 12;
+        t.push_str(&format!(
+            "MOTION\nFrames: {frames}\nFrame Time: 0.0333333\n"
+        ));
+        for f in 0..frames {
+            let mut v = vec!["0".to_string(); 6];
+            for i in 1..n {
+                let z = 2.0 * (0.3 * f as f64 + 0.01 * i as f64).sin();
+                v.extend([format!("{z:.4}"), "0".into(), "0".into()]);
+            }
+            t.push_str(&v.join(" "));
+            t.push('\n');
+        }
+        let bvh = parse(t.as_bytes(), &ParseOptions::default()).unwrap();
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        let opts = Options {
+            tolerance: 0.01,
+            seed: Vec::new(),
+            margin: DEFAULT_MARGIN,
+            ik: Vec::new(),
+            contacts: Vec::new(),
+            own_rotations: false,
+        };
+        let out = build(&bvh, &conv, "chain", &opts).expect("the bound is met");
+        assert!(out.stats.max_err_normalized <= opts.tolerance);
+        assert!(out.stats.max_err_raw <= opts.tolerance);
+        assert!(out.stats.rotation_keys > 0);
+    }
+
+    #[test]
     fn a_check_of_the_changed_points_only_equals_the_full_check() {
         let bvh = clip(400);
         let conv = Conversion::new(0.01, UpAxis::Y);
