@@ -11,9 +11,11 @@
 #   --runs N        timed runs per measurement after one warm-up run (default 5)
 #   --long FRAMES   also a long clip: samples/walk.bvh's motion repeated to FRAMES frames, written
 #                   to /dev/shm (never into the repository) and removed at the end
-#   --build         also `bvh2gltf build --force --quiet` over a temporary copy of ../shared/corpus,
+#   --build         also `bvh2gltf build --force --quiet` over a copy of ../shared/corpus in /dev/shm,
 #                   --jobs 1 against the default (one worker per core), and `bvh2gltf check` over
 #                   the built tree likewise (the setup of docs/BENCHMARKS.md "build over the corpus")
+#   --many N        the same over N copies of samples/jump.bvh (an asset build of many small clips;
+#                   see docs/BENCHMARKS.md "A build of many inputs")
 #
 # What is timed, per file (issue 9's timing rules):
 #   three.js   BVHLoader.parse of the text already in memory, in Node (benches/three-parse.mjs):
@@ -46,12 +48,14 @@ die() { echo "compare.sh: $*" >&2; exit 1; }
 runs=5
 long=""
 build=0
+many=""
 files=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --runs) [ $# -ge 2 ] || die "--runs needs a value"; runs=$2; shift 2 ;;
     --long) [ $# -ge 2 ] || die "--long needs a frame count"; long=$2; shift 2 ;;
     --build) build=1; shift ;;
+    --many) [ $# -ge 2 ] || die "--many needs a count"; many=$2; shift 2 ;;
     -h|--help) sed -n '2,/^set -euo/p' "$0" | sed '$d; s/^# \{0,1\}//'; exit 0 ;;
     -*) die "unknown option $1 (see --help)" ;;
     *) files+=("$1"); shift ;;
@@ -59,6 +63,7 @@ while [ $# -gt 0 ]; do
 done
 [[ $runs =~ ^[1-9][0-9]*$ ]] || die "--runs must be a positive integer, not '$runs'"
 [ -z "$long" ] || [[ $long =~ ^[1-9][0-9]*$ ]] || die "--long must be a positive frame count, not '$long'"
+[ -z "$many" ] || [[ $many =~ ^[1-9][0-9]*$ ]] || die "--many must be a positive count, not '$many'"
 [ -z "${JOBS:-}" ] || [[ $JOBS =~ ^[1-9][0-9]*$ ]] || die "JOBS must be a positive integer, not '$JOBS'"
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -77,8 +82,8 @@ done
 
 cd "$root"
 shm=$(mktemp -d /dev/shm/bvh2gltf-bench.XXXXXX)
-build_dir=""
-cleanup() { rm -rf "$shm"; [ -z "$build_dir" ] || rm -rf "$build_dir"; }
+build_dirs=()
+cleanup() { rm -rf "$shm"; [ ${#build_dirs[@]} -eq 0 ] || rm -rf "${build_dirs[@]}"; }
 trap cleanup EXIT
 
 if [ -n "${BVH2GLTF_BIN:-}" ]; then
@@ -209,17 +214,11 @@ for f in "${files[@]}"; do
 done
 
 # ---------------------------------------------------------------- build / check
-build_rows=()
-if [ "$build" = 1 ]; then
-  echo "timing build and check over a copy of ../shared/corpus ..." >&2
-  build_dir=$(mktemp -d)
-  mkdir -p "$build_dir/in"
-  (cd "$corpus" && find . -name '*.bvh' -exec cp --parents {} "$build_dir/in/" \;)
-  printf '[input]\nroots = ["in"]\n\n[output]\nroot = "out"\n' >"$build_dir/pipeline.toml"
-  ninputs=$(find "$build_dir/in" -name '*.bvh' | wc -l)
-  default_jobs=$(nproc)
+# build_timing DIR WHAT: `build --force` and `check` over DIR/in (with its pipeline.toml), --jobs 1
+# and the default alternated; prints two '|' rows (build, check) labelled WHAT.
+build_timing() {
   (
-    cd "$build_dir"
+    cd "$1"
     unset RAYON_NUM_THREADS   # JOBS does not apply here: --jobs 1 against the default, always
     run_once "$bin" build --quiet || exit 1   # warm the page cache, write the manifest
     # alternate the two settings so a change of load hits both alike
@@ -240,13 +239,39 @@ if [ "$build" = 1 ]; then
     read -r b2 m2 < <(stats "${two[@]}")
     read -r cb1 cm1 < <(stats "${c1[@]}")
     read -r cb2 cm2 < <(stats "${c2[@]}")
-    printf 'build --force --quiet|%s / %s|%s / %s|%s|%s\n' "$b1" "$m1" "$b2" "$m2" \
+    printf 'build --force --quiet, %s|%s / %s|%s / %s|%s|%s\n' "$2" "$b1" "$m1" "$b2" "$m2" \
       "$(div "$m1" "$m2")" "$(div "$b1" "$b2")"
-    printf 'check --quiet|%s / %s|%s / %s|%s|%s\n' "$cb1" "$cm1" "$cb2" "$cm2" \
+    printf 'check --quiet, %s|%s / %s|%s / %s|%s|%s\n' "$2" "$cb1" "$cm1" "$cb2" "$cm2" \
       "$(div "$cm1" "$cm2")" "$(div "$cb1" "$cb2")"
-  ) >"$shm/build.rows" || die "build/check timing failed"
-  mapfile -t build_rows <"$shm/build.rows"
+  )
+}
+
+# new_build_dir -> a fresh folder in /dev/shm with in/ and the pipeline.toml of "build over the
+# corpus" (on a tmpfs, as the conversions above: each output's flush to disk is not counted)
+new_build_dir() {
+  local d
+  d=$(mktemp -d /dev/shm/bvh2gltf-build.XXXXXX)
+  mkdir -p "$d/in"
+  printf '[input]\nroots = ["in"]\n\n[output]\nroot = "out"\n' >"$d/pipeline.toml"
+  echo "$d"
+}
+
+build_rows=()
+default_jobs=$(nproc)
+if [ "$build" = 1 ]; then
+  echo "timing build and check over a copy of ../shared/corpus ..." >&2
+  d=$(new_build_dir); build_dirs+=("$d")
+  (cd "$corpus" && find . -name '*.bvh' -exec cp --parents {} "$d/in/" \;)
+  ninputs=$(find "$d/in" -name '*.bvh' | wc -l)
+  build_timing "$d" "$ninputs corpus files" >>"$shm/build.rows" || die "build/check timing failed"
 fi
+if [ -n "$many" ]; then
+  echo "timing build and check over $many copies of samples/jump.bvh ..." >&2
+  d=$(new_build_dir); build_dirs+=("$d")
+  for ((k = 1; k <= many; k++)); do cp "$root/samples/jump.bvh" "$d/in/c$k.bvh"; done
+  build_timing "$d" "$many copies of samples/jump.bvh" >>"$shm/build.rows" || die "build/check timing failed"
+fi
+[ ! -f "$shm/build.rows" ] || mapfile -t build_rows <"$shm/build.rows"
 load_end=$(loadavg)
 
 # ---------------------------------------------------------------- report
@@ -280,7 +305,7 @@ echo "targets: three/convert >= 10x floor, 20x aim (01_03); bounded/default <= 4
 if [ ${#build_rows[@]} -gt 0 ]; then
   echo
   {
-    echo "command ($ninputs corpus files)|--jobs 1 ms best / median|default ($default_jobs) ms best / median|speed-up (medians)|speed-up (best)"
+    echo "command, inputs|--jobs 1 ms best / median|default ($default_jobs) ms best / median|speed-up (medians)|speed-up (best)"
     printf '%s\n' "${build_rows[@]}"
   } | table 0
   echo
