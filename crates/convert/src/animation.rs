@@ -119,14 +119,18 @@ fn vec32(v: DVec3) -> [f32; 3] {
     [v.x as f32, v.y as f32, v.z as f32]
 }
 
+/// A BVH-space local transform `t` of joint `j` in glTF space (a root's with the axis change).
+pub fn to_gltf(bvh: &Bvh, conv: &Conversion, j: usize, t: &Transform) -> Transform {
+    if bvh.joints[j].parent.is_none() {
+        conv.root(t)
+    } else {
+        conv.child(t)
+    }
+}
+
 /// Local transform of joint `j` at frame `i` in glTF space.
 pub fn gltf_local(bvh: &Bvh, conv: &Conversion, j: usize, i: usize) -> Transform {
-    let t = local_transform_at(bvh, j, i);
-    if bvh.joints[j].parent.is_none() {
-        conv.root(&t)
-    } else {
-        conv.child(&t)
-    }
+    to_gltf(bvh, conv, j, &local_transform_at(bvh, j, i))
 }
 
 /// The translation of [`gltf_local`] alone (no rotation computed).
@@ -135,11 +139,7 @@ fn gltf_local_translation(bvh: &Bvh, conv: &Conversion, j: usize, i: usize) -> D
         rotation: DQuat::IDENTITY,
         translation: local_translation_at(bvh, j, i),
     };
-    if bvh.joints[j].parent.is_none() {
-        conv.root(&t).translation
-    } else {
-        conv.child(&t).translation
-    }
+    to_gltf(bvh, conv, j, &t).translation
 }
 
 /// Rest-pose local transform of joint `j` in glTF space (OFFSET, no rotation).
@@ -148,11 +148,7 @@ pub fn gltf_rest(bvh: &Bvh, conv: &Conversion, j: usize) -> Transform {
         rotation: DQuat::IDENTITY,
         translation: DVec3::from(bvh.joints[j].offset),
     };
-    if bvh.joints[j].parent.is_none() {
-        conv.root(&t)
-    } else {
-        conv.child(&t)
-    }
+    to_gltf(bvh, conv, j, &t)
 }
 
 /// World transforms (glTF space) of every joint at frame `i`.

@@ -327,11 +327,7 @@ fn frame_row(
     wt.clear();
     (0..bvh.joints.len())
         .map(|j| {
-            // (as animation::gltf_local)
-            let l = match bvh.joints[j].parent {
-                None => conv.root(&local(j)),
-                Some(_) => conv.child(&local(j)),
-            };
+            let l = animation::to_gltf(bvh, conv, j, &local(j));
             let t = match bvh.joints[j].parent {
                 Some(p) => wt[p].compose(&l),
                 None => l,
@@ -1017,11 +1013,13 @@ impl<'a> Pose<'a> {
         let (n, f) = (src.n, src.frames);
         let held = f.saturating_mul(n) <= Check::MAX_HELD;
         let from_prev = held && prev.errs.len() == f * n;
+        // a check that holds every point's errors but has none to start from plays them all
+        let all = held && !from_prev;
         // played again: a changed joint and everything below it; composed: those and the
         // joints above them (parents come before children)
         let mut again = vec![false; n];
         for j in 0..n {
-            again[j] = !from_prev && held || changed[j] || src.parent[j].is_some_and(|p| again[p]);
+            again[j] = all || changed[j] || src.parent[j].is_some_and(|p| again[p]);
         }
         let mut need = again.clone();
         for j in (0..n).rev() {
@@ -1112,7 +1110,7 @@ impl<'a> Pose<'a> {
             .copied()
             .filter(|&(i, j)| !(played[i] && again[j]))
             .collect();
-        let out = if held {
+        let mut out = if held {
             // every frame's figures, kept for the next check
             let mut errs = if from_prev {
                 prev.errs.clone()
@@ -1139,8 +1137,7 @@ impl<'a> Pose<'a> {
             }
             let mut worst = vec![[0.0f64; 2]; n];
             for (k, e) in errs.iter().enumerate() {
-                let w = &mut worst[k % n];
-                *w = [w[0].max(e[0]), w[1].max(e[1])];
+                worst[k % n] = max2(worst[k % n], *e);
             }
             Check { worst, over, errs }
         } else {
@@ -1159,7 +1156,7 @@ impl<'a> Pose<'a> {
                     |(mut s, mut row, mut worst, mut over), i| {
                         eval(&mut s, i, &mut row, &mut over);
                         for (w, e) in worst.iter_mut().zip(&row) {
-                            *w = [w[0].max(e[0]), w[1].max(e[1])];
+                            *w = max2(*w, *e);
                         }
                         (s, row, worst, over)
                     },
@@ -1169,7 +1166,7 @@ impl<'a> Pose<'a> {
                     || (vec![[0.0f64; 2]; n], Vec::new()),
                     |(mut wa, mut oa), (wb, ob)| {
                         for (a, b) in wa.iter_mut().zip(&wb) {
-                            *a = [a[0].max(b[0]), a[1].max(b[1])];
+                            *a = max2(*a, *b);
                         }
                         oa.extend(ob);
                         (wa, oa)
@@ -1188,11 +1185,16 @@ impl<'a> Pose<'a> {
                 errs: Vec::new(),
             }
         };
-        let mut out = out;
         out.over.sort_unstable();
         out.over.dedup();
         out
     }
+}
+
+/// The larger of two errors under each runtime model (`f64::max`: a NaN is not kept; the
+/// points over the limit record it).
+fn max2(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    [a[0].max(b[0]), a[1].max(b[1])]
 }
 
 /// One frame played by [`Pose::check_changed`]: its index, each joint's errors under both
