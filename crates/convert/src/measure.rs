@@ -173,7 +173,7 @@ pub fn for_each_point<'r>(
     rig: &Rig,
     conv: &Conversion,
     ik: bool,
-    mut f: impl FnMut(usize, usize, f64, DVec3),
+    mut f: impl FnMut(usize, usize, f64, DVec3) + Send,
 ) -> Result<(), String> {
     let reference = reference.into();
     let matched = match_nodes(bvh, rig);
@@ -183,41 +183,88 @@ pub fn for_each_point<'r>(
             bvh.joints[j].name
         ));
     }
-    // Played back on all cores in runs of frames; the errors are then taken in frame order.
-    use rayon::prelude::*;
+    // Played back on all cores in runs of frames, each point's distance with it; the points are
+    // then handed to `f` in frame order on this thread while the next run is played.
+    let nodes: Vec<usize> = matched.iter().map(|m| m.unwrap_or(0)).collect();
     let frames = reference.frames();
-    let block = 256 * rayon::current_num_threads().max(1);
-    for start in (0..frames).step_by(block) {
-        let end = (start + block).min(frames);
-        let played: Vec<Vec<DVec3>> = (start..end)
-            .into_par_iter()
-            .with_min_len(32)
-            .map_init(
-                || (Vec::new(), Vec::new()),
-                |(scratch, world), i| {
-                    // The frame's time on a float32 timeline (how key times are stored), so a
-                    // key meant for frame i is hit exactly rather than a few ulp beside it.
-                    let t = key_time(i, bvh.frame_time) as f64;
-                    if ik {
-                        rig.world_positions_ik(t, scratch, world);
-                    } else {
-                        rig.world_positions(t, scratch, world);
-                    }
-                    matched
-                        .iter()
-                        .map(|m| conv.point_back(world[m.unwrap_or(0)]))
-                        .collect()
-                },
-            )
-            .collect();
-        let wanted = reference.block(start..end);
-        for ((i, row), want_row) in (start..end).zip(played).zip(wanted.iter()) {
-            for (j, (&want, got)) in want_row.iter().zip(row).enumerate() {
-                f(i, j, (got - want).length(), got);
-            }
+    let block = PLAYED_PER_THREAD * rayon::current_num_threads().max(1);
+    let runs: Vec<std::ops::Range<usize>> = (0..frames)
+        .step_by(block)
+        .map(|s| s..(s + block).min(frames))
+        .collect();
+    let play = |run: &std::ops::Range<usize>, out: &mut Vec<(DVec3, f64)>| {
+        play_run(bvh, reference, rig, conv, ik, &nodes, run.clone(), out)
+    };
+    let n = nodes.len();
+    let mut hand = |run: &std::ops::Range<usize>, points: &[(DVec3, f64)]| {
+        for (k, &(got, err)) in points.iter().enumerate() {
+            f(run.start + k / n, k % n, err, got);
         }
+    };
+    let (mut now, mut next) = (Vec::new(), Vec::new());
+    if let Some(first) = runs.first() {
+        play(first, &mut now);
+    }
+    for (k, run) in runs.iter().enumerate() {
+        rayon::join(
+            || hand(run, &now),
+            || {
+                if let Some(after) = runs.get(k + 1) {
+                    play(after, &mut next);
+                }
+            },
+        );
+        std::mem::swap(&mut now, &mut next);
     }
     Ok(())
+}
+
+/// Frames each thread plays at a time in [`for_each_point`].
+const PLAYED_PER_THREAD: usize = 512;
+
+/// The points of frames `run` as played (`out[(frame - run.start) * n + k]` for `nodes[k]`,
+/// `n = nodes.len()`): each position mapped back into BVH space and its distance to the
+/// reference.
+#[allow(clippy::too_many_arguments)]
+fn play_run(
+    bvh: &Bvh,
+    reference: Reference,
+    rig: &Rig,
+    conv: &Conversion,
+    ik: bool,
+    nodes: &[usize],
+    run: std::ops::Range<usize>,
+    out: &mut Vec<(DVec3, f64)>,
+) {
+    use rayon::prelude::*;
+    let n = nodes.len();
+    out.clear();
+    out.resize(run.len() * n, (DVec3::ZERO, 0.0));
+    if n == 0 {
+        return;
+    }
+    let wanted = reference.block(run.clone());
+    out.par_chunks_mut(n)
+        .zip(wanted.par_iter())
+        .zip(run.into_par_iter())
+        .with_min_len(32)
+        .for_each_init(
+            || (Vec::new(), Vec::new()),
+            |(scratch, world), ((points, want_row), i)| {
+                // The frame's time on a float32 timeline (how key times are stored), so a
+                // key meant for frame i is hit exactly rather than a few ulp beside it.
+                let t = key_time(i, bvh.frame_time) as f64;
+                if ik {
+                    rig.world_positions_ik(t, scratch, world);
+                } else {
+                    rig.world_positions(t, scratch, world);
+                }
+                for ((point, &node), &want) in points.iter_mut().zip(nodes).zip(want_row) {
+                    let got = conv.point_back(world[node]);
+                    *point = (got, (got - want).length());
+                }
+            },
+        );
 }
 
 /// How far effectors slide during their contacts: in the source and as played.
