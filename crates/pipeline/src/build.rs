@@ -538,9 +538,9 @@ impl<'a> Builder<'a> {
         }
         let mut hashes = std::collections::BTreeMap::new();
         for (f, p) in &written {
-            let bytes = std::fs::read(p)
+            let (sha, _) = manifest::sha256_file(p)
                 .map_err(|e| fail(format!("cannot read back {}: {e}", p.display()), None))?;
-            hashes.insert(f.clone(), manifest::sha256(&bytes));
+            hashes.insert(f.clone(), sha);
         }
         // Files of the previous build of this output that are not part of it any more (an
         // older `.bin` the writer could not find through the old `.gltf`).
@@ -725,9 +725,7 @@ impl<'a> Builder<'a> {
 /// hashes.
 pub fn read_sha256(inp: &Input) -> std::result::Result<(String, u64, Vec<ClipEntry>), String> {
     let one = |i: &Input| {
-        std::fs::read(&i.path)
-            .map(|b| (manifest::sha256(&b), b.len() as u64))
-            .map_err(|e| format!("cannot read {}: {e}", i.path.display()))
+        manifest::sha256_file(&i.path).map_err(|e| format!("cannot read {}: {e}", i.path.display()))
     };
     if !inp.is_bundle() {
         return one(inp).map(|(sha, len)| (sha, len, Vec::new()));

@@ -110,9 +110,36 @@ pub fn clips_difference(built: &[ClipEntry], now: &[ClipEntry]) -> String {
 
 /// Hex SHA-256 of bytes.
 pub fn sha256(bytes: &[u8]) -> String {
-    let digest = Sha256::digest(bytes);
-    let mut s = String::with_capacity(64);
-    for b in digest {
+    hex(&Sha256::digest(bytes))
+}
+
+/// Hex SHA-256 of a file's bytes and their count, read a piece at a time: the file is never held
+/// whole (a fresh buffer of its size cost more, in the kernel's zeroing of the pages and the
+/// copy into them, than the hashing; a mapping could fault if a writer truncated the file).
+pub fn sha256_file(path: &Path) -> std::io::Result<(String, u64)> {
+    use std::io::Read;
+    let mut file = std::fs::File::open(path)?;
+    let mut hasher = Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    let mut len = 0u64;
+    loop {
+        match file.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => {
+                hasher.update(&buf[..n]);
+                len += n as u64;
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok((hex(&hasher.finalize()), len))
+}
+
+/// Lower-case hex of bytes.
+fn hex(bytes: &[u8]) -> String {
+    let mut s = String::with_capacity(2 * bytes.len());
+    for b in bytes {
         s.push_str(&format!("{b:02x}"));
     }
     s
@@ -208,10 +235,10 @@ pub fn output_staleness(
         return Some("output files differ from the settings".into());
     }
     for (f, hash) in &e.files {
-        let bytes = paths::existing(output_root, f)
-            .and_then(|p| std::fs::read(&p).map_err(|e| format!("{}: {e}", p.display())));
-        match bytes {
-            Ok(b) if &sha256(&b) == hash => {}
+        let got = paths::existing(output_root, f)
+            .and_then(|p| sha256_file(&p).map_err(|e| format!("{}: {e}", p.display())));
+        match got {
+            Ok((sha, _)) if &sha == hash => {}
             Ok(_) => return Some(format!("output {f} was modified")),
             Err(_) => return Some(format!("output {f} is missing")),
         }
