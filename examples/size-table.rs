@@ -36,6 +36,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 /// Error bounds (in % of the skeleton height) of the `--keys bounded` variants and the summary.
 const BOUNDS: [&str; 3] = ["0.03", "0.1", "0.5"];
+/// Least best-peer file sizes (bytes) of the summary's geomeans over the larger files.
+const SIZE_CLASSES: [u64; 4] = [0, 20_000, 50_000, 100_000];
 /// Bumped when the layout of a cache entry or the way it is measured changes.
 const CACHE_VERSION: &str = "size-table-cache-v2";
 const MESHOPT_EXTS: [&str; 2] = ["EXT_meshopt_compression", "KHR_meshopt_compression"];
@@ -1555,6 +1557,47 @@ fn render_md(info: &RunInfo, files: &[FileCtx], vars: &[Variant], grid: &[Vec<Me
                 a.sums().replace(" | ", " \\| "),
                 a.geomean()
             );
+        }
+    }
+    // The same geomeans over the larger files only: the part of a file every converter writes
+    // alike (nodes and their names, the skin and its inverse bind matrices, the JSON around the
+    // accessors) is most of a small file.
+    let _ = writeln!(
+        s,
+        "\nThe geomean ratio over the compared files whose best peer output is at least the given \
+         size (files in parentheses): a small file is mostly what every converter writes alike \
+         (nodes and their names, the skin and its inverse bind matrices, the JSON around the \
+         accessors), so its ratio stays near 1 whatever the keys.\n"
+    );
+    let _ = writeln!(
+        s,
+        "| bound | kind | {} |",
+        SIZE_CLASSES
+            .iter()
+            .map(|&b| format!("best peer ≥ {} kB", b / 1000))
+            .collect::<Vec<_>>()
+            .join(" | ")
+    );
+    let _ = writeln!(s, "|--:|---|{}", "--:|".repeat(SIZE_CLASSES.len()));
+    for b in BOUNDS {
+        for kind in Kind::ALL {
+            let cells: Vec<String> = SIZE_CLASSES
+                .iter()
+                .map(|&least| {
+                    let mut a = Agg::default();
+                    for row in grid.iter() {
+                        let d = duel(vars, row, b, kind);
+                        if d.best
+                            .and_then(|(_, m)| m.size())
+                            .is_some_and(|p| p >= least)
+                        {
+                            a.add(&d);
+                        }
+                    }
+                    format!("{} ({})", a.geomean(), a.compared)
+                })
+                .collect();
+            let _ = writeln!(s, "| {b} % | {} | {} |", kind.name(), cells.join(" | "));
         }
     }
     let _ = writeln!(s, "\nFiles where ours is **not** smaller (ratio ≥ 1: ours is as big or bigger; + % = how much bigger):\n");
