@@ -394,7 +394,8 @@ impl Source {
             .into_par_iter()
             .map(|k| flat(k).3)
             .collect_into_vec(&mut wrot);
-        let (rot, pos): (Vec<Vec<DQuat>>, Vec<Vec<DVec3>>) = (0..n)
+        // (a joint's local translations are only looked at: whether they move)
+        let (rot, pos_anim): (Vec<Vec<DQuat>>, Vec<bool>) = (0..n)
             .into_par_iter()
             .map(|j| {
                 let mut r: Vec<DQuat> = Vec::with_capacity(frames);
@@ -407,7 +408,11 @@ impl Source {
                     }
                     r.push(q);
                 }
-                (r, rows.iter().map(|row| row[j].1).collect())
+                let moves = bvh.joints[j].has_position()
+                    && rows
+                        .first()
+                        .is_some_and(|first| rows.iter().any(|row| row[j].1 != first[j].1));
+                (r, moves)
             })
             .unzip();
         drop(rows);
@@ -415,9 +420,6 @@ impl Source {
         let children = bvh.child_lists();
         let rot_anim: Vec<bool> = (0..n)
             .map(|j| bvh.joints[j].has_rotation() && rot[j].iter().any(|q| *q != rot[j][0]))
-            .collect();
-        let pos_anim: Vec<bool> = (0..n)
-            .map(|j| bvh.joints[j].has_position() && pos[j].iter().any(|p| *p != pos[j][0]))
             .collect();
         let ctrl = placed(&children, &rot_anim);
         Source {
