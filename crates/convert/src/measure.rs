@@ -219,8 +219,9 @@ pub fn for_each_point<'r>(
     Ok(())
 }
 
-/// Frames each thread plays at a time in [`for_each_point`].
-const PLAYED_PER_THREAD: usize = 512;
+/// Frames each thread plays at a time in [`for_each_point`] (two runs are held, each point with
+/// its distance: 32 bytes; as many frames as before the runs were played beside the hand-over).
+const PLAYED_PER_THREAD: usize = 256;
 
 /// The points of frames `run` as played (`out[(frame - run.start) * n + k]` for `nodes[k]`,
 /// `n = nodes.len()`): each position mapped back into BVH space and its distance to the
