@@ -218,3 +218,61 @@ fn ik_targets_keep_the_sampler_bound_and_planted_feet_do_not_slide() {
         }
     }
 }
+
+/// The runtime's [`Playhead`] (keys looked for from the last sample's, slerps set up once per
+/// key pair) gives the poses of `Rig::local_pose` bit for bit, with and without the IK pass, on
+/// files with per-track keys: every frame forward, then backward, then in a seeded random order,
+/// at the keys, between them and outside the clip.
+#[test]
+fn a_playhead_gives_the_poses_of_local_pose_bit_for_bit() {
+    use bvh2gltf_runtime::{NodePose, Playhead, Pose};
+    let bits = |pose: &Pose| -> Vec<[u64; 10]> {
+        pose.iter()
+            .map(|p: &NodePose| {
+                let (r, t, s) = (p.transform.rotation, p.transform.translation, p.scale);
+                [r.x, r.y, r.z, r.w, t.x, t.y, t.z, s.x, s.y, s.z].map(f64::to_bits)
+            })
+            .collect()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut files = 0;
+    for input in util::samples() {
+        let out = dir.path().join("p.glb");
+        let settings = bounded("0.1%").with_ik_targets(true);
+        let report = convert_file(&input, &out, &settings).unwrap();
+        let rig = Rig::load(&out).unwrap();
+        let dt = 1.0 / report.fps;
+        let frames = report.frames;
+        let at = |i: f64| i * dt;
+        // every frame time (as stored: float32), then halfway between frames, backward, and
+        // a seeded random walk with jumps; outside the clip on both sides
+        let mut times: Vec<f64> = (0..frames)
+            .map(|i| bvh2gltf_convert::animation::key_time(i, dt) as f64)
+            .collect();
+        times.extend((0..frames).rev().map(|i| at(i as f64 + 0.5)));
+        let mut rng = bvh2gltf_core::rng::Rng::new(7);
+        times.extend((0..4 * frames).map(|_| at(rng.range(-2.0, frames as f64 + 2.0))));
+        times.extend([-1.0, 0.0, at(frames as f64 + 10.0)]);
+        let (mut plain, mut ik) = (Playhead::new(&rig), Playhead::new(&rig));
+        let (mut a, mut b) = (Pose::new(), Pose::new());
+        let mut tracks_with_few_keys = 0;
+        for c in &rig.channels {
+            tracks_with_few_keys += usize::from(c.times.len() < frames);
+        }
+        assert!(
+            tracks_with_few_keys > 0,
+            "{}: no track with fewer keys than frames",
+            input.display()
+        );
+        for &t in &times {
+            rig.local_pose(t, &mut a);
+            plain.local_pose(t, &mut b);
+            assert_eq!(bits(&a), bits(&b), "{} at t = {t}", input.display());
+            rig.local_pose_ik(t, &mut a);
+            ik.local_pose_ik(t, &mut b);
+            assert_eq!(bits(&a), bits(&b), "{} with IK at t = {t}", input.display());
+        }
+        files += 1;
+    }
+    assert!(files >= 4, "samples/ holds the project's clips");
+}

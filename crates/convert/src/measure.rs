@@ -15,7 +15,7 @@ use crate::error::{Error, Result};
 use crate::units::Conversion;
 use bvh2gltf_bvh::fk::{self as skeleton, Reference};
 use bvh2gltf_bvh::Bvh;
-use bvh2gltf_runtime::Rig;
+use bvh2gltf_runtime::{Playhead, Rig};
 
 /// Summary of position errors over all matched joints and frames.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -250,15 +250,16 @@ fn play_run(
         .zip(run.into_par_iter())
         .with_min_len(32)
         .for_each_init(
-            || (Vec::new(), Vec::new()),
-            |(scratch, world), ((points, want_row), i)| {
+            // (a task's frames come in order: the playhead steps from key to key)
+            || (Playhead::new(rig), Vec::new(), Vec::new()),
+            |(head, scratch, world), ((points, want_row), i)| {
                 // The frame's time on a float32 timeline (how key times are stored), so a
                 // key meant for frame i is hit exactly rather than a few ulp beside it.
                 let t = key_time(i, bvh.frame_time) as f64;
                 if ik {
-                    rig.world_positions_ik(t, scratch, world);
+                    head.world_positions_ik(t, scratch, world);
                 } else {
-                    rig.world_positions(t, scratch, world);
+                    head.world_positions(t, scratch, world);
                 }
                 for ((point, &node), &want) in points.iter_mut().zip(nodes).zip(want_row) {
                     let got = conv.point_back(world[node]);

@@ -21,6 +21,11 @@ impl Rig {
     /// Local pose at time `t` after the IK pass (see [`crate::ik_pass`]).
     pub fn local_pose_ik(&self, t: f64, out: &mut Pose) {
         self.local_pose(t, out);
+        self.ik_pass(out);
+    }
+
+    /// The IK pass over a sampled local pose `out` (see [`crate::ik_pass`]).
+    pub fn ik_pass(&self, out: &mut Pose) {
         let mut world = Vec::with_capacity(self.nodes.len());
         for c in &self.ik {
             self.world_transforms(out, &mut world);

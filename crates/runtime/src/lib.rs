@@ -1,9 +1,10 @@
 //! The bvh2gltf playback runtime: what an engine embeds to play the converter's files.
 //!
 //! Reading order: [`load`] (a `.glb`/`.gltf` into a [`Rig`]) -> [`sample`] (LINEAR sampling as the
-//! glTF 2.0 spec defines it) -> [`ik_pass`] (effectors onto their IK targets) using the solvers of
-//! [`ik`]; [`extras`] is the typed IK description the converter writes. With the `meshopt`
-//! feature, `meshopt` reads and writes `EXT_meshopt_compression`, and [`Rig`] loads such files.
+//! glTF 2.0 spec defines it; a [`Playhead`] for times that move forward) -> [`ik_pass`] (effectors
+//! onto their IK targets) using the solvers of [`ik`]; [`extras`] is the typed IK description the
+//! converter writes. With the `meshopt` feature, `meshopt` reads and writes
+//! `EXT_meshopt_compression`, and [`Rig`] loads such files.
 //!
 //! ```no_run
 //! use bvh2gltf_runtime::Rig;
@@ -28,4 +29,4 @@ pub mod sample;
 pub use error::LoadError;
 pub use extras::{IkChain, Solver};
 pub use load::{decompressed, load_buffers, strictly_increasing, Channel, Rig, RigNode, Target};
-pub use sample::{slerp_quat, NodePose, Pose, Slerp};
+pub use sample::{slerp_quat, NodePose, Playhead, Pose, Slerp};

@@ -100,6 +100,108 @@ impl Rig {
     }
 }
 
+/// A rig sampled at times that mostly move forward (a game's frames, a measurement's): each
+/// channel's key is looked for from where the sample before found it, and a rotation's slerp
+/// between two keys is set up once for all the times between them. Every pose is the one
+/// [`Rig::local_pose`] gives at the same time, bit for bit (key times strictly increasing, as
+/// every loaded rig's are); a time behind the last one, or far ahead of it, is searched for.
+#[derive(Clone, Debug)]
+pub struct Playhead<'r> {
+    rig: &'r Rig,
+    /// Per channel: the key found last, and for a rotation the last slerp set up (from key
+    /// `k` to `k + 1`).
+    at: Vec<(usize, Option<(usize, Slerp)>)>,
+}
+
+/// Keys a [`Playhead`] steps forward before it searches instead.
+const STEPS_BEFORE_SEARCH: usize = 4;
+
+impl<'r> Playhead<'r> {
+    /// A playhead on `rig`, before its first key.
+    pub fn new(rig: &'r Rig) -> Playhead<'r> {
+        Playhead {
+            rig,
+            at: vec![(0, None); rig.channels.len()],
+        }
+    }
+
+    /// Local pose of every node at time `t` ([`Rig::local_pose`]).
+    pub fn local_pose(&mut self, t: f64, out: &mut Pose) {
+        let rig = self.rig;
+        out.clear();
+        out.extend(rig.nodes.iter().map(|n| NodePose {
+            transform: n.rest,
+            scale: n.scale,
+        }));
+        for (c, (hint, slerp)) in rig.channels.iter().zip(self.at.iter_mut()) {
+            let (k, u) = locate_from(&c.times, t, c.step, *hint);
+            *hint = k;
+            let slot = &mut out[c.node];
+            match c.target {
+                Target::Translation => slot.transform.translation = lerp3(&c.values, k, u),
+                Target::Scale => slot.scale = lerp3(&c.values, k, u),
+                Target::Rotation => {
+                    slot.transform.rotation = if u == 0.0 {
+                        quat_at(&c.values, k).normalize()
+                    } else {
+                        let s = match slerp {
+                            Some((from, s)) if *from == k => *s,
+                            _ => {
+                                let s =
+                                    Slerp::new(quat_at(&c.values, k), quat_at(&c.values, k + 1));
+                                *slerp = Some((k, s));
+                                s
+                            }
+                        };
+                        s.at(u)
+                    }
+                }
+            }
+        }
+    }
+
+    /// Local pose at time `t` after the IK pass ([`Rig::local_pose_ik`]).
+    pub fn local_pose_ik(&mut self, t: f64, out: &mut Pose) {
+        self.local_pose(t, out);
+        self.rig.ik_pass(out);
+    }
+
+    /// World positions of every node at time `t` ([`Rig::world_positions`]).
+    pub fn world_positions(&mut self, t: f64, scratch: &mut Pose, out: &mut Vec<DVec3>) {
+        self.local_pose(t, scratch);
+        self.rig.positions_of(scratch, out);
+    }
+
+    /// World positions at time `t` after the IK pass ([`Rig::world_positions_ik`]).
+    pub fn world_positions_ik(&mut self, t: f64, scratch: &mut Pose, out: &mut Vec<DVec3>) {
+        self.local_pose_ik(t, scratch);
+        self.rig.positions_of(scratch, out);
+    }
+}
+
+/// [`locate`], looking first from key `hint` forward: the same key and factor.
+fn locate_from(times: &[f32], t: f64, step: bool, hint: usize) -> (usize, f64) {
+    let n = times.len();
+    // inside the keys (else locate clamps), from a key at or before t: step to the last such
+    if n >= 2 && t > times[0] as f64 && t < times[n - 1] as f64 {
+        let mut k = hint.min(n - 2);
+        if times[k] as f64 <= t {
+            for _ in 0..STEPS_BEFORE_SEARCH {
+                // times[k] <= t < times[k + 1]: the key partition_point finds in locate
+                if t < times[k + 1] as f64 {
+                    if step {
+                        return (k, 0.0);
+                    }
+                    let (a, b) = (times[k] as f64, times[k + 1] as f64);
+                    return (k, (t - a) / (b - a));
+                }
+                k += 1;
+            }
+        }
+    }
+    locate(times, t, step)
+}
+
 /// Key index and interpolation factor for time `t` (clamped to the first/last key).
 pub fn locate(times: &[f32], t: f64, step: bool) -> (usize, f64) {
     let n = times.len();
