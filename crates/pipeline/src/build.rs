@@ -363,7 +363,17 @@ impl<'a> Builder<'a> {
 
     /// A copy of the manifest as it is now.
     pub fn manifest(&self) -> Manifest {
-        self.manifest.lock().map(|m| m.clone()).unwrap_or_default()
+        self.with_manifest(Manifest::clone)
+    }
+
+    /// `f` of the manifest as it is now, read in place under its lock (a copy of every entry,
+    /// each with its report, cost a build more than the reading); an empty one if the lock is
+    /// poisoned, as [`Builder::manifest`] gives.
+    fn with_manifest<R>(&self, f: impl FnOnce(&Manifest) -> R) -> R {
+        match self.manifest.lock() {
+            Ok(m) => f(&m),
+            Err(_) => f(&Manifest::default()),
+        }
     }
 
     /// Converts the inputs whose outputs are not up to date (all of them with `force`).
@@ -376,38 +386,40 @@ impl<'a> Builder<'a> {
         on_failure: &(dyn Fn(&Failure) + Sync),
     ) -> Outcome {
         let config = self.config;
-        let snapshot = self.manifest();
-        // Hash every input and decide what to do; reading is cheap next to converting.
-        let decided: Vec<(usize, Decision)> = self.pool.install(|| {
-            inputs
-                .par_iter()
-                .enumerate()
-                .map(|(k, inp)| {
-                    let decision = read_sha256(inp).map(|(sha, len, clips)| {
-                        let entry = snapshot.entries.get(&inp.output);
-                        let why = if force {
-                            Some("--force".to_string())
-                        } else {
-                            manifest::staleness(
-                                entry,
-                                inp,
-                                &sha,
-                                config.format,
-                                &config.output_root,
-                            )
-                        };
-                        // a bundle's inputs changed: say which
-                        let why = match (why, entry) {
-                            (Some(w), Some(e)) if inp.is_bundle() && w == "inputs changed" => {
-                                Some(manifest::clips_difference(&e.inputs, &clips))
-                            }
-                            (w, _) => w,
-                        };
-                        (sha, len, why, clips)
-                    });
-                    (k, decision)
-                })
-                .collect()
+        // Hash every input and decide what to do; reading is cheap next to converting. (The
+        // manifest is read in place: nothing records an output before the conversions start.)
+        let decided: Vec<(usize, Decision)> = self.with_manifest(|snapshot| {
+            self.pool.install(|| {
+                inputs
+                    .par_iter()
+                    .enumerate()
+                    .map(|(k, inp)| {
+                        let decision = read_sha256(inp).map(|(sha, len, clips)| {
+                            let entry = snapshot.entries.get(&inp.output);
+                            let why = if force {
+                                Some("--force".to_string())
+                            } else {
+                                manifest::staleness(
+                                    entry,
+                                    inp,
+                                    &sha,
+                                    config.format,
+                                    &config.output_root,
+                                )
+                            };
+                            // a bundle's inputs changed: say which
+                            let why = match (why, entry) {
+                                (Some(w), Some(e)) if inp.is_bundle() && w == "inputs changed" => {
+                                    Some(manifest::clips_difference(&e.inputs, &clips))
+                                }
+                                (w, _) => w,
+                            };
+                            (sha, len, why, clips)
+                        });
+                        (k, decision)
+                    })
+                    .collect()
+            })
         });
         let mut outcome = Outcome::default();
         let mut todo = Vec::new();
@@ -686,9 +698,11 @@ impl<'a> Builder<'a> {
     pub fn remove_leftover_temps(&self, plan: &Plan) -> usize {
         let format = self.config.format;
         let mut outputs: BTreeSet<String> = BTreeSet::from([manifest::FILE_NAME.to_string()]);
-        for e in self.manifest().entries.values() {
-            outputs.extend(e.files.keys().cloned());
-        }
+        self.with_manifest(|m| {
+            for e in m.entries.values() {
+                outputs.extend(e.files.keys().cloned());
+            }
+        });
         for inp in plan
             .inputs
             .iter()
@@ -710,11 +724,10 @@ impl<'a> Builder<'a> {
 
     /// Writes the manifest now.
     pub fn save(&self) -> Result<()> {
-        let m = self.manifest();
         if let Ok(mut t) = self.last_save.lock() {
             *t = Instant::now();
         }
-        m.save(&self.config.output_root)?;
+        self.with_manifest(|m| m.save(&self.config.output_root))?;
         self.saved();
         Ok(())
     }
