@@ -935,6 +935,46 @@ fn play<K: Copy, V>(
         .collect()
 }
 
+/// [`play`] of rotation keys by the spec sampler ([`playback::slerp_norm`]), each slerp set up
+/// once for the frames between its two keys: the same values bit for bit.
+fn play_rot(times: &[f32], frames: &[usize], keys: &[QKey]) -> Vec<DQuat> {
+    let kt: Vec<f32> = frames.iter().map(|&i| times[i]).collect();
+    let mut cursor = playback::Cursor::default();
+    let mut seg = SegSlerp::default();
+    times
+        .iter()
+        .map(|&t| {
+            let (k, u) = cursor.locate(&kt, t as f64);
+            seg.at(keys, k, u)
+        })
+        .collect()
+}
+
+/// The spec slerp between keys `k` and `k + 1` of a rotation track, set up once per key pair
+/// for the frames that play between them ([`playback::SlerpNorm`]: the values of
+/// [`playback::slerp_norm`] bit for bit).
+#[derive(Clone, Copy, Debug, Default)]
+struct SegSlerp(Option<(usize, playback::SlerpNorm)>);
+
+impl SegSlerp {
+    /// `slerp_norm(keys[k].value, keys[k + 1].value, u)` (key `k` alone when `u` is 0).
+    fn at(&mut self, keys: &[QKey], k: usize, u: f64) -> DQuat {
+        let a = keys[k].value;
+        if u == 0.0 {
+            return a.normalize();
+        }
+        let s = match self.0 {
+            Some((from, s)) if from == k => s,
+            _ => {
+                let s = playback::SlerpNorm::new(a, keys[k + 1].value);
+                self.0 = Some((k, s));
+                s
+            }
+        };
+        s.at(a, u)
+    }
+}
+
 /// A keyed track's float32 key times and stored values.
 type Keyed<'a, K> = Option<(Vec<f32>, &'a [K])>;
 
@@ -1041,6 +1081,7 @@ impl<'a> Pose<'a> {
                     row: &mut [[f64; 2]],
                     over: &mut Vec<(usize, usize)>| {
             s.cursors.resize(n, [playback::Cursor::default(); 2]);
+            s.segs.resize(n, SegSlerp::default());
             for m in 0..2 {
                 s.wm[m].clear();
                 s.wp[m].clear();
@@ -1049,7 +1090,7 @@ impl<'a> Pose<'a> {
             // samples between, e.g. at the exact f64 frame time of a clip over 512 s long,
             // sees a jump of the motion across that gap too; no key set changes that)
             let t = src.times[i] as f64;
-            for (j, cur) in s.cursors.iter_mut().enumerate() {
+            for (j, (cur, seg)) in s.cursors.iter_mut().zip(s.segs.iter_mut()).enumerate() {
                 if !need[j] {
                     for m in 0..2 {
                         s.wm[m].push(glam::DMat3::IDENTITY);
@@ -1067,7 +1108,7 @@ impl<'a> Pose<'a> {
                             [a.normalize(), a]
                         } else {
                             let b = keys[k + 1].value;
-                            [playback::slerp_norm(a, b, u), playback::slerp_raw(a, b, u)]
+                            [seg.at(keys, k, u), playback::slerp_raw(a, b, u)]
                         }
                     }
                 };
@@ -1233,6 +1274,8 @@ impl Check {
 #[derive(Default)]
 struct CheckScratch {
     cursors: Vec<[playback::Cursor; 2]>,
+    /// Per joint: the spec slerp of its current key pair.
+    segs: Vec<SegSlerp>,
     wm: [Vec<glam::DMat3>; 2],
     wp: [Vec<DVec3>; 2],
 }
@@ -1832,12 +1875,10 @@ fn fit_joint(
                         // unless the repair rounds are trusted with it)
                         let passes = |alt: &(Vec<usize>, Vec<QKey>)| {
                             own_fit == OwnFit::Trusted
-                                || play(&src.times, &alt.0, &alt.1, |a, b, u| {
-                                    playback::slerp_norm(a.value, b.value, u)
-                                })
-                                .iter()
-                                .enumerate()
-                                .all(|(i, &q)| curve.err_of(i, q) <= 0.0)
+                                || play_rot(&src.times, &alt.0, &alt.1)
+                                    .iter()
+                                    .enumerate()
+                                    .all(|(i, &q)| curve.err_of(i, q) <= 0.0)
                         };
                         if fit.0.len() > 2 && alt.0.len() < fit.0.len() && passes(&alt) {
                             alt
@@ -1846,9 +1887,7 @@ fn fit_joint(
                         }
                     };
                     let (fr, keys) = densify(&curve.track(), fit, f, 8);
-                    let out = play(&src.times, &fr, &keys, |a, b, u| {
-                        playback::slerp_norm(a.value, b.value, u)
-                    });
+                    let out = play_rot(&src.times, &fr, &keys);
                     plans.push(Plan::Rot(j, fr, keys));
                     memo.rot = Some(RotMemo {
                         curve,
@@ -2817,6 +2856,32 @@ mod tests {
             worst = worst.max(d);
         }
         assert!(worst > 1.5e-5, "{worst}");
+    }
+
+    #[test]
+    fn a_track_played_with_its_slerps_set_up_once_per_key_pair_plays_the_same_bits() {
+        // keys far apart, close, within the lerp threshold, across hemispheres, and a segment
+        // of one frame; frames at and between keys, on 120 fps float32 times
+        let times: Vec<f32> = (0..400).map(|i| key_time(i, 1.0 / 120.0)).collect();
+        let frames: Vec<usize> = vec![0, 1, 7, 8, 30, 31, 90, 170, 171, 250, 399];
+        let mut keys: Vec<QKey> = Vec::new();
+        for (k, _) in frames.iter().enumerate() {
+            let x = k as f64;
+            let q = DQuat::from_euler(glam::EulerRot::ZYX, x * 0.9, x * 0.31, -x * 0.2);
+            let q = match k % 4 {
+                1 => keys[k - 1].value.normalize() * DQuat::from_rotation_x(1e-7),
+                3 => -q,
+                _ => q,
+            };
+            keys.push(quantize(q, None));
+        }
+        let bits = |v: &[DQuat]| -> Vec<[u64; 4]> {
+            v.iter().map(|q| q.to_array().map(f64::to_bits)).collect()
+        };
+        let each = play(&times, &frames, &keys, |a, b, u| {
+            playback::slerp_norm(a.value, b.value, u)
+        });
+        assert_eq!(bits(&play_rot(&times, &frames, &keys)), bits(&each));
     }
 
     #[test]
