@@ -50,6 +50,7 @@ use bvh2gltf_bvh::fk::local_transform_at;
 use bvh2gltf_bvh::Bvh;
 use bvh2gltf_core::tree;
 use bvh2gltf_runtime::extras::{AnimationExtras, IkChainExtra};
+use bvh2gltf_runtime::KeyPairSlerp;
 
 /// A position tolerance: a length in output units or a share of the skeleton height.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -936,43 +937,18 @@ fn play<K: Copy, V>(
 }
 
 /// [`play`] of rotation keys by the spec sampler ([`playback::slerp_norm`]), each slerp set up
-/// once for the frames between its two keys: the same values bit for bit.
+/// once for the frames between its two keys ([`KeyPairSlerp`]): the same values bit for bit.
 fn play_rot(times: &[f32], frames: &[usize], keys: &[QKey]) -> Vec<DQuat> {
     let kt: Vec<f32> = frames.iter().map(|&i| times[i]).collect();
     let mut cursor = playback::Cursor::default();
-    let mut seg = SegSlerp::default();
+    let mut seg = KeyPairSlerp::default();
     times
         .iter()
         .map(|&t| {
             let (k, u) = cursor.locate(&kt, t as f64);
-            seg.at(keys, k, u)
+            seg.at(k, keys[k].value, || keys[k + 1].value, u)
         })
         .collect()
-}
-
-/// The spec slerp between keys `k` and `k + 1` of a rotation track, set up once per key pair
-/// for the frames that play between them ([`playback::SlerpNorm`]: the values of
-/// [`playback::slerp_norm`] bit for bit).
-#[derive(Clone, Copy, Debug, Default)]
-struct SegSlerp(Option<(usize, playback::SlerpNorm)>);
-
-impl SegSlerp {
-    /// `slerp_norm(keys[k].value, keys[k + 1].value, u)` (key `k` alone when `u` is 0).
-    fn at(&mut self, keys: &[QKey], k: usize, u: f64) -> DQuat {
-        let a = keys[k].value;
-        if u == 0.0 {
-            return a.normalize();
-        }
-        let s = match self.0 {
-            Some((from, s)) if from == k => s,
-            _ => {
-                let s = playback::SlerpNorm::new(a, keys[k + 1].value);
-                self.0 = Some((k, s));
-                s
-            }
-        };
-        s.at(a, u)
-    }
 }
 
 /// A keyed track's float32 key times and stored values.
@@ -1081,7 +1057,7 @@ impl<'a> Pose<'a> {
                     row: &mut [[f64; 2]],
                     over: &mut Vec<(usize, usize)>| {
             s.cursors.resize(n, [playback::Cursor::default(); 2]);
-            s.segs.resize(n, SegSlerp::default());
+            s.segs.resize(n, KeyPairSlerp::default());
             for m in 0..2 {
                 s.wm[m].clear();
                 s.wp[m].clear();
@@ -1108,7 +1084,7 @@ impl<'a> Pose<'a> {
                             [a.normalize(), a]
                         } else {
                             let b = keys[k + 1].value;
-                            [seg.at(keys, k, u), playback::slerp_raw(a, b, u)]
+                            [seg.at(k, a, || b, u), playback::slerp_raw(a, b, u)]
                         }
                     }
                 };
@@ -1275,7 +1251,7 @@ impl Check {
 struct CheckScratch {
     cursors: Vec<[playback::Cursor; 2]>,
     /// Per joint: the spec slerp of its current key pair.
-    segs: Vec<SegSlerp>,
+    segs: Vec<KeyPairSlerp>,
     wm: [Vec<glam::DMat3>; 2],
     wp: [Vec<DVec3>; 2],
 }

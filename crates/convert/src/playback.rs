@@ -162,30 +162,15 @@ pub fn locate(times: &[f32], t: f64) -> (usize, f64) {
 }
 
 /// [`locate`] for times that mostly increase from one call to the next: the same results, found
-/// from the previous key instead of by a search over all keys.
+/// from the previous key instead of by a search over all keys (the runtime's [`Cursor`]
+/// (bvh2gltf_runtime::Cursor), LINEAR).
 #[derive(Clone, Copy, Debug, Default)]
-pub struct Cursor(usize);
+pub struct Cursor(bvh2gltf_runtime::Cursor);
 
 impl Cursor {
     /// Key index and factor for time `t` over `times`, exactly as [`locate`] gives them.
     pub fn locate(&mut self, times: &[f32], t: f64) -> (usize, f64) {
-        let n = times.len();
-        if n == 1 || t <= times[0] as f64 || t >= times[n - 1] as f64 {
-            return locate(times, t);
-        }
-        // times[k] <= t < times[k + 1], with 0 <= k < n - 1
-        let mut k = self.0.min(n - 2);
-        if times[k] as f64 > t {
-            let found = locate(times, t);
-            self.0 = found.0;
-            return found;
-        }
-        while times[k + 1] as f64 <= t {
-            k += 1;
-        }
-        self.0 = k;
-        let (a, b) = (times[k] as f64, times[k + 1] as f64);
-        (k, (t - a) / (b - a))
+        self.0.locate(times, t, false)
     }
 }
 

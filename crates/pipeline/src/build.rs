@@ -558,16 +558,12 @@ impl<'a> Builder<'a> {
         // older `.bin` the writer could not find through the old `.gltf`).
         // (only this output's file list is copied out of the manifest: copying all of it for
         // every converted file made a build of n files O(n^2))
-        let previous: Vec<String> = self
-            .manifest
-            .lock()
-            .ok()
-            .and_then(|m| {
-                m.entries
-                    .get(&inp.output)
-                    .map(|e| e.files.keys().cloned().collect())
-            })
-            .unwrap_or_default();
+        let previous: Vec<String> = self.with_manifest(|m| {
+            m.entries
+                .get(&inp.output)
+                .map(|e| e.files.keys().cloned().collect())
+                .unwrap_or_default()
+        });
         for f in &previous {
             if !hashes.contains_key(f) {
                 if let Ok(p) = paths::existing(root, f) {

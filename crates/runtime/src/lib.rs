@@ -29,4 +29,4 @@ pub mod sample;
 pub use error::LoadError;
 pub use extras::{IkChain, Solver};
 pub use load::{decompressed, load_buffers, strictly_increasing, Channel, Rig, RigNode, Target};
-pub use sample::{slerp_quat, NodePose, Playhead, Pose, Slerp};
+pub use sample::{slerp_quat, Cursor, KeyPairSlerp, NodePose, Playhead, Pose, Slerp};

@@ -101,27 +101,23 @@ impl Rig {
 }
 
 /// A rig sampled at times that mostly move forward (a game's frames, a measurement's): each
-/// channel's key is looked for from where the sample before found it, and a rotation's slerp
-/// between two keys is set up once for all the times between them. Every pose is the one
-/// [`Rig::local_pose`] gives at the same time, bit for bit (key times strictly increasing, as
-/// every loaded rig's are); a time behind the last one, or far ahead of it, is searched for.
+/// channel's key is looked for from where the sample before found it ([`Cursor`]), and a
+/// rotation's slerp between two keys is set up once for all the times between them
+/// ([`KeyPairSlerp`]). Every pose is the one [`Rig::local_pose`] gives at the same time, bit for
+/// bit (key times strictly increasing, as every loaded rig's are).
 #[derive(Clone, Debug)]
 pub struct Playhead<'r> {
     rig: &'r Rig,
-    /// Per channel: the key found last, and for a rotation the last slerp set up (from key
-    /// `k` to `k + 1`).
-    at: Vec<(usize, Option<(usize, Slerp)>)>,
+    /// Per channel: where its keys were found last, and its current key pair's slerp.
+    at: Vec<(Cursor, KeyPairSlerp)>,
 }
-
-/// Keys a [`Playhead`] steps forward before it searches instead.
-const STEPS_BEFORE_SEARCH: usize = 4;
 
 impl<'r> Playhead<'r> {
     /// A playhead on `rig`, before its first key.
     pub fn new(rig: &'r Rig) -> Playhead<'r> {
         Playhead {
             rig,
-            at: vec![(0, None); rig.channels.len()],
+            at: vec![Default::default(); rig.channels.len()],
         }
     }
 
@@ -133,28 +129,15 @@ impl<'r> Playhead<'r> {
             transform: n.rest,
             scale: n.scale,
         }));
-        for (c, (hint, slerp)) in rig.channels.iter().zip(self.at.iter_mut()) {
-            let (k, u) = locate_from(&c.times, t, c.step, *hint);
-            *hint = k;
+        for (c, (cursor, slerp)) in rig.channels.iter().zip(self.at.iter_mut()) {
+            let (k, u) = cursor.locate(&c.times, t, c.step);
             let slot = &mut out[c.node];
             match c.target {
                 Target::Translation => slot.transform.translation = lerp3(&c.values, k, u),
                 Target::Scale => slot.scale = lerp3(&c.values, k, u),
                 Target::Rotation => {
-                    slot.transform.rotation = if u == 0.0 {
-                        quat_at(&c.values, k).normalize()
-                    } else {
-                        let s = match slerp {
-                            Some((from, s)) if *from == k => *s,
-                            _ => {
-                                let s =
-                                    Slerp::new(quat_at(&c.values, k), quat_at(&c.values, k + 1));
-                                *slerp = Some((k, s));
-                                s
-                            }
-                        };
-                        s.at(u)
-                    }
+                    slot.transform.rotation =
+                        slerp.at(k, quat_at(&c.values, k), || quat_at(&c.values, k + 1), u)
                 }
             }
         }
@@ -179,27 +162,66 @@ impl<'r> Playhead<'r> {
     }
 }
 
-/// [`locate`], looking first from key `hint` forward: the same key and factor.
-fn locate_from(times: &[f32], t: f64, step: bool, hint: usize) -> (usize, f64) {
-    let n = times.len();
-    // inside the keys (else locate clamps), from a key at or before t: step to the last such
-    if n >= 2 && t > times[0] as f64 && t < times[n - 1] as f64 {
-        let mut k = hint.min(n - 2);
-        if times[k] as f64 <= t {
-            for _ in 0..STEPS_BEFORE_SEARCH {
-                // times[k] <= t < times[k + 1]: the key partition_point finds in locate
-                if t < times[k + 1] as f64 {
-                    if step {
-                        return (k, 0.0);
+/// [`locate`] for times that mostly move forward from one call to the next: the same key and
+/// factor, found from the key of the call before (a time behind it, or several keys ahead,
+/// is searched for).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Cursor(usize);
+
+/// Keys a [`Cursor`] steps forward before it searches instead.
+const STEPS_BEFORE_SEARCH: usize = 4;
+
+impl Cursor {
+    /// Key index and factor for time `t` over `times`, exactly as [`locate`] gives them.
+    pub fn locate(&mut self, times: &[f32], t: f64, step: bool) -> (usize, f64) {
+        let n = times.len();
+        // inside the keys (else locate clamps), from a key at or before t: step to the last such
+        if n >= 2 && t > times[0] as f64 && t < times[n - 1] as f64 {
+            let mut k = self.0.min(n - 2);
+            if times[k] as f64 <= t {
+                for _ in 0..STEPS_BEFORE_SEARCH {
+                    // times[k] <= t < times[k + 1]: the key partition_point finds in locate
+                    if t < times[k + 1] as f64 {
+                        self.0 = k;
+                        if step {
+                            return (k, 0.0);
+                        }
+                        let (a, b) = (times[k] as f64, times[k + 1] as f64);
+                        return (k, (t - a) / (b - a));
                     }
-                    let (a, b) = (times[k] as f64, times[k + 1] as f64);
-                    return (k, (t - a) / (b - a));
+                    k += 1;
                 }
-                k += 1;
             }
         }
+        let found = locate(times, t, step);
+        self.0 = found.0;
+        found
     }
-    locate(times, t, step)
+}
+
+/// The spec slerp of a rotation track's current key pair, set up once for all the times that
+/// play between the two keys: the values of [`slerp_quat`] (or the key alone, normalized, at
+/// factor 0) bit for bit.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct KeyPairSlerp(Option<(usize, Slerp)>);
+
+impl KeyPairSlerp {
+    /// The rotation at factor `u` from key `k` (value `a`) to key `k + 1` (value `next()`, read
+    /// only when the pair's slerp is set up).
+    pub fn at(&mut self, k: usize, a: DQuat, next: impl FnOnce() -> DQuat, u: f64) -> DQuat {
+        if u == 0.0 {
+            return a.normalize();
+        }
+        let s = match self.0 {
+            Some((from, s)) if from == k => s,
+            _ => {
+                let s = Slerp::new(a, next());
+                self.0 = Some((k, s));
+                s
+            }
+        };
+        s.at(u)
+    }
 }
 
 /// Key index and interpolation factor for time `t` (clamped to the first/last key).
