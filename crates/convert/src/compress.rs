@@ -7,8 +7,11 @@
 //! fit that keeps every frame on every animated track ([`Search::dense_shares`]) is tried: one
 //! shared time set and regular steps, which the filters' delta coding packs best on short or
 //! noisy clips. For each share the filter settings
-//! are searched coordinate by coordinate (rotation bits, then vector bits and exponent mode, then
-//! time bits, repeated while something improves); a candidate is accepted only when the file
+//! are searched coordinate by coordinate (rotation bits; then fewer rotation bits for joints that
+//! reach less far, [`meshopt::Options::rotation_falloff`]; vector bits and exponent mode; time
+//! bits; repeated while something improves): a parent's rotation
+//! error moves everything below it, a finger's moves only the finger, so bits spent evenly on
+//! both are wasted on the finger. A candidate is accepted only when the file
 //! *as decoded* (by the runtime's meshopt decoder, then [`Rig`]) plays within `T * (1 - guard)`
 //! under both runtime models of [`crate::playback`]: the spec sampler (what
 //! [`measure_glb`](crate::measure::measure_glb) measures) and three.js (raw slerp, non-unit
@@ -55,6 +58,9 @@ pub struct Search {
     pub vector_modes: Vec<ExpMode>,
     /// EXPONENTIAL mantissa bits tried for key times (lossless storage is always a candidate).
     pub time_bits: Vec<u8>,
+    /// Falloffs tried for rotations ([`meshopt::Options::rotation_falloff`]; empty: the same
+    /// bits for every joint).
+    pub falloffs: Vec<u8>,
     /// Share of the tolerance kept free for other decoders (three.js's WebAssembly decoder may
     /// differ from ours by one int16 step): a candidate must measure at most `T * (1 - guard)`.
     pub guard: f64,
@@ -73,6 +79,7 @@ impl Default for Search {
                 ExpMode::Separate,
             ],
             time_bits: vec![12, 14, 16, 18, 20],
+            falloffs: vec![0, 1, 2, 3],
             guard: 0.02,
         }
     }
@@ -99,12 +106,16 @@ impl std::fmt::Display for Choice {
         };
         write!(
             f,
-            "share {}{}, rotations {}, translations {} ({mode}), times {}",
+            "share {}{}, rotations {}{}, translations {} ({mode}), times {}",
             self.share,
             if self.dense { " (every frame)" } else { "" },
             bits(self.options.rotation_bits),
+            match self.options.rotation_falloff {
+                Some(k) => format!(" (one fewer per halving of reach beyond 2^{k})"),
+                None => String::new(),
+            },
             bits(self.options.vector_bits),
-            bits(self.options.time_bits)
+            bits(self.options.time_bits),
         )
     }
 }
@@ -161,6 +172,22 @@ fn codec_err(e: meshopt::Error) -> Error {
 /// the decoded (non-unit) quaternions without renormalizing, and the non-unit result used as it
 /// is in the node matrix ([`matrix_raw`]). Translations are interpolated linearly.
 fn raw_max_error(ctx: &Context, rig: &Rig, matched: &[usize]) -> f64 {
+    // runs of frames on all cores; the largest of their maxima (order-free, so deterministic)
+    const RUN: usize = 64;
+    let frames = ctx.reference.len();
+    (0..frames.div_ceil(RUN))
+        .into_par_iter()
+        .map(|r| raw_max_error_of(ctx, rig, matched, r * RUN..((r + 1) * RUN).min(frames)))
+        .reduce(|| 0.0, f64::max)
+}
+
+/// [`raw_max_error`] over the frames `run`.
+fn raw_max_error_of(
+    ctx: &Context,
+    rig: &Rig,
+    matched: &[usize],
+    run: std::ops::Range<usize>,
+) -> f64 {
     let n = rig.nodes.len();
     let mut rot = vec![DQuat::IDENTITY; n];
     let mut pos = vec![DVec3::ZERO; n];
@@ -177,7 +204,7 @@ fn raw_max_error(ctx: &Context, rig: &Rig, matched: &[usize]) -> f64 {
     };
     let vec3 =
         |v: &[f32], k: usize| DVec3::new(v[3 * k] as f64, v[3 * k + 1] as f64, v[3 * k + 2] as f64);
-    for (i, frame) in ctx.reference.iter().enumerate() {
+    for (i, frame) in run.clone().zip(&ctx.reference[run]) {
         let t = key_time(i, ctx.bvh.frame_time) as f64;
         for (k, node) in rig.nodes.iter().enumerate() {
             rot[k] = node.rest.rotation;
@@ -284,7 +311,12 @@ impl Context<'_> {
             .into_iter()
             .map(|m| m.unwrap_or(0))
             .collect();
-        let raw = raw_max_error(self, &rig, &matched) * self.conv.scale;
+        // (a candidate over the bound under the spec sampler fails whatever three.js gives)
+        let raw = if normalized <= self.limit {
+            raw_max_error(self, &rig, &matched) * self.conv.scale
+        } else {
+            f64::INFINITY
+        };
         Ok((normalized, raw))
     }
 
@@ -320,6 +352,7 @@ fn best_for_fit(
     // Start from the most precise lossy setting, then lossless rotations.
     let start = meshopt::Options {
         rotation_bits: Some(16),
+        rotation_falloff: None,
         vector_bits: None,
         vector_mode: ExpMode::SharedVector,
         time_bits: None,
@@ -338,8 +371,7 @@ fn best_for_fit(
         },
     };
     // One coordinate at a time, each from the best so far, while the file gets smaller.
-    type Axis<'s> = Box<dyn Fn(meshopt::Options) -> Vec<meshopt::Options> + 's>;
-    let axes: [Axis; 3] = [
+    let axes: [Axis; 4] = [
         Box::new(|o| {
             let mut v: Vec<_> = search
                 .rotation_bits
@@ -354,6 +386,26 @@ fn best_for_fit(
                 rotation_bits: None,
                 ..o
             });
+            v
+        }),
+        Box::new(|o| {
+            let mut v = vec![meshopt::Options {
+                rotation_falloff: None,
+                ..o
+            }];
+            // a falloff frees bits below the farthest-reaching joints, which may then afford
+            // more themselves
+            if let Some(b0) = o.rotation_bits {
+                for &k in &search.falloffs {
+                    for b in b0..=(b0 + 3).min(16) {
+                        v.push(meshopt::Options {
+                            rotation_bits: Some(b),
+                            rotation_falloff: Some(k),
+                            ..o
+                        });
+                    }
+                }
+            }
             v
         }),
         Box::new(|o| {
@@ -386,9 +438,26 @@ fn best_for_fit(
             v
         }),
     ];
+    search_axes(ctx, root, bin, &axes, &mut best, tried)?;
+    Ok(Some(best))
+}
+
+/// One coordinate of [`best_for_fit`]'s search: the candidates that change it, from a setting.
+type Axis<'s> = Box<dyn Fn(meshopt::Options) -> Vec<meshopt::Options> + 's>;
+
+/// The coordinate search of [`best_for_fit`] from `best`: each axis in turn, while a round makes
+/// the file smaller (at most 3 rounds).
+fn search_axes(
+    ctx: &Context,
+    root: &json::Root,
+    bin: &[u8],
+    axes: &[Axis],
+    best: &mut Candidate,
+    tried: &mut usize,
+) -> Result<()> {
     for _round in 0..3 {
         let before = best.glb.len();
-        for axis in &axes {
+        for axis in axes {
             let from = best.options;
             let cands: Vec<meshopt::Options> =
                 axis(from).into_iter().filter(|c| *c != from).collect();
@@ -413,7 +482,7 @@ fn best_for_fit(
                     .collect::<Result<Vec<_>>>()?;
                 for c in measured {
                     if ctx.fits(&c) {
-                        best = c;
+                        *best = c;
                         break 'axis;
                     }
                 }
@@ -423,7 +492,7 @@ fn best_for_fit(
             break;
         }
     }
-    Ok(Some(best))
+    Ok(())
 }
 
 /// Converts a clip with bounded keys into the smallest `EXT_meshopt_compression` GLB found whose
@@ -557,6 +626,7 @@ fn most_precise(all: &[meshopt::Options]) -> meshopt::Options {
     let modes: Vec<ExpMode> = all.iter().map(|o| o.vector_mode).collect();
     meshopt::Options {
         rotation_bits: bits(&|o| o.rotation_bits),
+        rotation_falloff: bits(&|o| o.rotation_falloff),
         vector_bits: bits(&|o| o.vector_bits),
         vector_mode: if modes.windows(2).all(|w| w[0] == w[1]) {
             modes.first().copied().unwrap_or(ExpMode::Separate)
@@ -775,12 +845,14 @@ mod tests {
     fn joined_settings_are_at_least_as_precise_as_each_clips() {
         let a = meshopt::Options {
             rotation_bits: Some(8),
+            rotation_falloff: Some(0),
             vector_bits: Some(12),
             vector_mode: ExpMode::SharedVector,
             time_bits: None,
         };
         let b = meshopt::Options {
             rotation_bits: Some(11),
+            rotation_falloff: Some(2),
             vector_bits: Some(10),
             vector_mode: ExpMode::Separate,
             time_bits: Some(14),
@@ -790,6 +862,14 @@ mod tests {
             (m.rotation_bits, m.vector_bits, m.vector_mode, m.time_bits),
             (Some(11), Some(12), ExpMode::Separate, None)
         );
+        // a larger falloff drops fewer bits
+        assert_eq!(m.rotation_falloff, Some(2));
+        let uniform = meshopt::Options {
+            rotation_falloff: None,
+            ..a
+        };
+        // none drops none
+        assert_eq!(most_precise(&[uniform, b]).rotation_falloff, None);
         assert_eq!(most_precise(&[b, b]), b);
     }
 

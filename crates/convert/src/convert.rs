@@ -125,6 +125,9 @@ pub struct MeshoptReport {
     pub dense: bool,
     /// Bits per component of the QUATERNION filter for rotations (null: lossless).
     pub rotation_bits: Option<u8>,
+    /// Rotations whose joint reaches `2^(k + m)` times less far than the farthest-reaching
+    /// one get `m` bits fewer (at least 4); null: every rotation has `rotation_bits`.
+    pub rotation_falloff: Option<u8>,
     /// Mantissa bits of the EXPONENTIAL filter for translations (null: lossless).
     pub translation_bits: Option<u8>,
     /// Mantissa bits of the EXPONENTIAL filter for key times (null: lossless).
@@ -545,6 +548,7 @@ fn encode_meshopt(
             tolerance_share: None,
             dense: false,
             rotation_bits: None,
+            rotation_falloff: None,
             translation_bits: None,
             time_bits: None,
             uncompressed_bytes: plain.len() as u64,
@@ -571,6 +575,7 @@ fn encode_meshopt(
         tolerance_share: Some(out.choice.share),
         dense: out.choice.dense,
         rotation_bits: out.choice.options.rotation_bits,
+        rotation_falloff: out.choice.options.rotation_falloff,
         translation_bits: out.choice.options.vector_bits,
         time_bits: out.choice.options.time_bits,
         uncompressed_bytes: out.twin.len() as u64,
@@ -1083,6 +1088,7 @@ fn compressed(plain: &[u8], clips: &[Joined]) -> Result<(Vec<u8>, Vec<MeshoptRep
                 .filter(|m| !m.lossless && c.tolerance.is_some())
                 .map(|m| Options {
                     rotation_bits: m.rotation_bits,
+                    rotation_falloff: m.rotation_falloff,
                     vector_bits: m.translation_bits,
                     time_bits: m.time_bits,
                     ..Options::default()
@@ -1100,6 +1106,7 @@ fn compressed(plain: &[u8], clips: &[Joined]) -> Result<(Vec<u8>, Vec<MeshoptRep
             tolerance_share: c.meshopt.and_then(|m| m.tolerance_share),
             dense: c.meshopt.is_some_and(|m| m.dense),
             rotation_bits: used.rotation_bits,
+            rotation_falloff: used.rotation_falloff,
             translation_bits: used.vector_bits,
             time_bits: used.time_bits,
             uncompressed_bytes: plain.len() as u64,

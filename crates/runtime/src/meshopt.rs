@@ -9,7 +9,9 @@
 //! of one size, which the attribute codec needs), and each view is stored as
 //!
 //! * rotation outputs (LINEAR/STEP): the QUATERNION filter with [`Options::rotation_bits`] bits
-//!   per component, so the accessor becomes `SHORT` normalized `VEC4` (8 bytes per key);
+//!   per component, so the accessor becomes `SHORT` normalized `VEC4` (8 bytes per key); with
+//!   [`Options::rotation_falloff`], fewer bits for nodes whose subtree reaches less far (the
+//!   filter stores each quaternion's scale with it, so one view can mix bit depths);
 //! * translation and scale outputs: the EXPONENTIAL filter with a shared exponent per vector and
 //!   [`Options::vector_bits`] mantissa bits (accessor stays `FLOAT VEC3`);
 //! * key times: no filter (lossless), or EXPONENTIAL when [`Options::time_bits`] is set;
@@ -171,6 +173,11 @@ pub struct Options {
     /// Bits per component (4..=16) of the QUATERNION filter for rotation outputs; `None` stores
     /// rotations losslessly (codec on their original bytes).
     pub rotation_bits: Option<u8>,
+    /// Fewer QUATERNION bits where a rotation moves less: `Some(k)` gives the rotation output of a
+    /// node whose subtree reaches `2^(k + m)` times less far than the farthest-reaching rotated
+    /// node's `m` bits fewer than [`Options::rotation_bits`] (at least 4); `None` gives every
+    /// rotation the same bits. Reach is read from the nodes' rest translations.
+    pub rotation_falloff: Option<u8>,
     /// Mantissa bits (1..=24, sign included) of the EXPONENTIAL filter for translation and scale
     /// outputs; `None` stores them losslessly.
     pub vector_bits: Option<u8>,
@@ -186,6 +193,7 @@ impl Default for Options {
     fn default() -> Self {
         Options {
             rotation_bits: Some(12),
+            rotation_falloff: None,
             vector_bits: Some(16),
             vector_mode: ExpMode::SharedVector,
             time_bits: None,
@@ -656,6 +664,72 @@ fn assign(roles: &mut [Role], index: usize, role: Role) -> Result<()> {
     Ok(())
 }
 
+/// QUATERNION bits per accessor for [`Options::rotation_falloff`] `k`: `bits` for the rotation
+/// outputs of the farthest-reaching nodes (and for accessors no rotation channel uses), one bit
+/// fewer for each further halving of the reach beyond `2^k`, at least 4. A node's reach is the
+/// longest chain of rest translations below it.
+fn rotation_bits_by_reach(root: &json::Root, bits: u8, k: u8) -> Vec<u8> {
+    let n = root.nodes.len();
+    // reach per node, children before parents (depth-first, cycles cut)
+    let mut reach: Vec<Option<f64>> = vec![None; n];
+    let mut state = vec![0u8; n]; // 0 new, 1 open, 2 done
+    for start in 0..n {
+        let mut stack = vec![(start, false)];
+        while let Some((i, closing)) = stack.pop() {
+            if closing {
+                let mut r = 0.0f64;
+                for c in root.nodes[i].children.iter().flatten() {
+                    let c = c.value();
+                    if let Some(rc) = reach.get(c).copied().flatten() {
+                        let t = root.nodes[c].translation.unwrap_or([0.0; 3]);
+                        let len = t.iter().map(|v| (*v as f64) * (*v as f64)).sum::<f64>();
+                        r = r.max(rc + len.sqrt());
+                    }
+                }
+                reach[i] = Some(r);
+                state[i] = 2;
+                continue;
+            }
+            if state[i] != 0 {
+                continue;
+            }
+            state[i] = 1;
+            stack.push((i, true));
+            for c in root.nodes[i].children.iter().flatten() {
+                if state.get(c.value()) == Some(&0) {
+                    stack.push((c.value(), false));
+                }
+            }
+        }
+    }
+    let mut of_output: Vec<Option<f64>> = vec![None; root.accessors.len()];
+    for anim in &root.animations {
+        for ch in &anim.channels {
+            if ch.target.path != Checked::Valid(json::animation::Property::Rotation) {
+                continue;
+            }
+            let r = reach.get(ch.target.node.value()).copied().flatten();
+            let s = anim.samplers.get(ch.sampler.value());
+            if let (Some(r), Some(slot)) = (r, s.and_then(|s| of_output.get_mut(s.output.value())))
+            {
+                *slot = Some(slot.map_or(r, |o| o.max(r)));
+            }
+        }
+    }
+    let far = of_output.iter().flatten().copied().fold(0.0f64, f64::max);
+    of_output
+        .iter()
+        .map(|r| {
+            let halvings = match *r {
+                Some(r) if far > 0.0 && r > 0.0 => (far / r).log2().floor().clamp(0.0, 16.0) as u8,
+                Some(_) if far > 0.0 => 16, // moves nothing measured
+                _ => 0,
+            };
+            bits.saturating_sub(halvings.saturating_sub(k)).max(4)
+        })
+        .collect()
+}
+
 /// One new buffer view: accessors of one role and one element layout.
 struct Group {
     role: Role,
@@ -901,7 +975,21 @@ pub fn encode(root: &mut json::Root, bin: &[u8], options: &Options) -> Result<En
                 },
             ) => {
                 let q = group_floats(g, &root.accessors, first)?;
-                let enc = encode_quat(&q, *bits, first)?;
+                let enc = match options.rotation_falloff {
+                    None => encode_quat(&q, *bits, first)?,
+                    Some(k) => {
+                        let per = rotation_bits_by_reach(root, *bits, k);
+                        let mut enc = Vec::with_capacity(q.len() * 2);
+                        let mut at = 0usize;
+                        for &a in &g.accessors {
+                            let n = root.accessors[a].count.0 as usize * 4;
+                            let b = per.get(a).copied().unwrap_or(*bits);
+                            enc.extend(encode_quat(&q[at..at + n], b, a)?);
+                            at += n;
+                        }
+                        enc
+                    }
+                };
                 if let Some(c) =
                     compress_choice(gi, &enc, 8, Filter::Quaternion, Some(ComponentType::I16))?
                 {
@@ -1480,6 +1568,7 @@ mod tests {
     fn lossless() -> Options {
         Options {
             rotation_bits: None,
+            rotation_falloff: None,
             vector_bits: None,
             vector_mode: ExpMode::SharedVector,
             time_bits: None,
@@ -1555,6 +1644,67 @@ mod tests {
             data,
         )
         .unwrap()
+    }
+
+    #[test]
+    fn a_falloff_gives_fewer_bits_where_the_keyed_joint_reaches_less_far() {
+        // sample(): track k keys node k; tracks 3 and 7 are translations, 2 and 5 use the
+        // second time set. Chain the nodes j0 -> j1 -> ... -> j7, each 2x closer to its parent.
+        let (mut orig, bin) = sample(300, 8, 5);
+        for k in 0..7usize {
+            orig.nodes[k].children = Some(vec![json::Index::new(k as u32 + 1)]);
+            orig.nodes[k + 1].translation = Some([0.0, (64 >> k) as f32, 0.0]);
+        }
+        // reach: j0 127, j1 63, j2 31, j4 7, j5 3, j6 1 -> halvings below j0: 0, 1, 2, 4, 5, 6
+        let want_rot = [(0, 12), (1, 12), (2, 11), (4, 9), (5, 8), (6, 7)]; // 12 bits, k = 1
+        let options = Options {
+            rotation_bits: Some(12),
+            rotation_falloff: Some(1),
+            vector_bits: None,
+            time_bits: None,
+            ..Options::default()
+        };
+        let mut root = orig.clone();
+        let enc = encode(&mut root, &bin, &options).unwrap();
+        let glb = write_glb(&root, &enc.bin).unwrap();
+        let (json_bytes, chunk) = read_glb(&glb).unwrap();
+        let stored = json::Root::from_slice(json_bytes).unwrap();
+        let view_of = |name: &str| {
+            let v = enc
+                .views
+                .iter()
+                .position(|v| v.name.as_deref() == Some(name));
+            raw_stream(&stored, chunk.unwrap(), v.unwrap())
+        };
+        let rot = view_of("rotations");
+        let output = |tr: usize| orig.animations[0].samplers[tr].output.value();
+        for (tr, bits) in want_rot {
+            let a = &stored.accessors[output(tr)];
+            let at = a.byte_offset.unwrap().0 as usize;
+            let scale = (1i16 << (bits - 1)) - 1;
+            for q in rot[at..at + a.count.0 as usize * 8].chunks_exact(8) {
+                // the fourth short holds the scale (low two bits: the dropped component)
+                assert_eq!(i16::from_le_bytes([q[6], q[7]]) | 3, scale, "track {tr}");
+            }
+        }
+        // Without the falloff, every rotation has the full bits.
+        let uniform = Options {
+            rotation_falloff: None,
+            ..options
+        };
+        let mut root = orig.clone();
+        let enc = encode(&mut root, &bin, &uniform).unwrap();
+        let glb = write_glb(&root, &enc.bin).unwrap();
+        let (json_bytes, chunk) = read_glb(&glb).unwrap();
+        let stored = json::Root::from_slice(json_bytes).unwrap();
+        let v = enc
+            .views
+            .iter()
+            .position(|v| v.name.as_deref() == Some("rotations"));
+        let rot = raw_stream(&stored, chunk.unwrap(), v.unwrap());
+        assert!(rot
+            .chunks_exact(8)
+            .all(|q| i16::from_le_bytes([q[6], q[7]]) | 3 == 2047));
     }
 
     #[test]
