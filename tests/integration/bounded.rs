@@ -276,3 +276,31 @@ fn a_playhead_gives_the_poses_of_local_pose_bit_for_bit() {
     }
     assert!(files >= 4, "samples/ holds the project's clips");
 }
+
+/// The meshopt search's early answer: the same largest error as the full measurement when no
+/// point is over `stop`, and `None` when one is (so a candidate over the bound can stop early
+/// without a candidate within it ever being turned away).
+#[test]
+fn the_early_stopping_maximum_is_the_measurements_maximum_or_none() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut files = 0;
+    for input in util::samples() {
+        let out = dir.path().join("e.glb");
+        // the paper's feature keys: a clear error to find
+        let report = convert_file(&input, &out, &Settings::default()).unwrap();
+        let bvh = read_bvh(&input, false).unwrap();
+        let rig = Rig::load(&out).unwrap();
+        let reference = skeleton::world_positions(&bvh);
+        let height = skeleton::height(&bvh);
+        let conv = Conversion::new(report.scale, UpAxis::Y);
+        let stats = measure::compare(&bvh, &reference, &rig, &conv, height).unwrap();
+        let early = |stop| measure::max_error_unless_over(&bvh, &reference, &rig, &conv, stop);
+        let max = early(f64::INFINITY).unwrap().unwrap();
+        assert!(max > 0.0, "{}: nothing to find", input.display());
+        assert_eq!(100.0 * max / height, stats.max_pct, "{}", input.display());
+        assert_eq!(early(max).unwrap(), Some(max), "{}", input.display());
+        assert_eq!(early(max * 0.999).unwrap(), None, "{}", input.display());
+        files += 1;
+    }
+    assert!(files >= 4, "samples/ holds the project's clips");
+}

@@ -293,18 +293,21 @@ impl Context<'_> {
     fn errors(&self, glb: &[u8]) -> Result<(f64, f64)> {
         let path = Path::new("compressed.glb");
         let rig = Rig::from_slice_clip(glb, path, self.clip)?;
-        let stats = measure::compare_with(
-            self.bvh,
-            &self.reference,
-            &rig,
-            self.conv,
-            self.height,
-            false,
-        )
-        .map_err(|message| Error::Gltf {
-            path: path.to_path_buf(),
-            message,
-        })?;
+        // Stop playing once a point is over the bound (a hair above it, so rounding in the
+        // conversion to output units cannot turn a pass into a stop).
+        let stop = self.limit / self.conv.scale * (1.0 + 1e-9);
+        let max = measure::max_error_unless_over(self.bvh, &self.reference, &rig, self.conv, stop)
+            .map_err(|message| Error::Gltf {
+                path: path.to_path_buf(),
+                message,
+            })?;
+        let Some(max) = max else {
+            return Ok((f64::INFINITY, f64::INFINITY)); // over the bound: fails either way
+        };
+        // in output units through the same summary compare_with makes (its max_pct)
+        let mut acc = measure::ErrorAccumulator::default();
+        acc.add(max, 0, 0);
+        let stats = acc.finish(self.height, self.conv.scale, &[]);
         let normalized = units(&stats, self.height, self.conv.scale);
         // every joint has a node (compare_with checked)
         let matched: Vec<usize> = measure::match_nodes(self.bvh, &rig)

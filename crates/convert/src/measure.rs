@@ -219,6 +219,42 @@ pub fn for_each_point<'r>(
     Ok(())
 }
 
+/// The largest distance (BVH units; NaN counts as infinite) between `rig` played at every BVH
+/// frame time and `reference`, as [`compare_with`] measures it without IK, or `None` as soon as
+/// a run of frames holds one above `stop`: the early answer for a candidate over a bound.
+pub fn max_error_unless_over<'r>(
+    bvh: &Bvh,
+    reference: impl Into<Reference<'r>>,
+    rig: &Rig,
+    conv: &Conversion,
+    stop: f64,
+) -> Result<Option<f64>, String> {
+    let reference = reference.into();
+    let matched = match_nodes(bvh, rig);
+    if let Some(j) = matched.iter().position(|m| m.is_none()) {
+        return Err(format!(
+            "the glTF has no node named '{}'",
+            bvh.joints[j].name
+        ));
+    }
+    let nodes: Vec<usize> = matched.iter().map(|m| m.unwrap_or(0)).collect();
+    let frames = reference.frames();
+    let block = PLAYED_PER_THREAD * rayon::current_num_threads().max(1);
+    let mut points = Vec::new();
+    let mut max = 0.0f64;
+    for start in (0..frames).step_by(block) {
+        let run = start..(start + block).min(frames);
+        play_run(bvh, reference, rig, conv, false, &nodes, run, &mut points);
+        for &(_, err) in &points {
+            max = max.max(if err.is_nan() { f64::INFINITY } else { err });
+        }
+        if max > stop {
+            return Ok(None);
+        }
+    }
+    Ok(Some(max))
+}
+
 /// Frames each thread plays at a time in [`for_each_point`] (two runs are held, each point with
 /// its distance: 32 bytes; as many frames as before the runs were played beside the hand-over).
 const PLAYED_PER_THREAD: usize = 256;
