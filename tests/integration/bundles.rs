@@ -521,6 +521,28 @@ fn compressed_bundles_keep_every_clip_within_its_bound() {
                 }
             }
         }
+        // Joined, the clips share the skeleton's nodes, skin and JSON and keep their filters:
+        // smaller than their own compressed files together (the filters were not all turned
+        // off because one setting could not serve every clip).
+        if bound.is_some() {
+            let mut apart = 0;
+            for n in names {
+                let own = format!("own/{n}.glb");
+                let mut args = vec!["convert", "", "-o", &own, "--compress", "meshopt"];
+                let input = p.path(&format!("in/hero/{n}.bvh"));
+                args[1] = input.to_str().unwrap();
+                args.extend(mode);
+                let o = p.run(&args);
+                assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
+                apart += std::fs::metadata(p.path(&own)).unwrap().len();
+            }
+            let joined = std::fs::metadata(&file).unwrap().len();
+            assert!(
+                joined < apart,
+                "{mode:?}: joined {joined} B, apart {apart} B"
+            );
+            assert_eq!(reports[0]["meshopt"]["lossless"], false, "{mode:?}");
+        }
     }
     // and from pipeline.toml: built, then checked per clip against the bound
     config(

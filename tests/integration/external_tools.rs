@@ -584,6 +584,30 @@ fn several_clips_in_one_file_validate_clean() {
             clips.len(),
             bytes.len()
         );
+        // bounded and compressed: smaller joined than the clips' own files together (each
+        // clip's filters are tuned to the edge of its own bound; the joined file must find
+        // settings every clip accepts, not fall back to storing every value exactly)
+        if mode.contains(&"bounded") && mode.contains(&"meshopt") {
+            let mut apart = 0;
+            for (c, clip) in clips.iter().enumerate() {
+                let own = dir.path().join(format!("own{c}.glb"));
+                let o = util::bin()
+                    .arg("convert")
+                    .arg(clip)
+                    .arg("-o")
+                    .arg(&own)
+                    .args(*mode)
+                    .output()
+                    .unwrap();
+                assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+                apart += std::fs::metadata(&own).unwrap().len() as usize;
+            }
+            assert!(
+                bytes.len() < apart,
+                "joined {} B, apart {apart} B",
+                bytes.len()
+            );
+        }
     }
 }
 

@@ -258,37 +258,6 @@ fn raw_max_error_of(
 }
 
 impl Context<'_> {
-    /// Encodes the plain document with `options` and measures the decoded result: `(glb, spec
-    /// sampler error, three.js error)`, errors in output units.
-    fn measure(
-        &self,
-        root: &json::Root,
-        bin: &[u8],
-        options: &meshopt::Options,
-    ) -> Result<Candidate> {
-        let glb = self.encode(root, bin, options)?;
-        self.candidate(glb, options)
-    }
-
-    /// The plain document encoded with `options`.
-    fn encode(&self, root: &json::Root, bin: &[u8], options: &meshopt::Options) -> Result<Vec<u8>> {
-        let mut root = root.clone();
-        let enc = meshopt::encode(&mut root, bin, options).map_err(codec_err)?;
-        let glb = meshopt::write_glb(&root, &enc.bin).map_err(codec_err)?;
-        write::glb_without_defaults(&glb)
-    }
-
-    /// Measures encoded bytes made with `options`.
-    fn candidate(&self, glb: Vec<u8>, options: &meshopt::Options) -> Result<Candidate> {
-        let (normalized, raw) = self.errors(&glb)?;
-        Ok(Candidate {
-            glb,
-            options: *options,
-            normalized,
-            raw,
-        })
-    }
-
     /// `(spec sampler error, three.js error)` of GLB bytes (decoded first), output units.
     fn errors(&self, glb: &[u8]) -> Result<(f64, f64)> {
         let path = Path::new("compressed.glb");
@@ -322,10 +291,34 @@ impl Context<'_> {
         };
         Ok((normalized, raw))
     }
+}
 
-    fn fits(&self, c: &Candidate) -> bool {
-        c.normalized <= self.limit && c.raw <= self.limit
+/// The plain document encoded with `options`.
+fn encode(root: &json::Root, bin: &[u8], options: &meshopt::Options) -> Result<Vec<u8>> {
+    let mut root = root.clone();
+    let enc = meshopt::encode(&mut root, bin, options).map_err(codec_err)?;
+    let glb = meshopt::write_glb(&root, &enc.bin).map_err(codec_err)?;
+    write::glb_without_defaults(&glb)
+}
+
+/// The encoded bytes as a candidate when every clip (context) plays them within its limit under
+/// both runtime models (measured clip by clip, stopping at the first over), else `None`. The
+/// candidate's errors are the largest over the clips.
+fn accept(ctxs: &[Context], glb: Vec<u8>, options: &meshopt::Options) -> Result<Option<Candidate>> {
+    let (mut normalized, mut raw) = (0.0f64, 0.0f64);
+    for ctx in ctxs {
+        let (n, r) = ctx.errors(&glb)?;
+        if !(n <= ctx.limit && r <= ctx.limit) {
+            return Ok(None);
+        }
+        (normalized, raw) = (normalized.max(n), raw.max(r));
     }
+    Ok(Some(Candidate {
+        glb,
+        options: *options,
+        normalized,
+        raw,
+    }))
 }
 
 /// The largest error of `e` in output units ([`measure::ErrorStats::max_units`]); NaN counts as
@@ -341,7 +334,7 @@ fn units(e: &measure::ErrorStats, height: f64, scale: f64) -> f64 {
 
 /// The smallest accepted candidate for one key fit: coordinate search over the filter settings.
 fn best_for_fit(
-    ctx: &Context,
+    ctxs: &[Context],
     search: &Search,
     root: &json::Root,
     bin: &[u8],
@@ -349,8 +342,7 @@ fn best_for_fit(
 ) -> Result<Option<Candidate>> {
     let eval = |o: meshopt::Options, tried: &mut usize| -> Result<Option<Candidate>> {
         *tried += 1;
-        let c = ctx.measure(root, bin, &o)?;
-        Ok(ctx.fits(&c).then_some(c))
+        accept(ctxs, encode(root, bin, &o)?, &o)
     };
     // Start from the most precise lossy setting, then lossless rotations.
     let start = meshopt::Options {
@@ -441,7 +433,7 @@ fn best_for_fit(
             v
         }),
     ];
-    search_axes(ctx, root, bin, &axes, &mut best, tried)?;
+    search_axes(ctxs, root, bin, &axes, &mut best, tried)?;
     Ok(Some(best))
 }
 
@@ -451,7 +443,7 @@ type Axis<'s> = Box<dyn Fn(meshopt::Options) -> Vec<meshopt::Options> + 's>;
 /// The coordinate search of [`best_for_fit`] from `best`: each axis in turn, while a round makes
 /// the file smaller (at most 3 rounds).
 fn search_axes(
-    ctx: &Context,
+    ctxs: &[Context],
     root: &json::Root,
     bin: &[u8],
     axes: &[Axis],
@@ -469,7 +461,7 @@ fn search_axes(
             // one fits. That is the candidate a full measurement of all would choose.
             let mut sized = cands
                 .par_iter()
-                .map(|o| ctx.encode(root, bin, o).map(|glb| (glb, *o)))
+                .map(|o| encode(root, bin, o).map(|glb| (glb, *o)))
                 .collect::<Result<Vec<_>>>()?
                 .into_iter()
                 .enumerate()
@@ -481,13 +473,11 @@ fn search_axes(
                 *tried += pair.len();
                 let measured = pair
                     .par_iter()
-                    .map(|(_, (glb, o))| ctx.candidate(glb.clone(), o))
+                    .map(|(_, (glb, o))| accept(ctxs, glb.clone(), o))
                     .collect::<Result<Vec<_>>>()?;
-                for c in measured {
-                    if ctx.fits(&c) {
-                        *best = c;
-                        break 'axis;
-                    }
+                if let Some(c) = measured.into_iter().flatten().next() {
+                    *best = c;
+                    break 'axis;
                 }
             }
         }
@@ -565,7 +555,7 @@ pub fn meshopt_within(
         let root = json::Root::from_slice(json_bytes)
             .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
         let bin = bin.unwrap_or(&[]);
-        if let Some(c) = best_for_fit(&ctx, search, &root, bin, &mut tried)? {
+        if let Some(c) = best_for_fit(std::slice::from_ref(&ctx), search, &root, bin, &mut tried)? {
             if best.as_ref().is_none_or(|b| c.glb.len() < b.0.glb.len()) {
                 best = Some((c, (share, dense), fit, plain.len()));
             }
@@ -697,29 +687,37 @@ pub fn meshopt_joined(
             limit: c.tolerance.unwrap_or(0.0) * (1.0 - guard),
         })
         .collect();
-    let Some(first) = contexts.first() else {
+    if contexts.is_empty() {
         return Ok((lossless(plain)?, off));
-    };
-    // smallest first (ties in candidate order); the first that every clip accepts wins
+    }
+    // The clips' own settings, smallest first (ties in candidate order): the first that every
+    // clip accepts...
     let mut sized = Vec::with_capacity(candidates.len());
     for (k, o) in candidates.iter().enumerate() {
-        sized.push((first.encode(&root, bin, o)?, k));
+        sized.push((encode(&root, bin, o)?, k));
     }
     sized.sort_by_key(|(glb, k)| (glb.len(), *k));
+    let mut found = None;
     for (glb, k) in sized {
-        let mut all_fit = true;
-        for ctx in &contexts {
-            let c = ctx.candidate(glb.clone(), &candidates[k])?;
-            if !ctx.fits(&c) {
-                all_fit = false;
-                break;
-            }
-        }
-        if all_fit {
-            return Ok((glb, candidates[k]));
+        if let Some(c) = accept(&contexts, glb, &candidates[k])? {
+            found = Some(c);
+            break;
         }
     }
-    Ok((lossless(plain)?, off))
+    // ...or the search of a single clip's file run on the joined file, every clip judging each
+    // candidate: each clip's settings are tuned to the edge of its own bound, and the filters'
+    // shared exponents and the fits of the other clips can tip it over in the joined file.
+    let mut tried = 0;
+    let search = Search::default();
+    if let Some(c) = best_for_fit(&contexts, &search, &root, bin, &mut tried)? {
+        if found.as_ref().is_none_or(|f| c.glb.len() < f.glb.len()) {
+            found = Some(c);
+        }
+    }
+    match found {
+        Some(c) => Ok((c.glb, c.options)),
+        None => Ok((lossless(plain)?, off)),
+    }
 }
 
 /// Re-encodes a GLB of our writer with `EXT_meshopt_compression`, every filter off: the values
