@@ -632,10 +632,11 @@ fn most_precise(all: &[meshopt::Options]) -> meshopt::Options {
 
 /// Compresses a file of several clips (the plain GLB [`crate::bundle::bundle`] joined, animation
 /// `k` being `clips[k]`) with `EXT_meshopt_compression`. The filters apply to the whole file, so
-/// the candidates are the settings each clip's own search chose (in every exponent mode) and the
-/// most precise of them; the
-/// smallest candidate under which every clip, decoded, plays within its bound (less `guard`, under
-/// both runtime models, as [`meshopt_within`] accepts a file) wins. When none does, or a clip's
+/// the candidates are the settings each clip's own search chose (in every exponent mode), the
+/// most precise of them, and the result of [`meshopt_within`]'s filter search run on the joined
+/// file with every clip judging each candidate; the smallest candidate under which every clip,
+/// decoded, plays within its bound (less `guard`, under both runtime models, as
+/// [`meshopt_within`] accepts a file) wins. When none does, or a clip's
 /// values must stay exact, every filter is off ([`lossless`]): the clips' values as joined, which
 /// their fits keep within their bounds. Returns the bytes and the settings used.
 pub fn meshopt_joined(
