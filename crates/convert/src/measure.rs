@@ -176,22 +176,10 @@ pub fn for_each_point<'r>(
     mut f: impl FnMut(usize, usize, f64, DVec3) + Send,
 ) -> Result<(), String> {
     let reference = reference.into();
-    let matched = match_nodes(bvh, rig);
-    if let Some(j) = matched.iter().position(|m| m.is_none()) {
-        return Err(format!(
-            "the glTF has no node named '{}'",
-            bvh.joints[j].name
-        ));
-    }
     // Played back on all cores in runs of frames, each point's distance with it; the points are
     // then handed to `f` in frame order on this thread while the next run is played.
-    let nodes: Vec<usize> = matched.iter().map(|m| m.unwrap_or(0)).collect();
-    let frames = reference.frames();
-    let block = PLAYED_PER_THREAD * rayon::current_num_threads().max(1);
-    let runs: Vec<std::ops::Range<usize>> = (0..frames)
-        .step_by(block)
-        .map(|s| s..(s + block).min(frames))
-        .collect();
+    let nodes = node_of_each_joint(bvh, rig)?;
+    let runs = runs_of_frames(reference.frames());
     let play = |run: &std::ops::Range<usize>, out: &mut Vec<(DVec3, f64)>| {
         play_run(bvh, reference, rig, conv, ik, &nodes, run.clone(), out)
     };
@@ -230,20 +218,10 @@ pub fn max_error_unless_over<'r>(
     stop: f64,
 ) -> Result<Option<f64>, String> {
     let reference = reference.into();
-    let matched = match_nodes(bvh, rig);
-    if let Some(j) = matched.iter().position(|m| m.is_none()) {
-        return Err(format!(
-            "the glTF has no node named '{}'",
-            bvh.joints[j].name
-        ));
-    }
-    let nodes: Vec<usize> = matched.iter().map(|m| m.unwrap_or(0)).collect();
-    let frames = reference.frames();
-    let block = PLAYED_PER_THREAD * rayon::current_num_threads().max(1);
+    let nodes = node_of_each_joint(bvh, rig)?;
     let mut points = Vec::new();
     let mut max = 0.0f64;
-    for start in (0..frames).step_by(block) {
-        let run = start..(start + block).min(frames);
+    for run in runs_of_frames(reference.frames()) {
         play_run(bvh, reference, rig, conv, false, &nodes, run, &mut points);
         for &(_, err) in &points {
             max = max.max(if err.is_nan() { f64::INFINITY } else { err });
@@ -253,6 +231,27 @@ pub fn max_error_unless_over<'r>(
         }
     }
     Ok(Some(max))
+}
+
+/// The rig's node of each BVH joint ([`match_nodes`]); a joint without one is an error.
+fn node_of_each_joint(bvh: &Bvh, rig: &Rig) -> Result<Vec<usize>, String> {
+    let matched = match_nodes(bvh, rig);
+    if let Some(j) = matched.iter().position(|m| m.is_none()) {
+        return Err(format!(
+            "the glTF has no node named '{}'",
+            bvh.joints[j].name
+        ));
+    }
+    Ok(matched.iter().map(|m| m.unwrap_or(0)).collect())
+}
+
+/// The runs of frames played at a time: [`PLAYED_PER_THREAD`] frames per thread.
+fn runs_of_frames(frames: usize) -> Vec<std::ops::Range<usize>> {
+    let block = PLAYED_PER_THREAD * rayon::current_num_threads().max(1);
+    (0..frames)
+        .step_by(block)
+        .map(|s| s..(s + block).min(frames))
+        .collect()
 }
 
 /// Frames each thread plays at a time in [`for_each_point`] (two runs are held, each point with
