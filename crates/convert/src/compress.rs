@@ -278,11 +278,12 @@ impl Context<'_> {
         acc.add(max, 0, 0);
         let stats = acc.finish(self.height, self.conv.scale, &[]);
         let normalized = units(&stats, self.height, self.conv.scale);
-        // every joint has a node (compare_with checked)
-        let matched: Vec<usize> = measure::match_nodes(self.bvh, &rig)
-            .into_iter()
-            .map(|m| m.unwrap_or(0))
-            .collect();
+        // (every joint has a node: max_error_unless_over checked)
+        let matched =
+            measure::node_of_each_joint(self.bvh, &rig).map_err(|message| Error::Gltf {
+                path: path.to_path_buf(),
+                message,
+            })?;
         // (a candidate over the bound under the spec sampler fails whatever three.js gives)
         let raw = if normalized <= self.limit {
             raw_max_error(self, &rig, &matched) * self.conv.scale
@@ -379,6 +380,7 @@ fn best_for_fit(
                 .collect();
             v.push(meshopt::Options {
                 rotation_bits: None,
+                rotation_falloff: None, // nothing to fall off from
                 ..o
             });
             v
@@ -611,7 +613,11 @@ pub struct JoinedClip<'a> {
     pub chosen: Option<meshopt::Options>,
 }
 
-/// The filter settings at least as precise as each of `all` (more bits; lossless where any is).
+/// The most precise of the filter settings `all` (the most bits of each kind, lossless where any
+/// is; the largest falloff, none where any has none). With a falloff this is not always at least
+/// as precise as each clip's own file: the farthest-reaching rotated joint is taken over every
+/// clip of the joined file, so a clip whose own file did not key it gets fewer bits there; every
+/// candidate is measured on every clip anyway.
 fn most_precise(all: &[meshopt::Options]) -> meshopt::Options {
     let bits = |f: &dyn Fn(&meshopt::Options) -> Option<u8>| -> Option<u8> {
         all.iter().map(f).try_fold(0u8, |m, b| b.map(|b| m.max(b)))
@@ -619,7 +625,8 @@ fn most_precise(all: &[meshopt::Options]) -> meshopt::Options {
     let modes: Vec<ExpMode> = all.iter().map(|o| o.vector_mode).collect();
     meshopt::Options {
         rotation_bits: bits(&|o| o.rotation_bits),
-        rotation_falloff: bits(&|o| o.rotation_falloff),
+        // a falloff of lossless rotations is meaningless: none
+        rotation_falloff: bits(&|o| o.rotation_bits.and(o.rotation_falloff)),
         vector_bits: bits(&|o| o.vector_bits),
         vector_mode: if modes.windows(2).all(|w| w[0] == w[1]) {
             modes.first().copied().unwrap_or(ExpMode::Separate)
@@ -633,17 +640,18 @@ fn most_precise(all: &[meshopt::Options]) -> meshopt::Options {
 /// Compresses a file of several clips (the plain GLB [`crate::bundle::bundle`] joined, animation
 /// `k` being `clips[k]`) with `EXT_meshopt_compression`. The filters apply to the whole file, so
 /// the candidates are the settings each clip's own search chose (in every exponent mode), the
-/// most precise of them, and the result of [`meshopt_within`]'s filter search run on the joined
-/// file with every clip judging each candidate; the smallest candidate under which every clip,
-/// decoded, plays within its bound (less `guard`, under both runtime models, as
-/// [`meshopt_within`] accepts a file) wins. When none does, or a clip's
+/// most precise of them, and the result of [`meshopt_within`]'s filter search (`search`) run on
+/// the joined file with every clip judging each candidate; the smallest candidate under which
+/// every clip, decoded, plays within its bound (less `search.guard`, under both runtime models,
+/// as [`meshopt_within`] accepts a file) wins. When none does, or a clip's
 /// values must stay exact, every filter is off ([`lossless`]): the clips' values as joined, which
 /// their fits keep within their bounds. Returns the bytes and the settings used.
 pub fn meshopt_joined(
     plain: &[u8],
     clips: &[JoinedClip],
-    guard: f64,
+    search: &Search,
 ) -> Result<(Vec<u8>, meshopt::Options)> {
+    let guard = search.guard;
     let off = meshopt::Options {
         rotation_bits: None,
         vector_bits: None,
@@ -709,8 +717,7 @@ pub fn meshopt_joined(
     // candidate: each clip's settings are tuned to the edge of its own bound, and the filters'
     // shared exponents and the fits of the other clips can tip it over in the joined file.
     let mut tried = 0;
-    let search = Search::default();
-    if let Some(c) = best_for_fit(&contexts, &search, &root, bin, &mut tried)? {
+    if let Some(c) = best_for_fit(&contexts, search, &root, bin, &mut tried)? {
         if found.as_ref().is_none_or(|f| c.glb.len() < f.glb.len()) {
             found = Some(c);
         }
@@ -896,13 +903,13 @@ mod tests {
                 .collect::<Vec<_>>()
         };
         // under its own bound: its own choice, as small as its own file, within the bound
-        let (glb, used) = meshopt_joined(&plain, &[one(tol)], 0.02).unwrap();
+        let (glb, used) = meshopt_joined(&plain, &[one(tol)], &Search::default()).unwrap();
         assert_eq!(used, c.choice.options);
         assert_eq!(glb.len(), c.glb.len());
         let m = measure::measure_glb(&bvh, &glb, &conv, height, Path::new("x.glb"), &[]).unwrap();
         assert!(units(&m.sampler, height, conv.scale) <= tol);
         // under a bound no filter meets: every filter off, the fit's values exactly
-        let (glb, used) = meshopt_joined(&plain, &[one(1e-12)], 0.02).unwrap();
+        let (glb, used) = meshopt_joined(&plain, &[one(1e-12)], &Search::default()).unwrap();
         assert_eq!(
             (used.rotation_bits, used.vector_bits, used.time_bits),
             (None, None, None)

@@ -1071,7 +1071,8 @@ struct Joined<'a> {
 
 /// Compresses a joined file (`plain`, from [`bundle::bundle`] of `plain_clip`s) with
 /// `EXT_meshopt_compression` ([`crate::compress::meshopt_joined`]: the smallest of the clips' own
-/// filter settings under which every clip still plays within its bound, else every filter off).
+/// filter settings and the filter search run on the joined file under which every clip still
+/// plays within its bound, else every filter off).
 /// Returns the bytes and each clip's meshopt report for the joined file.
 #[cfg(feature = "meshopt")]
 fn compressed(plain: &[u8], clips: &[Joined]) -> Result<(Vec<u8>, Vec<MeshoptReport>)> {
@@ -1095,8 +1096,8 @@ fn compressed(plain: &[u8], clips: &[Joined]) -> Result<(Vec<u8>, Vec<MeshoptRep
                 }),
         })
         .collect();
-    let guard = crate::compress::Search::default().guard;
-    let (glb, used) = crate::compress::meshopt_joined(plain, &joined, guard)?;
+    let (glb, used) =
+        crate::compress::meshopt_joined(plain, &joined, &crate::compress::Search::default())?;
     let lossless =
         used.rotation_bits.is_none() && used.vector_bits.is_none() && used.time_bits.is_none();
     let reports = clips

@@ -234,7 +234,7 @@ pub fn max_error_unless_over<'r>(
 }
 
 /// The rig's node of each BVH joint ([`match_nodes`]); a joint without one is an error.
-fn node_of_each_joint(bvh: &Bvh, rig: &Rig) -> Result<Vec<usize>, String> {
+pub(crate) fn node_of_each_joint(bvh: &Bvh, rig: &Rig) -> Result<Vec<usize>, String> {
     let matched = match_nodes(bvh, rig);
     if let Some(j) = matched.iter().position(|m| m.is_none()) {
         return Err(format!(
@@ -255,7 +255,8 @@ fn runs_of_frames(frames: usize) -> Vec<std::ops::Range<usize>> {
 }
 
 /// Frames each thread plays at a time in [`for_each_point`] (two runs are held, each point with
-/// its distance: 32 bytes; as many frames as before the runs were played beside the hand-over).
+/// its distance: 32 bytes; as many frames as before the runs were played beside the hand-over)
+/// and in [`max_error_unless_over`] (one run held).
 const PLAYED_PER_THREAD: usize = 256;
 
 /// The points of frames `run` as played (`out[(frame - run.start) * n + k]` for `nodes[k]`,

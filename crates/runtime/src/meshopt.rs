@@ -174,9 +174,10 @@ pub struct Options {
     /// rotations losslessly (codec on their original bytes).
     pub rotation_bits: Option<u8>,
     /// Fewer QUATERNION bits where a rotation moves less: `Some(k)` gives the rotation output of a
-    /// node whose subtree reaches `2^(k + m)` times less far than the farthest-reaching rotated
-    /// node's `m` bits fewer than [`Options::rotation_bits`] (at least 4); `None` gives every
-    /// rotation the same bits. Reach is read from the nodes' rest translations.
+    /// node whose subtree reaches `2^(k + m)` times less far than the farthest-reaching node with
+    /// a rotation channel in any animation of the document `m` bits fewer than
+    /// [`Options::rotation_bits`] (at least 4); `None` gives every rotation the same bits. Reach
+    /// is read from the nodes' rest translations.
     pub rotation_falloff: Option<u8>,
     /// Mantissa bits (1..=24, sign included) of the EXPONENTIAL filter for translation and scale
     /// outputs; `None` stores them losslessly.
