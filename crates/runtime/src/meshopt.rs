@@ -54,6 +54,7 @@
 
 use std::os::raw::c_void;
 
+use bvh2gltf_core::tree;
 use gltf_json as json;
 use json::accessor::{ComponentType, GenericComponentType, Type};
 use json::validation::{Checked, USize64};
@@ -671,36 +672,25 @@ fn assign(roles: &mut [Role], index: usize, role: Role) -> Result<()> {
 /// longest chain of rest translations below it.
 fn rotation_bits_by_reach(root: &json::Root, bits: u8, k: u8) -> Vec<u8> {
     let n = root.nodes.len();
-    // reach per node, children before parents (depth-first, cycles cut)
-    let mut reach: Vec<Option<f64>> = vec![None; n];
-    let mut state = vec![0u8; n]; // 0 new, 1 open, 2 done
-    for start in 0..n {
-        let mut stack = vec![(start, false)];
-        while let Some((i, closing)) = stack.pop() {
-            if closing {
-                let mut r = 0.0f64;
-                for c in root.nodes[i].children.iter().flatten() {
-                    let c = c.value();
-                    if let Some(rc) = reach.get(c).copied().flatten() {
-                        let t = root.nodes[c].translation.unwrap_or([0.0; 3]);
-                        let len = t.iter().map(|v| (*v as f64) * (*v as f64)).sum::<f64>();
-                        r = r.max(rc + len.sqrt());
-                    }
-                }
-                reach[i] = Some(r);
-                state[i] = 2;
-                continue;
+    // each node's parent (the first that lists it), then reach from the leaves up; a hierarchy
+    // with a cycle or a link out of range gets the same bits everywhere
+    let mut parents: Vec<Option<usize>> = vec![None; n];
+    for (i, node) in root.nodes.iter().enumerate() {
+        for c in node.children.iter().flatten() {
+            if let Some(p @ None) = parents.get_mut(c.value()) {
+                *p = Some(i);
             }
-            if state[i] != 0 {
-                continue;
-            }
-            state[i] = 1;
-            stack.push((i, true));
-            for c in root.nodes[i].children.iter().flatten() {
-                if state.get(c.value()) == Some(&0) {
-                    stack.push((c.value(), false));
-                }
-            }
+        }
+    }
+    let Some(order) = tree::topological_order(&parents) else {
+        return vec![bits; root.accessors.len()];
+    };
+    let mut reach = vec![0.0f64; n];
+    for &c in order.iter().rev() {
+        if let Some(p) = parents[c] {
+            let t = root.nodes[c].translation.unwrap_or([0.0; 3]);
+            let len = t.iter().map(|v| (*v as f64) * (*v as f64)).sum::<f64>();
+            reach[p] = reach[p].max(reach[c] + len.sqrt());
         }
     }
     let mut of_output: Vec<Option<f64>> = vec![None; root.accessors.len()];
@@ -709,7 +699,7 @@ fn rotation_bits_by_reach(root: &json::Root, bits: u8, k: u8) -> Vec<u8> {
             if ch.target.path != Checked::Valid(json::animation::Property::Rotation) {
                 continue;
             }
-            let r = reach.get(ch.target.node.value()).copied().flatten();
+            let r = reach.get(ch.target.node.value()).copied();
             let s = anim.samplers.get(ch.sampler.value());
             if let (Some(r), Some(slot)) = (r, s.and_then(|s| of_output.get_mut(s.output.value())))
             {
