@@ -37,7 +37,7 @@ use crate::animation::key_time;
 use crate::bounded;
 use crate::error::{Error, Result};
 use crate::measure;
-use crate::playback::{locate, matrix_raw, slerp_raw};
+use crate::playback::{matrix_raw, slerp_raw};
 use crate::units::Conversion;
 use crate::write;
 
@@ -194,6 +194,8 @@ fn raw_max_error_of(
     let mut wmat = vec![DMat3::IDENTITY; n];
     let mut wpos = vec![DVec3::ZERO; n];
     let mut max = 0.0f64;
+    // (the run's frames come in order: each channel's key is found from the frame before's)
+    let mut cursors = vec![bvh2gltf_runtime::Cursor::default(); rig.channels.len()];
     let quat = |v: &[f32], k: usize| {
         DQuat::from_xyzw(
             v[4 * k] as f64,
@@ -210,12 +212,8 @@ fn raw_max_error_of(
             rot[k] = node.rest.rotation;
             pos[k] = node.rest.translation;
         }
-        for c in &rig.channels {
-            let (k, u) = if c.step {
-                bvh2gltf_runtime::sample::locate(&c.times, t, true)
-            } else {
-                locate(&c.times, t)
-            };
+        for (c, cursor) in rig.channels.iter().zip(&mut cursors) {
+            let (k, u) = cursor.locate(&c.times, t, c.step);
             match c.target {
                 Target::Rotation => {
                     let a = quat(&c.values, k);
