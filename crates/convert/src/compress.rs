@@ -61,6 +61,9 @@ pub struct Search {
     /// Falloffs tried for rotations ([`meshopt::Options::rotation_falloff`]; empty: the same
     /// bits for every joint).
     pub falloffs: Vec<u8>,
+    /// After the search, lower the bits of single rotation outputs wherever the points they
+    /// move still have room under the bound.
+    pub refine_rotations: bool,
     /// Share of the tolerance kept free for other decoders (three.js's WebAssembly decoder may
     /// differ from ours by one int16 step): a candidate must measure at most `T * (1 - guard)`.
     pub guard: f64,
@@ -80,13 +83,14 @@ impl Default for Search {
             ],
             time_bits: vec![12, 14, 16, 18, 20],
             falloffs: vec![0, 1, 2, 3],
+            refine_rotations: true,
             guard: 0.02,
         }
     }
 }
 
 /// The settings [`meshopt_within`] chose.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Choice {
     /// Share of the tolerance given to the key fit.
     pub share: f64,
@@ -106,7 +110,7 @@ impl std::fmt::Display for Choice {
         };
         write!(
             f,
-            "share {}{}, rotations {}{}, translations {} ({mode}), times {}",
+            "share {}{}, rotations {}{}{}, translations {} ({mode}), times {}",
             self.share,
             if self.dense { " (every frame)" } else { "" },
             bits(self.options.rotation_bits),
@@ -114,10 +118,24 @@ impl std::fmt::Display for Choice {
                 Some(k) => format!(" (one fewer per halving of reach beyond 2^{k})"),
                 None => String::new(),
             },
+            match refined(&self.options) {
+                0 => String::new(),
+                n => format!(" ({n} outputs fewer where their points have room)"),
+            },
             bits(self.options.vector_bits),
             bits(self.options.time_bits),
         )
     }
+}
+
+/// How many rotation outputs `options` give bits of their own
+/// ([`meshopt::Options::rotation_accessor_bits`]).
+pub fn refined(options: &meshopt::Options) -> usize {
+    options
+        .rotation_accessor_bits
+        .iter()
+        .filter(|b| (4..=16).contains(*b))
+        .count()
 }
 
 /// A compressed clip: the `EXT_meshopt_compression` GLB, its plain twin, and what was chosen.
@@ -172,28 +190,39 @@ fn codec_err(e: meshopt::Error) -> Error {
 /// the decoded (non-unit) quaternions without renormalizing, and the non-unit result used as it
 /// is in the node matrix ([`matrix_raw`]). Translations are interpolated linearly.
 fn raw_max_error(ctx: &Context, rig: &Rig, matched: &[usize]) -> f64 {
+    raw_point_errors(ctx, rig, matched)
+        .into_iter()
+        .fold(0.0, f64::max)
+}
+
+/// Each point's largest error (BVH units) as [`raw_max_error`] plays the rig, in the order of
+/// `matched` (the reference's points).
+fn raw_point_errors(ctx: &Context, rig: &Rig, matched: &[usize]) -> Vec<f64> {
     // runs of frames on all cores; the largest of their maxima (order-free, so deterministic)
     const RUN: usize = 64;
     let frames = ctx.reference.len();
     (0..frames.div_ceil(RUN))
         .into_par_iter()
         .map(|r| raw_max_error_of(ctx, rig, matched, r * RUN..((r + 1) * RUN).min(frames)))
-        .reduce(|| 0.0, f64::max)
+        .reduce(
+            || vec![0.0; matched.len()],
+            |a, b| a.iter().zip(&b).map(|(a, b)| a.max(*b)).collect(),
+        )
 }
 
-/// [`raw_max_error`] over the frames `run`.
+/// [`raw_point_errors`] over the frames `run`.
 fn raw_max_error_of(
     ctx: &Context,
     rig: &Rig,
     matched: &[usize],
     run: std::ops::Range<usize>,
-) -> f64 {
+) -> Vec<f64> {
     let n = rig.nodes.len();
     let mut rot = vec![DQuat::IDENTITY; n];
     let mut pos = vec![DVec3::ZERO; n];
     let mut wmat = vec![DMat3::IDENTITY; n];
     let mut wpos = vec![DVec3::ZERO; n];
-    let mut max = 0.0f64;
+    let mut max = vec![0.0f64; matched.len()];
     // (the run's frames come in order: each channel's key is found from the frame before's)
     let mut cursors = vec![bvh2gltf_runtime::Cursor::default(); rig.channels.len()];
     let quat = |v: &[f32], k: usize| {
@@ -241,11 +270,11 @@ fn raw_max_error_of(
                 None => (m, pos[k]),
             };
         }
-        for (&want, &m) in frame.iter().zip(matched) {
+        for ((&want, &m), max) in frame.iter().zip(matched).zip(&mut max) {
             let got = ctx.conv.point_back(wpos[m]);
             let e = (got - want).length();
             // NaN must not hide
-            max = if e.is_nan() {
+            *max = if e.is_nan() {
                 f64::INFINITY
             } else {
                 max.max(e)
@@ -292,6 +321,201 @@ impl Context<'_> {
     }
 }
 
+impl Context<'_> {
+    /// The node each of the reference's points is on in GLB bytes (decoded), and each point's largest error (output units) over the frames under either runtime model.
+    fn point_errors(&self, glb: &[u8]) -> Result<(Vec<usize>, Vec<f64>)> {
+        let path = Path::new("compressed.glb");
+        let rig = Rig::from_slice_clip(glb, path, self.clip)?;
+        let gltf_err = |message| Error::Gltf {
+            path: path.to_path_buf(),
+            message,
+        };
+        let spec = measure::max_error_per_point(self.bvh, &self.reference, &rig, self.conv)
+            .map_err(gltf_err)?;
+        let matched = measure::node_of_each_joint(self.bvh, &rig).map_err(gltf_err)?;
+        let raw = raw_point_errors(self, &rig, &matched);
+        // in output units as `errors` gives them
+        let out = |e: f64| {
+            let mut acc = measure::ErrorAccumulator::default();
+            acc.add(e, 0, 0);
+            units(
+                &acc.finish(self.height, self.conv.scale, &[]),
+                self.height,
+                self.conv.scale,
+            )
+        };
+        let worst = spec
+            .iter()
+            .zip(&raw)
+            .map(|(&s, &r)| out(s).max(r * self.conv.scale))
+            .collect();
+        Ok((matched, worst))
+    }
+}
+
+/// Lowers the QUATERNION bits of single rotation outputs below those of `best` (whose search
+/// gave every rotation the same bits, or fewer by reach) wherever every point the output moves
+/// stays within its clip's bound: a bound is one number for the whole skeleton, but only the
+/// joints on the worst point's chain have none to spare. Outputs whose moved points are
+/// disjoint (no node of one above or at a node of the other) are lowered together, one bit at
+/// a time, deepest joints first; their points' errors are then each output's own doing, so one
+/// measurement judges them all. An output whose points would go over keeps its bits. The result
+/// replaces `best` only when the whole file, measured as every candidate is, is accepted and
+/// smaller.
+fn refine_rotation_bits(
+    ctxs: &[Context],
+    root: &json::Root,
+    bin: &[u8],
+    best: &mut Candidate,
+    tried: &mut usize,
+) -> Result<()> {
+    let Some(top) = best.options.rotation_bits else {
+        return Ok(()); // lossless rotations
+    };
+    let mut bits = meshopt::rotation_bits(root, &best.options);
+    if bits.is_empty() {
+        bits = vec![top; root.accessors.len()];
+    }
+    let base = bits.clone();
+    // The rotation outputs: each accessor with the nodes it turns and the clips it plays in.
+    struct Output {
+        accessor: usize,
+        nodes: Vec<usize>,
+        clips: Vec<usize>,
+    }
+    let mut outputs: Vec<Output> = Vec::new();
+    for (clip, anim) in root.animations.iter().enumerate() {
+        for ch in &anim.channels {
+            if ch.target.path
+                != json::validation::Checked::Valid(json::animation::Property::Rotation)
+            {
+                continue;
+            }
+            let Some(s) = anim.samplers.get(ch.sampler.value()) else {
+                continue;
+            };
+            let (accessor, node) = (s.output.value(), ch.target.node.value());
+            if accessor >= bits.len() {
+                continue;
+            }
+            let i = match outputs.iter().position(|o| o.accessor == accessor) {
+                Some(i) => i,
+                None => {
+                    outputs.push(Output {
+                        accessor,
+                        nodes: Vec::new(),
+                        clips: Vec::new(),
+                    });
+                    outputs.len() - 1
+                }
+            };
+            let o = &mut outputs[i];
+            if !o.nodes.contains(&node) {
+                o.nodes.push(node);
+            }
+            if !o.clips.contains(&clip) {
+                o.clips.push(clip);
+            }
+        }
+    }
+    // The hierarchy as the runtime reads it.
+    let rig = Rig::from_slice_clip(&best.glb, Path::new("compressed.glb"), 0)?;
+    let parent = |k: usize| rig.nodes.get(k).and_then(|n| n.parent);
+    // (the loader rejects cycles; the walks are bounded by the node count anyway)
+    let up = |k: usize| std::iter::successors(Some(k), |&p| parent(p)).take(rig.nodes.len() + 1);
+    let above_or_at = |a: usize, k: usize| up(k).any(|x| x == a);
+    let depth = |k: usize| up(k).count();
+    let disjoint = |a: &Output, b: &Output| {
+        a.nodes.iter().all(|&x| {
+            b.nodes
+                .iter()
+                .all(|&y| !above_or_at(x, y) && !above_or_at(y, x))
+        })
+    };
+    // deepest first (ties in accessor order)
+    let mut order: Vec<usize> = (0..outputs.len()).collect();
+    order.sort_by_key(|&i| {
+        let d = outputs[i]
+            .nodes
+            .iter()
+            .map(|&k| depth(k))
+            .max()
+            .unwrap_or(0);
+        (std::cmp::Reverse(d), outputs[i].accessor)
+    });
+    let mut settled = vec![false; outputs.len()];
+    let mut lowered = false;
+    loop {
+        let mut set: Vec<usize> = Vec::new();
+        for &i in &order {
+            if !settled[i]
+                && bits[outputs[i].accessor] > 4
+                && set.iter().all(|&j| disjoint(&outputs[i], &outputs[j]))
+            {
+                set.push(i);
+            }
+        }
+        if set.is_empty() {
+            break;
+        }
+        let mut trial = bits.clone();
+        for &i in &set {
+            trial[outputs[i].accessor] -= 1;
+        }
+        let options = meshopt::Options {
+            rotation_accessor_bits: trial,
+            ..best.options.clone()
+        };
+        let glb = encode(root, bin, &options)?;
+        *tried += 1;
+        let mut over = vec![false; set.len()];
+        for ctx in ctxs {
+            let (matched, worst) = ctx.point_errors(&glb)?;
+            for (&node, &err) in matched.iter().zip(&worst) {
+                if err <= ctx.limit {
+                    continue;
+                }
+                // every output of this clip turning a node above this point's
+                for (o, &i) in over.iter_mut().zip(&set) {
+                    let out = &outputs[i];
+                    if out.clips.contains(&ctx.clip)
+                        && out.nodes.iter().any(|&k| k != node && above_or_at(k, node))
+                    {
+                        *o = true;
+                    }
+                }
+            }
+        }
+        for (&o, &i) in over.iter().zip(&set) {
+            if o {
+                settled[i] = true;
+            } else {
+                bits[outputs[i].accessor] -= 1;
+                lowered = true;
+            }
+        }
+    }
+    if !lowered {
+        return Ok(());
+    }
+    // (only the lowered outputs listed: the rest keep what the search gave them)
+    let options = meshopt::Options {
+        rotation_accessor_bits: bits
+            .iter()
+            .zip(&base)
+            .map(|(&b, &was)| if b < was { b } else { 0 })
+            .collect(),
+        ..best.options.clone()
+    };
+    *tried += 1;
+    if let Some(c) = accept(ctxs, encode(root, bin, &options)?, &options)? {
+        if c.glb.len() < best.glb.len() {
+            *best = c;
+        }
+    }
+    Ok(())
+}
+
 /// The plain document encoded with `options`.
 fn encode(root: &json::Root, bin: &[u8], options: &meshopt::Options) -> Result<Vec<u8>> {
     let mut root = root.clone();
@@ -314,7 +538,7 @@ fn accept(ctxs: &[Context], glb: Vec<u8>, options: &meshopt::Options) -> Result<
     }
     Ok(Some(Candidate {
         glb,
-        options: *options,
+        options: options.clone(),
         normalized,
         raw,
     }))
@@ -347,11 +571,12 @@ fn best_for_fit(
     let start = meshopt::Options {
         rotation_bits: Some(16),
         rotation_falloff: None,
+        rotation_accessor_bits: Vec::new(),
         vector_bits: None,
         vector_mode: ExpMode::SharedVector,
         time_bits: None,
     };
-    let mut best = match eval(start, tried)? {
+    let mut best = match eval(start.clone(), tried)? {
         Some(c) => c,
         None => match eval(
             meshopt::Options {
@@ -373,20 +598,20 @@ fn best_for_fit(
                 .filter(|b| (4..=16).contains(b))
                 .map(|b| meshopt::Options {
                     rotation_bits: Some(b),
-                    ..o
+                    ..o.clone()
                 })
                 .collect();
             v.push(meshopt::Options {
                 rotation_bits: None,
                 rotation_falloff: None, // nothing to fall off from
-                ..o
+                ..o.clone()
             });
             v
         }),
         Box::new(|o| {
             let mut v = vec![meshopt::Options {
                 rotation_falloff: None,
-                ..o
+                ..o.clone()
             }];
             // a falloff frees bits below the farthest-reaching joints, which may then afford
             // more themselves
@@ -396,7 +621,7 @@ fn best_for_fit(
                         v.push(meshopt::Options {
                             rotation_bits: Some(b),
                             rotation_falloff: Some(k),
-                            ..o
+                            ..o.clone()
                         });
                     }
                 }
@@ -406,14 +631,14 @@ fn best_for_fit(
         Box::new(|o| {
             let mut v = vec![meshopt::Options {
                 vector_bits: None,
-                ..o
+                ..o.clone()
             }];
             for &mode in &search.vector_modes {
                 for &b in search.vector_bits.iter().filter(|b| (1..=24).contains(*b)) {
                     v.push(meshopt::Options {
                         vector_bits: Some(b),
                         vector_mode: mode,
-                        ..o
+                        ..o.clone()
                     });
                 }
             }
@@ -422,12 +647,12 @@ fn best_for_fit(
         Box::new(|o| {
             let mut v = vec![meshopt::Options {
                 time_bits: None,
-                ..o
+                ..o.clone()
             }];
             for &b in search.time_bits.iter().filter(|b| (1..=24).contains(*b)) {
                 v.push(meshopt::Options {
                     time_bits: Some(b),
-                    ..o
+                    ..o.clone()
                 });
             }
             v
@@ -453,15 +678,17 @@ fn search_axes(
     for _round in 0..3 {
         let before = best.glb.len();
         for axis in axes {
-            let from = best.options;
-            let cands: Vec<meshopt::Options> =
-                axis(from).into_iter().filter(|c| *c != from).collect();
+            let from = best.options.clone();
+            let cands: Vec<meshopt::Options> = axis(from.clone())
+                .into_iter()
+                .filter(|c| *c != from)
+                .collect();
             // Encoding is cheap, measuring is not: encode every candidate, then measure only
             // those smaller than the best so far, smallest first (ties in axis order), until
             // one fits. That is the candidate a full measurement of all would choose.
             let mut sized = cands
                 .par_iter()
-                .map(|o| encode(root, bin, o).map(|glb| (glb, *o)))
+                .map(|o| encode(root, bin, o).map(|glb| (glb, o.clone())))
                 .collect::<Result<Vec<_>>>()?
                 .into_iter()
                 .enumerate()
@@ -561,11 +788,25 @@ pub fn meshopt_within(
             }
         }
     }
-    let Some((c, (share, dense), fit, plain_bytes)) = best else {
+    let Some((mut c, (share, dense), fit, plain_bytes)) = best else {
         return Err(Error::Compress(format!(
             "no key fit and meshopt setting plays back within {tolerance:.4e} (output units)"
         )));
     };
+    // The winner's rotations, joint by joint where the skeleton has room.
+    if search.refine_rotations {
+        let plain = write::glb_bytes(&write::encode(&fit.model, None)?)?;
+        let (json_bytes, bin) = meshopt::read_glb(&plain).map_err(codec_err)?;
+        let root = json::Root::from_slice(json_bytes)
+            .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
+        refine_rotation_bits(
+            std::slice::from_ref(&ctx),
+            &root,
+            bin.unwrap_or(&[]),
+            &mut c,
+            &mut tried,
+        )?;
+    }
     // The final check, on the returned bytes, by the converter's own measurement.
     let report =
         crate::measure::measure_glb(bvh, &c.glb, conversion, height, Path::new("out.glb"), &[])?;
@@ -625,6 +866,8 @@ fn most_precise(all: &[meshopt::Options]) -> meshopt::Options {
         rotation_bits: bits(&|o| o.rotation_bits),
         // a falloff of lossless rotations is meaningless: none
         rotation_falloff: bits(&|o| o.rotation_bits.and(o.rotation_falloff)),
+        // (per-accessor bits belong to one file's accessors)
+        rotation_accessor_bits: Vec::new(),
         vector_bits: bits(&|o| o.vector_bits),
         vector_mode: if modes.windows(2).all(|w| w[0] == w[1]) {
             modes.first().copied().unwrap_or(ExpMode::Separate)
@@ -656,7 +899,7 @@ pub fn meshopt_joined(
         time_bits: None,
         ..meshopt::Options::default()
     };
-    let chosen: Option<Vec<meshopt::Options>> = clips.iter().map(|c| c.chosen).collect();
+    let chosen: Option<Vec<meshopt::Options>> = clips.iter().map(|c| c.chosen.clone()).collect();
     let Some(chosen) = chosen.filter(|c| !c.is_empty()) else {
         return Ok((lossless(plain)?, off));
     };
@@ -668,9 +911,9 @@ pub fn meshopt_joined(
         ExpMode::Separate,
     ];
     let each = chosen.iter().flat_map(|o| {
-        std::iter::once(*o).chain(modes.iter().map(|&m| meshopt::Options {
+        std::iter::once(o.clone()).chain(modes.iter().map(|&m| meshopt::Options {
             vector_mode: m,
-            ..*o
+            ..o.clone()
         }))
     });
     for o in each.chain([most_precise(&chosen)]) {
@@ -719,6 +962,9 @@ pub fn meshopt_joined(
         if found.as_ref().is_none_or(|f| c.glb.len() < f.glb.len()) {
             found = Some(c);
         }
+    }
+    if let Some(c) = found.as_mut().filter(|_| search.refine_rotations) {
+        refine_rotation_bits(&contexts, &root, bin, c, &mut tried)?;
     }
     match found {
         Some(c) => Ok((c.glb, c.options)),
@@ -853,6 +1099,7 @@ mod tests {
         let a = meshopt::Options {
             rotation_bits: Some(8),
             rotation_falloff: Some(0),
+            rotation_accessor_bits: Vec::new(),
             vector_bits: Some(12),
             vector_mode: ExpMode::SharedVector,
             time_bits: None,
@@ -860,11 +1107,12 @@ mod tests {
         let b = meshopt::Options {
             rotation_bits: Some(11),
             rotation_falloff: Some(2),
+            rotation_accessor_bits: Vec::new(),
             vector_bits: Some(10),
             vector_mode: ExpMode::Separate,
             time_bits: Some(14),
         };
-        let m = most_precise(&[a, b]);
+        let m = most_precise(&[a.clone(), b.clone()]);
         assert_eq!(
             (m.rotation_bits, m.vector_bits, m.vector_mode, m.time_bits),
             (Some(11), Some(12), ExpMode::Separate, None)
@@ -876,8 +1124,8 @@ mod tests {
             ..a
         };
         // none drops none
-        assert_eq!(most_precise(&[uniform, b]).rotation_falloff, None);
-        assert_eq!(most_precise(&[b, b]), b);
+        assert_eq!(most_precise(&[uniform, b.clone()]).rotation_falloff, None);
+        assert_eq!(most_precise(&[b.clone(), b.clone()]), b);
     }
 
     #[test]
@@ -891,7 +1139,7 @@ mod tests {
             conversion: &conv,
             height,
             tolerance: Some(tolerance),
-            chosen: Some(c.choice.options),
+            chosen: Some(c.choice.options.clone()),
         };
         let channels = |glb: &[u8]| {
             let rig = Rig::from_slice(glb, Path::new("x.glb")).unwrap();
@@ -1028,6 +1276,65 @@ mod tests {
                 assert_eq!(doc["extensionsRequired"][0], meshopt::EXT);
             }
         }
+    }
+
+    #[test]
+    fn rotations_lowered_one_by_one_stay_within_the_bound_and_shrink_the_file() {
+        let bvh = clip();
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        let height = skeleton::height(&bvh);
+        let mut lowered_somewhere = false;
+        for share in [0.001, 0.0003] {
+            let tol = share * height * conv.scale;
+            let plain = Search {
+                refine_rotations: false,
+                ..Search::default()
+            };
+            let a = meshopt_within(&bvh, &conv, height, "t", tol, &plain).unwrap();
+            let b = meshopt_within(&bvh, &conv, height, "t", tol, &Search::default()).unwrap();
+            assert!(
+                b.glb.len() <= a.glb.len(),
+                "{} > {}",
+                b.glb.len(),
+                a.glb.len()
+            );
+            let (json_bytes, _) = meshopt::read_glb(&a.glb).unwrap();
+            let root = json::Root::from_slice(json_bytes).unwrap();
+            if refined(&b.choice.options) > 0 {
+                lowered_somewhere = true;
+                assert!(b.glb.len() < a.glb.len());
+                assert_eq!(refined(&a.choice.options), 0);
+                // each listed output has fewer bits than the search's setting gives it
+                let base = meshopt::rotation_bits(
+                    &root,
+                    &meshopt::Options {
+                        rotation_accessor_bits: Vec::new(),
+                        ..b.choice.options.clone()
+                    },
+                );
+                let top = b.choice.options.rotation_bits.unwrap();
+                for (k, &bits) in b.choice.options.rotation_accessor_bits.iter().enumerate() {
+                    if bits != 0 {
+                        assert!(bits < base.get(k).copied().unwrap_or(top), "accessor {k}");
+                    }
+                }
+            }
+            // the file as written, measured from its bytes, under both models
+            for bytes in [&b.glb, &b.twin] {
+                let e = crate::measure::measure_glb(
+                    &bvh,
+                    bytes,
+                    &conv,
+                    height,
+                    Path::new("t.glb"),
+                    &[],
+                )
+                .unwrap();
+                assert!(units(&e.sampler, height, conv.scale) <= tol);
+            }
+            assert!(b.max_err_raw <= tol);
+        }
+        assert!(lowered_somewhere, "no rotation was lowered on the clip");
     }
 
     #[test]

@@ -128,6 +128,9 @@ pub struct MeshoptReport {
     /// Rotations whose joint reaches `2^(k + m)` times less far than the farthest-reaching
     /// one get `m` bits fewer (at least 4); null: every rotation has `rotation_bits`.
     pub rotation_falloff: Option<u8>,
+    /// Rotations given fewer bits than `rotation_bits` and `rotation_falloff` give them, one by
+    /// one, where the points they move had room under the bound (0: none).
+    pub rotation_refined: usize,
     /// Mantissa bits of the EXPONENTIAL filter for translations (null: lossless).
     pub translation_bits: Option<u8>,
     /// Mantissa bits of the EXPONENTIAL filter for key times (null: lossless).
@@ -549,6 +552,7 @@ fn encode_meshopt(
             dense: false,
             rotation_bits: None,
             rotation_falloff: None,
+            rotation_refined: 0,
             translation_bits: None,
             time_bits: None,
             uncompressed_bytes: plain.len() as u64,
@@ -576,6 +580,7 @@ fn encode_meshopt(
         dense: out.choice.dense,
         rotation_bits: out.choice.options.rotation_bits,
         rotation_falloff: out.choice.options.rotation_falloff,
+        rotation_refined: crate::compress::refined(&out.choice.options),
         translation_bits: out.choice.options.vector_bits,
         time_bits: out.choice.options.time_bits,
         uncompressed_bytes: out.twin.len() as u64,
@@ -1108,6 +1113,7 @@ fn compressed(plain: &[u8], clips: &[Joined]) -> Result<(Vec<u8>, Vec<MeshoptRep
             dense: c.meshopt.is_some_and(|m| m.dense),
             rotation_bits: used.rotation_bits,
             rotation_falloff: used.rotation_falloff,
+            rotation_refined: crate::compress::refined(&used),
             translation_bits: used.vector_bits,
             time_bits: used.time_bits,
             uncompressed_bytes: plain.len() as u64,

@@ -233,6 +233,29 @@ pub fn max_error_unless_over<'r>(
     Ok(Some(max))
 }
 
+/// Each point's largest distance (BVH units; NaN counts as infinite) over every BVH frame time
+/// between `rig` played without IK and `reference`, in the order of the reference's points
+/// (every BVH joint, End Sites included): which parts of a skeleton have room left under a bound.
+pub fn max_error_per_point<'r>(
+    bvh: &Bvh,
+    reference: impl Into<Reference<'r>>,
+    rig: &Rig,
+    conv: &Conversion,
+) -> Result<Vec<f64>, String> {
+    let reference = reference.into();
+    let nodes = node_of_each_joint(bvh, rig)?;
+    let mut points = Vec::new();
+    let mut max = vec![0.0f64; nodes.len()];
+    for run in runs_of_frames(reference.frames()) {
+        play_run(bvh, reference, rig, conv, false, &nodes, run, &mut points);
+        for (k, &(_, err)) in points.iter().enumerate() {
+            let m = &mut max[k % nodes.len()];
+            *m = m.max(if err.is_nan() { f64::INFINITY } else { err });
+        }
+    }
+    Ok(max)
+}
+
 /// The rig's node of each BVH joint ([`match_nodes`]); a joint without one is an error.
 pub(crate) fn node_of_each_joint(bvh: &Bvh, rig: &Rig) -> Result<Vec<usize>, String> {
     let matched = match_nodes(bvh, rig);

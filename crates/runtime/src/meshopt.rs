@@ -11,7 +11,8 @@
 //! * rotation outputs (LINEAR/STEP): the QUATERNION filter with [`Options::rotation_bits`] bits
 //!   per component, so the accessor becomes `SHORT` normalized `VEC4` (8 bytes per key); with
 //!   [`Options::rotation_falloff`], fewer bits for nodes whose subtree reaches less far (the
-//!   filter stores each quaternion's scale with it, so one view can mix bit depths);
+//!   filter stores each quaternion's scale with it, so one view can mix bit depths), and with
+//!   [`Options::rotation_accessor_bits`], bits chosen per accessor;
 //! * translation and scale outputs: the EXPONENTIAL filter with a shared exponent per vector and
 //!   [`Options::vector_bits`] mantissa bits (accessor stays `FLOAT VEC3`);
 //! * key times: no filter (lossless), or EXPONENTIAL when [`Options::time_bits`] is set;
@@ -169,7 +170,7 @@ pub enum ExpMode {
 
 /// Encoder settings. [`Options::default`] is gltfpack `-cc`'s: 12-bit quaternions, 16-bit
 /// translation and scale mantissas with a shared exponent per vector, lossless key times.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Options {
     /// Bits per component (4..=16) of the QUATERNION filter for rotation outputs; `None` stores
     /// rotations losslessly (codec on their original bytes).
@@ -180,6 +181,10 @@ pub struct Options {
     /// [`Options::rotation_bits`] (at least 4); `None` gives every rotation the same bits. Reach
     /// is read from the nodes' rest translations.
     pub rotation_falloff: Option<u8>,
+    /// QUATERNION bits per accessor (by accessor index), overriding [`Options::rotation_bits`]
+    /// and [`Options::rotation_falloff`] where an entry is in 4..=16; other entries and
+    /// accessors past the end use them. Ignored when `rotation_bits` is `None`.
+    pub rotation_accessor_bits: Vec<u8>,
     /// Mantissa bits (1..=24, sign included) of the EXPONENTIAL filter for translation and scale
     /// outputs; `None` stores them losslessly.
     pub vector_bits: Option<u8>,
@@ -196,6 +201,7 @@ impl Default for Options {
         Options {
             rotation_bits: Some(12),
             rotation_falloff: None,
+            rotation_accessor_bits: Vec::new(),
             vector_bits: Some(16),
             vector_mode: ExpMode::SharedVector,
             time_bits: None,
@@ -666,6 +672,32 @@ fn assign(roles: &mut [Role], index: usize, role: Role) -> Result<()> {
     Ok(())
 }
 
+/// The QUATERNION bits `options` give each accessor of `root` (by index; what a rotation output
+/// gets), or an empty list when every rotation gets [`Options::rotation_bits`] (and when that is
+/// `None`: lossless).
+pub fn rotation_bits(root: &json::Root, options: &Options) -> Vec<u8> {
+    let Some(bits) = options.rotation_bits else {
+        return Vec::new();
+    };
+    let overrides = options
+        .rotation_accessor_bits
+        .iter()
+        .any(|b| (4..=16).contains(b));
+    if options.rotation_falloff.is_none() && !overrides {
+        return Vec::new();
+    }
+    let mut per = match options.rotation_falloff {
+        Some(k) => rotation_bits_by_reach(root, bits, k),
+        None => vec![bits; root.accessors.len()],
+    };
+    for (p, &b) in per.iter_mut().zip(&options.rotation_accessor_bits) {
+        if (4..=16).contains(&b) {
+            *p = b;
+        }
+    }
+    per
+}
+
 /// QUATERNION bits per accessor for [`Options::rotation_falloff`] `k`: `bits` for the rotation
 /// outputs of the farthest-reaching nodes (and for accessors no rotation channel uses), one bit
 /// fewer for each further halving of the reach beyond `2^k`, at least 4. A node's reach is the
@@ -966,20 +998,19 @@ pub fn encode(root: &mut json::Root, bin: &[u8], options: &Options) -> Result<En
                 },
             ) => {
                 let q = group_floats(g, &root.accessors, first)?;
-                let enc = match options.rotation_falloff {
-                    None => encode_quat(&q, *bits, first)?,
-                    Some(k) => {
-                        let per = rotation_bits_by_reach(root, *bits, k);
-                        let mut enc = Vec::with_capacity(q.len() * 2);
-                        let mut at = 0usize;
-                        for &a in &g.accessors {
-                            let n = root.accessors[a].count.0 as usize * 4;
-                            let b = per.get(a).copied().unwrap_or(*bits);
-                            enc.extend(encode_quat(&q[at..at + n], b, a)?);
-                            at += n;
-                        }
-                        enc
+                let per = rotation_bits(root, options);
+                let enc = if per.is_empty() {
+                    encode_quat(&q, *bits, first)?
+                } else {
+                    let mut enc = Vec::with_capacity(q.len() * 2);
+                    let mut at = 0usize;
+                    for &a in &g.accessors {
+                        let n = root.accessors[a].count.0 as usize * 4;
+                        let b = per.get(a).copied().unwrap_or(*bits);
+                        enc.extend(encode_quat(&q[at..at + n], b, a)?);
+                        at += n;
                     }
+                    enc
                 };
                 if let Some(c) =
                     compress_choice(gi, &enc, 8, Filter::Quaternion, Some(ComponentType::I16))?
@@ -1560,6 +1591,7 @@ mod tests {
         Options {
             rotation_bits: None,
             rotation_falloff: None,
+            rotation_accessor_bits: Vec::new(),
             vector_bits: None,
             vector_mode: ExpMode::SharedVector,
             time_bits: None,
@@ -1655,47 +1687,65 @@ mod tests {
             time_bits: None,
             ..Options::default()
         };
-        let mut root = orig.clone();
-        let enc = encode(&mut root, &bin, &options).unwrap();
-        let glb = write_glb(&root, &enc.bin).unwrap();
-        let (json_bytes, chunk) = read_glb(&glb).unwrap();
-        let stored = json::Root::from_slice(json_bytes).unwrap();
-        let view_of = |name: &str| {
+        // each rotation track's stored scale (the fourth short, low two bits: the dropped
+        // component), once per key, under `options`
+        let scales = |options: &Options| -> Vec<(usize, Vec<i16>)> {
+            let mut root = orig.clone();
+            let enc = encode(&mut root, &bin, options).unwrap();
+            let glb = write_glb(&root, &enc.bin).unwrap();
+            let (json_bytes, chunk) = read_glb(&glb).unwrap();
+            let stored = json::Root::from_slice(json_bytes).unwrap();
             let v = enc
                 .views
                 .iter()
-                .position(|v| v.name.as_deref() == Some(name));
-            raw_stream(&stored, chunk.unwrap(), v.unwrap())
+                .position(|v| v.name.as_deref() == Some("rotations"));
+            let rot = raw_stream(&stored, chunk.unwrap(), v.unwrap());
+            want_rot
+                .iter()
+                .map(|&(tr, _)| {
+                    let a = &stored.accessors[orig.animations[0].samplers[tr].output.value()];
+                    let at = a.byte_offset.unwrap().0 as usize;
+                    let s = rot[at..at + a.count.0 as usize * 8]
+                        .chunks_exact(8)
+                        .map(|q| i16::from_le_bytes([q[6], q[7]]) | 3)
+                        .collect();
+                    (tr, s)
+                })
+                .collect()
         };
-        let rot = view_of("rotations");
-        let output = |tr: usize| orig.animations[0].samplers[tr].output.value();
-        for (tr, bits) in want_rot {
-            let a = &stored.accessors[output(tr)];
-            let at = a.byte_offset.unwrap().0 as usize;
-            let scale = (1i16 << (bits - 1)) - 1;
-            for q in rot[at..at + a.count.0 as usize * 8].chunks_exact(8) {
-                // the fourth short holds the scale (low two bits: the dropped component)
-                assert_eq!(i16::from_le_bytes([q[6], q[7]]) | 3, scale, "track {tr}");
-            }
+        let scale = |bits: u8| (1i16 << (bits - 1)) - 1;
+        for ((tr, s), (_, bits)) in scales(&options).into_iter().zip(want_rot) {
+            assert!(s.iter().all(|&s| s == scale(bits)), "track {tr}");
         }
         // Without the falloff, every rotation has the full bits.
         let uniform = Options {
             rotation_falloff: None,
-            ..options
+            ..options.clone()
         };
-        let mut root = orig.clone();
-        let enc = encode(&mut root, &bin, &uniform).unwrap();
-        let glb = write_glb(&root, &enc.bin).unwrap();
-        let (json_bytes, chunk) = read_glb(&glb).unwrap();
-        let stored = json::Root::from_slice(json_bytes).unwrap();
-        let v = enc
-            .views
-            .iter()
-            .position(|v| v.name.as_deref() == Some("rotations"));
-        let rot = raw_stream(&stored, chunk.unwrap(), v.unwrap());
-        assert!(rot
-            .chunks_exact(8)
-            .all(|q| i16::from_le_bytes([q[6], q[7]]) | 3 == 2047));
+        for (tr, s) in scales(&uniform) {
+            assert!(s.iter().all(|&s| s == scale(12)), "track {tr}");
+        }
+        // Bits given per accessor override both, where given.
+        let output = |tr: usize| orig.animations[0].samplers[tr].output.value();
+        let mut per = vec![0u8; output(4) + 1];
+        per[output(1)] = 6;
+        per[output(4)] = 10;
+        for base in [options.clone(), uniform] {
+            let want = |tr: usize, bits: u8| match tr {
+                1 => 6,
+                4 => 10,
+                _ => bits,
+            };
+            let falloff = base.rotation_falloff.is_some();
+            let over = Options {
+                rotation_accessor_bits: per.clone(),
+                ..base
+            };
+            for ((tr, s), (_, bits)) in scales(&over).into_iter().zip(want_rot) {
+                let bits = want(tr, if falloff { bits } else { 12 });
+                assert!(s.iter().all(|&s| s == scale(bits)), "track {tr}");
+            }
+        }
     }
 
     #[test]
