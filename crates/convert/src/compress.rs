@@ -11,7 +11,9 @@
 //! reach less far, [`meshopt::Options::rotation_falloff`]; vector bits and exponent mode; time
 //! bits; repeated while something improves): a parent's rotation
 //! error moves everything below it, a finger's moves only the finger, so bits spent evenly on
-//! both are wasted on the finger. A candidate is accepted only when the file
+//! both are wasted on the finger. The winner's rotation outputs then get fewer bits still, output
+//! by output, where the points below their joints have room under the bound
+//! ([`meshopt::Options::rotation_accessor_bits`]). A candidate is accepted only when the file
 //! *as decoded* (by the runtime's meshopt decoder, then [`Rig`]) plays within `T * (1 - guard)`
 //! under both runtime models of [`crate::playback`]: the spec sampler (what
 //! [`measure_glb`](crate::measure::measure_glb) measures) and three.js (raw slerp, non-unit
@@ -353,12 +355,12 @@ impl Context<'_> {
     }
 }
 
-/// Lowers the QUATERNION bits of single rotation outputs below those of `best` (whose search
-/// gave every rotation the same bits, or fewer by reach) wherever every point the output moves
-/// stays within its clip's bound: a bound is one number for the whole skeleton, but only the
-/// joints on the worst point's chain have none to spare. Outputs whose moved points are
-/// disjoint (no node of one above or at a node of the other) are lowered together, one bit at
-/// a time, deepest joints first; their points' errors are then each output's own doing, so one
+/// Lowers the QUATERNION bits of single rotation outputs below those of `best` wherever every
+/// point the output moves (the points strictly below its joint) stays within its clip's bound: a
+/// bound is one number for the whole skeleton, but only the joints on the worst point's chain
+/// have none to spare. Outputs of one clip whose joints are not above or at one another (and
+/// outputs of different clips) are lowered together, one bit per trial, deepest joints first: no
+/// point is moved by two of them, so the change of a point's error is one output's doing and one
 /// measurement judges them all. An output whose points would go over keeps its bits. The result
 /// replaces `best` only when the whole file, measured as every candidate is, is accepted and
 /// smaller.
@@ -372,11 +374,20 @@ fn refine_rotation_bits(
     let Some(top) = best.options.rotation_bits else {
         return Ok(()); // lossless rotations
     };
-    let mut bits = meshopt::rotation_bits(root, &best.options);
-    if bits.is_empty() {
-        bits = vec![top; root.accessors.len()];
-    }
-    let base = bits.clone();
+    let of = |options: &meshopt::Options| {
+        let bits = meshopt::rotation_bits(root, options);
+        if bits.is_empty() {
+            vec![top; root.accessors.len()]
+        } else {
+            bits
+        }
+    };
+    let mut bits = of(&best.options);
+    // what the search's setting gives each output without bits of its own
+    let plain = of(&meshopt::Options {
+        rotation_accessor_bits: Vec::new(),
+        ..best.options.clone()
+    });
     // The rotation outputs: each accessor with the nodes it turns and the clips it plays in.
     struct Output {
         accessor: usize,
@@ -425,12 +436,14 @@ fn refine_rotation_bits(
     let up = |k: usize| std::iter::successors(Some(k), |&p| parent(p)).take(rig.nodes.len() + 1);
     let above_or_at = |a: usize, k: usize| up(k).any(|x| x == a);
     let depth = |k: usize| up(k).count();
+    // (outputs of different clips never play together)
     let disjoint = |a: &Output, b: &Output| {
-        a.nodes.iter().all(|&x| {
-            b.nodes
-                .iter()
-                .all(|&y| !above_or_at(x, y) && !above_or_at(y, x))
-        })
+        !a.clips.iter().any(|c| b.clips.contains(c))
+            || a.nodes.iter().all(|&x| {
+                b.nodes
+                    .iter()
+                    .all(|&y| !above_or_at(x, y) && !above_or_at(y, x))
+            })
     };
     // deepest first (ties in accessor order)
     let mut order: Vec<usize> = (0..outputs.len()).collect();
@@ -469,22 +482,34 @@ fn refine_rotation_bits(
         let glb = encode(root, bin, &options)?;
         *tried += 1;
         let mut over = vec![false; set.len()];
+        let mut unexplained = false;
         for ctx in ctxs {
+            if !set.iter().any(|&i| outputs[i].clips.contains(&ctx.clip)) {
+                continue; // plays as the search's best did
+            }
             let (matched, worst) = ctx.point_errors(&glb)?;
             for (&node, &err) in matched.iter().zip(&worst) {
                 if err <= ctx.limit {
                     continue;
                 }
                 // every output of this clip turning a node above this point's
+                let mut found = false;
                 for (o, &i) in over.iter_mut().zip(&set) {
                     let out = &outputs[i];
                     if out.clips.contains(&ctx.clip)
                         && out.nodes.iter().any(|&k| k != node && above_or_at(k, node))
                     {
                         *o = true;
+                        found = true;
                     }
                 }
+                // (a point no lowered output moves went over: the views' storage changed as
+                // a whole, which this step does not model; stop here)
+                unexplained |= !found;
             }
+        }
+        if unexplained {
+            break;
         }
         for (&o, &i) in over.iter().zip(&set) {
             if o {
@@ -498,12 +523,12 @@ fn refine_rotation_bits(
     if !lowered {
         return Ok(());
     }
-    // (only the lowered outputs listed: the rest keep what the search gave them)
+    // (only the outputs whose bits differ from the setting's listed)
     let options = meshopt::Options {
         rotation_accessor_bits: bits
             .iter()
-            .zip(&base)
-            .map(|(&b, &was)| if b < was { b } else { 0 })
+            .zip(&plain)
+            .map(|(&b, &p)| if b != p { b } else { 0 })
             .collect(),
         ..best.options.clone()
     };
@@ -884,7 +909,8 @@ fn most_precise(all: &[meshopt::Options]) -> meshopt::Options {
 /// most precise of them, and the result of [`meshopt_within`]'s filter search (`search`) run on
 /// the joined file with every clip judging each candidate; the smallest candidate under which
 /// every clip, decoded, plays within its bound (less `search.guard`, under both runtime models,
-/// as [`meshopt_within`] accepts a file) wins. When none does, or a clip's
+/// as [`meshopt_within`] accepts a file) wins, its rotation outputs then lowered one by one
+/// where the clips leave room, as [`meshopt_within`] does. When none does, or a clip's
 /// values must stay exact, every filter is off ([`lossless`]): the clips' values as joined, which
 /// their fits keep within their bounds. Returns the bytes and the settings used.
 pub fn meshopt_joined(
@@ -910,10 +936,15 @@ pub fn meshopt_joined(
         ExpMode::SharedComponent,
         ExpMode::Separate,
     ];
+    // (a clip's bits per accessor are its own file's accessors: not these)
+    let own = |o: &meshopt::Options| meshopt::Options {
+        rotation_accessor_bits: Vec::new(),
+        ..o.clone()
+    };
     let each = chosen.iter().flat_map(|o| {
-        std::iter::once(o.clone()).chain(modes.iter().map(|&m| meshopt::Options {
+        std::iter::once(own(o)).chain(modes.iter().map(|&m| meshopt::Options {
             vector_mode: m,
-            ..o.clone()
+            ..own(o)
         }))
     });
     for o in each.chain([most_precise(&chosen)]) {
@@ -1279,7 +1310,7 @@ mod tests {
     }
 
     #[test]
-    fn rotations_lowered_one_by_one_stay_within_the_bound_and_shrink_the_file() {
+    fn rotations_lowered_output_by_output_stay_within_the_bound_and_shrink_the_file() {
         let bvh = clip();
         let conv = Conversion::new(0.01, UpAxis::Y);
         let height = skeleton::height(&bvh);

@@ -128,8 +128,9 @@ pub struct MeshoptReport {
     /// Rotations whose joint reaches `2^(k + m)` times less far than the farthest-reaching
     /// one get `m` bits fewer (at least 4); null: every rotation has `rotation_bits`.
     pub rotation_falloff: Option<u8>,
-    /// Rotations given fewer bits than `rotation_bits` and `rotation_falloff` give them, one by
-    /// one, where the points they move had room under the bound (0: none).
+    /// Rotation outputs (one per joint and clip) given fewer bits than `rotation_bits` and
+    /// `rotation_falloff` give them, where the points below their joints had room under the
+    /// bound (0: none); for a clip of a file of several clips, the joined file's count.
     pub rotation_refined: usize,
     /// Mantissa bits of the EXPONENTIAL filter for translations (null: lossless).
     pub translation_bits: Option<u8>,
