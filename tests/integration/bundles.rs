@@ -494,6 +494,16 @@ fn compressed_bundles_keep_every_clip_within_its_bound() {
             "{mode:?}"
         );
         assert_eq!(animations(&file), names);
+        // bounded: the joined file's rotation outputs were lowered one by one where every clip
+        // left room (the joined file's count in every clip's report)
+        let refined: Vec<u64> = reports
+            .iter()
+            .map(|r| r["meshopt"]["rotation_refined"].as_u64().unwrap())
+            .collect();
+        assert!(refined.windows(2).all(|w| w[0] == w[1]), "{refined:?}");
+        if bound == Some(0.1) {
+            assert!(refined[0] > 0, "{mode:?}: no rotation output lowered");
+        }
         for (k, n) in names.iter().enumerate() {
             let input = p.path(&format!("in/hero/{n}.bvh"));
             let pct = clip_error(&file, k, &input, 0.01);
