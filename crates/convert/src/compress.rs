@@ -1074,6 +1074,13 @@ mod tests {
         parse(t.as_bytes(), &ParseOptions::default()).unwrap()
     }
 
+    /// The largest error (output units) of GLB bytes as the converter's measurement gives it.
+    fn measured(bvh: &Bvh, glb: &[u8], conv: &Conversion, height: f64) -> f64 {
+        let e =
+            crate::measure::measure_glb(bvh, glb, conv, height, Path::new("t.glb"), &[]).unwrap();
+        units(&e.sampler, height, conv.scale)
+    }
+
     fn run(bvh: &Bvh, conv: &Conversion, share_of_height: f64) -> (Compressed, f64, f64) {
         let height = skeleton::height(bvh);
         let tol = share_of_height * height * conv.scale;
@@ -1278,16 +1285,7 @@ mod tests {
             for share in [0.001, 0.0003, 0.005] {
                 let (c, tol, height) = run(&bvh, &conv, share);
                 for bytes in [&c.glb, &c.twin] {
-                    let e = crate::measure::measure_glb(
-                        &bvh,
-                        bytes,
-                        &conv,
-                        height,
-                        Path::new("t.glb"),
-                        &[],
-                    )
-                    .unwrap();
-                    let got = units(&e.sampler, height, conv.scale);
+                    let got = measured(&bvh, bytes, &conv, height);
                     assert!(got <= tol, "{share}: {got} > {tol}");
                     assert!((got - c.max_err_normalized).abs() <= 1e-12 * tol.max(1.0));
                 }
@@ -1352,16 +1350,7 @@ mod tests {
             }
             // the file as written, measured from its bytes, under both models
             for bytes in [&b.glb, &b.twin] {
-                let e = crate::measure::measure_glb(
-                    &bvh,
-                    bytes,
-                    &conv,
-                    height,
-                    Path::new("t.glb"),
-                    &[],
-                )
-                .unwrap();
-                assert!(units(&e.sampler, height, conv.scale) <= tol);
+                assert!(measured(&bvh, bytes, &conv, height) <= tol);
             }
             assert!(b.max_err_raw <= tol);
         }
