@@ -1689,7 +1689,8 @@ mod tests {
         };
         // each rotation track's stored scale (the fourth short, low two bits: the dropped
         // component), once per key, under `options`
-        let scales = |options: &Options| -> Vec<(usize, Vec<i16>)> {
+        // the stored document and its rotation view's filtered stream under `options`
+        let rotations = |options: &Options| -> (json::Root, Vec<u8>) {
             let mut root = orig.clone();
             let enc = encode(&mut root, &bin, options).unwrap();
             let glb = write_glb(&root, &enc.bin).unwrap();
@@ -1700,6 +1701,10 @@ mod tests {
                 .iter()
                 .position(|v| v.name.as_deref() == Some("rotations"));
             let rot = raw_stream(&stored, chunk.unwrap(), v.unwrap());
+            (stored, rot)
+        };
+        let scales = |options: &Options| -> Vec<(usize, Vec<i16>)> {
+            let (stored, rot) = rotations(options);
             want_rot
                 .iter()
                 .map(|&(tr, _)| {
@@ -1722,9 +1727,10 @@ mod tests {
             rotation_falloff: None,
             ..options.clone()
         };
-        for (tr, s) in scales(&uniform) {
-            assert!(s.iter().all(|&s| s == scale(12)), "track {tr}");
-        }
+        let (_, rot) = rotations(&uniform);
+        assert!(rot
+            .chunks_exact(8)
+            .all(|q| i16::from_le_bytes([q[6], q[7]]) | 3 == scale(12)));
         // Bits given per accessor override both, where given.
         let output = |tr: usize| orig.animations[0].samplers[tr].output.value();
         let mut per = vec![0u8; output(4) + 1];
