@@ -287,32 +287,34 @@ fn raw_max_error_of(
 }
 
 impl Context<'_> {
+    /// The decoded rig of GLB bytes (this context's clip).
+    fn rig(&self, glb: &[u8]) -> Result<Rig> {
+        Ok(Rig::from_slice_clip(glb, Path::new(CANDIDATE), self.clip)?)
+    }
+
+    /// A spec-sampler distance (BVH units) in output units, through the same summary
+    /// [`measure::compare_with`] makes (its `max_pct`).
+    fn output_units(&self, e: f64) -> f64 {
+        let mut acc = measure::ErrorAccumulator::default();
+        acc.add(e, 0, 0);
+        let stats = acc.finish(self.height, self.conv.scale, &[]);
+        units(&stats, self.height, self.conv.scale)
+    }
+
     /// `(spec sampler error, three.js error)` of GLB bytes (decoded first), output units.
     fn errors(&self, glb: &[u8]) -> Result<(f64, f64)> {
-        let path = Path::new("compressed.glb");
-        let rig = Rig::from_slice_clip(glb, path, self.clip)?;
+        let rig = self.rig(glb)?;
         // Stop playing once a point is over the bound (a hair above it, so rounding in the
         // conversion to output units cannot turn a pass into a stop).
         let stop = self.limit / self.conv.scale * (1.0 + 1e-9);
         let max = measure::max_error_unless_over(self.bvh, &self.reference, &rig, self.conv, stop)
-            .map_err(|message| Error::Gltf {
-                path: path.to_path_buf(),
-                message,
-            })?;
+            .map_err(candidate_err)?;
         let Some(max) = max else {
             return Ok((f64::INFINITY, f64::INFINITY)); // over the bound: fails either way
         };
-        // in output units through the same summary compare_with makes (its max_pct)
-        let mut acc = measure::ErrorAccumulator::default();
-        acc.add(max, 0, 0);
-        let stats = acc.finish(self.height, self.conv.scale, &[]);
-        let normalized = units(&stats, self.height, self.conv.scale);
+        let normalized = self.output_units(max);
         // (every joint has a node: max_error_unless_over checked)
-        let matched =
-            measure::node_of_each_joint(self.bvh, &rig).map_err(|message| Error::Gltf {
-                path: path.to_path_buf(),
-                message,
-            })?;
+        let matched = measure::node_of_each_joint(self.bvh, &rig).map_err(candidate_err)?;
         // (a candidate over the bound under the spec sampler fails whatever three.js gives)
         let raw = if normalized <= self.limit {
             raw_max_error(self, &rig, &matched) * self.conv.scale
@@ -321,37 +323,32 @@ impl Context<'_> {
         };
         Ok((normalized, raw))
     }
-}
 
-impl Context<'_> {
-    /// The node each of the reference's points is on in GLB bytes (decoded), and each point's largest error (output units) over the frames under either runtime model.
+    /// The node each of the reference's points is on in GLB bytes (decoded), and each point's
+    /// largest error (output units) over the frames under either runtime model.
     fn point_errors(&self, glb: &[u8]) -> Result<(Vec<usize>, Vec<f64>)> {
-        let path = Path::new("compressed.glb");
-        let rig = Rig::from_slice_clip(glb, path, self.clip)?;
-        let gltf_err = |message| Error::Gltf {
-            path: path.to_path_buf(),
-            message,
-        };
+        let rig = self.rig(glb)?;
         let spec = measure::max_error_per_point(self.bvh, &self.reference, &rig, self.conv)
-            .map_err(gltf_err)?;
-        let matched = measure::node_of_each_joint(self.bvh, &rig).map_err(gltf_err)?;
+            .map_err(candidate_err)?;
+        let matched = measure::node_of_each_joint(self.bvh, &rig).map_err(candidate_err)?;
         let raw = raw_point_errors(self, &rig, &matched);
-        // in output units as `errors` gives them
-        let out = |e: f64| {
-            let mut acc = measure::ErrorAccumulator::default();
-            acc.add(e, 0, 0);
-            units(
-                &acc.finish(self.height, self.conv.scale, &[]),
-                self.height,
-                self.conv.scale,
-            )
-        };
         let worst = spec
             .iter()
             .zip(&raw)
-            .map(|(&s, &r)| out(s).max(r * self.conv.scale))
+            .map(|(&s, &r)| self.output_units(s).max(r * self.conv.scale))
             .collect();
         Ok((matched, worst))
+    }
+}
+
+/// The name a candidate's errors are reported under.
+const CANDIDATE: &str = "compressed.glb";
+
+/// A measurement's message about a candidate as an error.
+fn candidate_err(message: String) -> Error {
+    Error::Gltf {
+        path: Path::new(CANDIDATE).to_path_buf(),
+        message,
     }
 }
 
@@ -430,7 +427,7 @@ fn refine_rotation_bits(
         }
     }
     // The hierarchy as the runtime reads it.
-    let rig = Rig::from_slice_clip(&best.glb, Path::new("compressed.glb"), 0)?;
+    let rig = Rig::from_slice_clip(&best.glb, Path::new(CANDIDATE), 0)?;
     let parent = |k: usize| rig.nodes.get(k).and_then(|n| n.parent);
     // (the loader rejects cycles; the walks are bounded by the node count anyway)
     let up = |k: usize| std::iter::successors(Some(k), |&p| parent(p)).take(rig.nodes.len() + 1);
@@ -539,6 +536,14 @@ fn refine_rotation_bits(
         }
     }
     Ok(())
+}
+
+/// Our plain GLB as the encoder takes it: the document and its binary chunk.
+fn parsed(plain: &[u8]) -> Result<(json::Root, &[u8])> {
+    let (json_bytes, bin) = meshopt::read_glb(plain).map_err(codec_err)?;
+    let root = json::Root::from_slice(json_bytes)
+        .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
+    Ok((root, bin.unwrap_or(&[])))
 }
 
 /// The plain document encoded with `options`.
@@ -773,7 +778,15 @@ pub fn meshopt_within(
         limit: tolerance * (1.0 - search.guard),
     };
     let mut tried = 0;
-    let mut best: Option<(Candidate, (f64, bool), bounded::Outcome, usize)> = None;
+    /// The smallest file so far: its candidate, fit settings, fit, and the fit's plain file.
+    struct Winner {
+        candidate: Candidate,
+        share: f64,
+        dense: bool,
+        fit: bounded::Outcome,
+        plain: Vec<u8>,
+    }
+    let mut best: Option<Winner> = None;
     let fits = search
         .shares
         .iter()
@@ -803,35 +816,40 @@ pub fn meshopt_within(
             continue;
         };
         let plain = write::glb_bytes(&write::encode(&fit.model, None)?)?;
-        let (json_bytes, bin) = meshopt::read_glb(&plain).map_err(codec_err)?;
-        let root = json::Root::from_slice(json_bytes)
-            .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
-        let bin = bin.unwrap_or(&[]);
+        let (root, bin) = parsed(&plain)?;
         if let Some(c) = best_for_fit(std::slice::from_ref(&ctx), search, &root, bin, &mut tried)? {
-            if best.as_ref().is_none_or(|b| c.glb.len() < b.0.glb.len()) {
-                best = Some((c, (share, dense), fit, plain.len()));
+            if best
+                .as_ref()
+                .is_none_or(|b| c.glb.len() < b.candidate.glb.len())
+            {
+                best = Some(Winner {
+                    candidate: c,
+                    share,
+                    dense,
+                    fit,
+                    plain,
+                });
             }
         }
     }
-    let Some((mut c, (share, dense), fit, plain_bytes)) = best else {
+    let Some(Winner {
+        candidate: mut c,
+        share,
+        dense,
+        fit,
+        plain,
+    }) = best
+    else {
         return Err(Error::Compress(format!(
             "no key fit and meshopt setting plays back within {tolerance:.4e} (output units)"
         )));
     };
     // The winner's rotations, joint by joint where the skeleton has room.
     if search.refine_rotations {
-        let plain = write::glb_bytes(&write::encode(&fit.model, None)?)?;
-        let (json_bytes, bin) = meshopt::read_glb(&plain).map_err(codec_err)?;
-        let root = json::Root::from_slice(json_bytes)
-            .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
-        refine_rotation_bits(
-            std::slice::from_ref(&ctx),
-            &root,
-            bin.unwrap_or(&[]),
-            &mut c,
-            &mut tried,
-        )?;
+        let (root, bin) = parsed(&plain)?;
+        refine_rotation_bits(std::slice::from_ref(&ctx), &root, bin, &mut c, &mut tried)?;
     }
+    let plain_bytes = plain.len();
     // The final check, on the returned bytes, by the converter's own measurement.
     let report =
         crate::measure::measure_glb(bvh, &c.glb, conversion, height, Path::new("out.glb"), &[])?;
@@ -952,10 +970,7 @@ pub fn meshopt_joined(
             candidates.push(o);
         }
     }
-    let (json_bytes, bin) = meshopt::read_glb(plain).map_err(codec_err)?;
-    let root = json::Root::from_slice(json_bytes)
-        .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
-    let bin = bin.unwrap_or(&[]);
+    let (root, bin) = parsed(plain)?;
     let contexts: Vec<Context> = clips
         .iter()
         .enumerate()
@@ -1012,12 +1027,8 @@ pub fn lossless(glb: &[u8]) -> Result<Vec<u8>> {
         time_bits: None,
         ..meshopt::Options::default()
     };
-    let (json_bytes, bin) = meshopt::read_glb(glb).map_err(codec_err)?;
-    let mut root = json::Root::from_slice(json_bytes)
-        .map_err(|e| Error::Encode(format!("re-reading our own glTF: {e}")))?;
-    let enc = meshopt::encode(&mut root, bin.unwrap_or(&[]), &options).map_err(codec_err)?;
-    let glb = meshopt::write_glb(&root, &enc.bin).map_err(codec_err)?;
-    write::glb_without_defaults(&glb)
+    let (root, bin) = parsed(glb)?;
+    encode(&root, bin, &options)
 }
 
 #[cfg(test)]
