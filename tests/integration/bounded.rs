@@ -9,7 +9,7 @@ use bvh2gltf_convert::bounded::Tolerance;
 use bvh2gltf_convert::convert::{convert_file, read_bvh};
 use bvh2gltf_convert::keys::KeyMode;
 use bvh2gltf_convert::measure;
-use bvh2gltf_convert::settings::Compress;
+use bvh2gltf_convert::settings::{Compress, Effort};
 use bvh2gltf_convert::units::{Conversion, ScaleSetting, UpAxis};
 use bvh2gltf_convert::Settings;
 use bvh2gltf_runtime::Rig;
@@ -69,6 +69,7 @@ fn samples_stay_within_the_bound_and_are_smaller_than_all_keys() {
     for f in util::samples() {
         let out = dir.path().join("b.glb");
         let (bytes, _) = check_bound(&f, &out, &bounded("0.1%"));
+        check_bound(&f, &out, &bounded("0.1%").with_effort(Effort::Fast));
         let all = convert_file(
             &f,
             &dir.path().join("a.glb"),

@@ -194,6 +194,44 @@ fn errors_are_one_line_with_location_and_exit_1() {
 }
 
 #[test]
+fn effort_is_reported_for_bounded_keys_and_a_bad_one_is_a_usage_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/walk.bvh");
+    let json = |flags: &[&str]| -> serde_json::Value {
+        let a = bin()
+            .arg("convert")
+            .arg(&walk)
+            .arg("-o")
+            .arg(dir.path().join("w.glb"))
+            .args(flags)
+            .args(["--report", "json"])
+            .assert()
+            .success();
+        serde_json::from_slice(&a.get_output().stdout).unwrap()
+    };
+    let bounded = ["--keys", "bounded", "--tolerance", "0.1%"];
+    let best = json(&bounded);
+    let fast = json(&[&bounded[..], &["--effort", "fast"]].concat());
+    assert_eq!(best["effort"], "best");
+    assert_eq!(fast["effort"], "fast");
+    for r in [&best, &fast] {
+        assert!(r["error"]["sampler"]["max_pct"].as_f64().unwrap() <= 0.1);
+    }
+    assert!(json(&[])["effort"].is_null());
+    let a = bin()
+        .args([
+            "convert", "x.bvh", "--keys", "bounded", "--effort", "hardest",
+        ])
+        .assert()
+        .code(2);
+    let stderr = String::from_utf8_lossy(&a.get_output().stderr).into_owned();
+    assert!(
+        stderr.contains("fast") && stderr.contains("best"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn usage_errors_exit_2_and_help_has_examples() {
     bin().arg("convert").assert().code(2);
     bin()

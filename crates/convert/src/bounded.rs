@@ -23,7 +23,12 @@
 //! 3. keys by a greedy forward fit with *free key values*: from a fixed key, the next key is the
 //!    farthest frame (exponential then binary search) for which the least-squares line through the
 //!    targets in the tangent space of the previous key (slerp from a key is a straight line there),
-//!    quantized to int16 before it is checked, keeps every frame in between within its allowance;
+//!    quantized to int16 before it is checked, keeps every frame in between within its allowance.
+//!    With [`Options::lookahead`] (`--effort best`, the default) the key is not simply that
+//!    farthest end: the ends up to two frames before it, each with its least-squares value and
+//!    that value moved half an allowance along each tangent axis, are tried too, and the one
+//!    from which the *next* segment reaches farthest is kept (on capture jitter the value a key
+//!    leaves the next segment matters more than how far its own segment reaches);
 //! 4. the full check: an f64 forward kinematics of the stored values under both runtime models.
 //!    Where a point is over the bound, the allowances of every fit above it are halved at that
 //!    frame and its neighbours, and everything is refit (two or three rounds on the corpus).
@@ -161,6 +166,9 @@ pub struct Options {
     /// at about twice the rotation fits' time (the meshopt search, which runs several fits and
     /// whose filter bits can step on a few keys, sets it).
     pub own_rotations: bool,
+    /// Pick each key's frame and value by how far the next segment then reaches (fewer keys
+    /// for about 2.5 times the fits' time); off, each segment simply reaches as far as it can.
+    pub lookahead: bool,
 }
 
 /// Whether and how a fit also keys a rotation from the source's own local rotations (which may
@@ -176,6 +184,15 @@ enum OwnFit {
     /// Fitted, taken wherever it needs fewer keys, its misses left to the repair rounds (a
     /// small clip's second fit, see [`fit_smallest`]).
     Trusted,
+}
+
+/// How the fits of a round key their tracks.
+#[derive(Clone, Copy, Debug)]
+struct Fitting {
+    /// Whether a rotation is also keyed from the source's own local rotations.
+    own: OwnFit,
+    /// Whether each key looks ahead ([`look_ahead`]).
+    lookahead: bool,
 }
 
 /// Figures of a bounded fit.
@@ -462,6 +479,12 @@ trait Curve: Sync {
     fn err_at(&self, seg: &Self::Seg, u: f64, i: usize) -> f64;
     /// Whether two keys are the same bit for bit.
     fn same(a: &Self::K, b: &Self::K) -> bool;
+    /// A step in tangent space about the size of the allowance at frame `i`.
+    fn scale(&self, i: usize) -> f64;
+    /// [`Curve::retract`] without the storage rounding (for estimates only, never stored).
+    fn retract_estimate(&self, base: &Self::K, y: DVec3) -> Self::K {
+        self.retract(base, y)
+    }
 }
 
 /// Bitwise equality of float slices.
@@ -643,6 +666,20 @@ impl Curve for RotTrack<'_> {
     fn same(a: &QKey, b: &QKey) -> bool {
         a.code == b.code && same_quat(a.value, b.value)
     }
+    fn retract_estimate(&self, base: &QKey, y: DVec3) -> QKey {
+        QKey {
+            code: [0; 4],
+            value: rotation_step(base, y),
+        }
+    }
+    fn scale(&self, i: usize) -> f64 {
+        let c = self.curve;
+        let k = c.points;
+        (0..k)
+            .map(|d| c.allow[i * k + d] / c.o[i * k + d].length().max(1e-9))
+            .fold(f64::INFINITY, f64::min)
+            .min(0.1)
+    }
 }
 
 /// A translation track against compensated targets (the joint's world position error).
@@ -682,6 +719,9 @@ impl Curve for PosCurve {
     fn same(a: &[f32; 3], b: &[f32; 3]) -> bool {
         a.map(f32::to_bits) == b.map(f32::to_bits)
     }
+    fn scale(&self, i: usize) -> f64 {
+        self.allow[i]
+    }
 }
 
 impl PosCurve {
@@ -700,7 +740,7 @@ impl PosCurve {
 
 /// Greedy forward keying with free key values (see the module docs). Returns key frames and values.
 fn greedy<C: Curve>(c: &C, times: &[f32], forced: &[bool]) -> (Vec<usize>, Vec<C::K>) {
-    greedy_replay(c, times, forced, None, &mut Vec::new())
+    greedy_replay(c, times, (forced, false), None, &mut Vec::new())
 }
 
 /// One step of [`greedy`] as taken: from the key at frame `a` (value `va`, after a segment of
@@ -741,7 +781,7 @@ fn dirty_counts(f: usize, same: impl Fn(usize) -> bool) -> Vec<usize> {
 fn greedy_replay<C: Curve>(
     c: &C,
     times: &[f32],
-    forced: &[bool],
+    (forced, lookahead): (&[bool], bool),
     replay: Option<Replay<'_, C::K>>,
     steps: &mut Vec<Step<C::K>>,
 ) -> (Vec<usize>, Vec<C::K>) {
@@ -756,6 +796,7 @@ fn greedy_replay<C: Curve>(
     keys.push(c.pin(0, None));
     let mut a = 0;
     let mut tang: Vec<DVec3> = Vec::new();
+    let mut tang2: Vec<DVec3> = Vec::new();
     let mut last_len = 1;
     let mut next_old = 0;
     // the first forced frame after each frame (`f - 1` when none): a segment ends there
@@ -789,68 +830,15 @@ fn greedy_replay<C: Curve>(
             }
         }
         let lim = next_forced[a];
-        tang.clear();
-        let attempt = |b: usize, tang: &mut Vec<DVec3>| -> Option<C::K> {
-            while tang.len() < b - a {
-                let i = a + 1 + tang.len();
-                tang.push(c.tangent(&va, i));
+        let mut good = longest(c, times, (a, &va), lim, last_len, &mut tang, true);
+        let mut read = a + tang.len();
+        if lookahead {
+            if let Some(g) = good {
+                let (better, r) =
+                    look_ahead(c, times, &next_forced, (a, &va), g, &mut tang, &mut tang2);
+                good = Some(better);
+                read = read.max(r);
             }
-            let ta = times[a] as f64;
-            let span = times[b] as f64 - ta;
-            let (mut num, mut den) = (DVec3::ZERO, 0.0);
-            for i in a + 1..=b {
-                let u = (times[i] as f64 - ta) / span;
-                num += tang[i - a - 1] * u;
-                den += u * u;
-            }
-            // at the far end (factor exactly 1 there) the played rotation is the key itself: a
-            // key surely over there fails without being made (about a third of all attempts)
-            let vb = c.retract_unless_over(&va, num / den, (span > 0.0).then_some(b))?;
-            let seg = c.segment(&va, &vb);
-            // check the far end first: it fails most often
-            let ok = (a + 1..=b).rev().all(|i| {
-                let u = (times[i] as f64 - ta) / span;
-                c.err_at(&seg, u, i) <= 0.0
-            });
-            ok.then_some(vb)
-        };
-        let mut good: Option<(usize, C::K)> = None;
-        let mut bad: Option<usize> = None;
-        // start from the last segment's length (segments of a track tend to be alike)
-        let mut step = last_len.max(1);
-        if step > 1 {
-            if let Some(v) = attempt((a + step).min(lim), &mut tang) {
-                good = Some(((a + step).min(lim), v));
-                step *= 2;
-            } else {
-                bad = Some((a + step).min(lim));
-                if let Some(v) = attempt(a + 1, &mut tang) {
-                    good = Some((a + 1, v));
-                }
-            }
-        }
-        while bad.is_none() && good.is_none_or(|(g, _)| g < lim) {
-            let b = (a + step).min(lim);
-            match attempt(b, &mut tang) {
-                Some(v) => {
-                    good = Some((b, v));
-                    step *= 2;
-                }
-                None => bad = Some(b),
-            }
-        }
-        if let (Some((mut lo, mut lv)), Some(mut hi)) = (good, bad) {
-            while hi - lo > 1 {
-                let mid = lo + (hi - lo) / 2;
-                match attempt(mid, &mut tang) {
-                    Some(v) => {
-                        lo = mid;
-                        lv = v;
-                    }
-                    None => hi = mid,
-                }
-            }
-            good = Some((lo, lv));
         }
         // nothing passes (the target itself is out of reach): key the next frame; the full
         // check finds the point and tightens the fits above it
@@ -861,7 +849,7 @@ fn greedy_replay<C: Curve>(
             len: last_len,
             b,
             vb,
-            reach: a + tang.len(),
+            reach: read,
         });
         last_len = b - a;
         frames.push(b);
@@ -869,6 +857,213 @@ fn greedy_replay<C: Curve>(
         a = b;
     }
     (frames, keys)
+}
+
+/// The least-squares end value of a segment from `(a, va)` to `b` (tangents at `va` cached in
+/// `tang`), rounded for storage when `exact` (an estimate otherwise), or `None` when some frame
+/// of the segment is over.
+fn fit_end<C: Curve>(
+    c: &C,
+    times: &[f32],
+    (a, va): (usize, &C::K),
+    b: usize,
+    tang: &mut Vec<DVec3>,
+    exact: bool,
+) -> Option<C::K> {
+    while tang.len() < b - a {
+        let i = a + 1 + tang.len();
+        tang.push(c.tangent(va, i));
+    }
+    let ta = times[a] as f64;
+    let span = times[b] as f64 - ta;
+    let (mut num, mut den) = (DVec3::ZERO, 0.0);
+    for i in a + 1..=b {
+        let u = (times[i] as f64 - ta) / span;
+        num += tang[i - a - 1] * u;
+        den += u * u;
+    }
+    let vb = if exact {
+        c.retract_unless_over(va, num / den, (span > 0.0).then_some(b))?
+    } else {
+        c.retract_estimate(va, num / den)
+    };
+    segment_ok(c, times, a, va, b, &vb).then_some(vb)
+}
+
+/// Whether every frame of the segment `(a, va)` to `(b, vb)` is within its allowance.
+fn segment_ok<C: Curve>(c: &C, times: &[f32], a: usize, va: &C::K, b: usize, vb: &C::K) -> bool {
+    let ta = times[a] as f64;
+    let span = times[b] as f64 - ta;
+    let seg = c.segment(va, vb);
+    (a + 1..=b).rev().all(|i| {
+        let u = (times[i] as f64 - ta) / span;
+        c.err_at(&seg, u, i) <= 0.0
+    })
+}
+
+/// How far [`look_ahead`] moves a key's value from the least-squares one, in units of
+/// [`Curve::scale`] (0.25, 0.4, 0.6 and 0.8 measured too: 0.5 left the fewest bytes).
+const LOOK_STEP: f64 = 0.5;
+
+/// How many frames before the farthest one [`look_ahead`] also tries to end a segment at (1 and
+/// 3 measured too).
+const LOOK_BACK: usize = 2;
+
+/// The end of the segment from `(a, va)` that lets the next segment reach farthest: besides the
+/// farthest end `good` (frame and least-squares value), the ends up to [`LOOK_BACK`] frames
+/// before it, each with its least-squares value and that value moved by [`LOOK_STEP`] along
+/// each tangent axis both ways. Every end tried keeps its own segment within its allowances;
+/// the reaches are estimates (values not rounded for storage), the end picked is rounded and
+/// checked again, else `good` stays. Returns the end and the last frame read.
+fn look_ahead<C: Curve>(
+    c: &C,
+    times: &[f32],
+    next_forced: &[usize],
+    (a, va): (usize, &C::K),
+    good: (usize, C::K),
+    tang: &mut Vec<DVec3>,
+    tang2: &mut Vec<DVec3>,
+) -> ((usize, C::K), usize) {
+    let (gb, gv) = good;
+    let mut read = a + tang.len();
+    if gb + 1 >= times.len() {
+        return (good, read);
+    }
+    let mut best =
+        longest(c, times, (gb, &gv), next_forced[gb], gb - a, tang2, false).map_or(gb, |x| x.0);
+    read = read.max(gb + tang2.len());
+    let mut pick: Option<(usize, C::K, DVec3)> = None;
+    let first = gb.saturating_sub(LOOK_BACK).max(a + 1);
+    for (b, &lim_b) in next_forced.iter().enumerate().take(gb + 1).skip(first) {
+        let base = if b == gb {
+            gv
+        } else {
+            match fit_end(c, times, (a, va), b, tang, false) {
+                Some(v) => v,
+                None => continue,
+            }
+        };
+        let step = LOOK_STEP * c.scale(b);
+        for k in 0..7 {
+            let mut y = DVec3::ZERO;
+            if k > 0 {
+                y[(k - 1) / 2] = if k % 2 == 1 { step } else { -step };
+            } else if b == gb {
+                continue; // `good` itself
+            }
+            // only an end whose next segment reaches past the best so far counts
+            let t = best + 1;
+            if t > lim_b {
+                continue;
+            }
+            let est = c.retract_estimate(&base, y);
+            if !segment_ok(c, times, a, va, b, &est) {
+                continue;
+            }
+            tang2.clear();
+            let reached = fit_end(c, times, (b, &est), t, tang2, false)
+                .map(|v| extend(c, times, b, &est, lim_b, (t, v), tang2));
+            read = read.max(b + tang2.len());
+            if let Some(r) = reached {
+                best = r;
+                pick = Some((b, base, y));
+            }
+        }
+    }
+    if let Some((b, base, y)) = pick {
+        let vb = c.retract(&base, y);
+        if segment_ok(c, times, a, va, b, &vb) {
+            return ((b, vb), read);
+        }
+    }
+    (good, read)
+}
+
+/// The farthest frame up to `lim` a segment from `(a, va)` reaches, known to reach `good`
+/// (doubling the length, then bisecting); `tang` holds the tangents read so far.
+fn extend<C: Curve>(
+    c: &C,
+    times: &[f32],
+    a: usize,
+    va: &C::K,
+    lim: usize,
+    good: (usize, C::K),
+    tang: &mut Vec<DVec3>,
+) -> usize {
+    let (mut lo, mut hi) = (good.0, None);
+    let mut step = (good.0 - a).max(1);
+    while hi.is_none() && lo < lim {
+        let b = (a + 2 * step).min(lim);
+        if fit_end(c, times, (a, va), b, tang, false).is_some() {
+            lo = b;
+            step *= 2;
+        } else {
+            hi = Some(b);
+        }
+    }
+    if let Some(mut hi) = hi {
+        while hi - lo > 1 {
+            let mid = lo + (hi - lo) / 2;
+            if fit_end(c, times, (a, va), mid, tang, false).is_some() {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+    }
+    lo
+}
+
+/// The farthest frame up to `lim` a segment from `(a, va)` reaches with a least-squares end
+/// value, searched from `last_len`; `tang` holds the tangents read (cleared first).
+fn longest<C: Curve>(
+    c: &C,
+    times: &[f32],
+    (a, va): (usize, &C::K),
+    lim: usize,
+    last_len: usize,
+    tang: &mut Vec<DVec3>,
+    exact: bool,
+) -> Option<(usize, C::K)> {
+    tang.clear();
+    let mut good: Option<(usize, C::K)> = None;
+    let mut bad: Option<usize> = None;
+    let mut step = last_len.max(1);
+    if step > 1 {
+        if let Some(v) = fit_end(c, times, (a, va), (a + step).min(lim), tang, exact) {
+            good = Some(((a + step).min(lim), v));
+            step *= 2;
+        } else {
+            bad = Some((a + step).min(lim));
+            if let Some(v) = fit_end(c, times, (a, va), a + 1, tang, exact) {
+                good = Some((a + 1, v));
+            }
+        }
+    }
+    while bad.is_none() && good.is_none_or(|(g, _)| g < lim) {
+        let b = (a + step).min(lim);
+        match fit_end(c, times, (a, va), b, tang, exact) {
+            Some(v) => {
+                good = Some((b, v));
+                step *= 2;
+            }
+            None => bad = Some(b),
+        }
+    }
+    if let (Some((mut lo, mut lv)), Some(mut hi)) = (good, bad) {
+        while hi - lo > 1 {
+            let mid = lo + (hi - lo) / 2;
+            match fit_end(c, times, (a, va), mid, tang, exact) {
+                Some(v) => {
+                    lo = mid;
+                    lv = v;
+                }
+                None => hi = mid,
+            }
+        }
+        good = Some((lo, lv));
+    }
+    good
 }
 
 /// A fitted track.
@@ -1705,8 +1900,8 @@ struct JointPlay {
 
 /// Fits joint `j`'s tracks (translation, then rotation) against targets compensating what its
 /// ancestors' fits already do; returns the plans and the joint's played world transforms.
-/// `forced` frames are kept; `own_fit` says whether a rotation is also keyed from the source's
-/// own local rotations.
+/// `forced` frames are kept; `how` says whether a rotation is also keyed from the source's own
+/// local rotations and whether the greedy fits look ahead.
 fn fit_joint(
     src: &Source,
     nodes: &[animation::Node],
@@ -1714,9 +1909,11 @@ fn fit_joint(
     j: usize,
     budget: &[f64],
     cap: f64,
-    (forced, own_fit, memo): (&[bool], OwnFit, &mut JointMemo),
+    (forced, how, memo): (&[bool], Fitting, &mut JointMemo),
 ) -> (Vec<Plan>, JointPlay) {
     let f = src.frames;
+    let own_fit = how.own;
+    let greedy_how = (forced, how.lookahead);
     let seeded = (1..f).any(|i| forced[i]);
     let root_frame;
     let (wpr, wpp): (&[DQuat], &[DVec3]) = match parent {
@@ -1764,7 +1961,7 @@ fn fit_joint(
                         steps: st,
                         dirty: d,
                     });
-                let fit = greedy_replay(&curve, &src.times, forced, replay, &mut steps);
+                let fit = greedy_replay(&curve, &src.times, greedy_how, replay, &mut steps);
                 let (fr, keys) = densify(&curve, fit, f, 12);
                 let out = play(&src.times, &fr, &keys, |a, b, u| {
                     let a = d3(*a);
@@ -1819,8 +2016,9 @@ fn fit_joint(
                     // the source's own local rotations (see [`OwnFit`]) are fitted at once
                     // with them when asked, and used only when the compensated fit needs over
                     // two keys.
-                    let compensated =
-                        || greedy_replay(&curve.track(), &src.times, forced, replay, &mut steps);
+                    let compensated = || {
+                        greedy_replay(&curve.track(), &src.times, greedy_how, replay, &mut steps)
+                    };
                     let fit = if own_fit == OwnFit::Skip {
                         compensated()
                     } else {
@@ -1842,7 +2040,7 @@ fn fit_joint(
                             greedy_replay(
                                 &own_curve,
                                 &src.times,
-                                forced,
+                                greedy_how,
                                 own_replay,
                                 &mut own_steps,
                             )
@@ -1891,7 +2089,7 @@ fn fit_all(
     budget: &[Vec<f64>],
     cap: f64,
     forced: &[bool],
-    own_fit: OwnFit,
+    how: Fitting,
     memo: &mut [JointMemo],
 ) -> Vec<Plan> {
     let tree = FitTree {
@@ -1900,7 +2098,7 @@ fn fit_all(
         budget,
         cap,
         forced,
-        own_fit,
+        how,
         cells: memo
             .iter_mut()
             .map(|m| Mutex::new((std::mem::take(m), Vec::new())))
@@ -1934,7 +2132,7 @@ struct FitTree<'a> {
     budget: &'a [Vec<f64>],
     cap: f64,
     forced: &'a [bool],
-    own_fit: OwnFit,
+    how: Fitting,
     cells: Vec<Mutex<(JointMemo, Vec<Plan>)>>,
 }
 
@@ -1953,7 +2151,7 @@ impl FitTree<'_> {
                 j,
                 &self.budget[j],
                 self.cap,
-                (self.forced, self.own_fit, memo),
+                (self.forced, self.how, memo),
             );
             *plans = p;
             Arc::new(jp)
@@ -2097,7 +2295,11 @@ fn fit(
     for round in 0..24 {
         fits += 1;
         let t0 = std::time::Instant::now();
-        let plans = fit_all(src, &base.nodes, &budget, cap, &forced, own_fit, &mut memo);
+        let how = Fitting {
+            own: own_fit,
+            lookahead: opts.lookahead,
+        };
+        let plans = fit_all(src, &base.nodes, &budget, cap, &forced, how, &mut memo);
         let t1 = t0.elapsed().as_secs_f64();
         let pose = Pose::new(src, &base.nodes, &plans);
         let checked = pose.check(src, target);
@@ -2578,6 +2780,7 @@ mod tests {
             ik: Vec::new(),
             contacts: Vec::new(),
             own_rotations: false,
+            lookahead: true,
         };
         let out = build(&bvh, &conv, "chain", &opts).expect("the bound is met");
         assert!(out.stats.max_err_normalized <= opts.tolerance);
@@ -2600,7 +2803,10 @@ mod tests {
             &budget,
             target,
             &vec![false; src.frames],
-            OwnFit::Skip,
+            Fitting {
+                own: OwnFit::Skip,
+                lookahead: true,
+            },
             &mut memo,
         );
         let checked = Pose::new(&src, &nodes, &plans).check(&src, target);
@@ -2679,6 +2885,7 @@ mod tests {
                     contacts: vec![],
                     // the checked fit to the source's own rotations on half the cases
                     own_rotations: up == UpAxis::Z,
+                    lookahead: true,
                 };
                 let out = build(&bvh, &conv, "t", &opts).unwrap();
                 let enc = crate::write::encode(&out.model, None).unwrap();
@@ -2739,6 +2946,7 @@ mod tests {
             ik: vec![],
             contacts: vec![],
             own_rotations: false,
+            lookahead: true,
         };
         let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");
         let glb =
@@ -2749,6 +2957,82 @@ mod tests {
         assert!(err.sampler.max_pct <= 0.1, "{}", err.sampler.max_pct);
         // every jump is keyed on both sides: far fewer keys than frames otherwise
         assert!(out.stats.keys < frames / 20, "{} keys", out.stats.keys);
+    }
+
+    #[test]
+    fn looking_ahead_keys_a_noisy_track_with_fewer_keys_each_segment_within_its_allowance() {
+        // a slow drift under per-frame jitter about the size of the allowance (what 120 fps
+        // capture looks like to a fit at 0.1 %)
+        let f = 600;
+        let mut rng = bvh2gltf_core::rng::Rng::new(7u64);
+        let target: Vec<DVec3> = (0..f)
+            .map(|i| {
+                let x = i as f64 * 0.02;
+                DVec3::new(x.sin(), 0.5 * (0.7 * x).cos(), 0.1 * x)
+                    + DVec3::new(rng.signed_unit(), rng.signed_unit(), rng.signed_unit()) * 0.01
+            })
+            .collect();
+        let curve = PosCurve {
+            target,
+            allow: vec![0.012; f],
+        };
+        let times: Vec<f32> = (0..f).map(|i| i as f32 / 120.0).collect();
+        let forced = vec![false; f];
+        let keyed =
+            |lookahead| greedy_replay(&curve, &times, (&forced, lookahead), None, &mut Vec::new());
+        let (plain, ahead) = (keyed(false), keyed(true));
+        for (frames, keys) in [&plain, &ahead] {
+            assert_eq!((frames[0], *frames.last().unwrap()), (0, f - 1));
+            for k in 1..frames.len() {
+                let (a, b) = (frames[k - 1], frames[k]);
+                assert!(a < b);
+                assert!(
+                    segment_ok(&curve, &times, a, &keys[k - 1], b, &keys[k]),
+                    "segment {a}..{b} over its allowance"
+                );
+            }
+        }
+        // (217 keys plain, 162 looking ahead when this test was written)
+        assert!(
+            ahead.0.len() * 10 <= plain.0.len() * 9,
+            "{} keys looking ahead, {} without",
+            ahead.0.len(),
+            plain.0.len()
+        );
+    }
+
+    #[test]
+    fn a_bounded_fit_looking_ahead_meets_the_bound_from_its_bytes_with_fewer_keys() {
+        let bvh = clip(600);
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        let height = bvh2gltf_bvh::fk::height(&bvh);
+        let fit = |lookahead| {
+            let opts = Options {
+                tolerance: 0.001 * height * 0.01,
+                seed: vec![],
+                margin: DEFAULT_MARGIN,
+                ik: vec![],
+                contacts: vec![],
+                own_rotations: false,
+                lookahead,
+            };
+            let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");
+            let glb =
+                crate::write::glb_bytes(&crate::write::encode(&out.model, None).unwrap()).unwrap();
+            let err = crate::measure::measure_glb(
+                &bvh,
+                &glb,
+                &conv,
+                height,
+                std::path::Path::new("t"),
+                &[],
+            )
+            .unwrap();
+            assert!(err.sampler.max_pct <= 0.1, "{}", err.sampler.max_pct);
+            out.stats.keys
+        };
+        let (plain, ahead) = (fit(false), fit(true));
+        assert!(ahead < plain, "{ahead} keys looking ahead, {plain} without");
     }
 
     #[test]

@@ -15,7 +15,7 @@ use crate::effectors::{self, Effector};
 use crate::error::{Error, Result};
 use crate::keys::{self, KeyMode, Space};
 use crate::measure::{self, BytesByKind, ErrorReport};
-use crate::settings::{Compress, Settings};
+use crate::settings::{Compress, Effort, Settings};
 use crate::units::{choose_scale, Conversion, ScaleChoice, UpAxis};
 use crate::write::{self, Format};
 use bvh2gltf_bvh::Bvh;
@@ -89,6 +89,8 @@ pub struct Report {
     pub tolerance: Option<String>,
     /// The same bound in output units (metres when the output is in metres); null in the other modes.
     pub tolerance_units: Option<f64>,
+    /// How hard the bounded fit worked (`fast` or `best`); null in the other modes.
+    pub effort: Option<Effort>,
     /// Figures of the bounded fit (keys per kind, tracks, fit rounds); null in the other modes.
     pub bounded: Option<bounded::Stats>,
     /// How the file stores its data.
@@ -418,6 +420,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
                 Vec::new()
             },
             own_rotations: false,
+            lookahead: settings.effort == Effort::Best,
         };
         let out = bounded::build_clip(src, &conversion, name, &opts)?;
         if std::env::var_os("BVH2GLTF_IK_ESTIMATE").is_some() {
@@ -573,7 +576,10 @@ fn encode_meshopt(
         height,
         settings.name.as_deref().unwrap_or(name),
         tolerance,
-        &crate::compress::Search::default(),
+        &crate::compress::Search {
+            lookahead: settings.effort == Effort::Best,
+            ..crate::compress::Search::default()
+        },
     )?;
     let report = MeshoptReport {
         lossless: false,
@@ -750,6 +756,7 @@ impl Measured {
                 .collect(),
             tolerance: self.tolerance_units.map(|_| settings.tolerance.to_string()),
             tolerance_units: self.tolerance_units,
+            effort: self.tolerance_units.map(|_| settings.effort),
             bounded: c.bounded.clone(),
             compress: settings.compress,
             meshopt: self.meshopt.clone(),

@@ -38,6 +38,30 @@ impl Compress {
     }
 }
 
+/// How hard `--keys bounded` works for fewer keys.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum Effort {
+    /// Each key ends its segment as far as it reaches: about 2.5 times faster.
+    Fast,
+    /// Each key is picked by how far the next segment then reaches: fewer bytes.
+    #[default]
+    Best,
+}
+
+impl Effort {
+    /// The name used on the command line, in pipeline.toml and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Effort::Fast => "fast",
+            Effort::Best => "best",
+        }
+    }
+}
+
 /// Effector joints as given: detected by name, or listed.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum EffectorList {
@@ -136,6 +160,8 @@ pub struct Settings {
     pub tolerance: Tolerance,
     /// How the file stores its data.
     pub compress: Compress,
+    /// How hard [`KeyMode::Bounded`] works for fewer keys.
+    pub effort: Effort,
     /// How position channels relate to the OFFSET.
     pub positions: Positions,
     /// The source's frame rate, replacing its `Frame Time` (None: as declared).
@@ -171,6 +197,7 @@ impl Default for Settings {
             strict: false,
             tolerance: Tolerance::default(),
             compress: Compress::None,
+            effort: Effort::Best,
             positions: Positions::Auto,
             source_fps: None,
             name: None,
@@ -201,6 +228,12 @@ impl Settings {
     /// These settings with another storage.
     pub fn with_compress(mut self, compress: Compress) -> Settings {
         self.compress = compress;
+        self
+    }
+
+    /// These settings with another effort for bounded keys.
+    pub fn with_effort(mut self, effort: Effort) -> Settings {
+        self.effort = effort;
         self
     }
 
@@ -238,6 +271,7 @@ impl Settings {
             strict,
             tolerance,
             compress,
+            effort,
             positions,
             source_fps,
             name,
@@ -284,6 +318,9 @@ impl Settings {
         }
         if let Some(v) = compress {
             self.compress = v;
+        }
+        if let Some(v) = effort {
+            self.effort = v;
         }
         if let Some(v) = positions {
             self.positions = v;
@@ -340,6 +377,7 @@ impl Settings {
             strict,
             tolerance,
             compress,
+            effort,
             positions,
             source_fps,
             name,
@@ -383,6 +421,9 @@ impl Settings {
         // texts (and manifests) of earlier builds stay valid.
         if *positions != Positions::default() {
             t.push_str(&format!(" positions={}", positions.name()));
+        }
+        if *keys == KeyMode::Bounded && *effort != Effort::default() {
+            t.push_str(&format!(" effort={}", effort.name()));
         }
         if let Some(f) = source_fps {
             t.push_str(&format!(" source_fps={f}"));
@@ -482,6 +523,11 @@ pub struct SettingsPatch {
     /// with --keys bounded) [default: none].
     #[cfg_attr(feature = "cli", arg(long, value_enum))]
     pub compress: Option<Compress>,
+    /// How hard --keys bounded works for fewer keys: best (each key picked by how far the next
+    /// segment then reaches) or fast (each segment as long as it reaches, about 2.5 times
+    /// faster, a few % more bytes) [default: best].
+    #[cfg_attr(feature = "cli", arg(long, value_enum))]
+    pub effort: Option<Effort>,
     /// How root and joint position channels relate to the OFFSET: replace (the channels are the
     /// translation), add (OFFSET + channels, as iClone writes) or auto (decided from the data;
     /// the report says which and why) [default: auto].
@@ -586,6 +632,7 @@ impl SettingsPatch {
             strict,
             tolerance,
             compress,
+            effort,
             positions,
             source_fps,
             name,
@@ -614,6 +661,7 @@ impl SettingsPatch {
         take(&mut self.strict, strict);
         take(&mut self.tolerance, tolerance);
         take(&mut self.compress, compress);
+        take(&mut self.effort, effort);
         take(&mut self.positions, positions);
         take(&mut self.source_fps, source_fps);
         take(&mut self.name, name);
@@ -753,6 +801,23 @@ mod tests {
         assert!(s.text().ends_with(" tolerance=0.1%"), "{}", s.text());
         s.compress = Compress::Meshopt;
         assert!(s.text().ends_with(" tolerance=0.1% compress=meshopt"));
+    }
+
+    #[test]
+    fn text_names_the_effort_only_for_bounded_keys_and_off_its_default() {
+        let mut s = Settings {
+            effort: Effort::Fast,
+            ..Settings::default()
+        };
+        assert!(!s.text().contains("effort"), "{}", s.text());
+        s.keys = KeyMode::Bounded;
+        assert!(s.text().ends_with(" effort=fast"), "{}", s.text());
+        s.effort = Effort::Best;
+        assert!(!s.text().contains("effort"), "{}", s.text());
+        let mut p = SettingsPatch::default();
+        set(&mut p, "effort", "fast".into()).unwrap();
+        assert_eq!(Settings::default().patched(&p).effort, Effort::Fast);
+        assert!(set(&mut p, "effort", "hardest".into()).is_err());
     }
 
     #[test]
