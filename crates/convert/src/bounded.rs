@@ -461,6 +461,11 @@ trait Curve: Sync {
     type K: Copy + Send;
     fn pin(&self, i: usize, near: Option<&Self::K>) -> Self::K;
     fn tangent(&self, base: &Self::K, i: usize) -> DVec3;
+    /// [`Curve::tangent`] for estimates only (a rotation's logarithm by the first two terms of
+    /// its series where the angle is small).
+    fn tangent_estimate(&self, base: &Self::K, i: usize) -> DVec3 {
+        self.tangent(base, i)
+    }
     fn retract(&self, base: &Self::K, y: DVec3) -> Self::K;
     /// [`Curve::retract`], or `None` when that key, played as itself at frame `end` (a segment's
     /// far end), surely puts a point over its allowance there: told without making the key.
@@ -475,6 +480,11 @@ trait Curve: Sync {
     /// A segment from key `a` to key `b`, prepared for [`Curve::err_at`] at many frames.
     type Seg;
     fn segment(&self, a: &Self::K, b: &Self::K) -> Self::Seg;
+    /// [`Curve::segment`] for estimates only: may play a little differently (a rotation's slerp
+    /// as its normalized lerp, the same to the cube of the angle on a fit's short segments).
+    fn segment_estimate(&self, a: &Self::K, b: &Self::K) -> Self::Seg {
+        self.segment(a, b)
+    }
     /// Excess of the error at frame `i` over its allowance, played at factor `u` of `seg`.
     fn err_at(&self, seg: &Self::Seg, u: f64, i: usize) -> f64;
     /// Whether two keys are the same bit for bit.
@@ -634,6 +644,17 @@ impl Curve for RotTrack<'_> {
     fn tangent(&self, base: &QKey, i: usize) -> DVec3 {
         rotation_tangent(base, self.target[i])
     }
+    fn tangent_estimate(&self, base: &QKey, i: usize) -> DVec3 {
+        let q = base.value.normalize().conjugate() * self.target[i];
+        let q = if q.w < 0.0 { -q } else { q };
+        let v = DVec3::new(q.x, q.y, q.z);
+        let x2 = v.length_squared() / (q.w * q.w);
+        if x2.is_nan() || x2 >= 0.01 {
+            return log_q(q);
+        }
+        // 2 atan(x) / x * v / w with atan(x) = x - x^3 / 3 + ..., x = |v| / w
+        v * (2.0 / q.w * (1.0 - x2 / 3.0))
+    }
     fn retract(&self, base: &QKey, y: DVec3) -> QKey {
         quantize(rotation_step(base, y), Some(base.value))
     }
@@ -656,12 +677,29 @@ impl Curve for RotTrack<'_> {
         }
         Some(quantize(b, Some(base.value)))
     }
-    type Seg = (DQuat, playback::SlerpNorm);
+    /// The first key, and the slerp to the second (`None`: the normalized lerp to it).
+    type Seg = (DQuat, Option<playback::SlerpNorm>, DQuat);
     fn segment(&self, a: &QKey, b: &QKey) -> Self::Seg {
-        (a.value, playback::SlerpNorm::new(a.value, b.value))
+        (
+            a.value,
+            Some(playback::SlerpNorm::new(a.value, b.value)),
+            b.value,
+        )
     }
-    fn err_at(&self, (a, seg): &Self::Seg, u: f64, i: usize) -> f64 {
-        self.curve.err_of(i, seg.at(*a, u))
+    fn segment_estimate(&self, a: &QKey, b: &QKey) -> Self::Seg {
+        let b = if a.value.dot(b.value) < 0.0 {
+            -b.value
+        } else {
+            b.value
+        };
+        (a.value, None, b)
+    }
+    fn err_at(&self, (a, seg, b): &Self::Seg, u: f64, i: usize) -> f64 {
+        let q = match seg {
+            Some(s) => s.at(*a, u),
+            None => (*a + (*b - *a) * u).normalize(),
+        };
+        self.curve.err_of(i, q)
     }
     fn same(a: &QKey, b: &QKey) -> bool {
         a.code == b.code && same_quat(a.value, b.value)
@@ -872,7 +910,11 @@ fn fit_end<C: Curve>(
 ) -> Option<C::K> {
     while tang.len() < b - a {
         let i = a + 1 + tang.len();
-        tang.push(c.tangent(va, i));
+        tang.push(if exact {
+            c.tangent(va, i)
+        } else {
+            c.tangent_estimate(va, i)
+        });
     }
     let ta = times[a] as f64;
     let span = times[b] as f64 - ta;
@@ -887,14 +929,25 @@ fn fit_end<C: Curve>(
     } else {
         c.retract_estimate(va, num / den)
     };
-    segment_ok(c, times, a, va, b, &vb).then_some(vb)
+    segment_ok(c, times, (a, va), (b, &vb), exact).then_some(vb)
 }
 
-/// Whether every frame of the segment `(a, va)` to `(b, vb)` is within its allowance.
-fn segment_ok<C: Curve>(c: &C, times: &[f32], a: usize, va: &C::K, b: usize, vb: &C::K) -> bool {
+/// Whether every frame of the segment `(a, va)` to `(b, vb)` is within its allowance (estimated
+/// unless `exact`, see [`Curve::segment_estimate`]).
+fn segment_ok<C: Curve>(
+    c: &C,
+    times: &[f32],
+    (a, va): (usize, &C::K),
+    (b, vb): (usize, &C::K),
+    exact: bool,
+) -> bool {
     let ta = times[a] as f64;
     let span = times[b] as f64 - ta;
-    let seg = c.segment(va, vb);
+    let seg = if exact {
+        c.segment(va, vb)
+    } else {
+        c.segment_estimate(va, vb)
+    };
     (a + 1..=b).rev().all(|i| {
         let u = (times[i] as f64 - ta) / span;
         c.err_at(&seg, u, i) <= 0.0
@@ -957,7 +1010,7 @@ fn look_ahead<C: Curve>(
                 continue;
             }
             let est = c.retract_estimate(&base, y);
-            if !segment_ok(c, times, a, va, b, &est) {
+            if !segment_ok(c, times, (a, va), (b, &est), false) {
                 continue;
             }
             tang2.clear();
@@ -972,7 +1025,7 @@ fn look_ahead<C: Curve>(
     }
     if let Some((b, base, y)) = pick {
         let vb = c.retract(&base, y);
-        if segment_ok(c, times, a, va, b, &vb) {
+        if segment_ok(c, times, (a, va), (b, &vb), true) {
             return ((b, vb), read);
         }
     }
@@ -2231,9 +2284,10 @@ fn build_from(
 const SMALL_CLIP: usize = 100_000;
 
 /// [`fit`], and on a small clip also [`fit`] trusting the source's own local rotations wherever
-/// they need fewer keys (their misses left to the full check's repair rounds), keeping the file
-/// with fewer bytes: the second wins on clips with held poses under moving limbs (Second Life
-/// poses) and loses on others, and on a small clip trying both costs little.
+/// they need fewer keys (their misses left to the full check's repair rounds) and, when the fits
+/// look ahead, both without looking ahead, keeping the file with fewer bytes: the one trusting
+/// the own rotations wins on clips with held poses under moving limbs (Second Life poses) and
+/// loses on others, and on a small clip trying them all costs little.
 fn fit_smallest(
     src: &Source,
     base: Model,
@@ -2247,20 +2301,39 @@ fn fit_smallest(
     } else {
         OwnFit::Skip
     };
-    let first = fit(src, base.clone(), rest, name, opts, target, own);
+    let how = |own, lookahead| Fitting { own, lookahead };
+    let first = fit(
+        src,
+        base.clone(),
+        rest,
+        name,
+        opts,
+        target,
+        how(own, opts.lookahead),
+    );
     if src.frames * src.n > SMALL_CLIP {
         return first;
     }
-    let Ok(second) = fit(src, base, rest, name, opts, target, OwnFit::Trusted) else {
-        return first;
-    };
+    // Looking ahead leaves fewer keys on the whole, but on some clips a parent's sparser track
+    // costs its children more than it saves: a small clip also tries the plain fits.
+    let mut others = vec![how(OwnFit::Trusted, opts.lookahead)];
+    if opts.lookahead {
+        others.extend([how(own, false), how(OwnFit::Trusted, false)]);
+    }
     let size = |o: &Outcome| {
         crate::write::encode(&o.model, None).map_or(usize::MAX, |e| e.json.len() + e.bin.len())
     };
-    match first {
-        Ok(a) if size(&a) <= size(&second) => Ok(a),
-        _ => Ok(second),
+    let mut best = first.map(|o| (size(&o), o));
+    for h in others {
+        let Ok(o) = fit(src, base.clone(), rest, name, opts, target, h) else {
+            continue;
+        };
+        let n = size(&o);
+        if best.as_ref().is_err() || best.as_ref().is_ok_and(|(b, _)| n < *b) {
+            best = Ok((n, o));
+        }
     }
+    best.map(|(_, o)| o)
 }
 
 /// Share of the bound the joints folded before fitting may use up ([`Source::prefold`]).
@@ -2274,7 +2347,7 @@ fn fit(
     name: &str,
     opts: &Options,
     target: f64,
-    own_fit: OwnFit,
+    how: Fitting,
 ) -> crate::Result<Outcome> {
     let mut forced = vec![false; src.frames];
     for &s in &opts.seed {
@@ -2295,10 +2368,6 @@ fn fit(
     for round in 0..24 {
         fits += 1;
         let t0 = std::time::Instant::now();
-        let how = Fitting {
-            own: own_fit,
-            lookahead: opts.lookahead,
-        };
         let plans = fit_all(src, &base.nodes, &budget, cap, &forced, how, &mut memo);
         let t1 = t0.elapsed().as_secs_f64();
         let pose = Pose::new(src, &base.nodes, &plans);
@@ -2987,7 +3056,7 @@ mod tests {
                 let (a, b) = (frames[k - 1], frames[k]);
                 assert!(a < b);
                 assert!(
-                    segment_ok(&curve, &times, a, &keys[k - 1], b, &keys[k]),
+                    segment_ok(&curve, &times, (a, &keys[k - 1]), (b, &keys[k]), true),
                     "segment {a}..{b} over its allowance"
                 );
             }
@@ -3033,6 +3102,48 @@ mod tests {
         };
         let (plain, ahead) = (fit(false), fit(true));
         assert!(ahead < plain, "{ahead} keys looking ahead, {plain} without");
+    }
+
+    #[test]
+    fn the_estimates_of_a_rotation_curve_are_close_to_its_exact_values() {
+        let mut rng = bvh2gltf_core::rng::Rng::new(3u64);
+        let mut v = || DVec3::new(rng.signed_unit(), rng.signed_unit(), rng.signed_unit());
+        for angle in [1e-4, 1e-2, 0.15, 1.0, 3.0] {
+            let base = quantize(DQuat::from_scaled_axis(v()), None);
+            let target: Vec<DQuat> = (0..20)
+                .map(|_| base.value.normalize() * DQuat::from_scaled_axis(v().normalize() * angle))
+                .collect();
+            let curve = RotCurve {
+                target: target.clone(),
+                points: 1,
+                o: vec![DVec3::Y; 20],
+                r: target.iter().map(|q| *q * DVec3::Y).collect(),
+                allow: vec![0.01; 20],
+                look: vec![],
+                look_q: vec![],
+                look_len: vec![],
+                look_allow: vec![],
+            };
+            let track = curve.track();
+            for i in 0..20 {
+                let (e, x) = (track.tangent_estimate(&base, i), track.tangent(&base, i));
+                assert!(
+                    (e - x).length() <= 1e-5 * x.length() + 1e-12,
+                    "angle {angle}: {e} against {x}"
+                );
+            }
+            // the normalized lerp against the slerp along a short segment
+            let end = quantize(target[5], Some(base.value));
+            let (exact, est) = (
+                track.segment(&base, &end),
+                track.segment_estimate(&base, &end),
+            );
+            for i in 0..20 {
+                let u = i as f64 / 19.0;
+                let d = (track.err_at(&exact, u, i) - track.err_at(&est, u, i)).abs();
+                assert!(d <= 0.01 * angle.powi(3) + 1e-12, "angle {angle}: {d}");
+            }
+        }
     }
 
     #[test]
