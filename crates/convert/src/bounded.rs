@@ -1013,9 +1013,10 @@ fn look_ahead<C: Curve>(
             if !segment_ok(c, times, (a, va), (b, &est), false) {
                 continue;
             }
-            tang2.clear();
-            let reached = fit_end(c, times, (b, &est), t, tang2, false)
-                .map(|v| extend(c, times, b, &est, lim_b, (t, v), tang2));
+            // (scored by the search the next step runs, from this segment's length)
+            let reached = longest(c, times, (b, &est), lim_b, b - a, tang2, false)
+                .map(|x| x.0)
+                .filter(|&r| r >= t);
             read = read.max(b + tang2.len());
             if let Some(r) = reached {
                 best = r;
@@ -1030,41 +1031,6 @@ fn look_ahead<C: Curve>(
         }
     }
     (good, read)
-}
-
-/// The farthest frame up to `lim` a segment from `(a, va)` reaches, known to reach `good`
-/// (doubling the length, then bisecting); `tang` holds the tangents read so far.
-fn extend<C: Curve>(
-    c: &C,
-    times: &[f32],
-    a: usize,
-    va: &C::K,
-    lim: usize,
-    good: (usize, C::K),
-    tang: &mut Vec<DVec3>,
-) -> usize {
-    let (mut lo, mut hi) = (good.0, None);
-    let mut step = (good.0 - a).max(1);
-    while hi.is_none() && lo < lim {
-        let b = (a + 2 * step).min(lim);
-        if fit_end(c, times, (a, va), b, tang, false).is_some() {
-            lo = b;
-            step *= 2;
-        } else {
-            hi = Some(b);
-        }
-    }
-    if let Some(mut hi) = hi {
-        while hi - lo > 1 {
-            let mid = lo + (hi - lo) / 2;
-            if fit_end(c, times, (a, va), mid, tang, false).is_some() {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-    }
-    lo
 }
 
 /// The farthest frame up to `lim` a segment from `(a, va)` reaches with a least-squares end
