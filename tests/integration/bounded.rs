@@ -66,10 +66,14 @@ fn check_bound(input: &Path, output: &Path, settings: &Settings) -> (u64, f64) {
 #[test]
 fn samples_stay_within_the_bound_and_are_smaller_than_all_keys() {
     let dir = tempfile::tempdir().unwrap();
+    let mut smaller_than_fast = 0;
     for f in util::samples() {
         let out = dir.path().join("b.glb");
         let (bytes, _) = check_bound(&f, &out, &bounded("0.1%"));
-        check_bound(&f, &out, &bounded("0.1%").with_effort(Effort::Fast));
+        // the default effort looks ahead; a small clip's file is never larger for it
+        let (fast, _) = check_bound(&f, &out, &bounded("0.1%").with_effort(Effort::Fast));
+        assert!(bytes <= fast, "{}: best {bytes} > fast {fast}", f.display());
+        smaller_than_fast += usize::from(bytes < fast);
         let all = convert_file(
             &f,
             &dir.path().join("a.glb"),
@@ -96,6 +100,10 @@ fn samples_stay_within_the_bound_and_are_smaller_than_all_keys() {
         let text = String::from_utf8_lossy(&std::fs::read(&packed).unwrap()).into_owned();
         assert!(text.contains("\"extensionsRequired\":[\"EXT_meshopt_compression\"]"));
     }
+    assert!(
+        smaller_than_fast > 0,
+        "looking ahead made no sample smaller"
+    );
 }
 
 #[test]

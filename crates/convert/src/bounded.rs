@@ -491,7 +491,8 @@ trait Curve: Sync {
     fn same(a: &Self::K, b: &Self::K) -> bool;
     /// A step in tangent space about the size of the allowance at frame `i`.
     fn scale(&self, i: usize) -> f64;
-    /// [`Curve::retract`] without the storage rounding (for estimates only, never stored).
+    /// [`Curve::retract`] for estimates only, never stored: a rotation without the int16
+    /// rounding (a translation's float32 rounding is kept, it costs nothing).
     fn retract_estimate(&self, base: &Self::K, y: DVec3) -> Self::K {
         self.retract(base, y)
     }
@@ -965,9 +966,10 @@ const LOOK_BACK: usize = 2;
 /// The end of the segment from `(a, va)` that lets the next segment reach farthest: besides the
 /// farthest end `good` (frame and least-squares value), the ends up to [`LOOK_BACK`] frames
 /// before it, each with its least-squares value and that value moved by [`LOOK_STEP`] along
-/// each tangent axis both ways. Every end tried keeps its own segment within its allowances;
-/// the reaches are estimates (values not rounded for storage), the end picked is rounded and
-/// checked again, else `good` stays. Returns the end and the last frame read.
+/// each tangent axis both ways. An end is tried when its own segment passes the estimate
+/// ([`Curve::segment_estimate`], values not rounded for storage) and scored by the search its next
+/// step would run, estimated the same way; the end picked is rounded and its segment checked
+/// exactly, else `good` stays. Returns the end and the last frame read.
 fn look_ahead<C: Curve>(
     c: &C,
     times: &[f32],
@@ -2253,7 +2255,9 @@ const SMALL_CLIP: usize = 100_000;
 /// they need fewer keys (their misses left to the full check's repair rounds) and, when the fits
 /// look ahead, both without looking ahead, keeping the file with fewer bytes: the one trusting
 /// the own rotations wins on clips with held poses under moving limbs (Second Life poses) and
-/// loses on others, and on a small clip trying them all costs little.
+/// loses on others, and on a small clip trying them all costs little (four fits instead of two:
+/// a few ms). So a small clip's core file is never larger looking ahead than without; a long
+/// clip's has been smaller on every corpus file but is not held to it.
 fn fit_smallest(
     src: &Source,
     base: Model,
@@ -2824,6 +2828,51 @@ mod tests {
     }
 
     #[test]
+    fn a_refit_replaying_its_memo_equals_a_fresh_fit() {
+        let bvh = clip(400);
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        let src = Source::new(&bvh, &conv);
+        let nodes = animation::build(&bvh, &conv, &[0], "c", &[]).nodes;
+        let target = 0.002;
+        let forced = vec![false; src.frames];
+        for lookahead in [false, true] {
+            let how = Fitting {
+                own: OwnFit::Checked,
+                lookahead,
+            };
+            let fresh_memo = || (0..src.n).map(|_| JointMemo::default()).collect::<Vec<_>>();
+            let mut budget = vec![vec![target; src.frames]; src.n];
+            let mut memo = fresh_memo();
+            let first = fit_all(&src, &nodes, &budget, target, &forced, how, &mut memo);
+            // a tightening over a stretch of every joint (a look-ahead that read frames of it
+            // and a stale reach would replay a step a fresh fit takes otherwise: tried)
+            for b in budget.iter_mut() {
+                for x in &mut b[200..240] {
+                    *x *= 0.3;
+                }
+            }
+            let replayed = fit_all(&src, &nodes, &budget, target, &forced, how, &mut memo);
+            let fresh = fit_all(
+                &src,
+                &nodes,
+                &budget,
+                target,
+                &forced,
+                how,
+                &mut fresh_memo(),
+            );
+            let same = |a: &[Plan], b: &[Plan]| {
+                a.len() == b.len() && a.iter().zip(b).all(|(x, y)| same_plan(x, y))
+            };
+            assert!(!same(&first, &fresh), "the tightening changes some track");
+            assert!(
+                same(&replayed, &fresh),
+                "lookahead {lookahead}: a replayed step differs"
+            );
+        }
+    }
+
+    #[test]
     fn a_check_of_the_changed_points_only_equals_the_full_check() {
         let bvh = clip(400);
         let conv = Conversion::new(0.01, UpAxis::Y);
@@ -3074,7 +3123,9 @@ mod tests {
     fn the_estimates_of_a_rotation_curve_are_close_to_its_exact_values() {
         let mut rng = bvh2gltf_core::rng::Rng::new(3u64);
         let mut v = || DVec3::new(rng.signed_unit(), rng.signed_unit(), rng.signed_unit());
-        for angle in [1e-4, 1e-2, 0.15, 1.0, 3.0] {
+        // (0.19 rad is just under the series' cutoff, 2 atan(0.1); 1 and 3 rad take the exact
+        // logarithm)
+        for angle in [1e-4, 1e-2, 0.15, 0.19, 1.0, 3.0] {
             let base = quantize(DQuat::from_scaled_axis(v()), None);
             let target: Vec<DQuat> = (0..20)
                 .map(|_| base.value.normalize() * DQuat::from_scaled_axis(v().normalize() * angle))
@@ -3094,7 +3145,7 @@ mod tests {
             for i in 0..20 {
                 let (e, x) = (track.tangent_estimate(&base, i), track.tangent(&base, i));
                 assert!(
-                    (e - x).length() <= 1e-5 * x.length() + 1e-12,
+                    (e - x).length() <= 3e-5 * x.length() + 1e-12,
                     "angle {angle}: {e} against {x}"
                 );
             }

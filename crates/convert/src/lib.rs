@@ -29,4 +29,9 @@ pub mod units;
 pub mod write;
 
 pub use error::{Error, Result};
+
+/// This converter's version and output revision: the revision goes up whenever the same input and
+/// settings give other bytes (so a build remakes what an older release wrote). Revision 2: keys
+/// that look ahead (`--effort best`).
+pub const OUTPUT_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+out.2");
 pub use settings::{Settings, SettingsPatch};

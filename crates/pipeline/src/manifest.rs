@@ -24,8 +24,9 @@ pub const FILE_NAME: &str = ".bvh2gltf-manifest.json";
 /// Version of the manifest layout; another value is read as an empty manifest.
 pub const LAYOUT: u32 = 1;
 
-/// The tool version every entry is compared with.
-pub const TOOL_VERSION: &str = env!("CARGO_PKG_VERSION");
+/// The tool version every entry is compared with (the converter's version and output revision,
+/// [`bvh2gltf_convert::OUTPUT_VERSION`]).
+pub const TOOL_VERSION: &str = bvh2gltf_convert::OUTPUT_VERSION;
 
 /// Everything built into one output root.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
