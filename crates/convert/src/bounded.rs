@@ -143,8 +143,11 @@ fn short(v: f64) -> String {
     t
 }
 
-/// The share of the tolerance [`build`] holds back by default (0.5 %).
-pub const DEFAULT_MARGIN: f64 = 0.005;
+/// The share of the tolerance [`build`] holds back by default (1 %): for what the models cannot
+/// see, such as a player's float32 arithmetic (three.js played louise's right wrist 3.8 um, 0.75 %
+/// of a 0.03 % bound, beyond our raw model once the fits kept closer to the bound; 0.5 % was
+/// held back before).
+pub const DEFAULT_MARGIN: f64 = 0.01;
 
 /// Inputs of [`build`] besides the BVH.
 #[derive(Clone, Debug, PartialEq)]
@@ -153,7 +156,7 @@ pub struct Options {
     pub tolerance: f64,
     /// Frames every animated track must keep (for example feature points); may be empty.
     pub seed: Vec<usize>,
-    /// Share of the tolerance held back for what the models cannot see (0.005 = 0.5 %).
+    /// Share of the tolerance held back for what the models cannot see (0.01 = 1 %).
     pub margin: f64,
     /// Effectors to give IK targets: top-level nodes keyed at times of their own with the
     /// effector's world pose (within [`TARGET_SHARE`] of the bound); the bound itself holds under
