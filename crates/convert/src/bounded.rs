@@ -170,7 +170,7 @@ pub struct Options {
     /// whose filter bits can step on a few keys, sets it).
     pub own_rotations: bool,
     /// Pick each key's frame and value by how far the next segment then reaches (fewer keys
-    /// for about 2.5 times the fits' time); off, each segment simply reaches as far as it can.
+    /// for about 3 times the fits' time); off, each segment simply reaches as far as it can.
     pub lookahead: bool,
 }
 

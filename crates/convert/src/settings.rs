@@ -45,7 +45,7 @@ impl Compress {
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Effort {
-    /// Each key ends its segment as far as it reaches: about 2.5 times faster.
+    /// Each key ends its segment as far as it reaches: about 3 times faster.
     Fast,
     /// Each key is picked by how far the next segment then reaches: fewer bytes.
     #[default]
@@ -524,8 +524,8 @@ pub struct SettingsPatch {
     #[cfg_attr(feature = "cli", arg(long, value_enum))]
     pub compress: Option<Compress>,
     /// How hard --keys bounded works for fewer keys: best (each key picked by how far the next
-    /// segment then reaches) or fast (each segment as long as it reaches, about 2.5 times
-    /// faster, a few % more bytes) [default: best].
+    /// segment then reaches) or fast (each segment as long as it reaches, about 3 times
+    /// faster, 3-14 % more core bytes) [default: best].
     #[cfg_attr(feature = "cli", arg(long, value_enum))]
     pub effort: Option<Effort>,
     /// How root and joint position channels relate to the OFFSET: replace (the channels are the
