@@ -163,6 +163,9 @@ pub struct SweepArgs {
     /// Storages for the bounded table, comma-separated.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "none")]
     pub compress: Vec<bvh2gltf_convert::settings::Compress>,
+    /// How hard the bounded table's fits work for fewer keys: best or fast, as for convert.
+    #[arg(long, value_enum, default_value = "best")]
+    pub effort: bvh2gltf_convert::settings::Effort,
     /// Write every per-file figure of the bounded table as CSV.
     #[arg(long)]
     pub bounded_csv: Option<PathBuf>,
@@ -630,7 +633,9 @@ fn run_sweep(a: SweepArgs) -> anyhow::Result<()> {
     if files.is_empty() {
         anyhow::bail!("no .bvh files in the given paths");
     }
-    let mut base = Settings::default().with_scale(a.scale);
+    let mut base = Settings::default()
+        .with_scale(a.scale)
+        .with_effort(a.effort);
     base.detection.speed_floor = a.speed_floor;
     let thresholds = match &a.thresholds {
         Some(t) => t.clone(),

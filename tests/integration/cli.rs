@@ -194,6 +194,44 @@ fn errors_are_one_line_with_location_and_exit_1() {
 }
 
 #[test]
+fn sweep_takes_the_effort_to_its_bounded_fits() {
+    let row = |effort: &str| -> (u64, u64) {
+        let out = bin()
+            .args([
+                "sweep",
+                "samples",
+                "--tolerances",
+                "0.1%",
+                "--effort",
+                effort,
+            ])
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let table = String::from_utf8_lossy(&out.stdout).into_owned();
+        let cells: Vec<String> = table
+            .lines()
+            .find(|l| l.starts_with("| 0.1% | none |"))
+            .unwrap_or_else(|| panic!("{table}"))
+            .split('|')
+            .map(|c| c.trim().to_string())
+            .collect();
+        (cells[4].parse().unwrap(), cells[5].parse().unwrap())
+    };
+    let ((best_bytes, best_keys), (fast_bytes, fast_keys)) = (row("best"), row("fast"));
+    assert!(
+        best_bytes <= fast_bytes,
+        "best {best_bytes} B, fast {fast_bytes} B"
+    );
+    assert_ne!(best_keys, fast_keys, "the effort did not reach the fits");
+}
+
+#[test]
 fn effort_is_reported_for_bounded_keys_and_a_bad_one_is_a_usage_error() {
     let dir = tempfile::tempdir().unwrap();
     let walk = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/walk.bvh");
