@@ -196,7 +196,7 @@ fn errors_are_one_line_with_location_and_exit_1() {
 #[test]
 fn sweep_takes_the_effort_to_its_bounded_fits() {
     let row = |effort: &str| -> (u64, u64) {
-        let out = bin()
+        let a = bin()
             .args([
                 "sweep",
                 "samples",
@@ -206,14 +206,9 @@ fn sweep_takes_the_effort_to_its_bounded_fits() {
                 effort,
             ])
             .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let table = String::from_utf8_lossy(&out.stdout).into_owned();
+            .assert()
+            .success();
+        let table = String::from_utf8_lossy(&a.get_output().stdout).into_owned();
         let cells: Vec<String> = table
             .lines()
             .find(|l| l.starts_with("| 0.1% | none |"))
@@ -235,18 +230,8 @@ fn sweep_takes_the_effort_to_its_bounded_fits() {
 fn effort_is_reported_for_bounded_keys_and_a_bad_one_is_a_usage_error() {
     let dir = tempfile::tempdir().unwrap();
     let walk = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/walk.bvh");
-    let json = |flags: &[&str]| -> serde_json::Value {
-        let a = bin()
-            .arg("convert")
-            .arg(&walk)
-            .arg("-o")
-            .arg(dir.path().join("w.glb"))
-            .args(flags)
-            .args(["--report", "json"])
-            .assert()
-            .success();
-        serde_json::from_slice(&a.get_output().stdout).unwrap()
-    };
+    let json =
+        |flags: &[&str]| crate::util::convert_report(&walk, &dir.path().join("w.glb"), flags);
     let bounded = ["--keys", "bounded", "--tolerance", "0.1%"];
     let best = json(&bounded);
     let fast = json(&[&bounded[..], &["--effort", "fast"]].concat());

@@ -72,26 +72,6 @@ impl Tools {
     }
 }
 
-/// Converts with the real binary and returns its JSON report.
-fn convert(input: &Path, output: &Path, extra: &[&str]) -> serde_json::Value {
-    let out = util::bin()
-        .arg("convert")
-        .arg(input)
-        .arg("-o")
-        .arg(output)
-        .args(["--report", "json"])
-        .args(extra)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "convert {}: {}",
-        input.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
-
 /// Runs `check` over `files` on two worker threads; returns the failures.
 fn parallel(
     files: &[PathBuf],
@@ -141,7 +121,7 @@ fn over_corpus(check: impl Fn(&Tools, &Path, &Path) -> Result<String, String> + 
 #[ignore = "needs ../shared"]
 fn validator_and_oracle_accept_every_exact_corpus_output() {
     over_corpus(|tools, f, out| {
-        convert(f, out, &["--keys", "all"]);
+        util::convert_report(f, out, &["--keys", "all"]);
         tools.validate_clean(out)?;
         let o = tools.oracle(f, out, None);
         let max: f64 = last_line_field(&o, "max_err_pct")
@@ -170,7 +150,7 @@ fn validator_and_oracle_accept_every_exact_corpus_output() {
 #[ignore = "needs ../shared"]
 fn feature_keys_are_valid_and_our_error_matches_three_js() {
     over_corpus(|tools, f, out| {
-        let r = convert(
+        let r = util::convert_report(
             f,
             out,
             &["--keys", "features", "--threshold", "30", "--ik-targets"],
@@ -221,7 +201,7 @@ fn bounded_keys_core_and_meshopt_are_valid_and_within_the_bound_in_three_js() {
         let mut line = format!("{:<50}", util::short(f));
         for compress in ["none", "meshopt"] {
             let out = dir.path().join(format!("{stem}.{compress}.glb"));
-            let r = convert(
+            let r = util::convert_report(
                 f,
                 &out,
                 &[
@@ -277,7 +257,7 @@ fn validator_accepts_gltf_with_bin_and_samples() {
             (format!("{stem}.gltf"), "features"),
         ] {
             let out = dir.path().join(name);
-            convert(f, &out, &["--keys", keys, "--up", up, "--ik-targets"]);
+            util::convert_report(f, &out, &["--keys", keys, "--up", up, "--ik-targets"]);
             tools.validate_clean(&out)?;
             done.push(format!("{} ok", out.file_name().unwrap().to_string_lossy()));
         }

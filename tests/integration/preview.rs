@@ -15,25 +15,6 @@ fn sample(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// Converts with the real binary; returns the JSON report.
-fn convert(input: &Path, output: &Path, flags: &[&str]) -> serde_json::Value {
-    let out = util::bin()
-        .arg("convert")
-        .arg(input)
-        .arg("-o")
-        .arg(output)
-        .args(["--report", "json"])
-        .args(flags)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
-
 /// The mesh of a file: bind positions of the skin joints (from the inverse bind matrices),
 /// vertex positions, and the skin joint of each vertex (asserting weight 1 on it).
 struct Figure {
@@ -102,8 +83,8 @@ fn off_by_default_and_on_a_stick_figure_ending_at_the_joints() {
     let dir = tempfile::tempdir().unwrap();
     let plain = dir.path().join("plain.glb");
     let with = dir.path().join("with.glb");
-    let a = convert(&sample("walk.bvh"), &plain, &[]);
-    let b = convert(&sample("walk.bvh"), &with, &["--preview-mesh"]);
+    let a = util::convert_report(&sample("walk.bvh"), &plain, &[]);
+    let b = util::convert_report(&sample("walk.bvh"), &with, &["--preview-mesh"]);
     let (doc, _) = util::import(&plain);
     assert_eq!(doc.meshes().count(), 0, "no mesh unless asked");
     // the animation and its error are the same with the mesh
@@ -158,7 +139,7 @@ fn off_by_default_and_on_a_stick_figure_ending_at_the_joints() {
 fn gltf_meshopt_and_bounded_outputs_carry_the_mesh_too() {
     let dir = tempfile::tempdir().unwrap();
     let g = dir.path().join("walk.gltf");
-    convert(
+    util::convert_report(
         &sample("jump.bvh"),
         &g,
         &["--preview-mesh", "--keys", "bounded"],
@@ -166,7 +147,7 @@ fn gltf_meshopt_and_bounded_outputs_carry_the_mesh_too() {
     let f = figure(&g);
     assert!(!f.positions.is_empty());
     let m = dir.path().join("m.glb");
-    let r = convert(
+    let r = util::convert_report(
         &sample("jump.bvh"),
         &m,
         &[
@@ -265,7 +246,7 @@ fn every_corpus_file_with_the_mesh_validates_clean_without_the_unused_skin_note(
         }
         for (n, (ext, flags)) in runs.into_iter().enumerate() {
             let out = dir.path().join(format!("{k}_{n}.{ext}"));
-            convert(f, &out, &flags);
+            util::convert_report(f, &out, &flags);
             let v = validate(&out);
             let last = v.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
             if !last.starts_with("errors=0 warnings=0 ") || v.contains("UNUSED_OBJECT") {
@@ -296,7 +277,7 @@ fn three_js_skins_the_preview_mesh_as_the_bvh_forward_kinematics_predicts() {
     let dir = tempfile::tempdir().unwrap();
     let glb = dir.path().join("walk.glb");
     let input = sample("walk.bvh");
-    let r = convert(&input, &glb, &["--preview-mesh", "--keys", "all"]);
+    let r = util::convert_report(&input, &glb, &["--preview-mesh", "--keys", "all"]);
     // the validator run also installs three.js into the tools cache
     let v = validate(&glb);
     assert!(v.contains("errors=0 warnings=0 infos=0"), "{v}");

@@ -32,21 +32,7 @@ fn report(input: &Path, dir: &Path, flags: &[&str]) -> (String, PathBuf) {
 
 /// `convert --report json` with `flags`; returns the report.
 fn convert_json(input: &Path, dir: &Path, flags: &[&str]) -> serde_json::Value {
-    let out = util::bin()
-        .arg("convert")
-        .arg(input)
-        .arg("-o")
-        .arg(dir.join("plain.glb"))
-        .args(["--report", "json"])
-        .args(flags)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
+    util::convert_report(input, &dir.join("plain.glb"), flags)
 }
 
 /// The `<svg>...</svg>` parts of a page.

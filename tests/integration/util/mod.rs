@@ -13,6 +13,27 @@ pub fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_bvh2gltf"))
 }
 
+/// Converts `input` to `output` with the real binary and `flags`; returns its JSON report (the
+/// conversion must succeed).
+pub fn convert_report(input: &Path, output: &Path, flags: &[&str]) -> serde_json::Value {
+    let out = bin()
+        .arg("convert")
+        .arg(input)
+        .arg("-o")
+        .arg(output)
+        .args(["--report", "json"])
+        .args(flags)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "convert {}: {}",
+        input.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 /// `../shared/<sub>` beside the repository. Panics when it is absent: the tests that call this are
 /// `#[ignore = "needs ../shared"]`, so they only run when asked to, and then they must not pass
 /// without having checked anything.
