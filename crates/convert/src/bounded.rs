@@ -577,6 +577,19 @@ fn log_q(q: DQuat) -> DVec3 {
     v * (2.0 * s.atan2(q.w) / s)
 }
 
+/// [`log_q`] for estimates: where the angle is small (under 2 atan(0.1)), the first two terms of
+/// its series, without trigonometry.
+fn log_q_estimate(q: DQuat) -> DVec3 {
+    let q = if q.w < 0.0 { -q } else { q };
+    let v = DVec3::new(q.x, q.y, q.z);
+    let x2 = v.length_squared() / (q.w * q.w);
+    if x2.is_nan() || x2 >= 0.01 {
+        return log_q(q);
+    }
+    // 2 atan(x) / x * v / w with atan(x) = x - x^3 / 3 + ..., x = |v| / w
+    v * (2.0 / q.w * (1.0 - x2 / 3.0))
+}
+
 /// The int16 key of a target rotation, in the hemisphere of the key before ([`Curve::pin`]).
 fn pin_rotation(target: DQuat, near: Option<&QKey>) -> QKey {
     quantize(target, near.map(|k| k.value))
@@ -649,15 +662,7 @@ impl Curve for RotTrack<'_> {
         rotation_tangent(base, self.target[i])
     }
     fn tangent_estimate(&self, base: &QKey, i: usize) -> DVec3 {
-        let q = base.value.normalize().conjugate() * self.target[i];
-        let q = if q.w < 0.0 { -q } else { q };
-        let v = DVec3::new(q.x, q.y, q.z);
-        let x2 = v.length_squared() / (q.w * q.w);
-        if x2.is_nan() || x2 >= 0.01 {
-            return log_q(q);
-        }
-        // 2 atan(x) / x * v / w with atan(x) = x - x^3 / 3 + ..., x = |v| / w
-        v * (2.0 / q.w * (1.0 - x2 / 3.0))
+        log_q_estimate(base.value.normalize().conjugate() * self.target[i])
     }
     fn retract(&self, base: &QKey, y: DVec3) -> QKey {
         quantize(rotation_step(base, y), Some(base.value))
