@@ -490,6 +490,10 @@ trait Curve: Sync {
     }
     /// Excess of the error at frame `i` over its allowance, played at factor `u` of `seg`.
     fn err_at(&self, seg: &Self::Seg, u: f64, i: usize) -> f64;
+    /// Whether [`Curve::err_at`] is `<= 0` (told without the excess where that is quicker).
+    fn ok_at(&self, seg: &Self::Seg, u: f64, i: usize) -> bool {
+        self.err_at(seg, u, i) <= 0.0
+    }
     /// Whether two keys are the same bit for bit.
     fn same(a: &Self::K, b: &Self::K) -> bool;
     /// A step in tangent space about the size of the allowance at frame `i`.
@@ -557,6 +561,23 @@ impl RotCurve {
             worst = worst.max(lr - self.look_allow[i * m + x]);
         }
         worst
+    }
+
+    /// Whether `err_of(i, p) <= 0`, stopping at the first point over.
+    fn within(&self, i: usize, p: DQuat) -> bool {
+        let k = self.points;
+        let (o, r) = (&self.o[i * k..(i + 1) * k], &self.r[i * k..(i + 1) * k]);
+        let allow = &self.allow[i * k..(i + 1) * k];
+        // (`e > a` is false for a NaN error, which err_of's max ignores too)
+        if (0..k).any(|d| (p * o[d] - r[d]).length() > allow[d]) {
+            return false;
+        }
+        let m = self.look.len();
+        !self.look.iter().enumerate().any(|(x, &d)| {
+            let c = p * o[d];
+            let lr = ((self.look_q[i * m + x] - c).length() - self.look_len[i * m + x]).abs();
+            lr > self.look_allow[i * m + x]
+        })
     }
 }
 
@@ -709,6 +730,13 @@ impl Curve for RotTrack<'_> {
             None => (*a + (*b - *a) * u).normalize(),
         };
         self.curve.err_of(i, q)
+    }
+    fn ok_at(&self, (a, seg, b): &Self::Seg, u: f64, i: usize) -> bool {
+        let q = match seg {
+            Some(s) => s.at(*a, u),
+            None => (*a + (*b - *a) * u).normalize(),
+        };
+        self.curve.within(i, q)
     }
     fn same(a: &QKey, b: &QKey) -> bool {
         a.code == b.code && same_quat(a.value, b.value)
@@ -877,7 +905,7 @@ fn greedy_replay<C: Curve>(
             }
         }
         let lim = next_forced[a];
-        let mut good = longest(c, times, (a, &va), lim, last_len, &mut tang, true);
+        let mut good = longest(c, times, (a, &va), (a + 1, lim), last_len, &mut tang, true);
         let mut read = a + tang.len();
         if lookahead {
             if let Some(g) = good {
@@ -959,7 +987,7 @@ fn segment_ok<C: Curve>(
     };
     (a + 1..=b).rev().all(|i| {
         let u = (times[i] as f64 - ta) / span;
-        c.err_at(&seg, u, i) <= 0.0
+        c.ok_at(&seg, u, i)
     })
 }
 
@@ -992,8 +1020,16 @@ fn look_ahead<C: Curve>(
     if gb + 1 >= times.len() {
         return (good, read);
     }
-    let mut best =
-        longest(c, times, (gb, &gv), next_forced[gb], gb - a, tang2, false).map_or(gb, |x| x.0);
+    let mut best = longest(
+        c,
+        times,
+        (gb, &gv),
+        (gb + 1, next_forced[gb]),
+        gb - a,
+        tang2,
+        false,
+    )
+    .map_or(gb, |x| x.0);
     read = read.max(gb + tang2.len());
     let mut pick: Option<(usize, C::K, DVec3)> = None;
     let first = gb.saturating_sub(LOOK_BACK).max(a + 1);
@@ -1024,9 +1060,8 @@ fn look_ahead<C: Curve>(
                 continue;
             }
             // (scored by the search the next step runs, from this segment's length)
-            let reached = longest(c, times, (b, &est), lim_b, b - a, tang2, false)
-                .map(|x| x.0)
-                .filter(|&r| r >= t);
+            let reached =
+                longest(c, times, (b, &est), (t, lim_b), b - a, tang2, false).map(|x| x.0);
             read = read.max(b + tang2.len());
             if let Some(r) = reached {
                 best = r;
@@ -1044,12 +1079,13 @@ fn look_ahead<C: Curve>(
 }
 
 /// The farthest frame up to `lim` a segment from `(a, va)` reaches with a least-squares end
-/// value, searched from `last_len`; `tang` holds the tangents read (cleared first).
+/// value, searched from `last_len`, or `None` when it is before `need` (told as soon as the
+/// search knows); `tang` holds the tangents read (cleared first).
 fn longest<C: Curve>(
     c: &C,
     times: &[f32],
     (a, va): (usize, &C::K),
-    lim: usize,
+    (need, lim): (usize, usize),
     last_len: usize,
     tang: &mut Vec<DVec3>,
     exact: bool,
@@ -1064,6 +1100,9 @@ fn longest<C: Curve>(
             step *= 2;
         } else {
             bad = Some((a + step).min(lim));
+            if bad <= Some(need) {
+                return None;
+            }
             if let Some(v) = fit_end(c, times, (a, va), a + 1, tang, exact) {
                 good = Some((a + 1, v));
             }
@@ -1076,6 +1115,7 @@ fn longest<C: Curve>(
                 good = Some((b, v));
                 step *= 2;
             }
+            None if b <= need => return None,
             None => bad = Some(b),
         }
     }
@@ -1087,12 +1127,13 @@ fn longest<C: Curve>(
                     lo = mid;
                     lv = v;
                 }
+                None if mid <= need => return None,
                 None => hi = mid,
             }
         }
         good = Some((lo, lv));
     }
-    good
+    good.filter(|g| g.0 >= need)
 }
 
 /// A fitted track.
@@ -2026,7 +2067,7 @@ fn fit_joint(
                 .into_iter()
                 .find(|c| {
                     let q = dq(*c).normalize();
-                    !seeded && q.is_finite() && (0..f).all(|i| curve.err_of(i, q) <= 0.0)
+                    !seeded && q.is_finite() && (0..f).all(|i| curve.within(i, q))
                 });
             match fixed {
                 Some(c) => {
@@ -2081,7 +2122,7 @@ fn fit_joint(
                                 || play_rot(&src.times, &alt.0, &alt.1)
                                     .iter()
                                     .enumerate()
-                                    .all(|(i, &q)| curve.err_of(i, q) <= 0.0)
+                                    .all(|(i, &q)| curve.within(i, q))
                         };
                         if fit.0.len() > 2 && alt.0.len() < fit.0.len() && passes(&alt) {
                             alt
