@@ -24,11 +24,13 @@
 //!    farthest frame (exponential then binary search) for which the least-squares line through the
 //!    targets in the tangent space of the previous key (slerp from a key is a straight line there),
 //!    quantized to int16 before it is checked, keeps every frame in between within its allowance.
-//!    With [`Options::lookahead`] (`--effort best`, the default) the key is not simply that
-//!    farthest end: the ends up to two frames before it, each with its least-squares value and
-//!    that value moved half an allowance along each tangent axis, are tried too, and the one
-//!    from which the *next* segment reaches farthest is kept (on capture jitter the value a key
-//!    leaves the next segment matters more than how far its own segment reaches);
+//!    With [`Options::search_frames`] (`--effort best`, the default) the keys come from a
+//!    search over frames instead: each frame keeps one partial key set ending there, of those
+//!    with the fewest keys the one from whose last key the next segment reaches farthest, and
+//!    extends it to the ends up to three frames before its farthest one, each with its
+//!    least-squares value and that value moved along each tangent axis both ways (on capture
+//!    jitter the value a key leaves the next segment matters more than how far its own segment
+//!    reaches). The search runs on estimates; its keys are then rounded and checked exactly;
 //! 4. the full check: an f64 forward kinematics of the stored values under both runtime models.
 //!    Where a point is over the bound, the allowances of every fit above it are halved at that
 //!    frame and its neighbours, and everything is refit (two or three rounds on the corpus).
@@ -38,7 +40,9 @@
 //! accessor fewer saves more JSON than the added keys cost (the merged tracks are checked again).
 //! Small clips (up to 100,000 joint-frames) are fitted a second time keying a rotation
 //! from the source's own local rotations wherever that needs fewer keys than its compensated fit
-//! (their misses left to the repair rounds), and the smaller file is kept.
+//! (their misses left to the repair rounds), and when searching also looking ahead and greedily
+//! (each key picked by how far the next segment reaches, or each segment as far as it can); the
+//! smallest file is kept.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -169,9 +173,9 @@ pub struct Options {
     /// at about twice the rotation fits' time (the meshopt search, which runs several fits and
     /// whose filter bits can step on a few keys, sets it).
     pub own_rotations: bool,
-    /// Pick each key's frame and value by how far the next segment then reaches (fewer keys
-    /// for about 3 times the fits' time); off, each segment simply reaches as far as it can.
-    pub lookahead: bool,
+    /// Key each track by a search over frames (fewer keys for about 4 times the fits' time);
+    /// off, each segment simply reaches as far as it can.
+    pub search_frames: bool,
 }
 
 /// Whether and how a fit also keys a rotation from the source's own local rotations (which may
@@ -189,13 +193,43 @@ enum OwnFit {
     Trusted,
 }
 
+/// How a fit picks a track's keys.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Keying {
+    /// Each segment reaches as far as it can ([`greedy`]).
+    Greedy,
+    /// Each key is picked by how far the next segment then reaches ([`look_ahead`]).
+    LookAhead,
+    /// A search over frames keeping one partial key set per frame ([`search_frames`]).
+    Frames,
+}
+
 /// How the fits of a round key their tracks.
 #[derive(Clone, Copy, Debug)]
 struct Fitting {
     /// Whether a rotation is also keyed from the source's own local rotations.
     own: OwnFit,
-    /// Whether each key looks ahead ([`look_ahead`]).
-    lookahead: bool,
+    /// How the keys are picked.
+    keying: Keying,
+}
+
+/// Keys one track as `keying` says: a greedy fit replays an earlier run's steps where it can
+/// (see [`greedy_replay`]); the search over frames starts afresh and leaves no steps.
+fn key_track<C: Curve>(
+    c: &C,
+    times: &[f32],
+    (forced, keying): (&[bool], Keying),
+    replay: Option<Replay<'_, C::K>>,
+    steps: &mut Vec<Step<C::K>>,
+) -> (Vec<usize>, Vec<C::K>) {
+    match keying {
+        Keying::Frames => {
+            steps.clear();
+            search_frames(c, times, forced)
+        }
+        Keying::Greedy => greedy_replay(c, times, (forced, false), replay, steps),
+        Keying::LookAhead => greedy_replay(c, times, (forced, true), replay, steps),
+    }
 }
 
 /// Figures of a bounded fit.
@@ -1076,6 +1110,218 @@ fn look_ahead<C: Curve>(
         }
     }
     (good, read)
+}
+
+/// How many of the partial key sets ending at a frame [`search_frames`] scores (6, 24 and all
+/// measured too: 12 left nearly the fewest bytes at half the time of all).
+const FRAME_SPREAD: usize = 12;
+
+/// How many frames before its farthest end [`search_frames`] also ends a segment at.
+const FRAME_BACK: usize = 3;
+
+/// How far [`search_frames`] moves a key's value from the least-squares one, in units of
+/// [`Curve::scale`].
+const FRAME_STEP: f64 = 0.35;
+
+/// A partial key set of [`search_frames`]: its key count, its last key's value, the length of
+/// its last segment, and the frame and index of the partial set it extends.
+#[derive(Clone, Copy)]
+struct Partial<K> {
+    count: u32,
+    val: K,
+    len: usize,
+    from: (usize, usize),
+    /// Whether its last segment is known to pass (a moved value is checked when scored).
+    checked: bool,
+}
+
+/// The partial key set of [`search_frames`] kept at a frame: how far its next segment reaches,
+/// its index, and that segment's end (frame and least-squares value), if any passes.
+struct Scored<K> {
+    reach: usize,
+    x: usize,
+    end: Option<(usize, K)>,
+}
+
+/// Keys by a search over frames (the fit of [`Keying::Frames`]). Every frame keeps one partial
+/// key set ending there: of those with the fewest keys, the one from whose last key the next
+/// segment reaches farthest (up to [`FRAME_SPREAD`] of them scored by the search [`longest`]
+/// runs, on estimates: [`Curve::segment_estimate`], values not rounded for storage). It is extended to the ends up to [`FRAME_BACK`] frames before its farthest
+/// one, each with its least-squares value and that value moved by [`FRAME_STEP`] along each
+/// tangent axis both ways (a moved value's segment checked once its set is scored). The set kept at the last frame
+/// is rounded for storage and each segment checked exactly; a segment that fails is keyed
+/// greedily up to its end.
+fn search_frames<C: Curve>(c: &C, times: &[f32], forced: &[bool]) -> (Vec<usize>, Vec<C::K>) {
+    let f = times.len();
+    let mut next_forced = vec![f.saturating_sub(1); f];
+    for i in (0..f.saturating_sub(1)).rev() {
+        next_forced[i] = if forced[i + 1] {
+            i + 1
+        } else {
+            next_forced[i + 1]
+        };
+    }
+    let mut states: Vec<Vec<Partial<C::K>>> = (0..f).map(|_| Vec::new()).collect();
+    states[0].push(Partial {
+        count: 1,
+        val: c.pin(0, None),
+        len: 1,
+        from: (usize::MAX, 0),
+        checked: true,
+    });
+    let (mut tang, mut tang_best) = (Vec::new(), Vec::new());
+    for a in 0..f.saturating_sub(1) {
+        let here = &states[a];
+        // a moved value's segment is checked only once its set is scored
+        let passes = |x: usize| {
+            let s = &here[x];
+            let (pa, px) = s.from;
+            s.checked || segment_ok(c, times, (pa, &states[pa][px].val), (a, &s.val), false)
+        };
+        let mut order: Vec<usize> = (0..here.len()).collect();
+        order.sort_by_key(|&x| here[x].count);
+        let lim = next_forced[a];
+        // of the passing sets with the fewest keys, the first scored that reaches farthest,
+        // its reach and its tangents
+        let mut best: Option<Scored<C::K>> = None;
+        let mut g0 = 0;
+        while g0 < order.len() && best.is_none() {
+            let m = here[order[g0]].count;
+            let n = order[g0..]
+                .iter()
+                .take_while(|&&x| here[x].count == m)
+                .count();
+            let group = &order[g0..g0 + n];
+            g0 += n;
+            let spread: Vec<usize> = if n <= FRAME_SPREAD {
+                group.to_vec()
+            } else {
+                (0..FRAME_SPREAD)
+                    .map(|y| group[y * (n - 1) / (FRAME_SPREAD - 1)])
+                    .collect()
+            };
+            // the spread first; when none of it passes, the first of the rest that does
+            let rest = group.iter().copied().filter(|x| !spread.contains(x));
+            for (x, from_spread) in spread
+                .iter()
+                .map(|&x| (x, true))
+                .chain(rest.map(|x| (x, false)))
+            {
+                if !from_spread && best.is_some() {
+                    break;
+                }
+                // (a set that cannot beat the best so far is told early)
+                let need = best.as_ref().map_or(a + 1, |b| b.reach + 1);
+                if need > lim && best.is_some() {
+                    break;
+                }
+                if !passes(x) {
+                    continue;
+                }
+                let s = here[x];
+                let r = longest(c, times, (a, &s.val), (need, lim), s.len, &mut tang, false);
+                if best.is_none() || r.is_some() {
+                    best = Some(Scored {
+                        reach: r.map_or(a, |r| r.0),
+                        x,
+                        end: r,
+                    });
+                    std::mem::swap(&mut tang, &mut tang_best);
+                }
+            }
+        }
+        let Some(Scored { x, end, .. }) = best else {
+            continue;
+        };
+        let s = states[a][x];
+        let Some((gb, gv)) = end else {
+            // nothing passes from it: key the next frame (the exact pass tells the rest)
+            states[a + 1].push(Partial {
+                count: s.count + 1,
+                val: c.pin(a + 1, Some(&s.val)),
+                len: 1,
+                from: (a, x),
+                checked: true,
+            });
+            continue;
+        };
+        let first = gb.saturating_sub(FRAME_BACK).max(a + 1);
+        for (b, at_b) in states.iter_mut().enumerate().take(gb + 1).skip(first) {
+            let base = if b == gb {
+                gv
+            } else {
+                match fit_end(c, times, (a, &s.val), b, &mut tang_best, false) {
+                    Some(v) => v,
+                    None => continue,
+                }
+            };
+            let step = FRAME_STEP * c.scale(b);
+            for k in 0..7 {
+                let mut y = DVec3::ZERO;
+                if k > 0 {
+                    y[(k - 1) / 2] = if k % 2 == 1 { step } else { -step };
+                }
+                let est = if k == 0 {
+                    base
+                } else {
+                    c.retract_estimate(&base, y)
+                };
+                at_b.push(Partial {
+                    count: s.count + 1,
+                    val: est,
+                    len: b - a,
+                    from: (a, x),
+                    checked: k == 0,
+                });
+            }
+        }
+    }
+    // the fewest keys at the last frame (of the sets whose last segment passes), traced back
+    let last = &states[f - 1];
+    let passing = |x: &usize| {
+        let s = &last[*x];
+        let (pa, px) = s.from;
+        s.checked || segment_ok(c, times, (pa, &states[pa][px].val), (f - 1, &s.val), false)
+    };
+    let fewest = (0..last.len())
+        .filter(passing)
+        .min_by_key(|&x| last[x].count);
+    let Some(mut x) = fewest.or_else(|| (0..last.len()).min_by_key(|&x| last[x].count)) else {
+        return (vec![0], vec![c.pin(0, None)]);
+    };
+    let mut at = f - 1;
+    let mut path = Vec::new();
+    loop {
+        let s = states[at][x];
+        path.push((at, s.val));
+        if s.from.0 == usize::MAX {
+            break;
+        }
+        (at, x) = s.from;
+    }
+    path.reverse();
+    // the keys rounded for storage, each segment checked exactly
+    let mut frames = vec![0];
+    let mut keys = vec![path[0].1];
+    let (mut p, mut last_len) = (1, 1);
+    while p < path.len() {
+        let (a, va) = (frames[frames.len() - 1], keys[keys.len() - 1]);
+        let (b, est) = path[p];
+        let vb = c.retract(&est, DVec3::ZERO);
+        let (nb, nv) = if segment_ok(c, times, (a, &va), (b, &vb), true) {
+            (b, vb)
+        } else {
+            longest(c, times, (a, &va), (a + 1, b), last_len, &mut tang, true)
+                .unwrap_or_else(|| (a + 1, c.pin(a + 1, Some(&va))))
+        };
+        frames.push(nb);
+        keys.push(nv);
+        last_len = nb - a;
+        if nb == b {
+            p += 1;
+        }
+    }
+    (frames, keys)
 }
 
 /// The farthest frame up to `lim` a segment from `(a, va)` reaches with a least-squares end
@@ -1971,7 +2217,7 @@ struct JointPlay {
 /// Fits joint `j`'s tracks (translation, then rotation) against targets compensating what its
 /// ancestors' fits already do; returns the plans and the joint's played world transforms.
 /// `forced` frames are kept; `how` says whether a rotation is also keyed from the source's own
-/// local rotations and whether the greedy fits look ahead.
+/// local rotations and how the keys are picked.
 fn fit_joint(
     src: &Source,
     nodes: &[animation::Node],
@@ -1983,7 +2229,7 @@ fn fit_joint(
 ) -> (Vec<Plan>, JointPlay) {
     let f = src.frames;
     let own_fit = how.own;
-    let greedy_how = (forced, how.lookahead);
+    let greedy_how = (forced, how.keying);
     let seeded = (1..f).any(|i| forced[i]);
     let root_frame;
     let (wpr, wpp): (&[DQuat], &[DVec3]) = match parent {
@@ -2031,7 +2277,7 @@ fn fit_joint(
                         steps: st,
                         dirty: d,
                     });
-                let fit = greedy_replay(&curve, &src.times, greedy_how, replay, &mut steps);
+                let fit = key_track(&curve, &src.times, greedy_how, replay, &mut steps);
                 let (fr, keys) = densify(&curve, fit, f, 12);
                 let out = play(&src.times, &fr, &keys, |a, b, u| {
                     let a = d3(*a);
@@ -2086,9 +2332,8 @@ fn fit_joint(
                     // the source's own local rotations (see [`OwnFit`]) are fitted at once
                     // with them when asked, and used only when the compensated fit needs over
                     // two keys.
-                    let compensated = || {
-                        greedy_replay(&curve.track(), &src.times, greedy_how, replay, &mut steps)
-                    };
+                    let compensated =
+                        || key_track(&curve.track(), &src.times, greedy_how, replay, &mut steps);
                     let fit = if own_fit == OwnFit::Skip {
                         compensated()
                     } else {
@@ -2107,7 +2352,7 @@ fn fit_joint(
                             target: own,
                         };
                         let (fit, alt) = rayon::join(compensated, || {
-                            greedy_replay(
+                            key_track(
                                 &own_curve,
                                 &src.times,
                                 greedy_how,
@@ -2302,11 +2547,13 @@ const SMALL_CLIP: usize = 100_000;
 
 /// [`fit`], and on a small clip also [`fit`] trusting the source's own local rotations wherever
 /// they need fewer keys (their misses left to the full check's repair rounds) and, when the fits
-/// look ahead, both without looking ahead, keeping the file with fewer bytes: the one trusting
-/// the own rotations wins on clips with held poses under moving limbs (Second Life poses) and
-/// loses on others, and on a small clip trying them all costs little (four fits instead of two:
-/// a few ms). So a small clip's core file is never larger looking ahead than without; a long
-/// clip's has been smaller on every corpus file but is not held to it.
+/// search over frames, both looking ahead and both greedy, keeping the file with fewer bytes: the
+/// one trusting the own rotations wins on clips with held poses under moving limbs (Second Life
+/// poses) and loses on others, a plainer fit wins on some clips where a parent's sparser track
+/// costs its children more than it saves, and on a small clip trying them all costs little (six
+/// fits instead of one: tens of ms). So a small clip's core file is never larger searched than
+/// with the plainer fits; a long clip's has been smaller on every corpus file but is not held
+/// to it.
 fn fit_smallest(
     src: &Source,
     base: Model,
@@ -2320,7 +2567,12 @@ fn fit_smallest(
     } else {
         OwnFit::Skip
     };
-    let how = |own, lookahead| Fitting { own, lookahead };
+    let how = |own, keying| Fitting { own, keying };
+    let keying = if opts.search_frames {
+        Keying::Frames
+    } else {
+        Keying::Greedy
+    };
     let first = fit(
         src,
         base.clone(),
@@ -2328,16 +2580,20 @@ fn fit_smallest(
         name,
         opts,
         target,
-        how(own, opts.lookahead),
+        how(own, keying),
     );
     if src.frames * src.n > SMALL_CLIP {
         return first;
     }
-    // Looking ahead leaves fewer keys on the whole, but on some clips a parent's sparser track
-    // costs its children more than it saves: a small clip also tries the plain fits.
-    let mut others = vec![how(OwnFit::Trusted, opts.lookahead)];
-    if opts.lookahead {
-        others.extend([how(own, false), how(OwnFit::Trusted, false)]);
+    // Searching harder leaves fewer keys on the whole, but on some clips a parent's sparser
+    // track costs its children more than it saves: a small clip also tries the plainer fits
+    // (the look-ahead still left the smallest file on 2 of the 45 small corpus clips at 0.1 %,
+    // 8 % smaller than the search on xia_neutral_01_000).
+    let mut others = vec![how(OwnFit::Trusted, keying)];
+    if opts.search_frames {
+        for k in [Keying::LookAhead, Keying::Greedy] {
+            others.extend([how(own, k), how(OwnFit::Trusted, k)]);
+        }
     }
     let size = |o: &Outcome| {
         crate::write::encode(&o.model, None).map_or(usize::MAX, |e| e.json.len() + e.bin.len())
@@ -2868,7 +3124,7 @@ mod tests {
             ik: Vec::new(),
             contacts: Vec::new(),
             own_rotations: false,
-            lookahead: true,
+            search_frames: true,
         };
         let out = build(&bvh, &conv, "chain", &opts).expect("the bound is met");
         assert!(out.stats.max_err_normalized <= opts.tolerance);
@@ -2884,10 +3140,10 @@ mod tests {
         let nodes = animation::build(&bvh, &conv, &[0], "c", &[]).nodes;
         let target = 0.002;
         let forced = vec![false; src.frames];
-        for lookahead in [false, true] {
+        for keying in [Keying::Greedy, Keying::LookAhead] {
             let how = Fitting {
                 own: OwnFit::Checked,
-                lookahead,
+                keying,
             };
             let fresh_memo = || (0..src.n).map(|_| JointMemo::default()).collect::<Vec<_>>();
             let mut budget = vec![vec![target; src.frames]; src.n];
@@ -2916,7 +3172,7 @@ mod tests {
             assert!(!same(&first, &fresh), "the tightening changes some track");
             assert!(
                 same(&replayed, &fresh),
-                "lookahead {lookahead}: a replayed step differs"
+                "{keying:?}: a replayed step differs"
             );
         }
     }
@@ -2938,7 +3194,7 @@ mod tests {
             &vec![false; src.frames],
             Fitting {
                 own: OwnFit::Skip,
-                lookahead: true,
+                keying: Keying::Frames,
             },
             &mut memo,
         );
@@ -3018,7 +3274,7 @@ mod tests {
                     contacts: vec![],
                     // the checked fit to the source's own rotations on half the cases
                     own_rotations: up == UpAxis::Z,
-                    lookahead: true,
+                    search_frames: true,
                 };
                 let out = build(&bvh, &conv, "t", &opts).unwrap();
                 let enc = crate::write::encode(&out.model, None).unwrap();
@@ -3079,7 +3335,7 @@ mod tests {
             ik: vec![],
             contacts: vec![],
             own_rotations: false,
-            lookahead: true,
+            search_frames: true,
         };
         let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");
         let glb =
@@ -3093,7 +3349,7 @@ mod tests {
     }
 
     #[test]
-    fn looking_ahead_keys_a_noisy_track_with_fewer_keys_each_segment_within_its_allowance() {
+    fn a_search_over_frames_keys_a_noisy_track_with_fewer_keys_each_segment_within_its_allowance() {
         // a slow drift under per-frame jitter about the size of the allowance (what 120 fps
         // capture looks like to a fit at 0.1 %)
         let f = 600;
@@ -3111,10 +3367,10 @@ mod tests {
         };
         let times: Vec<f32> = (0..f).map(|i| i as f32 / 120.0).collect();
         let forced = vec![false; f];
-        let keyed =
-            |lookahead| greedy_replay(&curve, &times, (&forced, lookahead), None, &mut Vec::new());
-        let (plain, ahead) = (keyed(false), keyed(true));
-        for (frames, keys) in [&plain, &ahead] {
+        let plain = greedy(&curve, &times, &forced);
+        let ahead = greedy_replay(&curve, &times, (&forced, true), None, &mut Vec::new());
+        let searched = search_frames(&curve, &times, &forced);
+        for (frames, keys) in [&plain, &ahead, &searched] {
             assert_eq!((frames[0], *frames.last().unwrap()), (0, f - 1));
             for k in 1..frames.len() {
                 let (a, b) = (frames[k - 1], frames[k]);
@@ -3125,21 +3381,27 @@ mod tests {
                 );
             }
         }
-        // (217 keys plain, 162 looking ahead when this test was written)
+        // (217 keys greedy, 162 looking ahead, 139 searched when this test was written)
         assert!(
             ahead.0.len() * 10 <= plain.0.len() * 9,
-            "{} keys looking ahead, {} without",
+            "{} keys looking ahead, {} greedy",
             ahead.0.len(),
+            plain.0.len()
+        );
+        assert!(
+            searched.0.len() * 10 <= plain.0.len() * 8,
+            "{} keys searched over frames, {} greedy",
+            searched.0.len(),
             plain.0.len()
         );
     }
 
     #[test]
-    fn a_bounded_fit_looking_ahead_meets_the_bound_from_its_bytes_with_fewer_keys() {
+    fn a_bounded_fit_searching_over_frames_meets_the_bound_from_its_bytes_with_fewer_keys() {
         let bvh = clip(600);
         let conv = Conversion::new(0.01, UpAxis::Y);
         let height = bvh2gltf_bvh::fk::height(&bvh);
-        let fit = |lookahead| {
+        let fit = |search_frames| {
             let opts = Options {
                 tolerance: 0.001 * height * 0.01,
                 seed: vec![],
@@ -3147,7 +3409,7 @@ mod tests {
                 ik: vec![],
                 contacts: vec![],
                 own_rotations: false,
-                lookahead,
+                search_frames,
             };
             let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");
             let glb =
@@ -3164,8 +3426,8 @@ mod tests {
             assert!(err.sampler.max_pct <= 0.1, "{}", err.sampler.max_pct);
             out.stats.keys
         };
-        let (plain, ahead) = (fit(false), fit(true));
-        assert!(ahead < plain, "{ahead} keys looking ahead, {plain} without");
+        let (plain, searched) = (fit(false), fit(true));
+        assert!(searched < plain, "{searched} keys searched, {plain} greedy");
     }
 
     #[test]

@@ -66,8 +66,8 @@ pub struct Search {
     /// After the search, lower the bits of single rotation outputs wherever the points they
     /// move still have room under the bound.
     pub refine_rotations: bool,
-    /// Whether the key fits look ahead ([`bounded::Options::lookahead`]).
-    pub lookahead: bool,
+    /// Whether the key fits search over frames ([`bounded::Options::search_frames`]).
+    pub search_frames: bool,
     /// Share of the tolerance kept free for other decoders (three.js's WebAssembly decoder may
     /// differ from ours by one int16 step): a candidate must measure at most `T * (1 - guard)`.
     pub guard: f64,
@@ -88,7 +88,7 @@ impl Default for Search {
             time_bits: vec![12, 14, 16, 18, 20],
             falloffs: vec![0, 1, 2, 3],
             refine_rotations: true,
-            lookahead: true,
+            search_frames: true,
             guard: 0.02,
         }
     }
@@ -813,7 +813,7 @@ pub fn meshopt_within(
             contacts: Vec::new(),
             // several fits run here anyway, and a few keys fewer can save a filter bit
             own_rotations: true,
-            lookahead: search.lookahead,
+            search_frames: search.search_frames,
         };
         // A share too small for int16 rotations: try the next one.
         let Ok(fit) = bounded::build(bvh, conversion, name, &opts) else {

@@ -420,7 +420,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
                 Vec::new()
             },
             own_rotations: false,
-            lookahead: settings.effort == Effort::Best,
+            search_frames: settings.effort == Effort::Best,
         };
         let out = bounded::build_clip(src, &conversion, name, &opts)?;
         if std::env::var_os("BVH2GLTF_IK_ESTIMATE").is_some() {
@@ -577,7 +577,7 @@ fn encode_meshopt(
         settings.name.as_deref().unwrap_or(name),
         tolerance,
         &crate::compress::Search {
-            lookahead: settings.effort == Effort::Best,
+            search_frames: settings.effort == Effort::Best,
             ..crate::compress::Search::default()
         },
     )?;

@@ -45,9 +45,10 @@ impl Compress {
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Effort {
-    /// Each key ends its segment as far as it reaches: about 3 times faster.
+    /// Each key ends its segment as far as it reaches: about 4 times faster.
     Fast,
-    /// Each key is picked by how far the next segment then reaches: fewer bytes.
+    /// Keys by a search over frames, each frame keeping the partial key set whose next segment
+    /// reaches farthest: fewer bytes.
     #[default]
     Best,
 }
