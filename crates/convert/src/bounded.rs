@@ -25,9 +25,9 @@
 //!    targets in the tangent space of the previous key (slerp from a key is a straight line there),
 //!    quantized to int16 before it is checked, keeps every frame in between within its allowance.
 //!    With [`Options::search_frames`] (`--effort best`, the default) the keys come from a
-//!    search over frames instead: each frame keeps one partial key set ending there, of those
-//!    with the fewest keys the one from whose last key the next segment reaches farthest, and
-//!    extends it to the ends up to three frames before its farthest one, each with its
+//!    search over frames instead: each frame extends one of the partial key sets ending there,
+//!    of those with the fewest keys the one from whose last key the next segment reaches
+//!    farthest, to the ends up to three frames before its farthest one, each with its
 //!    least-squares value and that value moved along each tangent axis both ways (on capture
 //!    jitter the value a key leaves the next segment matters more than how far its own segment
 //!    reaches). The search runs on estimates; its keys are then rounded and checked exactly;
@@ -38,10 +38,10 @@
 //! Tracks that fit one constant value become the node's static transform; tracks that never move
 //! are not written. Identical key-time sets share one accessor, and sets are merged where one
 //! accessor fewer saves more JSON than the added keys cost (the merged tracks are checked again).
-//! Small clips (up to 100,000 joint-frames) are fitted a second time keying a rotation
-//! from the source's own local rotations wherever that needs fewer keys than its compensated fit
-//! (their misses left to the repair rounds), and when searching also looking ahead and greedily
-//! (each key picked by how far the next segment reaches, or each segment as far as it can); the
+//! Small clips (up to 100,000 joint-frames) are fitted again keying a rotation from the source's
+//! own local rotations wherever that needs fewer keys than its compensated fit (their misses left
+//! to the repair rounds), and when searching also looking ahead and greedily (each key picked by
+//! how far the next segment reaches, or each segment as far as it can), both ways: six fits; the
 //! smallest file is kept.
 
 use std::collections::HashMap;
@@ -847,6 +847,16 @@ impl PosCurve {
     }
 }
 
+/// The first forced frame after each frame (the last frame when none): a segment ends there.
+fn next_forced_frames(forced: &[bool]) -> Vec<usize> {
+    let f = forced.len();
+    let mut next = vec![f.saturating_sub(1); f];
+    for i in (0..f.saturating_sub(1)).rev() {
+        next[i] = if forced[i + 1] { i + 1 } else { next[i + 1] };
+    }
+    next
+}
+
 /// Greedy forward keying with free key values (see the module docs). Returns key frames and values.
 fn greedy<C: Curve>(c: &C, times: &[f32], forced: &[bool]) -> (Vec<usize>, Vec<C::K>) {
     greedy_replay(c, times, (forced, false), None, &mut Vec::new())
@@ -908,15 +918,7 @@ fn greedy_replay<C: Curve>(
     let mut tang2: Vec<DVec3> = Vec::new();
     let mut last_len = 1;
     let mut next_old = 0;
-    // the first forced frame after each frame (`f - 1` when none): a segment ends there
-    let mut next_forced = vec![f.saturating_sub(1); f];
-    for i in (0..f.saturating_sub(1)).rev() {
-        next_forced[i] = if forced[i + 1] {
-            i + 1
-        } else {
-            next_forced[i + 1]
-        };
-    }
+    let next_forced = next_forced_frames(forced);
     while a + 1 < f {
         let va = keys[keys.len() - 1];
         if let Some(r) = &replay {
@@ -1033,6 +1035,16 @@ const LOOK_STEP: f64 = 0.5;
 /// 3 measured too).
 const LOOK_BACK: usize = 2;
 
+/// The `k`-th of the seven values the look-ahead and the search try at an end, as a move in
+/// tangent space: none, then `step` along each axis, plus and minus.
+fn value_move(k: usize, step: f64) -> DVec3 {
+    let mut y = DVec3::ZERO;
+    if k > 0 {
+        y[(k - 1) / 2] = if k % 2 == 1 { step } else { -step };
+    }
+    y
+}
+
 /// The end of the segment from `(a, va)` that lets the next segment reach farthest: besides the
 /// farthest end `good` (frame and least-squares value), the ends up to [`LOOK_BACK`] frames
 /// before it, each with its least-squares value and that value moved by [`LOOK_STEP`] along
@@ -1078,12 +1090,10 @@ fn look_ahead<C: Curve>(
         };
         let step = LOOK_STEP * c.scale(b);
         for k in 0..7 {
-            let mut y = DVec3::ZERO;
-            if k > 0 {
-                y[(k - 1) / 2] = if k % 2 == 1 { step } else { -step };
-            } else if b == gb {
+            if k == 0 && b == gb {
                 continue; // `good` itself
             }
+            let y = value_move(k, step);
             // only an end whose next segment reaches past the best so far counts
             let t = best + 1;
             if t > lim_b {
@@ -1115,6 +1125,8 @@ fn look_ahead<C: Curve>(
 /// How many of the partial key sets ending at a frame [`search_frames`] scores (6, 24 and all
 /// measured too: 12 left nearly the fewest bytes at half the time of all).
 const FRAME_SPREAD: usize = 12;
+// (the spread picks `FRAME_SPREAD` evenly spaced candidates: two at least)
+const _: () = assert!(FRAME_SPREAD >= 2);
 
 /// How many frames before its farthest end [`search_frames`] also ends a segment at.
 const FRAME_BACK: usize = 3;
@@ -1131,8 +1143,23 @@ struct Partial<K> {
     val: K,
     len: usize,
     from: (usize, usize),
-    /// Whether its last segment is known to pass (a moved value is checked when scored).
+    /// Whether its last segment needs no check when scored: a least-squares end that passed, or
+    /// the next frame pinned where nothing passed (a moved value is checked once scored).
     checked: bool,
+}
+
+/// Whether the partial key set `x` ending at frame `b` of [`search_frames`] has a last segment
+/// that passes (on estimates).
+fn partial_passes<C: Curve>(
+    c: &C,
+    times: &[f32],
+    states: &[Vec<Partial<C::K>>],
+    b: usize,
+    x: usize,
+) -> bool {
+    let s = &states[b][x];
+    let (pa, px) = s.from;
+    s.checked || segment_ok(c, times, (pa, &states[pa][px].val), (b, &s.val), false)
 }
 
 /// The partial key set of [`search_frames`] kept at a frame: how far its next segment reaches,
@@ -1143,24 +1170,18 @@ struct Scored<K> {
     end: Option<(usize, K)>,
 }
 
-/// Keys by a search over frames (the fit of [`Keying::Frames`]). Every frame keeps one partial
-/// key set ending there: of those with the fewest keys, the one from whose last key the next
-/// segment reaches farthest (up to [`FRAME_SPREAD`] of them scored by the search [`longest`]
-/// runs, on estimates: [`Curve::segment_estimate`], values not rounded for storage). It is extended to the ends up to [`FRAME_BACK`] frames before its farthest
-/// one, each with its least-squares value and that value moved by [`FRAME_STEP`] along each
-/// tangent axis both ways (a moved value's segment checked once its set is scored). The set kept at the last frame
-/// is rounded for storage and each segment checked exactly; a segment that fails is keyed
-/// greedily up to its end.
+/// Keys by a search over frames (the fit of [`Keying::Frames`]). Each frame holds the partial
+/// key sets that end there and extends one of them: of those with the fewest keys, the one from
+/// whose last key the next segment reaches farthest (up to [`FRAME_SPREAD`] of them scored by
+/// the search [`longest`] runs, on estimates: [`Curve::segment_estimate`], values not rounded
+/// for storage). It is extended to the ends up to [`FRAME_BACK`] frames before its farthest one,
+/// each with its least-squares value and that value moved by [`FRAME_STEP`] along each tangent
+/// axis both ways (a moved value's segment is checked once its set is scored). The set chosen at
+/// the last frame is rounded for storage and each segment checked exactly; a segment that fails
+/// is keyed greedily up to its end.
 fn search_frames<C: Curve>(c: &C, times: &[f32], forced: &[bool]) -> (Vec<usize>, Vec<C::K>) {
     let f = times.len();
-    let mut next_forced = vec![f.saturating_sub(1); f];
-    for i in (0..f.saturating_sub(1)).rev() {
-        next_forced[i] = if forced[i + 1] {
-            i + 1
-        } else {
-            next_forced[i + 1]
-        };
-    }
+    let next_forced = next_forced_frames(forced);
     let mut states: Vec<Vec<Partial<C::K>>> = (0..f).map(|_| Vec::new()).collect();
     states[0].push(Partial {
         count: 1,
@@ -1173,11 +1194,7 @@ fn search_frames<C: Curve>(c: &C, times: &[f32], forced: &[bool]) -> (Vec<usize>
     for a in 0..f.saturating_sub(1) {
         let here = &states[a];
         // a moved value's segment is checked only once its set is scored
-        let passes = |x: usize| {
-            let s = &here[x];
-            let (pa, px) = s.from;
-            s.checked || segment_ok(c, times, (pa, &states[pa][px].val), (a, &s.val), false)
-        };
+        let passes = |x: usize| partial_passes(c, times, &states, a, x);
         let mut order: Vec<usize> = (0..here.len()).collect();
         order.sort_by_key(|&x| here[x].count);
         let lim = next_forced[a];
@@ -1257,10 +1274,7 @@ fn search_frames<C: Curve>(c: &C, times: &[f32], forced: &[bool]) -> (Vec<usize>
             };
             let step = FRAME_STEP * c.scale(b);
             for k in 0..7 {
-                let mut y = DVec3::ZERO;
-                if k > 0 {
-                    y[(k - 1) / 2] = if k % 2 == 1 { step } else { -step };
-                }
+                let y = value_move(k, step);
                 let est = if k == 0 {
                     base
                 } else {
@@ -1276,18 +1290,14 @@ fn search_frames<C: Curve>(c: &C, times: &[f32], forced: &[bool]) -> (Vec<usize>
             }
         }
     }
-    // the fewest keys at the last frame (of the sets whose last segment passes), traced back
+    // the fewest keys at the last frame (of the sets whose last segment passes), traced back;
+    // there is always one (every extended set leaves a checked one at each end it reaches)
     let last = &states[f - 1];
-    let passing = |x: &usize| {
-        let s = &last[*x];
-        let (pa, px) = s.from;
-        s.checked || segment_ok(c, times, (pa, &states[pa][px].val), (f - 1, &s.val), false)
-    };
     let fewest = (0..last.len())
-        .filter(passing)
+        .filter(|&x| partial_passes(c, times, &states, f - 1, x))
         .min_by_key(|&x| last[x].count);
-    let Some(mut x) = fewest.or_else(|| (0..last.len()).min_by_key(|&x| last[x].count)) else {
-        return (vec![0], vec![c.pin(0, None)]);
+    let Some(mut x) = fewest else {
+        return greedy(c, times, forced);
     };
     let mut at = f - 1;
     let mut path = Vec::new();
@@ -2229,7 +2239,7 @@ fn fit_joint(
 ) -> (Vec<Plan>, JointPlay) {
     let f = src.frames;
     let own_fit = how.own;
-    let greedy_how = (forced, how.keying);
+    let keyed = (forced, how.keying);
     let seeded = (1..f).any(|i| forced[i]);
     let root_frame;
     let (wpr, wpp): (&[DQuat], &[DVec3]) = match parent {
@@ -2277,7 +2287,7 @@ fn fit_joint(
                         steps: st,
                         dirty: d,
                     });
-                let fit = key_track(&curve, &src.times, greedy_how, replay, &mut steps);
+                let fit = key_track(&curve, &src.times, keyed, replay, &mut steps);
                 let (fr, keys) = densify(&curve, fit, f, 12);
                 let out = play(&src.times, &fr, &keys, |a, b, u| {
                     let a = d3(*a);
@@ -2333,7 +2343,7 @@ fn fit_joint(
                     // with them when asked, and used only when the compensated fit needs over
                     // two keys.
                     let compensated =
-                        || key_track(&curve.track(), &src.times, greedy_how, replay, &mut steps);
+                        || key_track(&curve.track(), &src.times, keyed, replay, &mut steps);
                     let fit = if own_fit == OwnFit::Skip {
                         compensated()
                     } else {
@@ -2352,13 +2362,7 @@ fn fit_joint(
                             target: own,
                         };
                         let (fit, alt) = rayon::join(compensated, || {
-                            key_track(
-                                &own_curve,
-                                &src.times,
-                                greedy_how,
-                                own_replay,
-                                &mut own_steps,
-                            )
+                            key_track(&own_curve, &src.times, keyed, own_replay, &mut own_steps)
                         });
                         // (pinned keys are not checked by the greedy fit: check every frame,
                         // unless the repair rounds are trusted with it)
@@ -2542,7 +2546,7 @@ fn build_from(
     fit_smallest(&src, base, &rest, name, opts, target)
 }
 
-/// Clips up to this many joint-frames are fitted twice (see [`fit_smallest`]).
+/// Clips up to this many joint-frames are fitted several times (see [`fit_smallest`]).
 const SMALL_CLIP: usize = 100_000;
 
 /// [`fit`], and on a small clip also [`fit`] trusting the source's own local rotations wherever
@@ -2552,8 +2556,8 @@ const SMALL_CLIP: usize = 100_000;
 /// poses) and loses on others, a plainer fit wins on some clips where a parent's sparser track
 /// costs its children more than it saves, and on a small clip trying them all costs little (six
 /// fits instead of one: tens of ms). So a small clip's core file is never larger searched than
-/// with the plainer fits; a long clip's has been smaller on every corpus file but is not held
-/// to it.
+/// with the plainer fits; a long clip's is not held to it (01_03 at 0.03 %: 672 B larger
+/// searched than looking ahead, smaller at 0.1 and 0.5 %).
 fn fit_smallest(
     src: &Source,
     base: Model,
@@ -3394,6 +3398,46 @@ mod tests {
             searched.0.len(),
             plain.0.len()
         );
+    }
+
+    #[test]
+    fn a_search_over_frames_keeps_forced_frames_and_keys_one_and_two_frame_tracks() {
+        let mut rng = bvh2gltf_core::rng::Rng::new(11u64);
+        for f in [1usize, 2, 3, 40] {
+            let target: Vec<DVec3> = (0..f)
+                .map(|i| {
+                    DVec3::new((i as f64 * 0.1).sin(), 0.0, 0.0)
+                        + DVec3::new(rng.signed_unit(), rng.signed_unit(), 0.0) * 0.01
+                })
+                .collect();
+            let curve = PosCurve {
+                target,
+                allow: vec![0.012; f],
+            };
+            let times: Vec<f32> = (0..f).map(|i| i as f32 / 120.0).collect();
+            let mut forced = vec![false; f];
+            for i in (7..f).step_by(9) {
+                forced[i] = true;
+            }
+            let (frames, keys) = search_frames(&curve, &times, &forced);
+            assert_eq!(frames.len(), keys.len());
+            assert_eq!(
+                (frames[0], *frames.last().unwrap()),
+                (0, f - 1),
+                "{f} frames"
+            );
+            for (i, _) in forced.iter().enumerate().filter(|x| *x.1) {
+                assert!(frames.contains(&i), "forced frame {i} of {f} not keyed");
+            }
+            for k in 1..frames.len() {
+                let (a, b) = (frames[k - 1], frames[k]);
+                assert!(a < b);
+                assert!(
+                    segment_ok(&curve, &times, (a, &keys[k - 1]), (b, &keys[k]), true),
+                    "{f} frames: segment {a}..{b} over its allowance"
+                );
+            }
+        }
     }
 
     #[test]
