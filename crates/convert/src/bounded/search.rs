@@ -356,8 +356,9 @@ fn look_ahead<C: Curve>(
     (good, read)
 }
 
-/// How many of the partial key sets ending at a frame [`search_frames`] scores (6, 24 and all
-/// measured too: 12 left nearly the fewest bytes at half the time of all).
+/// How many of the partial key sets ending at a frame [`search_frames`] scores (1, 2, 3, 6, 24
+/// and all measured too, docs/BENCHMARKS.md tenth pass: 24 and all left about 0.5 % fewer bytes
+/// than 12, 6 about 1 % more).
 const FRAME_SPREAD: usize = 12;
 // (the spread picks `FRAME_SPREAD` evenly spaced candidates: two at least)
 const _: () = assert!(FRAME_SPREAD >= 2);
