@@ -180,6 +180,11 @@ pub struct Options {
     /// Key each track by a search over frames (fewer keys for about 4 times the fits' time);
     /// off, each segment simply reaches as far as it can.
     pub search_frames: bool,
+    /// On a small clip, also run the plainer fits and the fit trusting the source's own
+    /// rotations, keeping the smallest core file (see `fit_smallest`). The meshopt search, which
+    /// runs a fit per tolerance share and judges each by its compressed size, leaves it off:
+    /// about 40 % less time there for 0.1-0.2 % more bytes on the corpus.
+    pub plainer_fits: bool,
 }
 
 /// Whether and how a fit also keys a rotation from the source's own local rotations (which may
@@ -1969,7 +1974,7 @@ fn fit_smallest(
         target,
         how(own, keying),
     );
-    if src.frames * src.n > SMALL_CLIP {
+    if src.frames * src.n > SMALL_CLIP || !opts.plainer_fits {
         return first;
     }
     // Searching harder leaves fewer keys on the whole, but on some clips a parent's sparser
@@ -2512,6 +2517,7 @@ mod tests {
             ik: Vec::new(),
             contacts: Vec::new(),
             own_rotations: false,
+            plainer_fits: true,
             search_frames: true,
         };
         let out = build(&bvh, &conv, "chain", &opts).expect("the bound is met");
@@ -2662,6 +2668,7 @@ mod tests {
                     contacts: vec![],
                     // the checked fit to the source's own rotations on half the cases
                     own_rotations: up == UpAxis::Z,
+                    plainer_fits: true,
                     search_frames: true,
                 };
                 let out = build(&bvh, &conv, "t", &opts).unwrap();
@@ -2723,6 +2730,7 @@ mod tests {
             ik: vec![],
             contacts: vec![],
             own_rotations: false,
+            plainer_fits: true,
             search_frames: true,
         };
         let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");
@@ -2837,6 +2845,7 @@ mod tests {
                 ik: vec![],
                 contacts: vec![],
                 own_rotations: false,
+                plainer_fits: true,
                 search_frames,
             };
             let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");

@@ -813,6 +813,8 @@ pub fn meshopt_within(
             contacts: Vec::new(),
             // several fits run here anyway, and a few keys fewer can save a filter bit
             own_rotations: true,
+            // (one fit per share: the shares already try several, judged compressed)
+            plainer_fits: false,
             search_frames: search.search_frames,
         };
         // A share too small for int16 rotations: try the next one.

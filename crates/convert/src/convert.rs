@@ -420,6 +420,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
                 Vec::new()
             },
             own_rotations: false,
+            plainer_fits: true,
             search_frames: settings.effort == Effort::Best,
         };
         let out = bounded::build_clip(src, &conversion, name, &opts)?;
