@@ -177,8 +177,9 @@ pub struct Options {
     /// at about twice the rotation fits' time (the meshopt search, which runs several fits and
     /// whose filter bits can step on a few keys, sets it).
     pub own_rotations: bool,
-    /// Key each track by a search over frames (fewer keys for about 4 times the fits' time);
-    /// off, each segment simply reaches as far as it can.
+    /// Key each track by a search over frames (fewer keys; on the longest corpus clip the whole
+    /// conversion takes about 4 times as long); off, each segment simply reaches as far as it
+    /// can.
     pub search_frames: bool,
     /// On a small clip, also run the plainer fits and the fit trusting the source's own
     /// rotations, keeping the smallest core file (see `fit_smallest`). The meshopt search, which
@@ -1667,7 +1668,11 @@ fn fit_joint(
             None => {
                 let mut steps = Vec::new();
                 let old = memo.pos.take();
-                let dirty = old.as_ref().map(|(c, _)| curve.dirty_against(c));
+                // (no steps to replay, as the search over frames leaves: no counts to make)
+                let dirty = old
+                    .as_ref()
+                    .filter(|(_, st)| !st.is_empty())
+                    .map(|(c, _)| curve.dirty_against(c));
                 let replay = old
                     .as_ref()
                     .zip(dirty.as_deref())
@@ -1720,7 +1725,10 @@ fn fit_joint(
                 }
                 None => {
                     let old = memo.rot.take();
-                    let dirty = old.as_ref().map(|m| curve.dirty_against(&m.curve, true));
+                    let dirty = old
+                        .as_ref()
+                        .filter(|m| !m.steps.is_empty())
+                        .map(|m| curve.dirty_against(&m.curve, true));
                     let (mut steps, mut own_steps) = (Vec::new(), Vec::new());
                     let replay = old.as_ref().zip(dirty.as_deref()).map(|(m, d)| Replay {
                         steps: &m.steps,
@@ -1739,7 +1747,10 @@ fn fit_joint(
                         let own = &src.rot[j];
                         // the own targets are the same every round: only the other values of
                         // the curve can have changed
-                        let own_dirty = old.as_ref().map(|m| curve.dirty_against(&m.curve, false));
+                        let own_dirty = old
+                            .as_ref()
+                            .filter(|m| !m.own_steps.is_empty())
+                            .map(|m| curve.dirty_against(&m.curve, false));
                         let own_replay =
                             old.as_ref().zip(own_dirty.as_deref()).map(|(m, d)| Replay {
                                 steps: &m.own_steps,

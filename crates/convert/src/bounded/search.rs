@@ -58,7 +58,8 @@ pub(super) enum Keying {
     Greedy,
     /// Each key is picked by how far the next segment then reaches ([`look_ahead`]).
     LookAhead,
-    /// A search over frames keeping one partial key set per frame ([`search_frames`]).
+    /// A search over frames, each frame extending one of the partial key sets ending there
+    /// ([`search_frames`]).
     Frames,
 }
 
