@@ -47,8 +47,8 @@ impl Compress {
 pub enum Effort {
     /// Each key ends its segment as far as it reaches: about 4 times faster.
     Fast,
-    /// Keys by a search over frames, each frame keeping the partial key set whose next segment
-    /// reaches farthest: fewer bytes.
+    /// Keys by a search over frames, each frame extending the partial key set whose next
+    /// segment reaches farthest: fewer bytes.
     #[default]
     Best,
 }
@@ -524,9 +524,9 @@ pub struct SettingsPatch {
     /// with --keys bounded) [default: none].
     #[cfg_attr(feature = "cli", arg(long, value_enum))]
     pub compress: Option<Compress>,
-    /// How hard --keys bounded works for fewer keys: best (each key picked by how far the next
-    /// segment then reaches) or fast (each segment as long as it reaches, about 3 times
-    /// faster, 3-14 % more core bytes) [default: best].
+    /// How hard --keys bounded works for fewer keys: best (a search over frames for the keys
+    /// whose segments reach farthest) or fast (each segment as long as it reaches, about 4 times
+    /// faster, 5-20 % more core bytes) [default: best].
     #[cfg_attr(feature = "cli", arg(long, value_enum))]
     pub effort: Option<Effort>,
     /// How root and joint position channels relate to the OFFSET: replace (the channels are the
