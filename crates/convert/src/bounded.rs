@@ -63,7 +63,7 @@ use bvh2gltf_runtime::extras::{AnimationExtras, IkChainExtra};
 use bvh2gltf_runtime::KeyPairSlerp;
 
 mod search;
-use search::{dirty_counts, greedy, key_track, Curve, Keying, Replay, Step};
+use search::{dirty_counts, greedy, key_track, Curve, Keying, Replay, Step, Times};
 
 /// A position tolerance: a length in output units or a share of the skeleton height.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -186,6 +186,25 @@ pub struct Options {
     /// runs a fit per tolerance share and judges each by its compressed size, leaves it off:
     /// about 40 % less time there for 0.1-0.2 % more bytes on the corpus.
     pub plainer_fits: bool,
+    /// Store each key at the first time at or after its frame on a power-of-two grid of an
+    /// eighth to a sixteenth of the frame time (1/1024 s at 120 fps, see
+    /// [`time_grid_exponent`]). The fits play each frame at its own time between keys stored
+    /// there, and meshopt's exponential filter stores such times exactly as small integers (the
+    /// meshopt search sets it; about a fifth fewer time bytes on CMU 01_01).
+    pub time_grid: bool,
+}
+
+/// The largest turn of a rotation between two frames (in radians: 150 degrees) that keys on the
+/// time grid are tried with: a key stored up to an eighth of a frame after its frame plays that
+/// frame from the key before at a factor of 8/9 or more, so the fit carries the turn up to 9/8
+/// times past it, and slerp's shortest path breaks at 180 degrees.
+const GRID_MAX_TURN: f64 = 150.0 * std::f64::consts::PI / 180.0;
+
+/// The exponent `e` of the time grid `2^e` of [`Options::time_grid`]: an eighth of the frame
+/// time or less, more than a sixteenth. `None` for a frame time that is not a positive finite
+/// number.
+pub fn time_grid_exponent(frame_time: f64) -> Option<i32> {
+    (frame_time.is_finite() && frame_time > 0.0).then(|| frame_time.log2().floor() as i32 - 3)
 }
 
 /// Whether and how a fit also keys a rotation from the source's own local rotations (which may
@@ -215,6 +234,8 @@ struct Fitting {
 /// Figures of a bounded fit.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Stats {
+    /// Whether the key times sit on the time grid ([`Options::time_grid`]).
+    pub on_time_grid: bool,
     /// Keys over all written tracks.
     pub keys: usize,
     /// Rotation keys.
@@ -259,7 +280,10 @@ pub struct Outcome {
 struct Source {
     n: usize,
     frames: usize,
+    /// Each frame's own time (where the error is measured).
     times: Vec<f32>,
+    /// The time a key at each frame is stored at (see [`Options::time_grid`]).
+    key_times: Vec<f32>,
     /// `[joint][frame]` unit local rotations, hemisphere-continuous.
     rot: Vec<Vec<DQuat>>,
     /// `[frame * n + joint]` world rotations.
@@ -379,6 +403,44 @@ fn frame_row(
 }
 
 impl Source {
+    /// Where keys are stored and the error is measured.
+    fn times(&self) -> Times<'_> {
+        Times {
+            key: &self.key_times,
+            at: &self.times,
+        }
+    }
+
+    /// Keys stored on the time grid of [`time_grid_exponent`], each at the first grid time at or
+    /// after its frame (see [`Options::time_grid`]); whether they are. Unchanged where that would
+    /// not keep every frame's key before the next frame, or where a rotation turns more than
+    /// [`GRID_MAX_TURN`] from one frame to the next.
+    fn on_time_grid(&mut self, frame_time: f64) -> bool {
+        let Some(e) = time_grid_exponent(frame_time) else {
+            return false;
+        };
+        let turns = |r: &Vec<DQuat>| {
+            r.windows(2)
+                .any(|w| 2.0 * w[0].dot(w[1]).abs().min(1.0).acos() > GRID_MAX_TURN)
+        };
+        if self.rot.iter().any(turns) {
+            return false;
+        }
+        let g = (e as f64).exp2();
+        let snapped: Vec<f32> = self
+            .times
+            .iter()
+            .map(|&t| ((t as f64 / g).ceil() * g) as f32)
+            .collect();
+        let n = snapped.len();
+        let fits = (0..n)
+            .all(|i| snapped[i] >= self.times[i] && (i + 1 == n || snapped[i] < self.times[i + 1]));
+        if fits {
+            self.key_times = snapped;
+        }
+        fits
+    }
+
     /// The source motion of `bvh` in glTF space.
     fn new(bvh: &Bvh, conv: &Conversion) -> Source {
         // every frame's local and world transforms, on all cores
@@ -461,6 +523,7 @@ impl Source {
             n,
             frames,
             times: (0..frames).map(|i| key_time(i, bvh.frame_time)).collect(),
+            key_times: (0..frames).map(|i| key_time(i, bvh.frame_time)).collect(),
             rot,
             wrot,
             world,
@@ -829,14 +892,15 @@ fn dq(q: [f32; 4]) -> DQuat {
 
 /// Played value at every frame of keys at `frames` (LINEAR, as the spec sampler plays them).
 fn play<K: Copy, V>(
-    times: &[f32],
+    times: Times<'_>,
     frames: &[usize],
     keys: &[K],
     mut at: impl FnMut(&K, &K, f64) -> V,
 ) -> Vec<V> {
-    let kt: Vec<f32> = frames.iter().map(|&i| times[i]).collect();
+    let kt: Vec<f32> = frames.iter().map(|&i| times.key[i]).collect();
     let mut cursor = playback::Cursor::default();
     times
+        .at
         .iter()
         .map(|&t| {
             let (k, u) = cursor.locate(&kt, t as f64);
@@ -848,11 +912,12 @@ fn play<K: Copy, V>(
 
 /// [`play`] of rotation keys by the spec sampler ([`playback::slerp_norm`]), each slerp set up
 /// once for the frames between its two keys ([`KeyPairSlerp`]): the same values bit for bit.
-fn play_rot(times: &[f32], frames: &[usize], keys: &[QKey]) -> Vec<DQuat> {
-    let kt: Vec<f32> = frames.iter().map(|&i| times[i]).collect();
+fn play_rot(times: Times<'_>, frames: &[usize], keys: &[QKey]) -> Vec<DQuat> {
+    let kt: Vec<f32> = frames.iter().map(|&i| times.key[i]).collect();
     let mut cursor = playback::Cursor::default();
     let mut seg = KeyPairSlerp::default();
     times
+        .at
         .iter()
         .map(|&t| {
             let (k, u) = cursor.locate(&kt, t as f64);
@@ -880,7 +945,7 @@ impl<'a> Pose<'a> {
             rot_track: vec![None; src.n],
             pos_track: vec![None; src.n],
         };
-        let times = |fr: &[usize]| fr.iter().map(|&i| src.times[i]).collect::<Vec<f32>>();
+        let times = |fr: &[usize]| fr.iter().map(|&i| src.key_times[i]).collect::<Vec<f32>>();
         for plan in plans {
             match plan {
                 Plan::StaticRot(j, q) => p.rot_static[*j] = dq(*q),
@@ -1178,7 +1243,7 @@ fn changed_points(src: &Source, a: &[Plan], b: &[Plan]) -> (Vec<bool>, Vec<bool>
     let (mut joints, mut frames) = (vec![false; src.n], vec![false; f]);
     // per frame: the key index and the factor's bits (the inputs of the played value)
     let inputs = |fr: &[usize]| -> Vec<(usize, u64)> {
-        let kt: Vec<f32> = fr.iter().map(|&i| src.times[i]).collect();
+        let kt: Vec<f32> = fr.iter().map(|&i| src.key_times[i]).collect();
         let mut cursor = playback::Cursor::default();
         src.times
             .iter()
@@ -1375,12 +1440,16 @@ const TIME_ACCESSOR_BYTES: usize = 120;
 /// targets, which the checks above allow wherever any value is allowed).
 fn densify<C: Curve>(
     c: &C,
+    times: Times<'_>,
     (frames, keys): (Vec<usize>, Vec<C::K>),
-    f: usize,
     value_bytes: usize,
 ) -> (Vec<usize>, Vec<C::K>) {
-    let k = frames.len();
-    if k == f || k * (4 + value_bytes) + TIME_ACCESSOR_BYTES <= f * value_bytes {
+    let (k, f) = (frames.len(), times.len());
+    // a key at every frame plays each frame's own value only where keys sit at the frames
+    if k == f
+        || k * (4 + value_bytes) + TIME_ACCESSOR_BYTES <= f * value_bytes
+        || times.key != times.at
+    {
         return (frames, keys);
     }
     let mut out: Vec<C::K> = Vec::with_capacity(f);
@@ -1680,9 +1749,9 @@ fn fit_joint(
                         steps: st,
                         dirty: d,
                     });
-                let fit = key_track(&curve, &src.times, keyed, replay, &mut steps);
-                let (fr, keys) = densify(&curve, fit, f, 12);
-                let out = play(&src.times, &fr, &keys, |a, b, u| {
+                let fit = key_track(&curve, src.times(), keyed, replay, &mut steps);
+                let (fr, keys) = densify(&curve, src.times(), fit, 12);
+                let out = play(src.times(), &fr, &keys, |a, b, u| {
                     let a = d3(*a);
                     if u == 0.0 {
                         a
@@ -1739,7 +1808,7 @@ fn fit_joint(
                     // with them when asked, and used only when the compensated fit needs over
                     // two keys.
                     let compensated =
-                        || key_track(&curve.track(), &src.times, keyed, replay, &mut steps);
+                        || key_track(&curve.track(), src.times(), keyed, replay, &mut steps);
                     let fit = if own_fit == OwnFit::Skip {
                         compensated()
                     } else {
@@ -1761,13 +1830,13 @@ fn fit_joint(
                             target: own,
                         };
                         let (fit, alt) = rayon::join(compensated, || {
-                            key_track(&own_curve, &src.times, keyed, own_replay, &mut own_steps)
+                            key_track(&own_curve, src.times(), keyed, own_replay, &mut own_steps)
                         });
                         // (pinned keys are not checked by the greedy fit: check every frame,
                         // unless the repair rounds are trusted with it)
                         let passes = |alt: &(Vec<usize>, Vec<QKey>)| {
                             own_fit == OwnFit::Trusted
-                                || play_rot(&src.times, &alt.0, &alt.1)
+                                || play_rot(src.times(), &alt.0, &alt.1)
                                     .iter()
                                     .enumerate()
                                     .all(|(i, &q)| curve.within(i, q))
@@ -1778,8 +1847,8 @@ fn fit_joint(
                             fit
                         }
                     };
-                    let (fr, keys) = densify(&curve.track(), fit, f, 8);
-                    let out = play_rot(&src.times, &fr, &keys);
+                    let (fr, keys) = densify(&curve.track(), src.times(), fit, 8);
+                    let out = play_rot(src.times(), &fr, &keys);
                     plans.push(Plan::Rot(j, fr, keys));
                     memo.rot = Some(RotMemo {
                         curve,
@@ -1921,11 +1990,30 @@ fn build_from(
             stats: Stats::default(),
         });
     }
-    let src = source();
+    let mut src = source();
     let target = opts.tolerance * (1.0 - opts.margin);
     let rest = animation::build(bvh, conv, &[], name, &[]).nodes;
-    // First with the barely moving joints folded (their parents then place their points); if
-    // that cannot meet the bound, without.
+    // Keys on the time grid where asked for; where no key set meets the bound there, at the
+    // frames' own times.
+    if opts.time_grid && src.on_time_grid(bvh.frame_time) {
+        match fit_folded(&src, base.clone(), &rest, name, opts, target) {
+            Err(crate::Error::ToleranceUnreachable(_)) => src.key_times = src.times.clone(),
+            done => return done,
+        }
+    }
+    fit_folded(&src, base, &rest, name, opts, target)
+}
+
+/// [`fit_smallest`], first with the barely moving joints folded (their parents then place their
+/// points), and if that cannot meet the bound, without.
+fn fit_folded(
+    src: &Source,
+    base: Model,
+    rest: &[animation::Node],
+    name: &str,
+    opts: &Options,
+    target: f64,
+) -> crate::Result<Outcome> {
     let folded = src.prefold(target * PREFOLD);
     if !folded.is_empty() {
         let folded_src = src.folded(&folded);
@@ -1933,7 +2021,7 @@ fn build_from(
         for &(j, c) in &folded {
             base.nodes[j].rotation = c;
         }
-        match fit_smallest(&folded_src, base, &rest, name, opts, target) {
+        match fit_smallest(&folded_src, base, rest, name, opts, target) {
             Ok(mut o) => {
                 o.stats.prefolded = folded.len();
                 return Ok(o);
@@ -1942,7 +2030,7 @@ fn build_from(
             Err(e) => return Err(e),
         }
     }
-    fit_smallest(&src, base, &rest, name, opts, target)
+    fit_smallest(src, base, rest, name, opts, target)
 }
 
 /// Clips up to this many joint-frames are fitted several times (see [`fit_smallest`]).
@@ -2070,7 +2158,7 @@ fn fit(
         if checked.passes(target) {
             drop(pose);
             let (mut plans, mut en, mut er) = (plans, en, er);
-            if let Some(mut shared) = share_times(&src.times, &plans) {
+            if let Some(mut shared) = share_times(&src.key_times, &plans) {
                 // a track whose inserted (rounded) keys put a point over the bound goes back to
                 // its own key times; the others stay shared
                 for _ in 0..4 {
@@ -2245,7 +2333,7 @@ fn add_targets(
             target,
             allow: vec![allow; f],
         };
-        let (fr, keys) = densify(&pos, greedy(&pos, &src.times, &forced), f, 12);
+        let (fr, keys) = densify(&pos, src.times(), greedy(&pos, src.times(), &forced), 12);
         let first_t = keys.first().copied().unwrap_or([0.0; 3]);
         if fr.len() == 1 {
             plans.push(Plan::StaticPos(node, first_t));
@@ -2266,7 +2354,8 @@ fn add_targets(
             Some(pr) if k > 0 && pr.len() == f => {
                 let rot = world_rotation_curve(src, j, &below, |i| pr[i], allow);
                 let track = rot.track();
-                let (fr, keys) = densify(&track, greedy(&track, &src.times, &forced), f, 8);
+                let (fr, keys) =
+                    densify(&track, src.times(), greedy(&track, src.times(), &forced), 8);
                 if fr.len() == 1 {
                     plans.push(Plan::StaticRot(node, keys[0].floats()));
                 } else {
@@ -2303,6 +2392,7 @@ fn assemble(
         max_err_normalized: en,
         max_err_raw: er,
         fits,
+        on_time_grid: src.key_times != src.times,
         ..Stats::default()
     };
     let mut time_sets: Vec<Vec<f32>> = Vec::new();
@@ -2314,7 +2404,7 @@ fn assemble(
             union[i] = true;
         }
         *by_times.entry(fr.to_vec()).or_insert_with(|| {
-            time_sets.push(fr.iter().map(|&i| src.times[i]).collect());
+            time_sets.push(fr.iter().map(|&i| src.key_times[i]).collect());
             time_sets.len() - 1
         })
     };
@@ -2425,12 +2515,12 @@ pub(crate) fn ik_bound_estimate(bvh: &Bvh, conv: &Conversion, out: &Outcome, tol
             target: (0..f).map(|i| src.world[i * n + c]).collect(),
             allow: vec![cap * 0.6; f],
         };
-        let t_keys = greedy(&pos, &src.times, &forced).0.len();
+        let t_keys = greedy(&pos, src.times(), &forced).0.len();
         let pts = &src.ctrl[c];
         let k = pts.len();
         let rot = world_rotation_curve(&src, c, pts, |i| src.wrot[i * n + c], cap * 0.4);
         let r_keys = if k > 0 {
-            greedy(&rot.track(), &src.times, &forced).0.len()
+            greedy(&rot.track(), src.times(), &forced).0.len()
         } else {
             0
         };
@@ -2529,6 +2619,7 @@ mod tests {
             contacts: Vec::new(),
             own_rotations: false,
             plainer_fits: true,
+            time_grid: false,
             search_frames: true,
         };
         let out = build(&bvh, &conv, "chain", &opts).expect("the bound is met");
@@ -2677,12 +2768,31 @@ mod tests {
                     margin: DEFAULT_MARGIN,
                     ik: vec![],
                     contacts: vec![],
-                    // the checked fit to the source's own rotations on half the cases
+                    // the checked fit to the source's own rotations on half the cases, key
+                    // times on the grid on the other half
                     own_rotations: up == UpAxis::Z,
                     plainer_fits: true,
+                    time_grid: up == UpAxis::Y,
                     search_frames: true,
                 };
                 let out = build(&bvh, &conv, "t", &opts).unwrap();
+                if opts.time_grid {
+                    // each key at the first 1/1024 s at or after its frame (1/120 s apart),
+                    // but where the spins (170 degrees a frame, from frame 50) rule the grid out
+                    let on_grid = frames < 50;
+                    for set in &out.model.clip.as_ref().unwrap().time_sets {
+                        for &t in set {
+                            let i = (t as f64 * 120.0).round() as usize;
+                            let frame = key_time(i, bvh.frame_time);
+                            if on_grid {
+                                assert!(t >= frame && (t - frame) * 1024.0 < 1.0, "{t}, {i}");
+                                assert_eq!((t as f64 * 1024.0).fract(), 0.0, "{t} off the grid");
+                            } else {
+                                assert_eq!(t, frame, "frame {i}");
+                            }
+                        }
+                    }
+                }
                 let enc = crate::write::encode(&out.model, None).unwrap();
                 let glb = crate::write::glb_bytes(&enc).unwrap();
                 let err = crate::measure::measure_glb(
@@ -2742,6 +2852,7 @@ mod tests {
             contacts: vec![],
             own_rotations: false,
             plainer_fits: true,
+            time_grid: false,
             search_frames: true,
         };
         let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");
@@ -2774,16 +2885,28 @@ mod tests {
         };
         let times: Vec<f32> = (0..f).map(|i| i as f32 / 120.0).collect();
         let forced = vec![false; f];
-        let plain = greedy(&curve, &times, &forced);
-        let ahead = greedy_replay(&curve, &times, (&forced, true), None, &mut Vec::new());
-        let searched = search_frames(&curve, &times, &forced);
+        let plain = greedy(&curve, Times::own(&times), &forced);
+        let ahead = greedy_replay(
+            &curve,
+            Times::own(&times),
+            (&forced, true),
+            None,
+            &mut Vec::new(),
+        );
+        let searched = search_frames(&curve, Times::own(&times), &forced);
         for (frames, keys) in [&plain, &ahead, &searched] {
             assert_eq!((frames[0], *frames.last().unwrap()), (0, f - 1));
             for k in 1..frames.len() {
                 let (a, b) = (frames[k - 1], frames[k]);
                 assert!(a < b);
                 assert!(
-                    segment_ok(&curve, &times, (a, &keys[k - 1]), (b, &keys[k]), true),
+                    segment_ok(
+                        &curve,
+                        Times::own(&times),
+                        (a, &keys[k - 1]),
+                        (b, &keys[k]),
+                        true
+                    ),
                     "segment {a}..{b} over its allowance"
                 );
             }
@@ -2822,7 +2945,7 @@ mod tests {
             for i in (7..f).step_by(9) {
                 forced[i] = true;
             }
-            let (frames, keys) = search_frames(&curve, &times, &forced);
+            let (frames, keys) = search_frames(&curve, Times::own(&times), &forced);
             assert_eq!(frames.len(), keys.len());
             assert_eq!(
                 (frames[0], *frames.last().unwrap()),
@@ -2836,7 +2959,13 @@ mod tests {
                 let (a, b) = (frames[k - 1], frames[k]);
                 assert!(a < b);
                 assert!(
-                    segment_ok(&curve, &times, (a, &keys[k - 1]), (b, &keys[k]), true),
+                    segment_ok(
+                        &curve,
+                        Times::own(&times),
+                        (a, &keys[k - 1]),
+                        (b, &keys[k]),
+                        true
+                    ),
                     "{f} frames: segment {a}..{b} over its allowance"
                 );
             }
@@ -2857,6 +2986,7 @@ mod tests {
                 contacts: vec![],
                 own_rotations: false,
                 plainer_fits: true,
+                time_grid: false,
                 search_frames,
             };
             let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");
@@ -2942,10 +3072,10 @@ mod tests {
         assert_eq!(shared[0].frames(), &[0, 4, 5, 9]);
         for (old, new) in plans.iter().zip(&shared) {
             if let (Plan::Rot(_, f0, k0), Plan::Rot(_, f1, k1)) = (old, new) {
-                let p0 = play(&times, f0, k0, |a, b, u| {
+                let p0 = play(Times::own(&times), f0, k0, |a, b, u| {
                     playback::slerp_norm(a.value, b.value, u)
                 });
-                let p1 = play(&times, f1, k1, |a, b, u| {
+                let p1 = play(Times::own(&times), f1, k1, |a, b, u| {
                     playback::slerp_norm(a.value, b.value, u)
                 });
                 for (x, y) in p0.iter().zip(&p1) {
@@ -3025,10 +3155,13 @@ mod tests {
         let bits = |v: &[DQuat]| -> Vec<[u64; 4]> {
             v.iter().map(|q| q.to_array().map(f64::to_bits)).collect()
         };
-        let each = play(&times, &frames, &keys, |a, b, u| {
+        let each = play(Times::own(&times), &frames, &keys, |a, b, u| {
             playback::slerp_norm(a.value, b.value, u)
         });
-        assert_eq!(bits(&play_rot(&times, &frames, &keys)), bits(&each));
+        assert_eq!(
+            bits(&play_rot(Times::own(&times), &frames, &keys)),
+            bits(&each)
+        );
     }
 
     #[test]

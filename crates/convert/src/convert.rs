@@ -421,6 +421,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
             },
             own_rotations: false,
             plainer_fits: true,
+            time_grid: false,
             search_frames: settings.effort == Effort::Best,
         };
         let out = bounded::build_clip(src, &conversion, name, &opts)?;

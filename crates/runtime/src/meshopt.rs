@@ -15,7 +15,9 @@
 //!   [`Options::rotation_accessor_bits`], bits chosen per accessor;
 //! * translation and scale outputs: the EXPONENTIAL filter with a shared exponent per vector and
 //!   [`Options::vector_bits`] mantissa bits (accessor stays `FLOAT VEC3`);
-//! * key times: no filter (lossless), or EXPONENTIAL when [`Options::time_bits`] is set;
+//! * key times: no filter (lossless); EXPONENTIAL with one exponent for all, exactly, where every
+//!   time sits on one power-of-two grid (small integers the codec packs well: always tried);
+//!   or EXPONENTIAL with [`Options::time_bits`] when that is set;
 //! * anything else (inverse bind matrices, CUBICSPLINE outputs, weights): no filter (lossless).
 //!
 //! For every view the smallest of three forms is kept: the plain bytes (uncompressed view in the
@@ -988,6 +990,16 @@ pub fn encode(root: &mut json::Root, bin: &[u8], options: &Options) -> Result<En
         if let Some(c) = compress_choice(gi, &g.raw, g.elem, Filter::None, None)? {
             consider(c);
         }
+        // key times that all sit on one power-of-two grid: EXPONENTIAL with that one exponent
+        // stores them exactly, as small integers the codec's deltas pack well
+        if g.role == Role::Time {
+            let first = g.accessors.first().copied().unwrap_or(0);
+            if let Some(words) = grid_words(&group_floats(g, &root.accessors, first)?) {
+                if let Some(c) = compress_choice(gi, &words, 4, Filter::Exponential, None)? {
+                    consider(c);
+                }
+            }
+        }
         let first = g.accessors.first().copied().unwrap_or(0);
         match (g.role, options) {
             (
@@ -1308,6 +1320,48 @@ fn encode_quat(q: &[f32], bits: u8, first: usize) -> Result<Vec<u8>> {
         );
     }
     Ok(words.iter().flat_map(|w| w.to_ne_bytes()).collect())
+}
+
+/// EXPONENTIAL filter words storing `t` exactly with one exponent for all, the largest that
+/// does (every value a multiple of `2^e`, its multiple within the 24-bit mantissa), or `None`.
+fn grid_words(t: &[f32]) -> Option<Vec<u8>> {
+    let e = grid_exponent(t)?;
+    let words = t.iter().map(|&v| {
+        let m = (v as f64 * (-e as f64).exp2()) as i32;
+        (m as u32 & 0x00ff_ffff) | ((e as u8 as u32) << 24)
+    });
+    Some(words.flat_map(|w| w.to_le_bytes()).collect())
+}
+
+/// The largest exponent `e` (within -100..=100) such that every value of `t` is an integer
+/// multiple of `2^e` of magnitude below `2^23`, or `None`.
+fn grid_exponent(t: &[f32]) -> Option<i32> {
+    let mut e = 100i32;
+    let mut top = -200i32;
+    for &v in t {
+        if !v.is_finite() {
+            return None;
+        }
+        if v == 0.0 {
+            continue;
+        }
+        let bits = v.abs().to_bits();
+        let (exp, mant) = ((bits >> 23) as i32, bits & 0x007f_ffff);
+        // value = full * 2^(exp - 150) for a normal float, mant * 2^-149 for a subnormal
+        let (full, scale) = if exp == 0 {
+            (mant, -149)
+        } else {
+            (mant | 0x0080_0000, exp - 150)
+        };
+        let low = scale + full.trailing_zeros() as i32;
+        let high = scale + 32 - full.leading_zeros() as i32; // value < 2^high
+        e = e.min(low);
+        top = top.max(high);
+    }
+    if e == 100 {
+        return Some(0); // all zero
+    }
+    (e >= -100 && top - e <= 23).then_some(e)
 }
 
 /// EXPONENTIAL filter encoding of `n`-component float vectors.
@@ -1667,6 +1721,73 @@ mod tests {
             data,
         )
         .unwrap()
+    }
+
+    #[test]
+    fn grid_exponent_finds_the_coarsest_exact_grid() {
+        assert_eq!(grid_exponent(&[0.0, 0.5, 0.75, 3.0]), Some(-2));
+        assert_eq!(grid_exponent(&[0.0, 1024.0, 3072.0]), Some(10));
+        assert_eq!(grid_exponent(&[0.0]), Some(0));
+        assert_eq!(grid_exponent(&[]), Some(0));
+        // 1/3 and 1/120 need every bit of the float: no grid within the 24-bit mantissa
+        assert_eq!(grid_exponent(&[0.0, 1.0 / 3.0]), None);
+        assert_eq!(grid_exponent(&[1.0 / 120.0, 20.0]), None);
+        // 2^23 steps of the grid do not fit the signed mantissa
+        assert_eq!(grid_exponent(&[0.5, 4_194_304.0]), None);
+        assert_eq!(grid_exponent(&[0.5, 4_194_303.5]), Some(-1));
+        assert_eq!(grid_exponent(&[f32::NAN]), None);
+    }
+
+    #[test]
+    fn key_times_on_a_power_of_two_grid_are_stored_exactly_and_smaller() {
+        let (mut orig, mut bin) = sample(600, 8, 7);
+        let off_grid = encode(&mut orig.clone(), &bin, &lossless()).unwrap();
+        let time_view = |e: &Encoded| {
+            e.views
+                .iter()
+                .find(|v| v.name.as_deref() == Some("keyTimes"))
+                .cloned()
+                .unwrap()
+        };
+        assert_eq!(time_view(&off_grid).filter, Some(Filter::None));
+        // every key time moved to the first 1/1024 s at or after it
+        let inputs: std::collections::BTreeSet<usize> = orig.animations[0]
+            .samplers
+            .iter()
+            .map(|s| s.input.value())
+            .collect();
+        for &i in &inputs {
+            let a = &orig.accessors[i];
+            let v = &orig.buffer_views[a.buffer_view.unwrap().value()];
+            let start =
+                (v.byte_offset.map_or(0, |o| o.0) + a.byte_offset.map_or(0, |o| o.0)) as usize;
+            let mut last = 0.0;
+            for k in 0..a.count.0 as usize {
+                let at = start + 4 * k;
+                let t = f32::from_le_bytes(bin[at..at + 4].try_into().unwrap());
+                last = ((t as f64 * 1024.0).ceil() / 1024.0) as f32;
+                bin[at..at + 4].copy_from_slice(&last.to_le_bytes());
+            }
+            orig.accessors[i].max = Some(serde_json::json!([last]));
+        }
+        let mut root = orig.clone();
+        let enc = encode(&mut root, &bin, &lossless()).unwrap();
+        let on_grid = time_view(&enc);
+        assert_eq!(on_grid.filter, Some(Filter::Exponential));
+        assert!(
+            on_grid.stored_bytes * 10 < time_view(&off_grid).stored_bytes * 9,
+            "{} vs {}",
+            on_grid.stored_bytes,
+            time_view(&off_grid).stored_bytes
+        );
+        let dec = decode(&write_glb(&root, &enc.bin).unwrap()).unwrap();
+        for &i in &inputs {
+            assert_eq!(
+                accessor_bytes(&orig, &bin, i),
+                accessor_bytes(&dec.root, &dec.bin, i),
+                "time accessor {i}"
+            );
+        }
     }
 
     #[test]

@@ -51,6 +51,30 @@ pub(super) trait Curve: Sync {
     }
 }
 
+/// A track's frame times: where a key at each frame is stored (`key`: on a time grid when the
+/// file stores its times on one, else the frame's own time) and where the error is measured
+/// (`at`, the frames' own times). A frame's key is stored at or after the frame and before the
+/// next one, so frame `i` plays between the keys around it at `(at[i] - key[a]) / (key[b] -
+/// key[a])`.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Times<'a> {
+    pub(super) key: &'a [f32],
+    pub(super) at: &'a [f32],
+}
+
+impl<'a> Times<'a> {
+    /// Keys stored at the frames' own times.
+    #[cfg(test)]
+    pub(super) fn own(t: &'a [f32]) -> Times<'a> {
+        Times { key: t, at: t }
+    }
+
+    /// The number of frames.
+    pub(super) fn len(&self) -> usize {
+        self.at.len()
+    }
+}
+
 /// How a fit picks a track's keys.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) enum Keying {
@@ -67,7 +91,7 @@ pub(super) enum Keying {
 /// (see [`greedy_replay`]); the search over frames starts afresh and leaves no steps.
 pub(super) fn key_track<C: Curve>(
     c: &C,
-    times: &[f32],
+    times: Times<'_>,
     (forced, keying): (&[bool], Keying),
     replay: Option<Replay<'_, C::K>>,
     steps: &mut Vec<Step<C::K>>,
@@ -93,7 +117,11 @@ fn next_forced_frames(forced: &[bool]) -> Vec<usize> {
 }
 
 /// Greedy forward keying with free key values (see the module docs). Returns key frames and values.
-pub(super) fn greedy<C: Curve>(c: &C, times: &[f32], forced: &[bool]) -> (Vec<usize>, Vec<C::K>) {
+pub(super) fn greedy<C: Curve>(
+    c: &C,
+    times: Times<'_>,
+    forced: &[bool],
+) -> (Vec<usize>, Vec<C::K>) {
     greedy_replay(c, times, (forced, false), None, &mut Vec::new())
 }
 
@@ -134,7 +162,7 @@ pub(super) fn dirty_counts(f: usize, same: impl Fn(usize) -> bool) -> Vec<usize>
 /// of exactly those); records its steps in `steps`.
 pub(super) fn greedy_replay<C: Curve>(
     c: &C,
-    times: &[f32],
+    times: Times<'_>,
     (forced, lookahead): (&[bool], bool),
     replay: Option<Replay<'_, C::K>>,
     steps: &mut Vec<Step<C::K>>,
@@ -210,7 +238,7 @@ pub(super) fn greedy_replay<C: Curve>(
 /// of the segment is over.
 fn fit_end<C: Curve>(
     c: &C,
-    times: &[f32],
+    times: Times<'_>,
     (a, va): (usize, &C::K),
     b: usize,
     tang: &mut Vec<DVec3>,
@@ -224,16 +252,18 @@ fn fit_end<C: Curve>(
             c.tangent_estimate(va, i)
         });
     }
-    let ta = times[a] as f64;
-    let span = times[b] as f64 - ta;
+    let ta = times.key[a] as f64;
+    let span = times.key[b] as f64 - ta;
     let (mut num, mut den) = (DVec3::ZERO, 0.0);
     for i in a + 1..=b {
-        let u = (times[i] as f64 - ta) / span;
+        let u = (times.at[i] as f64 - ta) / span;
         num += tang[i - a - 1] * u;
         den += u * u;
     }
+    // where frame `b` plays the key itself
+    let end = (span > 0.0 && times.key[b] == times.at[b]).then_some(b);
     let vb = if exact {
-        c.retract_unless_over(va, num / den, (span > 0.0).then_some(b))?
+        c.retract_unless_over(va, num / den, end)?
     } else {
         c.retract_estimate(va, num / den)
     };
@@ -244,20 +274,21 @@ fn fit_end<C: Curve>(
 /// unless `exact`, see [`Curve::segment_estimate`]).
 pub(super) fn segment_ok<C: Curve>(
     c: &C,
-    times: &[f32],
+    times: Times<'_>,
     (a, va): (usize, &C::K),
     (b, vb): (usize, &C::K),
     exact: bool,
 ) -> bool {
-    let ta = times[a] as f64;
-    let span = times[b] as f64 - ta;
+    let ta = times.key[a] as f64;
+    let span = times.key[b] as f64 - ta;
     let seg = if exact {
         c.segment(va, vb)
     } else {
         c.segment_estimate(va, vb)
     };
+    // a key is stored at or after its frame and before the next: frames a+1..=b play here
     (a + 1..=b).rev().all(|i| {
-        let u = (times[i] as f64 - ta) / span;
+        let u = (times.at[i] as f64 - ta) / span;
         c.ok_at(&seg, u, i)
     })
 }
@@ -289,7 +320,7 @@ fn value_move(k: usize, step: f64) -> DVec3 {
 /// exactly, else `good` stays. Returns the end and the last frame read.
 fn look_ahead<C: Curve>(
     c: &C,
-    times: &[f32],
+    times: Times<'_>,
     next_forced: &[usize],
     (a, va): (usize, &C::K),
     good: (usize, C::K),
@@ -388,7 +419,7 @@ struct Partial<K> {
 /// that passes (on estimates).
 fn partial_passes<C: Curve>(
     c: &C,
-    times: &[f32],
+    times: Times<'_>,
     states: &[Vec<Partial<C::K>>],
     b: usize,
     x: usize,
@@ -417,7 +448,7 @@ struct Scored<K> {
 /// is keyed greedily up to its end.
 pub(super) fn search_frames<C: Curve>(
     c: &C,
-    times: &[f32],
+    times: Times<'_>,
     forced: &[bool],
 ) -> (Vec<usize>, Vec<C::K>) {
     let f = times.len();
@@ -579,7 +610,7 @@ pub(super) fn search_frames<C: Curve>(
 /// search knows); `tang` holds the tangents read (cleared first).
 fn longest<C: Curve>(
     c: &C,
-    times: &[f32],
+    times: Times<'_>,
     (a, va): (usize, &C::K),
     (need, lim): (usize, usize),
     last_len: usize,
