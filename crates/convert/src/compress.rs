@@ -8,8 +8,7 @@
 //! shared time set and regular steps, which the filters' delta coding packs best on short or
 //! noisy clips. The fits store their key times on a power-of-two grid
 //! ([`bounded::Options::time_grid`], each key up to an eighth of a frame after its frame, which
-//! the fits play as such), so the EXPONENTIAL filter stores every time exactly as a small integer;
-//! the winning share is fitted once more at the frames' own times, and the smaller file kept.
+//! the fits play as such), so the EXPONENTIAL filter stores every time exactly as a small integer.
 //! For each share the filter settings
 //! are searched coordinate by coordinate (rotation bits; then fewer rotation bits for joints that
 //! reach less far, [`meshopt::Options::rotation_falloff`]; vector bits and exponent mode; time
@@ -798,31 +797,12 @@ pub fn meshopt_within(
         plain: Vec<u8>,
     }
     let mut best: Option<Winner> = None;
-    let mut fits: Vec<(f64, bool, bool)> = search
+    let fits = search
         .shares
         .iter()
-        .map(|&s| (s, false, search.time_grid))
-        .chain(
-            search
-                .dense_shares
-                .iter()
-                .map(|&s| (s, true, search.time_grid)),
-        )
-        .collect();
-    let mut next = 0;
-    loop {
-        if next == fits.len() {
-            // the winning share once more with keys at the frames' own times: on some short
-            // clips the fits there need fewer keys than the time grid saves
-            match &best {
-                Some(b) if b.fit.stats.on_time_grid && fits.iter().all(|f| f.2) => {
-                    fits.push((b.share, b.dense, false));
-                }
-                _ => break,
-            }
-        }
-        let (share, dense, time_grid) = fits[next];
-        next += 1;
+        .map(|&s| (s, false))
+        .chain(search.dense_shares.iter().map(|&s| (s, true)));
+    for (share, dense) in fits {
         if !(share > 0.0 && share <= 1.0) {
             return Err(Error::Settings(format!(
                 "a tolerance share must be in (0, 1], not {share}"
@@ -842,7 +822,7 @@ pub fn meshopt_within(
             own_rotations: true,
             // (one fit per share: the shares already try several, judged compressed)
             plainer_fits: false,
-            time_grid,
+            time_grid: search.time_grid,
             search_frames: search.search_frames,
         };
         // A share too small for int16 rotations: try the next one.
