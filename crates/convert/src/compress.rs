@@ -6,7 +6,7 @@
 //! EXPONENTIAL for translations and, optionally, key times). Besides the per-track key fits, a
 //! fit that keeps every frame on every animated track ([`Search::dense_shares`]) is tried: one
 //! shared time set and regular steps, which the filters' delta coding packs best on short or
-//! noisy clips. The fits store their key times on a power-of-two grid
+//! noisy clips. The other fits store their key times on a power-of-two grid
 //! ([`bounded::Options::time_grid`], each key up to an eighth of a frame after its frame, which
 //! the fits play as such), so the EXPONENTIAL filter stores every time exactly as a small integer.
 //! For each share the filter settings
@@ -72,7 +72,8 @@ pub struct Search {
     /// Whether the key fits search over frames ([`bounded::Options::search_frames`]).
     pub search_frames: bool,
     /// Whether the key fits store their times on a power-of-two grid
-    /// ([`bounded::Options::time_grid`]), which the exponential filter stores exactly in few bits.
+    /// ([`bounded::Options::time_grid`]), which the exponential filter stores exactly in few bits
+    /// (all but the fits keeping every frame, [`Search::dense_shares`]).
     pub time_grid: bool,
     /// Share of the tolerance kept free for other decoders (three.js's WebAssembly decoder may
     /// differ from ours by one int16 step): a candidate must measure at most `T * (1 - guard)`.
@@ -822,7 +823,9 @@ pub fn meshopt_within(
             own_rotations: true,
             // (one fit per share: the shares already try several, judged compressed)
             plainer_fits: false,
-            time_grid: search.time_grid,
+            // (a key at every frame plays each frame exactly only at the frame's own time, in
+            // the regular steps the filters pack best; one time set costs little)
+            time_grid: search.time_grid && !dense,
             search_frames: search.search_frames,
         };
         // A share too small for int16 rotations: try the next one.
@@ -1298,6 +1301,41 @@ mod tests {
         let rig = Rig::from_slice(&c.twin, Path::new("twin.glb")).unwrap();
         let keys: usize = rig.channels.iter().map(|ch| ch.times.len()).sum();
         assert_eq!(keys, c.bounded.stats.keys, "same keys as the fit");
+    }
+
+    #[test]
+    fn the_key_fits_store_their_times_on_the_grid_and_the_file_stays_within_the_bound() {
+        let bvh = clip();
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        let height = skeleton::height(&bvh);
+        let tol = 0.001 * height * conv.scale;
+        for time_grid in [true, false] {
+            let search = Search {
+                time_grid,
+                ..Search::default()
+            };
+            let c = meshopt_within(&bvh, &conv, height, "t", tol, &search).unwrap();
+            assert_eq!(c.bounded.stats.on_time_grid, time_grid);
+            for bytes in [&c.glb, &c.twin] {
+                let got = measured(&bvh, bytes, &conv, height);
+                assert!(got <= tol, "{time_grid}: {got} > {tol}");
+            }
+            // 120 fps: each key at the first 1/1024 s at or after its frame, or at the frame
+            let clip = c.bounded.model.clip.as_ref().unwrap();
+            for &t in clip.time_sets.iter().flatten() {
+                let i = (t as f64 * 120.0).round() as usize;
+                let frame = key_time(i, bvh.frame_time);
+                if time_grid {
+                    assert!(
+                        t >= frame && (t - frame) * 1024.0 < 1.0,
+                        "{t} for frame {i}"
+                    );
+                    assert_eq!((t as f64 * 1024.0).fract(), 0.0, "{t} off the grid");
+                } else {
+                    assert_eq!(t, frame);
+                }
+            }
+        }
     }
 
     #[test]
