@@ -520,7 +520,7 @@ pub fn convert(bvh: &[u8], name: &str, settings: &Settings) -> Result<Converted>
     let output = PathBuf::from(format!("{name}.glb"));
     let parsed = parse_bvh(bvh, Path::new(name), settings.strict)?;
     let src = source(&parsed, settings)?;
-    let done = encode_measured(&src, name, settings, &output, Keep::GlbOnly)?;
+    let done = encode_measured(&src, name, settings, &output, (Keep::GlbOnly, false))?;
     let bytes = done.glb.len() as u64;
     let report = done.report(&src, settings, name, &output, Format::Glb, bytes, start);
     Ok(Converted {
@@ -547,6 +547,7 @@ fn encode_meshopt(
     src: &Source,
     name: &str,
     settings: &Settings,
+    joined: bool,
 ) -> Result<(Prepared, Vec<u8>, Option<MeshoptReport>)> {
     if settings.keys != KeyMode::Bounded {
         let c = convert_source(src, name, settings)?;
@@ -580,6 +581,10 @@ fn encode_meshopt(
         tolerance,
         &crate::compress::Search {
             search_frames: settings.effort == Effort::Best,
+            // a joined file stores every clip's times in one view: on one grid only if every
+            // clip's fit keyed on it, which a clip's own search does not promise (its dense fit
+            // keys at the frames' own times)
+            time_grid: !joined,
             ..crate::compress::Search::default()
         },
     )?;
@@ -611,6 +616,7 @@ fn encode_meshopt(
     _src: &Source,
     _name: &str,
     _settings: &Settings,
+    _joined: bool,
 ) -> Result<(Prepared, Vec<u8>, Option<MeshoptReport>)> {
     Err(Error::Usage(
         "this build has no meshopt support (the `meshopt` feature of bvh2gltf-convert)".to_string(),
@@ -627,13 +633,14 @@ enum Keep {
     GlbOnly,
 }
 
-/// Selects keys, encodes a GLB and measures it; a bounded file over its bound is an error.
+/// Selects keys, encodes a GLB and measures it (`joined`: as a clip of a joined file); a bounded
+/// file over its bound is an error.
 fn encode_measured(
     src: &Source,
     name: &str,
     settings: &Settings,
     output: &Path,
-    keep: Keep,
+    (keep, joined): (Keep, bool),
 ) -> Result<Measured> {
     let (mut c, glb, meshopt) = match settings.compress {
         Compress::None => {
@@ -641,7 +648,7 @@ fn encode_measured(
             let glb = write::into_glb(write::encode(&c.model, None)?)?;
             (c, glb, None)
         }
-        Compress::Meshopt => encode_meshopt(src, name, settings)?,
+        Compress::Meshopt => encode_meshopt(src, name, settings, joined)?,
     };
     let glb = if settings.preview_mesh {
         crate::preview::with_preview_mesh(&glb, &c.model, c.height * c.conversion.scale)?
@@ -790,7 +797,7 @@ pub fn convert_file(input: &Path, output: &Path, settings: &Settings) -> Result<
         Format::Glb => Keep::GlbOnly,
         Format::Gltf => Keep::Model,
     };
-    let done = encode_measured(&src, &name, settings, output, keep)?;
+    let done = encode_measured(&src, &name, settings, output, (keep, false))?;
     if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|source| Error::Write {
             path: dir.to_path_buf(),
@@ -861,7 +868,7 @@ pub fn convert_files(
     for (input, bvh) in inputs.iter().zip(&bvhs) {
         let src = source(bvh, settings)?;
         let name = clip_name(input);
-        let done = encode_measured(&src, &name, settings, output, Keep::Model)?;
+        let done = encode_measured(&src, &name, settings, output, (Keep::Model, true))?;
         clips.push((src, name, done));
     }
     // Compressed clips are joined as their plain key data (the fit each clip's search chose)
