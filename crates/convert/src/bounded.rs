@@ -190,14 +190,15 @@ pub struct Options {
     /// eighth to a sixteenth of the frame time (1/1024 s at 120 fps, see
     /// [`time_grid_exponent`]). The fits play each frame at its own time between keys stored
     /// there, and meshopt's exponential filter stores such times exactly as small integers (the
-    /// meshopt search sets it; about a fifth fewer time bytes on CMU 01_01).
+    /// meshopt search sets it; on CMU 01_01, 10.5 bits per key time where 12.4 were).
     pub time_grid: bool,
 }
 
 /// The largest turn of a rotation between two frames (in radians: 150 degrees) that keys on the
-/// time grid are tried with: a key stored up to an eighth of a frame after its frame plays that
-/// frame from the key before at a factor of 8/9 or more, so the fit carries the turn up to 9/8
-/// times past it, and slerp's shortest path breaks at 180 degrees.
+/// time grid are tried with: with each key stored less than an eighth of a frame after its frame,
+/// a frame plays from the key before at a factor above 7/8, so a fit keying the next frame
+/// carries the turn up to 8/7 times on (150 degrees to 171), and slerp's shortest path breaks at
+/// 180 degrees.
 const GRID_MAX_TURN: f64 = 150.0 * std::f64::consts::PI / 180.0;
 
 /// The exponent `e` of the time grid `2^e` of [`Options::time_grid`]: an eighth of the frame
@@ -234,7 +235,7 @@ struct Fitting {
 /// Figures of a bounded fit.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Stats {
-    /// Whether the key times sit on the time grid ([`Options::time_grid`]).
+    /// Whether keys were moved off their frames onto the time grid ([`Options::time_grid`]).
     pub on_time_grid: bool,
     /// Keys over all written tracks.
     pub keys: usize,
@@ -412,9 +413,9 @@ impl Source {
     }
 
     /// Keys stored on the time grid of [`time_grid_exponent`], each at the first grid time at or
-    /// after its frame (see [`Options::time_grid`]); whether they are. Unchanged where that would
-    /// not keep every frame's key before the next frame, or where a rotation turns more than
-    /// [`GRID_MAX_TURN`] from one frame to the next.
+    /// after its frame (see [`Options::time_grid`]); whether that moved any key off its frame.
+    /// Unchanged where that would not keep every frame's key before the next frame, or where a
+    /// rotation turns more than [`GRID_MAX_TURN`] from one frame to the next.
     fn on_time_grid(&mut self, frame_time: f64) -> bool {
         let Some(e) = time_grid_exponent(frame_time) else {
             return false;
@@ -435,10 +436,11 @@ impl Source {
         let n = snapped.len();
         let fits = (0..n)
             .all(|i| snapped[i] >= self.times[i] && (i + 1 == n || snapped[i] < self.times[i + 1]));
-        if fits {
+        let moved = fits && snapped != self.times;
+        if moved {
             self.key_times = snapped;
         }
-        fits
+        moved
     }
 
     /// The source motion of `bvh` in glTF space.
@@ -1037,7 +1039,8 @@ impl<'a> Pose<'a> {
                 s.wm[m].clear();
                 s.wp[m].clear();
             }
-            // both models at the frame's float32 time, where its keys are (a player that
+            // both models at the frame's float32 time, where its keys are unless they sit on
+            // the time grid, up to an eighth of a frame later (a player that
             // samples between, e.g. at the exact f64 frame time of a clip over 512 s long,
             // sees a jump of the motion across that gap too; no key set changes that)
             let t = src.times[i] as f64;

@@ -1035,8 +1035,9 @@ pub fn meshopt_joined(
     }
 }
 
-/// Re-encodes a GLB of our writer with `EXT_meshopt_compression`, every filter off: the values
-/// stay exactly as they are.
+/// Re-encodes a GLB of our writer with `EXT_meshopt_compression`, every lossy filter off: the
+/// values stay exactly as they are (key times on one power-of-two grid may take the exact
+/// EXPONENTIAL form).
 pub fn lossless(glb: &[u8]) -> Result<Vec<u8>> {
     let options = meshopt::Options {
         rotation_bits: None,
@@ -1310,12 +1311,26 @@ mod tests {
         let height = skeleton::height(&bvh);
         let tol = 0.001 * height * conv.scale;
         for time_grid in [true, false] {
+            // (no dense candidate: it keys at the frames' own times, and wins on this clip)
             let search = Search {
                 time_grid,
+                dense_shares: Vec::new(),
                 ..Search::default()
             };
             let c = meshopt_within(&bvh, &conv, height, "t", tol, &search).unwrap();
+            assert!(!c.choice.dense);
             assert_eq!(c.bounded.stats.on_time_grid, time_grid);
+            // the written key times: the exact EXPONENTIAL form on the grid
+            let (json_bytes, _) = meshopt::read_glb(&c.glb).unwrap();
+            let doc: Value = serde_json::from_slice(json_bytes).unwrap();
+            let input = doc["animations"][0]["samplers"][0]["input"]
+                .as_u64()
+                .unwrap() as usize;
+            let view = doc["accessors"][input]["bufferView"].as_u64().unwrap() as usize;
+            let filter = &doc["bufferViews"][view]["extensions"][meshopt::EXT]["filter"];
+            if time_grid {
+                assert_eq!(filter, "EXPONENTIAL");
+            }
             for bytes in [&c.glb, &c.twin] {
                 let got = measured(&bvh, bytes, &conv, height);
                 assert!(got <= tol, "{time_grid}: {got} > {tol}");

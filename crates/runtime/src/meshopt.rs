@@ -20,9 +20,10 @@
 //!   or EXPONENTIAL with [`Options::time_bits`] when that is set;
 //! * anything else (inverse bind matrices, CUBICSPLINE outputs, weights): no filter (lossless).
 //!
-//! For every view the smallest of three forms is kept: the plain bytes (uncompressed view in the
-//! GLB buffer), the attribute codec on the plain bytes (filter NONE, lossless), and the attribute
-//! codec after the lossy filter (only when its option is set). Compressed views point at a
+//! For every view the smallest of these forms is kept: the plain bytes (uncompressed view in the
+//! GLB buffer), the attribute codec on the plain bytes (filter NONE, lossless), for key times on
+//! one grid the codec after the exact EXPONENTIAL form (lossless, whatever the options), and the
+//! attribute codec after the lossy filter (only when its option is set). Compressed views point at a
 //! fallback buffer without data (`byteLength` only, `"fallback": true`), so the extension is
 //! listed in both `extensionsUsed` and `extensionsRequired`. The attribute codec is written in
 //! format version 0 (header byte `0xa0`), the only one `EXT_meshopt_compression` allows.
@@ -994,9 +995,15 @@ pub fn encode(root: &mut json::Root, bin: &[u8], options: &Options) -> Result<En
         // stores them exactly, as small integers the codec's deltas pack well
         if g.role == Role::Time {
             let first = g.accessors.first().copied().unwrap_or(0);
-            if let Some(words) = grid_words(&group_floats(g, &root.accessors, first)?) {
+            let words = group_floats(g, &root.accessors, first)
+                .ok()
+                .and_then(|t| grid_words(&t));
+            if let Some(words) = words {
                 if let Some(c) = compress_choice(gi, &words, 4, Filter::Exponential, None)? {
-                    consider(c);
+                    // (exact bit for bit, or not taken: -0.0 decodes as +0.0)
+                    if c.decoded == g.raw {
+                        consider(c);
+                    }
                 }
             }
         }
@@ -1338,6 +1345,7 @@ fn grid_words(t: &[f32]) -> Option<Vec<u8>> {
 fn grid_exponent(t: &[f32]) -> Option<i32> {
     let mut e = 100i32;
     let mut top = -200i32;
+    let mut any = false;
     for &v in t {
         if !v.is_finite() {
             return None;
@@ -1357,8 +1365,9 @@ fn grid_exponent(t: &[f32]) -> Option<i32> {
         let high = scale + 32 - full.leading_zeros() as i32; // value < 2^high
         e = e.min(low);
         top = top.max(high);
+        any = true;
     }
-    if e == 100 {
+    if !any {
         return Some(0); // all zero
     }
     (e >= -100 && top - e <= 23).then_some(e)
@@ -1736,6 +1745,22 @@ mod tests {
         assert_eq!(grid_exponent(&[0.5, 4_194_304.0]), None);
         assert_eq!(grid_exponent(&[0.5, 4_194_303.5]), Some(-1));
         assert_eq!(grid_exponent(&[f32::NAN]), None);
+        // beyond the exponent byte's range the decoder cannot build 2^e: no grid
+        assert_eq!(grid_exponent(&[2f32.powi(100)]), Some(100));
+        assert_eq!(grid_exponent(&[2f32.powi(101)]), Some(100));
+        assert_eq!(grid_exponent(&[2f32.powi(126)]), None);
+        assert_eq!(grid_exponent(&[f32::from_bits(1)]), None); // the smallest subnormal: 2^-149
+        assert_eq!(grid_exponent(&[-0.0, 0.25]), Some(-2));
+        // the words decode to the values: m * 2^e, m in the low 24 bits (two's complement)
+        let t = [0.0f32, 0.25, 1.5, -2.0, 1024.0];
+        let words = grid_words(&t).unwrap();
+        let e = grid_exponent(&t).unwrap();
+        for (v, w) in t.iter().zip(words.chunks_exact(4)) {
+            let w = u32::from_le_bytes(w.try_into().unwrap());
+            assert_eq!((w >> 24) as u8 as i8 as i32, e);
+            let m = ((w << 8) as i32) >> 8;
+            assert_eq!(m as f32 * (e as f32).exp2(), *v);
+        }
     }
 
     #[test]

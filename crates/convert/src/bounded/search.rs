@@ -216,7 +216,7 @@ pub(super) fn greedy_replay<C: Curve>(
         }
         // nothing passes (the target itself is out of reach): key the next frame; the full
         // check finds the point and tightens the fits above it
-        let (b, vb) = good.unwrap_or_else(|| (a + 1, c.pin(a + 1, Some(&va))));
+        let (b, vb) = good.unwrap_or_else(|| (a + 1, key_next_frame(c, times, (a, &va))));
         steps.push(Step {
             a,
             va,
@@ -231,6 +231,19 @@ pub(super) fn greedy_replay<C: Curve>(
         a = b;
     }
     (frames, keys)
+}
+
+/// The key at frame `a + 1` after the key `(a, va)` that plays that frame's target: the target
+/// itself where the key sits at the frame, else the target carried on to where the key is stored
+/// (the least-squares value of the one-frame segment), rounded for storage.
+fn key_next_frame<C: Curve>(c: &C, times: Times<'_>, (a, va): (usize, &C::K)) -> C::K {
+    let b = a + 1;
+    if times.key[b] == times.at[b] {
+        return c.pin(b, Some(va));
+    }
+    let ta = times.key[a] as f64;
+    let u = (times.at[b] as f64 - ta) / (times.key[b] as f64 - ta);
+    c.retract(va, c.tangent(va, b) / u)
 }
 
 /// The least-squares end value of a segment from `(a, va)` to `b` (tangents at `va` cached in
@@ -526,7 +539,7 @@ pub(super) fn search_frames<C: Curve>(
             // nothing passes from it: key the next frame (the exact pass tells the rest)
             states[a + 1].push(Partial {
                 count: s.count + 1,
-                val: c.pin(a + 1, Some(&s.val)),
+                val: key_next_frame(c, times, (a, &s.val)),
                 len: 1,
                 from: (a, x),
                 checked: true,
@@ -593,7 +606,7 @@ pub(super) fn search_frames<C: Curve>(
             (b, vb)
         } else {
             longest(c, times, (a, &va), (a + 1, b), last_len, &mut tang, true)
-                .unwrap_or_else(|| (a + 1, c.pin(a + 1, Some(&va))))
+                .unwrap_or_else(|| (a + 1, key_next_frame(c, times, (a, &va))))
         };
         frames.push(nb);
         keys.push(nv);
