@@ -596,12 +596,14 @@ fn units(e: &measure::ErrorStats, height: f64, scale: f64) -> f64 {
     }
 }
 
-/// The smallest accepted candidate for one key fit: coordinate search over the filter settings.
+/// The smallest accepted candidate for one key fit: coordinate search over the filter settings
+/// (without lossy key times where the fit keyed on the time grid: moved off it, its keys no
+/// longer play as fitted).
 fn best_for_fit(
     ctxs: &[Context],
     search: &Search,
-    root: &json::Root,
-    bin: &[u8],
+    (root, bin): (&json::Root, &[u8]),
+    on_time_grid: bool,
     tried: &mut usize,
 ) -> Result<Option<Candidate>> {
     let eval = |o: meshopt::Options, tried: &mut usize| -> Result<Option<Candidate>> {
@@ -690,7 +692,8 @@ fn best_for_fit(
                 time_bits: None,
                 ..o.clone()
             }];
-            for &b in search.time_bits.iter().filter(|b| (1..=24).contains(*b)) {
+            let bits = search.time_bits.iter().filter(|_| !on_time_grid);
+            for &b in bits.filter(|b| (1..=24).contains(*b)) {
                 v.push(meshopt::Options {
                     time_bits: Some(b),
                     ..o.clone()
@@ -834,7 +837,13 @@ pub fn meshopt_within(
         };
         let plain = write::glb_bytes(&write::encode(&fit.model, None)?)?;
         let (root, bin) = parsed(&plain)?;
-        if let Some(c) = best_for_fit(std::slice::from_ref(&ctx), search, &root, bin, &mut tried)? {
+        if let Some(c) = best_for_fit(
+            std::slice::from_ref(&ctx),
+            search,
+            (&root, bin),
+            fit.stats.on_time_grid,
+            &mut tried,
+        )? {
             if best
                 .as_ref()
                 .is_none_or(|b| c.glb.len() < b.candidate.glb.len())
@@ -1021,7 +1030,7 @@ pub fn meshopt_joined(
     // candidate: each clip's settings are tuned to the edge of its own bound, and the filters'
     // shared exponents and the fits of the other clips can tip it over in the joined file.
     let mut tried = 0;
-    if let Some(c) = best_for_fit(&contexts, search, &root, bin, &mut tried)? {
+    if let Some(c) = best_for_fit(&contexts, search, (&root, bin), false, &mut tried)? {
         if found.as_ref().is_none_or(|f| c.glb.len() < f.glb.len()) {
             found = Some(c);
         }
