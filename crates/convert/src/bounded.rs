@@ -3101,6 +3101,57 @@ mod tests {
     }
 
     #[test]
+    fn the_time_grid_is_an_eighth_to_a_sixteenth_of_a_frame() {
+        assert_eq!(time_grid_exponent(1.0 / 120.0), Some(-10));
+        assert_eq!(time_grid_exponent(0.0083333), Some(-10));
+        assert_eq!(time_grid_exponent(1.0 / 30.0), Some(-8));
+        assert_eq!(time_grid_exponent(1.0 / 32.0), Some(-8));
+        assert_eq!(time_grid_exponent(1.0), Some(-3));
+        for bad in [0.0, -0.01, f64::NAN, f64::INFINITY] {
+            assert_eq!(time_grid_exponent(bad), None, "{bad}");
+        }
+        for fps in [
+            1.0, 23.976, 24.0, 25.0, 29.97, 30.0, 50.0, 60.0, 100.0, 120.0, 125.0, 1000.0,
+        ] {
+            let frame: f64 = 1.0 / fps;
+            let g = (time_grid_exponent(frame).unwrap() as f64).exp2();
+            assert!(g <= frame / 8.0 && g > frame / 16.0, "{fps} fps: {g}");
+        }
+    }
+
+    #[test]
+    fn frame_times_already_on_the_grid_stay_where_they_are() {
+        // 32 fps: every frame time is a multiple of 2^-5, so of the 2^-8 grid
+        let mut t = String::from(
+            "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n\
+             End Site\n{\nOFFSET 0 10 0\n}\n}\nMOTION\nFrames: 40\nFrame Time: 0.03125\n",
+        );
+        for i in 0..40 {
+            t.push_str(&format!("{} 0 0\n", (i as f64 * 0.2).sin() * 30.0));
+        }
+        let bvh = parse(t.as_bytes(), &ParseOptions::default()).unwrap();
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        let height = bvh2gltf_bvh::fk::height(&bvh);
+        let opts = Options {
+            tolerance: 0.001 * height * 0.01,
+            seed: vec![],
+            margin: DEFAULT_MARGIN,
+            ik: vec![],
+            contacts: vec![],
+            own_rotations: false,
+            plainer_fits: true,
+            time_grid: true,
+            search_frames: true,
+        };
+        let out = build(&bvh, &conv, "t", &opts).unwrap();
+        assert!(!out.stats.on_time_grid);
+        for &t in out.model.clip.as_ref().unwrap().time_sets.iter().flatten() {
+            let i = (t as f64 * 32.0).round() as usize;
+            assert_eq!(t, key_time(i, bvh.frame_time));
+        }
+    }
+
+    #[test]
     fn tolerances_parse_with_units() {
         assert_eq!("0.1%".parse(), Ok(Tolerance::HeightShare(0.001)));
         assert_eq!("2mm".parse(), Ok(Tolerance::Length(0.002)));
