@@ -521,11 +521,12 @@ impl Source {
             .map(|j| bvh.joints[j].has_rotation() && rot[j].iter().any(|q| *q != rot[j][0]))
             .collect();
         let ctrl = placed(&children, &rot_anim);
+        let times: Vec<f32> = (0..frames).map(|i| key_time(i, bvh.frame_time)).collect();
         Source {
             n,
             frames,
-            times: (0..frames).map(|i| key_time(i, bvh.frame_time)).collect(),
-            key_times: (0..frames).map(|i| key_time(i, bvh.frame_time)).collect(),
+            key_times: times.clone(),
+            times,
             rot,
             wrot,
             world,
@@ -2533,6 +2534,23 @@ pub(crate) fn ik_bound_estimate(bvh: &Bvh, conv: &Conversion, out: &Outcome, tol
     eprintln!("ik-bound estimate: chain_bytes {chain_bytes} target_bytes {target_bytes}");
 }
 
+/// Asserts that every key time of `model` sits at its frame's own float32 time, or, with `grid`
+/// (`2^e` seconds), at the first multiple of the grid at or after its frame.
+#[cfg(test)]
+pub(crate) fn assert_key_times(model: &Model, frame_time: f64, grid: Option<f64>) {
+    for &t in model.clip.as_ref().unwrap().time_sets.iter().flatten() {
+        let i = (t as f64 / frame_time).round() as usize;
+        let frame = key_time(i, frame_time);
+        match grid {
+            Some(g) => {
+                assert!(t >= frame && ((t - frame) as f64) < g, "{t} for frame {i}");
+                assert_eq!((t as f64 / g).fract(), 0.0, "{t} off the grid");
+            }
+            None => assert_eq!(t, frame, "frame {i}"),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::search::{greedy_replay, search_frames, segment_ok};
@@ -2614,17 +2632,7 @@ mod tests {
         }
         let bvh = parse(t.as_bytes(), &ParseOptions::default()).unwrap();
         let conv = Conversion::new(0.01, UpAxis::Y);
-        let opts = Options {
-            tolerance: 0.01,
-            seed: Vec::new(),
-            margin: DEFAULT_MARGIN,
-            ik: Vec::new(),
-            contacts: Vec::new(),
-            own_rotations: false,
-            plainer_fits: true,
-            time_grid: false,
-            search_frames: true,
-        };
+        let opts = plain_options(0.01);
         let out = build(&bvh, &conv, "chain", &opts).expect("the bound is met");
         assert!(out.stats.max_err_normalized <= opts.tolerance);
         assert!(out.stats.max_err_raw <= opts.tolerance);
@@ -2766,35 +2774,18 @@ mod tests {
                 let height = bvh2gltf_bvh::fk::height(&bvh);
                 let tol = 0.001 * height * scale;
                 let opts = Options {
-                    tolerance: tol,
-                    seed: vec![],
-                    margin: DEFAULT_MARGIN,
-                    ik: vec![],
-                    contacts: vec![],
                     // the checked fit to the source's own rotations on half the cases, key
                     // times on the grid on the other half
                     own_rotations: up == UpAxis::Z,
-                    plainer_fits: true,
                     time_grid: up == UpAxis::Y,
-                    search_frames: true,
+                    ..plain_options(tol)
                 };
                 let out = build(&bvh, &conv, "t", &opts).unwrap();
                 if opts.time_grid {
                     // each key at the first 1/1024 s at or after its frame (1/120 s apart),
                     // but where the spins (170 degrees a frame, from frame 50) rule the grid out
-                    let on_grid = frames < 50;
-                    for set in &out.model.clip.as_ref().unwrap().time_sets {
-                        for &t in set {
-                            let i = (t as f64 * 120.0).round() as usize;
-                            let frame = key_time(i, bvh.frame_time);
-                            if on_grid {
-                                assert!(t >= frame && (t - frame) * 1024.0 < 1.0, "{t}, {i}");
-                                assert_eq!((t as f64 * 1024.0).fract(), 0.0, "{t} off the grid");
-                            } else {
-                                assert_eq!(t, frame, "frame {i}");
-                            }
-                        }
-                    }
+                    let grid = (frames < 50).then_some(1.0 / 1024.0);
+                    assert_key_times(&out.model, bvh.frame_time, grid);
                 }
                 let enc = crate::write::encode(&out.model, None).unwrap();
                 let glb = crate::write::glb_bytes(&enc).unwrap();
@@ -2847,17 +2838,7 @@ mod tests {
         let bvh = parse(t.as_bytes(), &ParseOptions::default()).unwrap();
         let conv = Conversion::new(0.01, UpAxis::Y);
         let height = bvh2gltf_bvh::fk::height(&bvh);
-        let opts = Options {
-            tolerance: 0.001 * height * 0.01,
-            seed: vec![],
-            margin: DEFAULT_MARGIN,
-            ik: vec![],
-            contacts: vec![],
-            own_rotations: false,
-            plainer_fits: true,
-            time_grid: false,
-            search_frames: true,
-        };
+        let opts = plain_options(0.001 * height * 0.01);
         let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");
         let glb =
             crate::write::glb_bytes(&crate::write::encode(&out.model, None).unwrap()).unwrap();
@@ -2867,6 +2848,45 @@ mod tests {
         assert!(err.sampler.max_pct <= 0.1, "{}", err.sampler.max_pct);
         // every jump is keyed on both sides: far fewer keys than frames otherwise
         assert!(out.stats.keys < frames / 20, "{} keys", out.stats.keys);
+    }
+
+    /// Fit settings for `tolerance` with nothing else asked for: no seed, the default margin,
+    /// no IK targets, the own-rotation fit skipped, the plainer fits on small clips, keys at the
+    /// frames' own times, the search over frames.
+    fn plain_options(tolerance: f64) -> Options {
+        Options {
+            tolerance,
+            seed: Vec::new(),
+            margin: DEFAULT_MARGIN,
+            ik: Vec::new(),
+            contacts: Vec::new(),
+            own_rotations: false,
+            plainer_fits: true,
+            time_grid: false,
+            search_frames: true,
+        }
+    }
+
+    /// Asserts that keys at `frames` span the track's first to last frame in increasing order,
+    /// every segment within its allowance (exactly checked), keys at the frames' own `times`.
+    fn assert_segments_pass<C: Curve>(
+        c: &C,
+        times: &[f32],
+        (frames, keys): (&[usize], &[C::K]),
+        what: &str,
+    ) {
+        let f = times.len();
+        assert_eq!(
+            (frames[0], *frames.last().unwrap()),
+            (0, f - 1),
+            "{what}ends"
+        );
+        for k in 1..frames.len() {
+            let (a, b) = (frames[k - 1], frames[k]);
+            assert!(a < b, "{what}keys {a}, {b} out of order");
+            let ok = segment_ok(c, Times::own(times), (a, &keys[k - 1]), (b, &keys[k]), true);
+            assert!(ok, "{what}segment {a}..{b} over its allowance");
+        }
     }
 
     #[test]
@@ -2898,21 +2918,7 @@ mod tests {
         );
         let searched = search_frames(&curve, Times::own(&times), &forced);
         for (frames, keys) in [&plain, &ahead, &searched] {
-            assert_eq!((frames[0], *frames.last().unwrap()), (0, f - 1));
-            for k in 1..frames.len() {
-                let (a, b) = (frames[k - 1], frames[k]);
-                assert!(a < b);
-                assert!(
-                    segment_ok(
-                        &curve,
-                        Times::own(&times),
-                        (a, &keys[k - 1]),
-                        (b, &keys[k]),
-                        true
-                    ),
-                    "segment {a}..{b} over its allowance"
-                );
-            }
+            assert_segments_pass(&curve, &times, (frames, keys), "");
         }
         // (217 keys greedy, 162 looking ahead, 139 searched when this test was written)
         assert!(
@@ -2950,28 +2956,10 @@ mod tests {
             }
             let (frames, keys) = search_frames(&curve, Times::own(&times), &forced);
             assert_eq!(frames.len(), keys.len());
-            assert_eq!(
-                (frames[0], *frames.last().unwrap()),
-                (0, f - 1),
-                "{f} frames"
-            );
             for (i, _) in forced.iter().enumerate().filter(|x| *x.1) {
                 assert!(frames.contains(&i), "forced frame {i} of {f} not keyed");
             }
-            for k in 1..frames.len() {
-                let (a, b) = (frames[k - 1], frames[k]);
-                assert!(a < b);
-                assert!(
-                    segment_ok(
-                        &curve,
-                        Times::own(&times),
-                        (a, &keys[k - 1]),
-                        (b, &keys[k]),
-                        true
-                    ),
-                    "{f} frames: segment {a}..{b} over its allowance"
-                );
-            }
+            assert_segments_pass(&curve, &times, (&frames, &keys), &format!("{f} frames: "));
         }
     }
 
@@ -2982,15 +2970,8 @@ mod tests {
         let height = bvh2gltf_bvh::fk::height(&bvh);
         let fit = |search_frames| {
             let opts = Options {
-                tolerance: 0.001 * height * 0.01,
-                seed: vec![],
-                margin: DEFAULT_MARGIN,
-                ik: vec![],
-                contacts: vec![],
-                own_rotations: false,
-                plainer_fits: true,
-                time_grid: false,
                 search_frames,
+                ..plain_options(0.001 * height * 0.01)
             };
             let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");
             let glb =
@@ -3133,22 +3114,12 @@ mod tests {
         let conv = Conversion::new(0.01, UpAxis::Y);
         let height = bvh2gltf_bvh::fk::height(&bvh);
         let opts = Options {
-            tolerance: 0.001 * height * 0.01,
-            seed: vec![],
-            margin: DEFAULT_MARGIN,
-            ik: vec![],
-            contacts: vec![],
-            own_rotations: false,
-            plainer_fits: true,
             time_grid: true,
-            search_frames: true,
+            ..plain_options(0.001 * height * 0.01)
         };
         let out = build(&bvh, &conv, "t", &opts).unwrap();
         assert!(!out.stats.on_time_grid);
-        for &t in out.model.clip.as_ref().unwrap().time_sets.iter().flatten() {
-            let i = (t as f64 * 32.0).round() as usize;
-            assert_eq!(t, key_time(i, bvh.frame_time));
-        }
+        assert_key_times(&out.model, bvh.frame_time, None);
     }
 
     #[test]

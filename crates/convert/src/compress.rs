@@ -1345,20 +1345,8 @@ mod tests {
                 assert!(got <= tol, "{time_grid}: {got} > {tol}");
             }
             // 120 fps: each key at the first 1/1024 s at or after its frame, or at the frame
-            let clip = c.bounded.model.clip.as_ref().unwrap();
-            for &t in clip.time_sets.iter().flatten() {
-                let i = (t as f64 * 120.0).round() as usize;
-                let frame = key_time(i, bvh.frame_time);
-                if time_grid {
-                    assert!(
-                        t >= frame && (t - frame) * 1024.0 < 1.0,
-                        "{t} for frame {i}"
-                    );
-                    assert_eq!((t as f64 * 1024.0).fract(), 0.0, "{t} off the grid");
-                } else {
-                    assert_eq!(t, frame);
-                }
-            }
+            let grid = time_grid.then_some(1.0 / 1024.0);
+            bounded::assert_key_times(&c.bounded.model, bvh.frame_time, grid);
         }
     }
 
