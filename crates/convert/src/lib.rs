@@ -33,6 +33,7 @@ pub use error::{Error, Result};
 /// This converter's version and output revision: the revision goes up whenever the same input and
 /// settings give other bytes (so a build remakes what an older release wrote). Revision 2: keys
 /// that look ahead (`--effort best`); 3: keys by a search over frames (`--effort best`), and one
-/// fit per tolerance share in the meshopt search; 4: meshopt key times on a power-of-two grid.
-pub const OUTPUT_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+out.4");
+/// fit per tolerance share in the meshopt search; 4: meshopt key times on a power-of-two grid;
+/// 5: floats in the JSON re-read exactly (shorter where they were re-read one bit off).
+pub const OUTPUT_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+out.5");
 pub use settings::{Settings, SettingsPatch};

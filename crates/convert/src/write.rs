@@ -649,3 +649,29 @@ fn percent_encode(s: &str) -> String {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn float_bounds_come_out_as_the_shortest_decimal_of_their_float32() {
+        // 22.924911499023438 is a float32 (a key time on the 2^-16 grid) whose exact double a
+        // fast, not correctly rounding, JSON reader takes one bit off, and then keeps long
+        for (exact, short) in [
+            (22.924911499023438f64, "22.924911"),
+            (2.5000200271606445, "2.50002"),
+            (0.008333333767950535, "0.008333334"),
+        ] {
+            assert_eq!(exact as f32 as f64, exact, "{exact} is a float32");
+            let json =
+                format!(r#"{{"accessors":[{{"byteOffset":0,"min":[0.0],"max":[{exact:?}]}}]}}"#);
+            let out = String::from_utf8(without_defaults(json.as_bytes()).unwrap()).unwrap();
+            assert_eq!(
+                out,
+                format!(r#"{{"accessors":[{{"max":[{short}],"min":[0]}}]}}"#)
+            );
+            assert_eq!(short.parse::<f32>().unwrap(), exact as f32);
+        }
+    }
+}
