@@ -186,26 +186,34 @@ pub struct Options {
     /// runs a fit per tolerance share and judges each by its compressed size, leaves it off:
     /// about 40 % less time there for 0.1-0.2 % more bytes on the corpus.
     pub plainer_fits: bool,
-    /// Store each key at the first time at or after its frame on a power-of-two grid of an
-    /// eighth to a sixteenth of the frame time (1/1024 s at 120 fps, see
-    /// [`time_grid_exponent`]). The fits play each frame at its own time between keys stored
-    /// there, and meshopt's exponential filter stores such times exactly as small integers (the
-    /// meshopt search sets it; on CMU 01_01, 10.5 bits per key time where 12.4 were).
+    /// Store each key at the first time at or after its frame on a power-of-two grid of a
+    /// quarter to a half of the frame time (1/256 s at 120 fps, see [`time_grid_exponent`]; a
+    /// frame a rotation turns into by more than 60 degrees on a grid 256 times finer). The fits
+    /// play each frame at its own time between keys stored there, and meshopt's exponential
+    /// filter stores such times exactly as small integers (the meshopt search sets it; on CMU
+    /// 01_01 at 0.1 %, BITS bits per key time where 12.4 were at the frames' own times).
     pub time_grid: bool,
 }
 
-/// The largest turn of a rotation between two frames (in radians: 150 degrees) that keys on the
-/// time grid are tried with: with each key stored less than an eighth of a frame after its frame,
-/// a frame plays from the key before at a factor above 7/8, so a fit keying the next frame
-/// carries the turn up to 8/7 times on (150 degrees to 171), and slerp's shortest path breaks at
-/// 180 degrees.
-const GRID_MAX_TURN: f64 = 150.0 * std::f64::consts::PI / 180.0;
+/// The turn of a rotation into a frame (in radians: 60 degrees) above which the frame's key is
+/// stored on the finer grid of [`GRID_FINE_BITS`]: a key up to half a frame after its frame
+/// carries the turn into it up to 1.5 times on when the fit plays the frame from the key before,
+/// and on a large turn that is far from the motion (slerp's shortest path breaks at 180
+/// degrees). Such turns are rare in capture (a T-pose first frame, a wrapped thumb): one frame
+/// of CMU 01_01 (its first after the T-pose), 37 of 01_03's 4,511.
+const GRID_FINE_TURN: f64 = 60.0 * std::f64::consts::PI / 180.0;
 
-/// The exponent `e` of the time grid `2^e` of [`Options::time_grid`]: an eighth of the frame
-/// time or less, more than a sixteenth. `None` for a frame time that is not a positive finite
-/// number.
+/// How many times finer, in powers of two, the grid of the keys after a large turn
+/// ([`GRID_FINE_TURN`]) and of the last frame is: such a key is at most 1/256 of the grid after
+/// its frame. The meshopt encoder stores every key time with the finer grid's one exponent, so
+/// a key on the coarse grid is an integer with a zero low byte, and the codec's byte deltas
+/// pack those as if the fine keys were not there.
+const GRID_FINE_BITS: i32 = 8;
+
+/// The exponent `e` of the time grid `2^e` of [`Options::time_grid`]: half of the frame time or
+/// less, more than a quarter. `None` for a frame time that is not a positive finite number.
 pub fn time_grid_exponent(frame_time: f64) -> Option<i32> {
-    (frame_time.is_finite() && frame_time > 0.0).then(|| frame_time.log2().floor() as i32 - 3)
+    (frame_time.is_finite() && frame_time > 0.0).then(|| frame_time.log2().floor() as i32 - 1)
 }
 
 /// Whether and how a fit also keys a rotation from the source's own local rotations (which may
@@ -413,27 +421,38 @@ impl Source {
     }
 
     /// Keys stored on the time grid of [`time_grid_exponent`], each at the first grid time at or
-    /// after its frame (see [`Options::time_grid`]); whether that moved any key off its frame.
-    /// Unchanged where that would not keep every frame's key before the next frame, or where a
-    /// rotation turns more than [`GRID_MAX_TURN`] from one frame to the next.
+    /// after its frame; those of the last frame and of frames a rotation turns into by more than
+    /// [`GRID_FINE_TURN`] on a finer grid ([`GRID_FINE_BITS`]; see [`Options::time_grid`]).
+    /// Whether that moved any key off its frame; unchanged where that would not keep every
+    /// frame's key before the next frame.
     fn on_time_grid(&mut self, frame_time: f64) -> bool {
         let Some(e) = time_grid_exponent(frame_time) else {
             return false;
         };
-        let turns = |r: &Vec<DQuat>| {
-            r.windows(2)
-                .any(|w| 2.0 * w[0].dot(w[1]).abs().min(1.0).acos() > GRID_MAX_TURN)
-        };
-        if self.rot.iter().any(turns) {
-            return false;
+        let n = self.times.len();
+        let mut fine = vec![false; n];
+        for r in &self.rot {
+            for (i, w) in r.windows(2).enumerate() {
+                if 2.0 * w[0].dot(w[1]).abs().min(1.0).acos() > GRID_FINE_TURN {
+                    fine[i + 1] = true;
+                }
+            }
         }
-        let g = (e as f64).exp2();
-        let snapped: Vec<f32> = self
-            .times
-            .iter()
-            .map(|&t| ((t as f64 / g).ceil() * g) as f32)
+        // the last frame too: the clip then ends at its last frame, as it does at the frames'
+        // own times (a loop keeps its length)
+        if let Some(last) = fine.last_mut() {
+            *last = true;
+        }
+        // the finer grid 256 times finer (a byte lower in the stored integers), or less where
+        // the clip's times would not all stay below 2^23 steps of it
+        let end = self.times.last().map_or(0.0, |&t| t as f64);
+        let low = (end.max(f64::MIN_POSITIVE).log2().floor() - 22.0) as i32;
+        let fine_e = (e - GRID_FINE_BITS).max(low).min(e);
+        let snap = |t: f32, g: f64| ((t as f64 / g).ceil() * g) as f32;
+        let (coarse, finer) = ((e as f64).exp2(), (fine_e as f64).exp2());
+        let snapped: Vec<f32> = (0..n)
+            .map(|i| snap(self.times[i], if fine[i] { finer } else { coarse }))
             .collect();
-        let n = snapped.len();
         let fits = (0..n)
             .all(|i| snapped[i] >= self.times[i] && (i + 1 == n || snapped[i] < self.times[i + 1]));
         let moved = fits && snapped != self.times;
@@ -1041,7 +1060,7 @@ impl<'a> Pose<'a> {
                 s.wp[m].clear();
             }
             // both models at the frame's float32 time, where its keys are unless they sit on
-            // the time grid, up to an eighth of a frame later (a player that
+            // the time grid, up to half a frame later (a player that
             // samples between, e.g. at the exact f64 frame time of a clip over 512 s long,
             // sees a jump of the motion across that gap too; no key set changes that)
             let t = src.times[i] as f64;
@@ -2535,16 +2554,23 @@ pub(crate) fn ik_bound_estimate(bvh: &Bvh, conv: &Conversion, out: &Outcome, tol
 }
 
 /// Asserts that every key time of `model` sits at its frame's own float32 time, or, with `grid`
-/// (`2^e` seconds), at the first multiple of the grid at or after its frame.
+/// (`2^e` seconds), at the first multiple of the grid at or after its frame; of the grid 256
+/// times finer for the frames `fine` names.
 #[cfg(test)]
-pub(crate) fn assert_key_times(model: &Model, frame_time: f64, grid: Option<f64>) {
+pub(crate) fn assert_key_times(
+    model: &Model,
+    frame_time: f64,
+    grid: Option<f64>,
+    fine: impl Fn(usize) -> bool,
+) {
     for &t in model.clip.as_ref().unwrap().time_sets.iter().flatten() {
         let i = (t as f64 / frame_time).round() as usize;
         let frame = key_time(i, frame_time);
         match grid {
             Some(g) => {
+                let g = if fine(i) { g / 256.0 } else { g };
                 assert!(t >= frame && ((t - frame) as f64) < g, "{t} for frame {i}");
-                assert_eq!((t as f64 / g).fract(), 0.0, "{t} off the grid");
+                assert_eq!((t as f64 / g).fract(), 0.0, "{t} off the grid {g}");
             }
             None => assert_eq!(t, frame, "frame {i}"),
         }
@@ -2782,10 +2808,12 @@ mod tests {
                 };
                 let out = build(&bvh, &conv, "t", &opts).unwrap();
                 if opts.time_grid {
-                    // each key at the first 1/1024 s at or after its frame (1/120 s apart),
-                    // but where the spins (170 degrees a frame, from frame 50) rule the grid out
-                    let grid = (frames < 50).then_some(1.0 / 1024.0);
-                    assert_key_times(&out.model, bvh.frame_time, grid);
+                    // each key at the first 1/256 s at or after its frame (1/120 s apart); the
+                    // frames the spins turn into (170 degrees a frame, 51 to 69) and the last
+                    // one at the first 1/65536 s
+                    let grid = (frames > 1).then_some(1.0 / 256.0);
+                    let fine = |i: usize| (51..=69).contains(&i) || i + 1 == frames;
+                    assert_key_times(&out.model, bvh.frame_time, grid, fine);
                 }
                 let enc = crate::write::encode(&out.model, None).unwrap();
                 let glb = crate::write::glb_bytes(&enc).unwrap();
@@ -3082,12 +3110,12 @@ mod tests {
     }
 
     #[test]
-    fn the_time_grid_is_an_eighth_to_a_sixteenth_of_a_frame() {
-        assert_eq!(time_grid_exponent(1.0 / 120.0), Some(-10));
-        assert_eq!(time_grid_exponent(0.0083333), Some(-10));
-        assert_eq!(time_grid_exponent(1.0 / 30.0), Some(-8));
-        assert_eq!(time_grid_exponent(1.0 / 32.0), Some(-8));
-        assert_eq!(time_grid_exponent(1.0), Some(-3));
+    fn the_time_grid_is_a_quarter_to_a_half_of_a_frame() {
+        assert_eq!(time_grid_exponent(1.0 / 120.0), Some(-8));
+        assert_eq!(time_grid_exponent(0.0083333), Some(-8));
+        assert_eq!(time_grid_exponent(1.0 / 30.0), Some(-6));
+        assert_eq!(time_grid_exponent(1.0 / 32.0), Some(-6));
+        assert_eq!(time_grid_exponent(1.0), Some(-1));
         for bad in [0.0, -0.01, f64::NAN, f64::INFINITY] {
             assert_eq!(time_grid_exponent(bad), None, "{bad}");
         }
@@ -3096,13 +3124,13 @@ mod tests {
         ] {
             let frame: f64 = 1.0 / fps;
             let g = (time_grid_exponent(frame).unwrap() as f64).exp2();
-            assert!(g <= frame / 8.0 && g > frame / 16.0, "{fps} fps: {g}");
+            assert!(g <= frame / 2.0 && g > frame / 4.0, "{fps} fps: {g}");
         }
     }
 
     #[test]
     fn frame_times_already_on_the_grid_stay_where_they_are() {
-        // 32 fps: every frame time is a multiple of 2^-5, so of the 2^-8 grid
+        // 32 fps: every frame time is a multiple of 2^-5, so of the 2^-6 grid (and the finer)
         let mut t = String::from(
             "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n\
              End Site\n{\nOFFSET 0 10 0\n}\n}\nMOTION\nFrames: 40\nFrame Time: 0.03125\n",
@@ -3119,7 +3147,7 @@ mod tests {
         };
         let out = build(&bvh, &conv, "t", &opts).unwrap();
         assert!(!out.stats.on_time_grid);
-        assert_key_times(&out.model, bvh.frame_time, None);
+        assert_key_times(&out.model, bvh.frame_time, None, |_| false);
     }
 
     #[test]

@@ -7,8 +7,8 @@
 //! fit that keeps every frame on every animated track ([`Search::dense_shares`]) is tried: one
 //! shared time set and regular steps, which the filters' delta coding packs best on short or
 //! noisy clips. The other fits store their key times on a power-of-two grid
-//! ([`bounded::Options::time_grid`], each key up to an eighth of a frame after its frame, which
-//! the fits play as such), so the EXPONENTIAL filter stores every time exactly as a small integer.
+//! ([`bounded::Options::time_grid`], each key up to half a frame after its frame, which the fits
+//! play as such), so the EXPONENTIAL filter stores every time exactly as a small integer.
 //! For each share the filter settings
 //! are searched coordinate by coordinate (rotation bits; then fewer rotation bits for joints that
 //! reach less far, [`meshopt::Options::rotation_falloff`]; vector bits and exponent mode; time
@@ -1344,9 +1344,12 @@ mod tests {
                 let got = measured(&bvh, bytes, &conv, height);
                 assert!(got <= tol, "{time_grid}: {got} > {tol}");
             }
-            // 120 fps: each key at the first 1/1024 s at or after its frame, or at the frame
-            let grid = time_grid.then_some(1.0 / 1024.0);
-            bounded::assert_key_times(&c.bounded.model, bvh.frame_time, grid);
+            // 120 fps: each key at the first 1/256 s at or after its frame (the last frame's
+            // at the first 1/65536 s: nothing in the clip turns 60 degrees a frame), or at the
+            // frame
+            let grid = time_grid.then_some(1.0 / 256.0);
+            let last = bvh.frames - 1;
+            bounded::assert_key_times(&c.bounded.model, bvh.frame_time, grid, |i| i == last);
         }
     }
 

@@ -1763,19 +1763,21 @@ mod tests {
         }
     }
 
-    #[test]
-    fn key_times_on_a_power_of_two_grid_are_stored_exactly_and_smaller() {
+    /// The stored view of the key times.
+    fn time_view(e: &Encoded) -> ViewReport {
+        e.views
+            .iter()
+            .find(|v| v.name.as_deref() == Some("keyTimes"))
+            .cloned()
+            .unwrap()
+    }
+
+    /// `sample`'s document with each key time `t`, the `k`-th of its accessor's `count`, moved
+    /// to `to(k, count, t)`; and its time accessors.
+    fn times_moved(
+        to: impl Fn(usize, usize, f32) -> f32,
+    ) -> (json::Root, Vec<u8>, std::collections::BTreeSet<usize>) {
         let (mut orig, mut bin) = sample(600, 8, 7);
-        let off_grid = encode(&mut orig.clone(), &bin, &lossless()).unwrap();
-        let time_view = |e: &Encoded| {
-            e.views
-                .iter()
-                .find(|v| v.name.as_deref() == Some("keyTimes"))
-                .cloned()
-                .unwrap()
-        };
-        assert_eq!(time_view(&off_grid).filter, Some(Filter::None));
-        // every key time moved to the first 1/1024 s at or after it
         let inputs: std::collections::BTreeSet<usize> = orig.animations[0]
             .samplers
             .iter()
@@ -1786,18 +1788,51 @@ mod tests {
             let v = &orig.buffer_views[a.buffer_view.unwrap().value()];
             let start =
                 (v.byte_offset.map_or(0, |o| o.0) + a.byte_offset.map_or(0, |o| o.0)) as usize;
-            let mut last = 0.0;
-            for k in 0..a.count.0 as usize {
+            let (count, mut last) = (a.count.0 as usize, 0.0);
+            for k in 0..count {
                 let at = start + 4 * k;
                 let t = f32::from_le_bytes(bin[at..at + 4].try_into().unwrap());
-                last = ((t as f64 * 1024.0).ceil() / 1024.0) as f32;
+                last = to(k, count, t);
                 bin[at..at + 4].copy_from_slice(&last.to_le_bytes());
             }
             orig.accessors[i].max = Some(serde_json::json!([last]));
         }
+        (orig, bin, inputs)
+    }
+
+    /// Encodes `orig` losslessly, checks that every time accessor decodes to exactly its bytes,
+    /// and returns the stored time view.
+    fn times_round_trip(
+        orig: &json::Root,
+        bin: &[u8],
+        inputs: &std::collections::BTreeSet<usize>,
+    ) -> ViewReport {
         let mut root = orig.clone();
-        let enc = encode(&mut root, &bin, &lossless()).unwrap();
-        let on_grid = time_view(&enc);
+        let enc = encode(&mut root, bin, &lossless()).unwrap();
+        let dec = decode(&write_glb(&root, &enc.bin).unwrap()).unwrap();
+        for &i in inputs {
+            assert_eq!(
+                accessor_bytes(orig, bin, i),
+                accessor_bytes(&dec.root, &dec.bin, i),
+                "time accessor {i}"
+            );
+        }
+        time_view(&enc)
+    }
+
+    /// The first multiple of `g` at or after `t`.
+    fn ceil_to(t: f32, g: f64) -> f32 {
+        ((t as f64 / g).ceil() * g) as f32
+    }
+
+    #[test]
+    fn key_times_on_a_power_of_two_grid_are_stored_exactly_and_smaller() {
+        let (orig, bin) = sample(600, 8, 7);
+        let off_grid = encode(&mut orig.clone(), &bin, &lossless()).unwrap();
+        assert_eq!(time_view(&off_grid).filter, Some(Filter::None));
+        // every key time moved to the first 1/1024 s at or after it
+        let (orig, bin, inputs) = times_moved(|_, _, t| ceil_to(t, 1.0 / 1024.0));
+        let on_grid = times_round_trip(&orig, &bin, &inputs);
         assert_eq!(on_grid.filter, Some(Filter::Exponential));
         assert!(
             on_grid.stored_bytes * 10 < time_view(&off_grid).stored_bytes * 9,
@@ -1805,14 +1840,34 @@ mod tests {
             on_grid.stored_bytes,
             time_view(&off_grid).stored_bytes
         );
-        let dec = decode(&write_glb(&root, &enc.bin).unwrap()).unwrap();
-        for &i in &inputs {
-            assert_eq!(
-                accessor_bytes(&orig, &bin, i),
-                accessor_bytes(&dec.root, &dec.bin, i),
-                "time accessor {i}"
-            );
-        }
+    }
+
+    #[test]
+    fn key_times_with_a_few_on_a_grid_256_times_finer_pack_almost_as_well() {
+        // most keys on 1/256 s, the 17th and the last of each accessor on 1/65536 s: one
+        // exponent stores them all, the coarse ones with a zero low byte
+        let fine = |k: usize, count: usize| k == 17 || k + 1 == count;
+        let (orig, bin, inputs) = times_moved(|k, count, t| {
+            ceil_to(
+                t,
+                if fine(k, count) {
+                    1.0 / 65536.0
+                } else {
+                    1.0 / 256.0
+                },
+            )
+        });
+        let mixed = times_round_trip(&orig, &bin, &inputs);
+        assert_eq!(mixed.filter, Some(Filter::Exponential));
+        let (orig, bin, inputs) = times_moved(|_, _, t| ceil_to(t, 1.0 / 256.0));
+        let coarse = times_round_trip(&orig, &bin, &inputs);
+        assert_eq!(coarse.filter, Some(Filter::Exponential));
+        assert!(
+            mixed.stored_bytes * 10 <= coarse.stored_bytes * 11,
+            "{} vs {}",
+            mixed.stored_bytes,
+            coarse.stored_bytes
+        );
     }
 
     #[test]
