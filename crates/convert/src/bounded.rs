@@ -3151,6 +3151,49 @@ mod tests {
     }
 
     #[test]
+    fn a_clip_over_128_seconds_at_120_fps_keeps_its_last_key_within_the_stored_range() {
+        // 16,002 frames at 120 fps (133 s): the last frame's key cannot sit on the 2^-16 grid
+        // (133 s is more than 2^23 of its steps), so it sits on the 2^-15 one (its own float32
+        // time is an odd multiple of 2^-16)
+        let frames = 16_002;
+        let mut t = format!(
+            "HIERARCHY\nROOT Hips\n{{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n\
+             End Site\n{{\nOFFSET 0 10 0\n}}\n}}\nMOTION\nFrames: {frames}\nFrame Time: 0.0083333\n"
+        );
+        for i in 0..frames {
+            t.push_str(&format!("{:.4} 0 0\n", (i as f64 * 0.01).sin() * 30.0));
+        }
+        let bvh = parse(t.as_bytes(), &ParseOptions::default()).unwrap();
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        let height = bvh2gltf_bvh::fk::height(&bvh);
+        let opts = Options {
+            time_grid: true,
+            ..plain_options(0.001 * height * 0.01)
+        };
+        let out = build(&bvh, &conv, "t", &opts).unwrap();
+        assert!(out.stats.on_time_grid);
+        let sets = &out.model.clip.as_ref().unwrap().time_sets;
+        let last = key_time(frames - 1, bvh.frame_time);
+        for &k in sets.iter().flatten() {
+            let i = (k as f64 / bvh.frame_time).round() as usize;
+            let g = if i + 1 == frames {
+                2f64.powi(-15)
+            } else {
+                2f64.powi(-8)
+            };
+            let frame = key_time(i, bvh.frame_time);
+            assert!(k >= frame && ((k - frame) as f64) < g, "{k} for frame {i}");
+            assert_eq!((k as f64 / g).fract(), 0.0, "{k} off the grid {g}");
+            // every key time an integer of at most 23 bits times 2^-15
+            assert!((k as f64) * 2f64.powi(15) < 2f64.powi(23));
+        }
+        assert!(
+            sets.iter().flatten().any(|&k| k > last),
+            "the last frame is keyed, moved"
+        );
+    }
+
+    #[test]
     fn tolerances_parse_with_units() {
         assert_eq!("0.1%".parse(), Ok(Tolerance::HeightShare(0.001)));
         assert_eq!("2mm".parse(), Ok(Tolerance::Length(0.002)));

@@ -995,10 +995,9 @@ pub fn encode(root: &mut json::Root, bin: &[u8], options: &Options) -> Result<En
         // stores them exactly, as small integers the codec's deltas pack well
         if g.role == Role::Time {
             let first = g.accessors.first().copied().unwrap_or(0);
-            let words = group_floats(g, &root.accessors, first)
-                .ok()
-                .and_then(|t| grid_words(&t));
-            if let Some(words) = words {
+            let t = group_floats(g, &root.accessors, first).unwrap_or_default();
+            for e in grid_exponents(&t) {
+                let words = grid_words(&t, e);
                 if let Some(c) = compress_choice(gi, &words, 4, Filter::Exponential, None)? {
                     // (exact bit for bit, or not taken: -0.0 decodes as +0.0)
                     if c.decoded == g.raw {
@@ -1329,15 +1328,41 @@ fn encode_quat(q: &[f32], bits: u8, first: usize) -> Result<Vec<u8>> {
     Ok(words.iter().flat_map(|w| w.to_ne_bytes()).collect())
 }
 
-/// EXPONENTIAL filter words storing `t` exactly with one exponent for all, the largest that
-/// does (every value a multiple of `2^e`, its multiple within the 24-bit mantissa), or `None`.
-fn grid_words(t: &[f32]) -> Option<Vec<u8>> {
-    let e = grid_exponent(t)?;
+/// EXPONENTIAL filter words storing every value of `t` as an integer times `2^e` (`e` from
+/// [`grid_exponents`]).
+fn grid_words(t: &[f32], e: i32) -> Vec<u8> {
     let words = t.iter().map(|&v| {
         let m = (v as f64 * (-e as f64).exp2()) as i32;
         (m as u32 & 0x00ff_ffff) | ((e as u8 as u32) << 24)
     });
-    Some(words.flat_map(|w| w.to_le_bytes()).collect())
+    words.flat_map(|w| w.to_le_bytes()).collect()
+}
+
+/// The exponents with which the EXPONENTIAL filter stores `t` exactly, one exponent for all
+/// values, worth trying: the largest ([`grid_exponent`]); and where three quarters of the
+/// values sit on a coarser grid (key times on a grid, a few on a finer one), the largest that
+/// is a whole number of bytes below that grid, so that those values keep the codec's byte
+/// deltas of the coarse grid (a finer grid 2^7 times finer puts them 7 bits up, where each
+/// byte's delta wraps and costs its 8 bits). None where no exponent stores them all.
+fn grid_exponents(t: &[f32]) -> Vec<i32> {
+    let Some(all) = grid_exponent(t) else {
+        return Vec::new();
+    };
+    let mut lows: Vec<i32> = t
+        .iter()
+        .filter(|&&v| v != 0.0)
+        .filter_map(|&v| grid_exponent(&[v]))
+        .collect();
+    lows.sort_unstable();
+    let mut out = vec![all];
+    if let Some(&coarse) = lows.get(lows.len() / 4) {
+        let aligned = coarse - 8 * (coarse - all + 7).div_euclid(8);
+        let top = t.iter().fold(0f64, |m, &v| m.max((v as f64).abs()));
+        if aligned != all && aligned >= -100 && top < (aligned as f64 + 23.0).exp2() {
+            out.push(aligned);
+        }
+    }
+    out
 }
 
 /// The largest exponent `e` (within -100..=100) such that every value of `t` is an integer
@@ -1753,8 +1778,8 @@ mod tests {
         assert_eq!(grid_exponent(&[-0.0, 0.25]), Some(-2));
         // the words decode to the values: m * 2^e, m in the low 24 bits (two's complement)
         let t = [0.0f32, 0.25, 1.5, -2.0, 1024.0];
-        let words = grid_words(&t).unwrap();
         let e = grid_exponent(&t).unwrap();
+        let words = grid_words(&t, e);
         for (v, w) in t.iter().zip(words.chunks_exact(4)) {
             let w = u32::from_le_bytes(w.try_into().unwrap());
             assert_eq!((w >> 24) as u8 as i8 as i32, e);
@@ -1843,31 +1868,44 @@ mod tests {
     }
 
     #[test]
-    fn key_times_with_a_few_on_a_grid_256_times_finer_pack_almost_as_well() {
-        // most keys on 1/256 s, the 17th and the last of each accessor on 1/65536 s: one
-        // exponent stores them all, the coarse ones with a zero low byte
-        let fine = |k: usize, count: usize| k == 17 || k + 1 == count;
-        let (orig, bin, inputs) = times_moved(|k, count, t| {
-            ceil_to(
-                t,
-                if fine(k, count) {
-                    1.0 / 65536.0
-                } else {
-                    1.0 / 256.0
-                },
-            )
-        });
-        let mixed = times_round_trip(&orig, &bin, &inputs);
-        assert_eq!(mixed.filter, Some(Filter::Exponential));
+    fn key_times_with_a_few_on_a_finer_grid_pack_almost_as_well() {
+        // most keys on 1/256 s, the 17th and the last of each accessor on a grid 2^7 or 2^8
+        // times finer: one exponent stores them all, the coarse ones a whole byte up
         let (orig, bin, inputs) = times_moved(|_, _, t| ceil_to(t, 1.0 / 256.0));
         let coarse = times_round_trip(&orig, &bin, &inputs);
         assert_eq!(coarse.filter, Some(Filter::Exponential));
-        assert!(
-            mixed.stored_bytes * 10 <= coarse.stored_bytes * 11,
-            "{} vs {}",
-            mixed.stored_bytes,
-            coarse.stored_bytes
-        );
+        for fine_grid in [1.0 / 32768.0, 1.0 / 65536.0] {
+            let fine = |k: usize, count: usize| k == 17 || k + 1 == count;
+            let (orig, bin, inputs) = times_moved(|k, count, t| {
+                ceil_to(
+                    t,
+                    if fine(k, count) {
+                        fine_grid
+                    } else {
+                        1.0 / 256.0
+                    },
+                )
+            });
+            let mixed = times_round_trip(&orig, &bin, &inputs);
+            assert_eq!(mixed.filter, Some(Filter::Exponential));
+            assert!(
+                mixed.stored_bytes * 10 <= coarse.stored_bytes * 11,
+                "{fine_grid}: {} vs {}",
+                mixed.stored_bytes,
+                coarse.stored_bytes
+            );
+        }
+        // the exponents tried: the largest exact one, and the one a byte below the coarse grid
+        let mut t: Vec<f32> = (0..40).map(|k| k as f32 / 256.0).collect();
+        t.push(3.0 / 32768.0);
+        assert_eq!(grid_exponents(&t), vec![-15, -16]);
+        t.push(5.0 / 65536.0);
+        assert_eq!(grid_exponents(&t), vec![-16]);
+        assert_eq!(grid_exponents(&[0.0, 1.0 / 3.0]), Vec::<i32>::new());
+        // none a byte below where the values would not stay within the 24-bit mantissa
+        let mut big: Vec<f32> = (0..40).map(|k| k as f32 * 32768.0).collect();
+        big.push(0.25);
+        assert_eq!(grid_exponents(&big), vec![-2]);
     }
 
     #[test]
