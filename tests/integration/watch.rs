@@ -393,12 +393,11 @@ fn watch_rebuilds_a_bundle_when_one_of_its_clips_changes() {
     // a new clip
     p.sample("jump", "in/hero/jump.bvh");
     w.follows("a new clip joins the bundle", || near(length("jump"), 60));
-    assert!(
+    // (the line follows the file: the watcher writes the output, then logs it)
+    w.follows("the log names the added clip", || {
         w.log()
-            .contains("built [[bundle]] hero.glb -> out/hero.glb (input in/hero/jump.bvh added)"),
-        "{}",
-        w.log()
-    );
+            .contains("built [[bundle]] hero.glb -> out/hero.glb (input in/hero/jump.bvh added)")
+    });
     assert_eq!(p.outputs("glb"), ["hero.glb"], "{}", w.log());
     assert!(!w.log().contains("FAILED"), "{}", w.log());
     // a clip of another skeleton: the bundle fails once, keeps its file, and is not tried again
