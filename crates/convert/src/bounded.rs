@@ -37,8 +37,10 @@
 //!    frame and its neighbours, and everything is refit (two or three rounds on the corpus).
 //!
 //! Tracks that fit one constant value become the node's static transform; tracks that never move
-//! are not written. Identical key-time sets share one accessor, and sets are merged where one
-//! accessor fewer saves more JSON than the added keys cost (the merged tracks are checked again).
+//! are not written. Static translations are written at a decimal step of a thousandth of the
+//! tolerance, which the fits play as such. Identical key-time sets share one accessor, and sets
+//! are merged where one accessor fewer saves more JSON than the added keys cost (the merged
+//! tracks are checked again).
 //! Small clips (up to 100,000 joint-frames) are fitted again keying a rotation from the source's
 //! own local rotations wherever that needs fewer keys than its compensated fit (their misses left
 //! to the repair rounds), and when searching also looking ahead and greedily (each key picked by
@@ -293,6 +295,8 @@ struct Source {
     times: Vec<f32>,
     /// The time a key at each frame is stored at (see [`Options::time_grid`]).
     key_times: Vec<f32>,
+    /// The decimal step static translations are rounded to ([`translation_quantum`]; 0: none).
+    quantum: f64,
     /// `[joint][frame]` unit local rotations, hemisphere-continuous.
     rot: Vec<Vec<DQuat>>,
     /// `[frame * n + joint]` world rotations.
@@ -545,6 +549,7 @@ impl Source {
             n,
             frames,
             key_times: times.clone(),
+            quantum: 0.0,
             times,
             rot,
             wrot,
@@ -815,6 +820,32 @@ struct PosCurve {
     target: Vec<DVec3>,
     /// Allowed error per frame.
     allow: Vec<f64>,
+}
+
+/// The decimal step static translations are written at: the largest power of ten at most a
+/// thousandth of the fit's tolerance `target` (1e-6 m at 0.1 % of a 1.7 m body), so a
+/// translation costs a few digits less in the JSON and at most half a step of error per axis,
+/// which the fits measure like any other.
+fn translation_quantum(target: f64) -> f64 {
+    if target.is_finite() && target > 0.0 {
+        10f64.powi((target * 1e-3).log10().floor() as i32)
+    } else {
+        0.0
+    }
+}
+
+/// `v` rounded to a multiple of `q` (as the float32 nearest the decimal); unchanged for `q` 0.
+fn round_to(v: [f32; 3], q: f64) -> [f32; 3] {
+    if q <= 0.0 {
+        return v;
+    }
+    let r = |x: f32| {
+        let d = ((x as f64) / q).round() * q;
+        // the float32 nearest the decimal, through its text (the division is not exact)
+        let digits = (-q.log10()).round().max(0.0) as usize;
+        format!("{d:.digits$}").parse::<f32>().unwrap_or(x)
+    };
+    v.map(r)
 }
 
 fn f32x3(v: DVec3) -> [f32; 3] {
@@ -1747,11 +1778,16 @@ fn fit_joint(
         let curve = PosCurve { target, allow };
         let mean = curve.target.iter().fold(DVec3::ZERO, |a, &p| a + p) / f as f64;
         // the source's own first value too: a joint that does not compensate may still pass
-        let fixed = [f32x3(mean), f32x3(curve.target[0]), nodes[j].translation]
-            .into_iter()
-            .find(|c| {
-                !seeded && (0..f).all(|i| (d3(*c) - curve.target[i]).length() <= curve.allow[i])
-            });
+        let q = src.quantum;
+        let fixed = [
+            round_to(f32x3(mean), q),
+            round_to(f32x3(curve.target[0]), q),
+            f32x3(mean),
+            f32x3(curve.target[0]),
+            nodes[j].translation,
+        ]
+        .into_iter()
+        .find(|c| !seeded && (0..f).all(|i| (d3(*c) - curve.target[i]).length() <= curve.allow[i]));
         match fixed {
             Some(c) => {
                 plans.push(Plan::StaticPos(j, c));
@@ -2015,7 +2051,13 @@ fn build_from(
     }
     let mut src = source();
     let target = opts.tolerance * (1.0 - opts.margin);
-    let rest = animation::build(bvh, conv, &[], name, &[]).nodes;
+    let mut rest = animation::build(bvh, conv, &[], name, &[]).nodes;
+    // static translations (bone offsets, constant channels) at a decimal step the fits see
+    let mut base = base;
+    src.quantum = translation_quantum(target);
+    for n in rest.iter_mut().chain(base.nodes.iter_mut()) {
+        n.translation = round_to(n.translation, src.quantum);
+    }
     // Keys on the time grid where asked for; where no key set meets the bound there, at the
     // frames' own times.
     if opts.time_grid && src.on_time_grid(bvh.frame_time) {
@@ -3191,6 +3233,58 @@ mod tests {
             sets.iter().flatten().any(|&k| k > last),
             "the last frame is keyed, moved"
         );
+    }
+
+    #[test]
+    fn static_translations_are_written_at_a_thousandth_of_the_tolerance() {
+        // a body 15.7 units tall at 0.1 %: the fits aim at 0.0155 units, so offsets and
+        // constant channels go to multiples of 1e-5 (the exact file keeps every digit)
+        let mut t = String::from(
+            "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n\
+             JOINT Spine\n{\nOFFSET 0.00000123 10.71828183 -3.25432198\nCHANNELS 3 Zrotation Xrotation Yrotation\n\
+             End Site\n{\nOFFSET 0 5 0\n}\n}\n}\nMOTION\nFrames: 30\nFrame Time: 0.0333333\n",
+        );
+        for i in 0..30 {
+            let a = (i as f64 * 0.2).sin() * 20.0;
+            t.push_str(&format!(
+                "1.23456789 0.00000042 -7.65432198 {a:.4} 0 0 0 {a:.4} 0\n"
+            ));
+        }
+        let bvh = parse(t.as_bytes(), &ParseOptions::default()).unwrap();
+        let conv = Conversion::new(1.0, UpAxis::Y);
+        let height = bvh2gltf_bvh::fk::height(&bvh);
+        assert!((height - 15.72).abs() < 0.1, "{height}");
+        let opts = plain_options(0.001 * height);
+        let out = build(&bvh, &conv, "t", &opts).unwrap();
+        let node = |m: &Model, name: &str| {
+            m.nodes
+                .iter()
+                .find(|n| n.name == name)
+                .map(|n| n.translation)
+                .unwrap()
+        };
+        assert_eq!(node(&out.model, "Spine"), [0.0, 10.71828, -3.25432]);
+        assert_eq!(node(&out.model, "Hips"), [1.23457, 0.0, -7.65432]);
+        let exact = animation::build(&bvh, &conv, &[0], "t", &[]);
+        assert_eq!(node(&exact, "Spine"), [0.00000123, 10.718282, -3.254322]);
+        // written short, and within the bound from the bytes
+        let enc = crate::write::encode(&out.model, None).unwrap();
+        let glb = crate::write::glb_bytes(&enc).unwrap();
+        let text = String::from_utf8_lossy(&glb);
+        assert!(text.contains("[0,10.71828,-3.25432]"), "{text}");
+        let err = crate::measure::measure_glb(
+            &bvh,
+            &glb,
+            &conv,
+            height,
+            std::path::Path::new("t.glb"),
+            &[],
+        )
+        .unwrap();
+        assert!(err.sampler.max_pct <= 0.1, "{}", err.sampler.max_pct);
+        assert_eq!(translation_quantum(0.0155), 1e-5);
+        assert_eq!(translation_quantum(0.0), 0.0);
+        assert_eq!(translation_quantum(f64::NAN), 0.0);
     }
 
     #[test]

@@ -35,6 +35,7 @@ pub use error::{Error, Result};
 /// that look ahead (`--effort best`); 3: keys by a search over frames (`--effort best`), and one
 /// fit per tolerance share in the meshopt search; 4: meshopt key times on a power-of-two grid;
 /// 5: floats in the JSON re-read exactly (shorter where they were re-read one bit off); 6: the
-/// meshopt key-time grid at a quarter to a half of a frame.
-pub const OUTPUT_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+out.6");
+/// meshopt key-time grid at a quarter to a half of a frame; 7: bounded keys' static translations
+/// at a decimal step of a thousandth of the tolerance.
+pub const OUTPUT_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+out.7");
 pub use settings::{Settings, SettingsPatch};
