@@ -3044,18 +3044,8 @@ mod tests {
                 ..plain_options(0.001 * height * 0.01)
             };
             let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");
-            let glb =
-                crate::write::glb_bytes(&crate::write::encode(&out.model, None).unwrap()).unwrap();
-            let err = crate::measure::measure_glb(
-                &bvh,
-                &glb,
-                &conv,
-                height,
-                std::path::Path::new("t"),
-                &[],
-            )
-            .unwrap();
-            assert!(err.sampler.max_pct <= 0.1, "{}", err.sampler.max_pct);
+            let (_, pct) = written_max_pct(&bvh, &out.model, &conv, height);
+            assert!(pct <= 0.1, "{pct}");
             out.stats.keys
         };
         let (plain, searched) = (fit(false), fit(true));
@@ -3170,15 +3160,24 @@ mod tests {
         }
     }
 
-    #[test]
-    fn frame_times_already_on_the_grid_stay_where_they_are() {
-        // 32 fps: every frame time is a multiple of 2^-5, so of the 2^-6 grid (and the finer)
-        let mut t = String::from(
-            "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n\
-             End Site\n{\nOFFSET 0 10 0\n}\n}\nMOTION\nFrames: 40\nFrame Time: 0.03125\n",
+    /// `model` written as a GLB, and its largest error (% of `height`) measured from the bytes.
+    fn written_max_pct(bvh: &Bvh, model: &Model, conv: &Conversion, height: f64) -> (Vec<u8>, f64) {
+        let glb = crate::write::glb_bytes(&crate::write::encode(model, None).unwrap()).unwrap();
+        let err =
+            crate::measure::measure_glb(bvh, &glb, conv, height, std::path::Path::new("t"), &[])
+                .unwrap();
+        (glb, err.sampler.max_pct)
+    }
+
+    /// One joint swinging 30 degrees (`sin(i * step)`) over `frames` frames of `frame_time`,
+    /// fitted at 0.1 % with the key times on the grid.
+    fn one_joint_on_the_grid(frames: usize, frame_time: &str, step: f64) -> (Bvh, Outcome) {
+        let mut t = format!(
+            "HIERARCHY\nROOT Hips\n{{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n\
+             End Site\n{{\nOFFSET 0 10 0\n}}\n}}\nMOTION\nFrames: {frames}\nFrame Time: {frame_time}\n"
         );
-        for i in 0..40 {
-            t.push_str(&format!("{} 0 0\n", (i as f64 * 0.2).sin() * 30.0));
+        for i in 0..frames {
+            t.push_str(&format!("{:.4} 0 0\n", (i as f64 * step).sin() * 30.0));
         }
         let bvh = parse(t.as_bytes(), &ParseOptions::default()).unwrap();
         let conv = Conversion::new(0.01, UpAxis::Y);
@@ -3188,6 +3187,13 @@ mod tests {
             ..plain_options(0.001 * height * 0.01)
         };
         let out = build(&bvh, &conv, "t", &opts).unwrap();
+        (bvh, out)
+    }
+
+    #[test]
+    fn frame_times_already_on_the_grid_stay_where_they_are() {
+        // 32 fps: every frame time is a multiple of 2^-5, so of the 2^-6 grid (and the finer)
+        let (bvh, out) = one_joint_on_the_grid(40, "0.03125", 0.2);
         assert!(!out.stats.on_time_grid);
         assert_key_times(&out.model, bvh.frame_time, None, |_| false);
     }
@@ -3198,21 +3204,7 @@ mod tests {
         // (133 s is more than 2^23 of its steps), so it sits on the 2^-15 one (its own float32
         // time is an odd multiple of 2^-16)
         let frames = 16_002;
-        let mut t = format!(
-            "HIERARCHY\nROOT Hips\n{{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n\
-             End Site\n{{\nOFFSET 0 10 0\n}}\n}}\nMOTION\nFrames: {frames}\nFrame Time: 0.0083333\n"
-        );
-        for i in 0..frames {
-            t.push_str(&format!("{:.4} 0 0\n", (i as f64 * 0.01).sin() * 30.0));
-        }
-        let bvh = parse(t.as_bytes(), &ParseOptions::default()).unwrap();
-        let conv = Conversion::new(0.01, UpAxis::Y);
-        let height = bvh2gltf_bvh::fk::height(&bvh);
-        let opts = Options {
-            time_grid: true,
-            ..plain_options(0.001 * height * 0.01)
-        };
-        let out = build(&bvh, &conv, "t", &opts).unwrap();
+        let (bvh, out) = one_joint_on_the_grid(frames, "0.0083333", 0.01);
         assert!(out.stats.on_time_grid);
         let sets = &out.model.clip.as_ref().unwrap().time_sets;
         let last = key_time(frames - 1, bvh.frame_time);
@@ -3268,20 +3260,10 @@ mod tests {
         let exact = animation::build(&bvh, &conv, &[0], "t", &[]);
         assert_eq!(node(&exact, "Spine"), [0.00000123, 10.718282, -3.254322]);
         // written short, and within the bound from the bytes
-        let enc = crate::write::encode(&out.model, None).unwrap();
-        let glb = crate::write::glb_bytes(&enc).unwrap();
+        let (glb, pct) = written_max_pct(&bvh, &out.model, &conv, height);
         let text = String::from_utf8_lossy(&glb);
         assert!(text.contains("[0,10.71828,-3.25432]"), "{text}");
-        let err = crate::measure::measure_glb(
-            &bvh,
-            &glb,
-            &conv,
-            height,
-            std::path::Path::new("t.glb"),
-            &[],
-        )
-        .unwrap();
-        assert!(err.sampler.max_pct <= 0.1, "{}", err.sampler.max_pct);
+        assert!(pct <= 0.1, "{pct}");
         assert_eq!(translation_quantum(0.0155), 1e-5);
         assert_eq!(translation_quantum(0.0), 0.0);
         assert_eq!(translation_quantum(f64::NAN), 0.0);
