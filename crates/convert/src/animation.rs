@@ -356,6 +356,39 @@ pub fn build(bvh: &Bvh, conv: &Conversion, kept: &[usize], name: &str, ik: &[Eff
     build_with(bvh, conv, kept, name, ik, None)
 }
 
+/// Each joint's inverse bind matrix: the inverse of its rest-pose world transform.
+fn inverse_binds(rest_world: &[Transform]) -> Vec<[f32; 16]> {
+    rest_world
+        .iter()
+        .map(|w| {
+            let inv = w.inverse();
+            let m = DMat4::from_rotation_translation(inv.rotation.normalize(), inv.translation);
+            m.to_cols_array().map(|x| x as f32)
+        })
+        .collect()
+}
+
+/// The inverse bind matrices of [`build`]'s model when each rest translation is written as
+/// `round` makes it (the bounded keys' decimal step), so that they match the written rest pose.
+pub fn inverse_bind_rounded(
+    bvh: &Bvh,
+    conv: &Conversion,
+    round: impl Fn([f32; 3]) -> [f32; 3],
+) -> Vec<[f32; 16]> {
+    let mut rest_world: Vec<Transform> = Vec::with_capacity(bvh.joints.len());
+    for (j, joint) in bvh.joints.iter().enumerate() {
+        let mut rest = gltf_rest(bvh, conv, j);
+        let t = rest.translation;
+        let r = round([t.x as f32, t.y as f32, t.z as f32]);
+        rest.translation = DVec3::new(r[0] as f64, r[1] as f64, r[2] as f64);
+        rest_world.push(match joint.parent {
+            Some(p) => rest_world[p].compose(&rest),
+            None => rest,
+        });
+    }
+    inverse_binds(&rest_world)
+}
+
 /// [`build`] with the local rotations already computed (see [`LocalRotations`]), when given.
 pub fn build_with(
     bvh: &Bvh,
@@ -423,14 +456,7 @@ pub fn build_with(
         }
     }
     let joints: Vec<usize> = (0..n).collect();
-    let inverse_bind = joints
-        .iter()
-        .map(|&j| {
-            let inv = rest_world[j].inverse();
-            let m = DMat4::from_rotation_translation(inv.rotation.normalize(), inv.translation);
-            m.to_cols_array().map(|x| x as f32)
-        })
-        .collect();
+    let inverse_bind = inverse_binds(&rest_world);
     let clip = (!kept.is_empty()).then(|| Clip {
         name: name.to_string(),
         time_sets: vec![kept.iter().map(|&i| key_time(i, bvh.frame_time)).collect()],

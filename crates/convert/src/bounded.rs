@@ -38,7 +38,7 @@
 //!
 //! Tracks that fit one constant value become the node's static transform; tracks that never move
 //! are not written. Static translations are written at a decimal step of a thousandth of the
-//! tolerance, which the fits play as such. Identical key-time sets share one accessor, and sets
+//! tolerance, which the full check measures with the rest of the motion. Identical key-time sets share one accessor, and sets
 //! are merged where one accessor fewer saves more JSON than the added keys cost (the merged
 //! tracks are checked again).
 //! Small clips (up to 100,000 joint-frames) are fitted again keying a rotation from the source's
@@ -183,17 +183,22 @@ pub struct Options {
     /// conversion takes about 4 times as long); off, each segment simply reaches as far as it
     /// can.
     pub search_frames: bool,
+    /// The decimal step static translations are written at ([`translation_quantum`]); `None`:
+    /// that of this fit's own tolerance. The meshopt search gives every share's fit the step of
+    /// the whole tolerance, so the clips of a joined file share one rest pose.
+    pub translation_step: Option<f64>,
     /// On a small clip, also run the plainer fits and the fit trusting the source's own
     /// rotations, keeping the smallest core file (see `fit_smallest`). The meshopt search, which
     /// runs a fit per tolerance share and judges each by its compressed size, leaves it off:
     /// about 40 % less time there for 0.1-0.2 % more bytes on the corpus.
     pub plainer_fits: bool,
     /// Store each key at the first time at or after its frame on a power-of-two grid of a
-    /// quarter to a half of the frame time (1/256 s at 120 fps, see [`time_grid_exponent`]; a
-    /// frame a rotation turns into by more than 60 degrees on a grid 256 times finer). The fits
-    /// play each frame at its own time between keys stored there, and meshopt's exponential
-    /// filter stores such times exactly as small integers (the meshopt search sets it; on CMU
-    /// 01_01 at 0.1 %, BITS bits per key time where 12.4 were at the frames' own times).
+    /// quarter to a half of the frame time (1/256 s at 120 fps, see [`time_grid_exponent`]; the
+    /// last frame and a frame a rotation turns into by more than 60 degrees on a grid 256 times
+    /// finer). The fits play each frame at its own time between keys stored there, and
+    /// meshopt's exponential filter stores such times exactly as small integers (the meshopt
+    /// search sets it; on CMU 01_01 at 0.1 %, 8.8 bits per key time where 12.4 were at the
+    /// frames' own times).
     pub time_grid: bool,
 }
 
@@ -209,7 +214,8 @@ const GRID_FINE_TURN: f64 = 60.0 * std::f64::consts::PI / 180.0;
 /// ([`GRID_FINE_TURN`]) and of the last frame is: such a key is at most 1/256 of the grid after
 /// its frame. The meshopt encoder stores every key time with the finer grid's one exponent, so
 /// a key on the coarse grid is an integer with a zero low byte, and the codec's byte deltas
-/// pack those as if the fine keys were not there.
+/// pack those as if the fine keys were not there. A clip whose times the finer grid cannot hold
+/// in 2^23 steps (over 128 s at 120 fps) keeps every key on the coarse grid.
 const GRID_FINE_BITS: i32 = 8;
 
 /// The exponent `e` of the time grid `2^e` of [`Options::time_grid`]: half of the frame time or
@@ -447,11 +453,16 @@ impl Source {
         if let Some(last) = fine.last_mut() {
             *last = true;
         }
-        // the finer grid 256 times finer (a byte lower in the stored integers), or less where
-        // the clip's times would not all stay below 2^23 steps of it
-        let end = self.times.last().map_or(0.0, |&t| t as f64);
+        // the finer grid 256 times finer (a byte lower in the stored integers); none (the
+        // coarse grid for all) where the clip's key times would not all stay below 2^23 steps
+        // of it (over 128 s at 120 fps): a grid only a few bits finer costs each byte's delta
+        let end = self.times.last().map_or(0.0, |&t| t as f64) + (e as f64).exp2();
         let low = (end.max(f64::MIN_POSITIVE).log2().floor() - 22.0) as i32;
-        let fine_e = (e - GRID_FINE_BITS).max(low).min(e);
+        let fine_e = if e - GRID_FINE_BITS >= low {
+            e - GRID_FINE_BITS
+        } else {
+            e
+        };
         let snap = |t: f32, g: f64| ((t as f64 / g).ceil() * g) as f32;
         let (coarse, finer) = ((e as f64).exp2(), (fine_e as f64).exp2());
         let snapped: Vec<f32> = (0..n)
@@ -825,22 +836,35 @@ struct PosCurve {
 /// The decimal step static translations are written at: the largest power of ten at most a
 /// thousandth of the fit's tolerance `target` (1e-6 m at 0.1 % of a 1.7 m body), so a
 /// translation costs a few digits less in the JSON and at most half a step of error per axis,
-/// which the fits measure like any other.
-fn translation_quantum(target: f64) -> f64 {
-    if target.is_finite() && target > 0.0 {
-        10f64.powi((target * 1e-3).log10().floor() as i32)
-    } else {
-        0.0
+/// which the full check measures like any other. 0 (none) for a target that is not a positive
+/// finite length.
+pub fn translation_quantum(target: f64) -> f64 {
+    let x = target * 1e-3;
+    if !(x.is_finite() && x > 0.0) {
+        return 0.0;
     }
+    // the exponent from log10, corrected by exact comparisons where it sits on a decade
+    let mut k = x.log10().floor() as i32;
+    while k > -300 && 10f64.powi(k) > x {
+        k -= 1;
+    }
+    while k < 300 && 10f64.powi(k + 1) <= x {
+        k += 1;
+    }
+    10f64.powi(k)
 }
 
-/// `v` rounded to a multiple of `q` (as the float32 nearest the decimal); unchanged for `q` 0.
+/// `v` rounded to a multiple of the power of ten `q` (as the float32 nearest the decimal);
+/// unchanged for `q` 0, and each value where the rounding would not be finite.
 fn round_to(v: [f32; 3], q: f64) -> [f32; 3] {
-    if q <= 0.0 {
+    if !(q.is_finite() && q > 0.0) {
         return v;
     }
     let r = |x: f32| {
         let d = ((x as f64) / q).round() * q;
+        if !d.is_finite() {
+            return x;
+        }
         // the float32 nearest the decimal, through its text (the division is not exact)
         let digits = (-q.log10()).round().max(0.0) as usize;
         format!("{d:.digits$}").parse::<f32>().unwrap_or(x)
@@ -2052,12 +2076,16 @@ fn build_from(
     let mut src = source();
     let target = opts.tolerance * (1.0 - opts.margin);
     let mut rest = animation::build(bvh, conv, &[], name, &[]).nodes;
-    // static translations (bone offsets, constant channels) at a decimal step the fits see
+    // static translations (bone offsets, constant channels) at a decimal step, checked with
+    // the rest of the played motion; the inverse bind matrices of that rest pose
     let mut base = base;
-    src.quantum = translation_quantum(target);
+    src.quantum = opts
+        .translation_step
+        .unwrap_or_else(|| translation_quantum(target));
     for n in rest.iter_mut().chain(base.nodes.iter_mut()) {
         n.translation = round_to(n.translation, src.quantum);
     }
+    base.inverse_bind = animation::inverse_bind_rounded(bvh, conv, |v| round_to(v, src.quantum));
     // Keys on the time grid where asked for; where no key set meets the bound there, at the
     // frames' own times.
     if opts.time_grid && src.on_time_grid(bvh.frame_time) {
@@ -2610,7 +2638,11 @@ pub(crate) fn assert_key_times(
         let frame = key_time(i, frame_time);
         match grid {
             Some(g) => {
-                let g = if fine(i) { g / 256.0 } else { g };
+                let g = if fine(i) {
+                    g / (GRID_FINE_BITS as f64).exp2()
+                } else {
+                    g
+                };
                 assert!(t >= frame && ((t - frame) as f64) < g, "{t} for frame {i}");
                 assert_eq!((t as f64 / g).fract(), 0.0, "{t} off the grid {g}");
             }
@@ -2934,6 +2966,7 @@ mod tests {
             plainer_fits: true,
             time_grid: false,
             search_frames: true,
+            translation_step: None,
         }
     }
 
@@ -3199,31 +3232,21 @@ mod tests {
     }
 
     #[test]
-    fn a_clip_over_128_seconds_at_120_fps_keeps_its_last_key_within_the_stored_range() {
-        // 16,002 frames at 120 fps (133 s): the last frame's key cannot sit on the 2^-16 grid
-        // (133 s is more than 2^23 of its steps), so it sits on the 2^-15 one (its own float32
-        // time is an odd multiple of 2^-16)
+    fn a_clip_over_128_seconds_at_120_fps_keeps_every_key_on_the_coarse_grid() {
+        // 16,002 frames at 120 fps (133 s): on the 2^-16 grid its times would need more than
+        // 2^23 steps, and a grid only 7 bits finer costs every byte's delta, so the last frame's
+        // key sits on the 2^-8 grid like the others (its own float32 time is an odd multiple of
+        // 2^-16, so on neither grid)
         let frames = 16_002;
         let (bvh, out) = one_joint_on_the_grid(frames, "0.0083333", 0.01);
         assert!(out.stats.on_time_grid);
-        let sets = &out.model.clip.as_ref().unwrap().time_sets;
+        assert_key_times(&out.model, bvh.frame_time, Some(1.0 / 256.0), |_| false);
         let last = key_time(frames - 1, bvh.frame_time);
-        for &k in sets.iter().flatten() {
-            let i = (k as f64 / bvh.frame_time).round() as usize;
-            let g = if i + 1 == frames {
-                2f64.powi(-15)
-            } else {
-                2f64.powi(-8)
-            };
-            let frame = key_time(i, bvh.frame_time);
-            assert!(k >= frame && ((k - frame) as f64) < g, "{k} for frame {i}");
-            assert_eq!((k as f64 / g).fract(), 0.0, "{k} off the grid {g}");
-            // every key time an integer of at most 23 bits times 2^-15
-            assert!((k as f64) * 2f64.powi(15) < 2f64.powi(23));
-        }
+        assert_ne!(((last as f64) * 65536.0 / 2.0).fract(), 0.0);
+        let sets = &out.model.clip.as_ref().unwrap().time_sets;
         assert!(
             sets.iter().flatten().any(|&k| k > last),
-            "the last frame is keyed, moved"
+            "the last frame keyed, moved"
         );
     }
 
@@ -3238,8 +3261,11 @@ mod tests {
         );
         for i in 0..30 {
             let a = (i as f64 * 0.2).sin() * 20.0;
+            // Xposition barely moves (the fit folds it, preferring the rounded mean); the
+            // others are constant (the first frame's value)
+            let x = 1.23456789 + 3e-7 * (i as f64).sin();
             t.push_str(&format!(
-                "1.23456789 0.00000042 -7.65432198 {a:.4} 0 0 0 {a:.4} 0\n"
+                "{x:.9} 0.00000042 -7.65432198 {a:.4} 0 0 0 {a:.4} 0\n"
             ));
         }
         let bvh = parse(t.as_bytes(), &ParseOptions::default()).unwrap();
@@ -3257,14 +3283,44 @@ mod tests {
         };
         assert_eq!(node(&out.model, "Spine"), [0.0, 10.71828, -3.25432]);
         assert_eq!(node(&out.model, "Hips"), [1.23457, 0.0, -7.65432]);
+        assert_eq!(out.stats.folded, 1, "the Hips translation: moving, folded");
+        // the inverse bind matrices are those of the written rest pose: the Spine's undoes
+        // the rounded offsets (the root's OFFSET is 0)
+        let spine = out
+            .model
+            .nodes
+            .iter()
+            .position(|n| n.name == "Spine")
+            .unwrap();
+        assert_eq!(
+            out.model.inverse_bind[spine][12..15],
+            [0.0, -10.71828, 3.25432]
+        );
         let exact = animation::build(&bvh, &conv, &[0], "t", &[]);
         assert_eq!(node(&exact, "Spine"), [0.00000123, 10.718282, -3.254322]);
+        assert_eq!(
+            exact.inverse_bind[spine][12..15],
+            [-0.00000123, -10.718282, 3.254322]
+        );
         // written short, and within the bound from the bytes
         let (glb, pct) = written_max_pct(&bvh, &out.model, &conv, height);
         let text = String::from_utf8_lossy(&glb);
         assert!(text.contains("[0,10.71828,-3.25432]"), "{text}");
         assert!(pct <= 0.1, "{pct}");
         assert_eq!(translation_quantum(0.0155), 1e-5);
+        assert_eq!(translation_quantum(1.0), 1e-3);
+        assert_eq!(translation_quantum(2e6), 1e3);
+        assert_eq!(translation_quantum(-1.0), 0.0);
+        assert_eq!(round_to([1234.5, -0.4, 12.0], 10.0), [1230.0, 0.0, 10.0]);
+        assert_eq!(
+            round_to([-1e-9, 0.1234567, 7.0], 1e-6),
+            [0.0, 0.123457, 7.0]
+        );
+        assert_eq!(round_to([0.1234567, 1.0, 2.0], 0.0), [0.1234567, 1.0, 2.0]);
+        assert_eq!(
+            round_to([0.1234567, 1.0, 2.0], f64::NAN),
+            [0.1234567, 1.0, 2.0]
+        );
         assert_eq!(translation_quantum(0.0), 0.0);
         assert_eq!(translation_quantum(f64::NAN), 0.0);
     }

@@ -801,6 +801,10 @@ pub fn meshopt_within(
         plain: Vec<u8>,
     }
     let mut best: Option<Winner> = None;
+    // one decimal step for the static translations of every share's fit, that of the whole
+    // tolerance (as in the core file): the clips of a joined file, each with its own winning
+    // share, then share a rest pose
+    let step = bounded::translation_quantum(tolerance * (1.0 - bounded::DEFAULT_MARGIN));
     let fits = search
         .shares
         .iter()
@@ -830,6 +834,7 @@ pub fn meshopt_within(
             // the regular steps the filters pack best; one time set costs little)
             time_grid: search.time_grid && !dense,
             search_frames: search.search_frames,
+            translation_step: Some(step),
         };
         // A share too small for int16 rotations: try the next one.
         let Ok(fit) = bounded::build(bvh, conversion, name, &opts) else {

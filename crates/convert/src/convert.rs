@@ -423,6 +423,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
             plainer_fits: true,
             time_grid: false,
             search_frames: settings.effort == Effort::Best,
+            translation_step: None,
         };
         let out = bounded::build_clip(src, &conversion, name, &opts)?;
         if std::env::var_os("BVH2GLTF_IK_ESTIMATE").is_some() {

@@ -1343,7 +1343,7 @@ fn grid_words(t: &[f32], e: i32) -> Vec<u8> {
 /// values sit on a coarser grid (key times on a grid, a few on a finer one), the largest that
 /// is a whole number of bytes below that grid, so that those values keep the codec's byte
 /// deltas of the coarse grid (a finer grid 2^7 times finer puts them 7 bits up, where each
-/// byte's delta wraps and costs its 8 bits). None where no exponent stores them all.
+/// byte's delta wraps and costs its 8 bits). Empty where no exponent stores them all.
 fn grid_exponents(t: &[f32]) -> Vec<i32> {
     let Some(all) = grid_exponent(t) else {
         return Vec::new();
