@@ -197,7 +197,7 @@ pub struct Options {
     /// last frame and a frame a rotation turns into by more than 60 degrees on a grid 256 times
     /// finer). The fits play each frame at its own time between keys stored there, and
     /// meshopt's exponential filter stores such times exactly as small integers (the meshopt
-    /// search sets it; on CMU 01_01 at 0.1 %, 8.8 bits per key time where 12.4 were at the
+    /// search sets it; on CMU 01_01 at 0.1 %, 8.7 bits per key time where 12.4 were at the
     /// frames' own times).
     pub time_grid: bool,
 }
