@@ -375,18 +375,29 @@ pub fn inverse_bind_rounded(
     conv: &Conversion,
     round: impl Fn([f32; 3]) -> [f32; 3],
 ) -> Vec<[f32; 16]> {
+    inverse_binds(&rest_worlds(bvh, conv, |t| {
+        let r = round([t.x as f32, t.y as f32, t.z as f32]);
+        DVec3::new(r[0] as f64, r[1] as f64, r[2] as f64)
+    }))
+}
+
+/// Each joint's rest-pose world transform ([`gltf_rest`] down the tree), with each rest
+/// translation as `translation` makes it.
+fn rest_worlds(
+    bvh: &Bvh,
+    conv: &Conversion,
+    translation: impl Fn(DVec3) -> DVec3,
+) -> Vec<Transform> {
     let mut rest_world: Vec<Transform> = Vec::with_capacity(bvh.joints.len());
     for (j, joint) in bvh.joints.iter().enumerate() {
         let mut rest = gltf_rest(bvh, conv, j);
-        let t = rest.translation;
-        let r = round([t.x as f32, t.y as f32, t.z as f32]);
-        rest.translation = DVec3::new(r[0] as f64, r[1] as f64, r[2] as f64);
+        rest.translation = translation(rest.translation);
         rest_world.push(match joint.parent {
             Some(p) => rest_world[p].compose(&rest),
             None => rest,
         });
     }
-    inverse_binds(&rest_world)
+    rest_world
 }
 
 /// [`build`] with the local rotations already computed (see [`LocalRotations`]), when given.
@@ -400,14 +411,7 @@ pub fn build_with(
 ) -> Model {
     use rayon::prelude::*;
     let n = bvh.joints.len();
-    let mut rest_world: Vec<Transform> = Vec::with_capacity(n);
-    for (j, joint) in bvh.joints.iter().enumerate() {
-        let rest = gltf_rest(bvh, conv, j);
-        rest_world.push(match joint.parent {
-            Some(p) => rest_world[p].compose(&rest),
-            None => rest,
-        });
-    }
+    let rest_world = rest_worlds(bvh, conv, |t| t);
     // Each joint's node and tracks on its own (joints on all cores, in joint order).
     let per_joint: Vec<(Node, Vec<Track>)> = (0..n)
         .into_par_iter()

@@ -38,9 +38,9 @@
 //!
 //! Tracks that fit one constant value become the node's static transform; tracks that never move
 //! are not written. Static translations are written at a decimal step of a thousandth of the
-//! tolerance, which the full check measures with the rest of the motion. Identical key-time sets share one accessor, and sets
-//! are merged where one accessor fewer saves more JSON than the added keys cost (the merged
-//! tracks are checked again).
+//! tolerance, which the full check measures with the rest of the motion. Identical key-time
+//! sets share one accessor, and sets are merged where one accessor fewer saves more JSON than
+//! the added keys cost (the merged tracks are checked again).
 //! Small clips (up to 100,000 joint-frames) are fitted again keying a rotation from the source's
 //! own local rotations wherever that needs fewer keys than its compensated fit (their misses left
 //! to the repair rounds), and when searching also looking ahead and greedily (each key picked by
@@ -860,13 +860,13 @@ fn round_to(v: [f32; 3], q: f64) -> [f32; 3] {
     if !(q.is_finite() && q > 0.0) {
         return v;
     }
+    let digits = (-q.log10()).round().max(0.0) as usize;
     let r = |x: f32| {
         let d = ((x as f64) / q).round() * q;
         if !d.is_finite() {
             return x;
         }
         // the float32 nearest the decimal, through its text (the division is not exact)
-        let digits = (-q.log10()).round().max(0.0) as usize;
         format!("{d:.digits$}").parse::<f32>().unwrap_or(x)
     };
     v.map(r)
