@@ -532,9 +532,16 @@ pub(super) fn search_frames<C: Curve>(
             }
         }
         let Some(Scored { x, end, .. }) = best else {
+            // nothing extends a set ending here, so nothing reads them again
+            states[a] = Vec::new();
             continue;
         };
+        // only the set extended is read again (by the sets it starts and the trace back), so it
+        // is kept alone at index 0: the others' memory goes back to the allocator for the
+        // frames ahead
         let s = states[a][x];
+        states[a] = vec![s];
+        let x = 0;
         let Some((gb, gv)) = end else {
             // nothing passes from it: key the next frame (the exact pass tells the rest)
             states[a + 1].push(Partial {
