@@ -40,7 +40,8 @@
 //! are not written. Static translations are written at a decimal step of a thousandth of the
 //! tolerance, which the full check measures with the rest of the motion. Identical key-time
 //! sets share one accessor, and sets are merged where one accessor fewer saves more JSON than
-//! the added keys cost (the merged tracks are checked again).
+//! the added keys cost (the merged tracks are checked again; the meshopt search also merges them
+//! at a compressed file's key costs, [`Options::compressed_sharing`]).
 //! Small clips (up to 100,000 joint-frames) are fitted again keying a rotation from the source's
 //! own local rotations wherever that needs fewer keys than its compensated fit (their misses left
 //! to the repair rounds), and when searching also looking ahead and greedily (each key picked by
@@ -200,6 +201,11 @@ pub struct Options {
     /// search sets it; on CMU 01_01 at 0.1 %, 8.7 bits per key time where 12.4 were at the
     /// frames' own times).
     pub time_grid: bool,
+    /// Also share the key times as a compressed file prices a key (1 byte a time, 3 a rotation
+    /// key, 5 a translation key, where core glTF's are 4, 8 and 12), and return that file as
+    /// [`Outcome::compressed_sharing`] where it shares them otherwise (the meshopt search sets it
+    /// and keeps the smaller compressed file).
+    pub compressed_sharing: bool,
 }
 
 /// The turn of a rotation into a frame (in radians: 60 degrees) above which the frame's key is
@@ -290,6 +296,9 @@ pub struct Outcome {
     pub key_frames: Vec<usize>,
     /// Figures.
     pub stats: Stats,
+    /// The same fit with its key times shared as a compressed file prices them, where that
+    /// shares them otherwise ([`Options::compressed_sharing`]); checked like the model.
+    pub compressed_sharing: Option<Box<Outcome>>,
 }
 
 /// The source motion in glTF space.
@@ -1543,11 +1552,38 @@ fn densify<C: Curve>(
 /// "type":"SCALAR"},` is about 100).
 const TIME_SET_JSON: usize = 100;
 
-/// Stored bytes per key of a plan's values (int16 rotations, float32 translations).
-fn value_bytes(plan: &Plan) -> usize {
+/// Bytes a key costs in a file, by what it stores, as [`share_times`] weighs a merge.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct ShareCosts {
+    /// A key time.
+    time: usize,
+    /// A rotation key's value.
+    rotation: usize,
+    /// A translation key's value.
+    translation: usize,
+}
+
+/// Key costs in core glTF: float32 times, int16 rotations, float32 translations.
+const CORE_COSTS: ShareCosts = ShareCosts {
+    time: 4,
+    rotation: 8,
+    translation: 12,
+};
+
+/// Key costs in a meshopt-compressed file, about what CMU 01_01's file at 0.1 % pays (times on
+/// the grid 1.1 bytes, rotations 3.1, translations 4-5): there a merge pays for more added keys
+/// than in core glTF. The meshopt search judges both by their compressed size.
+const COMPRESSED_COSTS: ShareCosts = ShareCosts {
+    time: 1,
+    rotation: 3,
+    translation: 5,
+};
+
+/// Stored bytes per key of a plan's values.
+fn value_bytes(plan: &Plan, costs: ShareCosts) -> usize {
     match plan {
-        Plan::Rot(..) => 8,
-        Plan::Pos(..) => 12,
+        Plan::Rot(..) => costs.rotation,
+        Plan::Pos(..) => costs.translation,
         _ => 0,
     }
 }
@@ -1583,7 +1619,7 @@ fn union_of(a: &[usize], b: &[usize]) -> Vec<usize> {
 /// moved onto more times gets, at each new time, the value it plays there (quantized for
 /// rotations), so its curve is unchanged but for that rounding; the caller verifies the result.
 /// `None` when no merge pays.
-fn share_times(times: &[f32], plans: &[Plan]) -> Option<Vec<Plan>> {
+fn share_times(times: &[f32], plans: &[Plan], costs: ShareCosts) -> Option<Vec<Plan>> {
     let mut sets: Vec<Vec<usize>> = Vec::new();
     let mut weight: Vec<usize> = Vec::new();
     let mut of_plan: Vec<Option<usize>> = vec![None; plans.len()];
@@ -1598,7 +1634,7 @@ fn share_times(times: &[f32], plans: &[Plan]) -> Option<Vec<Plan>> {
             weight.push(0);
             sets.len() - 1
         });
-        weight[s] += value_bytes(plan);
+        weight[s] += value_bytes(plan, costs);
         of_plan[p] = Some(s);
     }
     let n = sets.len();
@@ -1610,7 +1646,7 @@ fn share_times(times: &[f32], plans: &[Plan]) -> Option<Vec<Plan>> {
     let gain =
         |sets: &[Vec<usize>], bits: &[Vec<u64>], weight: &[usize], a: usize, b: usize| -> usize {
             let (la, lb) = (sets[a].len(), sets[b].len());
-            let saved_max = TIME_SET_JSON + 4 * la.min(lb);
+            let saved_max = TIME_SET_JSON + costs.time * la.min(lb);
             // the union has at least max(la, lb) frames: a cheap bound before the exact count
             let (small_w, diff) = if la < lb {
                 (weight[a], lb - la)
@@ -1621,7 +1657,7 @@ fn share_times(times: &[f32], plans: &[Plan]) -> Option<Vec<Plan>> {
                 return 0;
             }
             let u = union_len(&bits[a], &bits[b]);
-            let saved = TIME_SET_JSON + 4 * (la + lb - u);
+            let saved = TIME_SET_JSON + costs.time * (la + lb - u);
             let cost = weight[a] * (u - la) + weight[b] * (u - lb);
             saved.saturating_sub(cost)
         };
@@ -2071,6 +2107,7 @@ fn build_from(
             model,
             key_frames: vec![],
             stats: Stats::default(),
+            compressed_sharing: None,
         });
     }
     let mut src = source();
@@ -2216,7 +2253,6 @@ fn fit(
     }
     // `BVH2GLTF_DEBUG` prints each round's figures to stderr (the output does not change)
     let debug = std::env::var_os("BVH2GLTF_DEBUG").is_some();
-    let mut fits = 0;
     // Every fit's own deviation starts at the whole tolerance; where the full check finds a point
     // over it, the fits above that point get a smaller allowance at that frame, and all is refit.
     let mut budget = vec![vec![target; src.frames]; src.n];
@@ -2225,7 +2261,8 @@ fn fit(
     let mut cap = target * FIT_HEADROOM;
     let mut memo: Vec<JointMemo> = (0..src.n).map(|_| JointMemo::default()).collect();
     for round in 0..24 {
-        fits += 1;
+        // (the rounds fitted so far, this one included)
+        let fits = round + 1;
         let t0 = std::time::Instant::now();
         let plans = fit_all(src, &base.nodes, &budget, cap, &forced, how, &mut memo);
         let t1 = t0.elapsed().as_secs_f64();
@@ -2250,73 +2287,35 @@ fn fit(
         }
         if checked.passes(target) {
             drop(pose);
-            let (mut plans, mut en, mut er) = (plans, en, er);
-            if let Some(mut shared) = share_times(&src.key_times, &plans) {
-                // a track whose inserted (rounded) keys put a point over the bound goes back to
-                // its own key times; the others stay shared
-                for _ in 0..4 {
-                    // only the points under tracks moved to shared times, at the frames where
-                    // those play differently, differ from the checked fit
-                    let (joints, frames) = changed_points(src, &plans, &shared);
-                    let c = Pose::new(src, &base.nodes, &shared).check_changed(
-                        src,
-                        target,
-                        &joints,
-                        Some(&frames),
-                        &checked,
-                    );
-                    let (sn, sr) = (c.max(0), c.max(1));
-                    if debug {
-                        eprintln!(
-                            "shared key times: err {sn:.5} raw {sr:.5} over {} (played again: {} of {} frames under {} joints)",
-                            c.over.len(),
-                            frames.iter().filter(|&&m| m).count(),
-                            src.frames,
-                            joints.iter().filter(|&&m| m).count()
-                        );
-                    }
-                    if c.passes(target) {
-                        (plans, en, er) = (shared, sn, sr);
-                        break;
-                    }
-                    // the joints over the bound and every joint above them
-                    let mut above = vec![false; src.n];
-                    for &(_, d) in &c.over {
-                        for j in tree::ancestors(&src.parent, d) {
-                            above[j] = true;
-                        }
-                    }
-                    let mut reverted = false;
-                    for (s, p) in shared.iter_mut().zip(&plans) {
-                        if s.joint().is_some_and(|j| above[j]) && s.frames() != p.frames() {
-                            *s = p.clone();
-                            reverted = true;
-                        }
-                    }
-                    if !reverted {
-                        break;
-                    }
-                }
-            }
-            // the played world rotations of the IK effectors (no pose to play without any)
-            let played: Vec<Vec<DQuat>> = if opts.ik.is_empty() {
-                Vec::new()
-            } else {
-                let pose = Pose::new(src, &base.nodes, &plans);
-                opts.ik
-                    .iter()
-                    .map(|e| pose.world_rotations(src, e.joint.min(src.n - 1)))
-                    .collect()
+            let share = |costs| {
+                shared_times(src, &base.nodes, (&plans, &checked), target, costs, debug)
+                    .unwrap_or_else(|| (plans.clone(), en, er))
             };
-            let mut base = base;
-            let mut rest = rest.to_vec();
-            let chains = add_targets(src, opts, &played, cap, &mut base, &mut rest, &mut plans);
-            let mut out = assemble(src, base, &rest, plans, name, [en, er], fits);
-            if !chains.is_empty() {
-                if let Some(clip) = out.model.clip.as_mut() {
-                    clip.extras = serde_json::to_value(AnimationExtras::new(chains)).ok();
-                }
-            }
+            let finish = |(plans, en, er)| {
+                finish_fit(
+                    src,
+                    opts,
+                    (base.clone(), rest),
+                    plans,
+                    cap,
+                    name,
+                    [en, er],
+                    fits,
+                )
+            };
+            let core = share(CORE_COSTS);
+            let compressed = opts
+                .compressed_sharing
+                .then(|| share(COMPRESSED_COSTS))
+                .filter(|c| {
+                    c.0.len() != core.0.len()
+                        || c.0
+                            .iter()
+                            .zip(&core.0)
+                            .any(|(a, b)| a.frames() != b.frames())
+                });
+            let mut out = finish(core);
+            out.compressed_sharing = compressed.map(|c| Box::new(finish(c)));
             return Ok(out);
         }
         for (i, d) in checked.over {
@@ -2470,6 +2469,101 @@ fn add_targets(
     chains
 }
 
+/// The plans of a fit that passed the full check (`checked`) with key-time sets merged where
+/// [`share_times`] finds that pays at `costs`, and their largest errors under both runtime
+/// models; a track whose inserted (rounded) keys put a point over the bound goes back to its own
+/// key times, the others stay shared. `None` when no merge pays or none holds.
+fn shared_times(
+    src: &Source,
+    nodes: &[animation::Node],
+    (plans, checked): (&[Plan], &Check),
+    target: f64,
+    costs: ShareCosts,
+    debug: bool,
+) -> Option<(Vec<Plan>, f64, f64)> {
+    let mut shared = share_times(&src.key_times, plans, costs)?;
+    for _ in 0..4 {
+        // only the points under tracks moved to shared times, at the frames where those play
+        // differently, differ from the checked fit
+        let (joints, frames) = changed_points(src, plans, &shared);
+        let c = Pose::new(src, nodes, &shared).check_changed(
+            src,
+            target,
+            &joints,
+            Some(&frames),
+            checked,
+        );
+        let (sn, sr) = (c.max(0), c.max(1));
+        if debug {
+            eprintln!(
+                "shared key times ({}/{}/{} bytes a time/rotation/translation): err {sn:.5} raw {sr:.5} over {} (played again: {} of {} frames under {} joints)",
+                costs.time,
+                costs.rotation,
+                costs.translation,
+                c.over.len(),
+                frames.iter().filter(|&&m| m).count(),
+                src.frames,
+                joints.iter().filter(|&&m| m).count()
+            );
+        }
+        if c.passes(target) {
+            return Some((shared, sn, sr));
+        }
+        // the joints over the bound and every joint above them
+        let mut above = vec![false; src.n];
+        for &(_, d) in &c.over {
+            for j in tree::ancestors(&src.parent, d) {
+                above[j] = true;
+            }
+        }
+        let mut reverted = false;
+        for (s, p) in shared.iter_mut().zip(plans) {
+            if s.joint().is_some_and(|j| above[j]) && s.frames() != p.frames() {
+                *s = p.clone();
+                reverted = true;
+            }
+        }
+        if !reverted {
+            return None;
+        }
+    }
+    None
+}
+
+/// The outcome of a fit that passed: its plans with the IK targets added where asked for, as a
+/// model over `base` and the rest pose `rest`.
+#[allow(clippy::too_many_arguments)]
+fn finish_fit(
+    src: &Source,
+    opts: &Options,
+    (mut base, rest): (Model, &[animation::Node]),
+    mut plans: Vec<Plan>,
+    cap: f64,
+    name: &str,
+    errs: [f64; 2],
+    fits: usize,
+) -> Outcome {
+    // the played world rotations of the IK effectors (no pose to play without any)
+    let played: Vec<Vec<DQuat>> = if opts.ik.is_empty() {
+        Vec::new()
+    } else {
+        let pose = Pose::new(src, &base.nodes, &plans);
+        opts.ik
+            .iter()
+            .map(|e| pose.world_rotations(src, e.joint.min(src.n - 1)))
+            .collect()
+    };
+    let mut rest = rest.to_vec();
+    let chains = add_targets(src, opts, &played, cap, &mut base, &mut rest, &mut plans);
+    let mut out = assemble(src, base, &rest, plans, name, errs, fits);
+    if !chains.is_empty() {
+        if let Some(clip) = out.model.clip.as_mut() {
+            clip.extras = serde_json::to_value(AnimationExtras::new(chains)).ok();
+        }
+    }
+    out
+}
+
 fn assemble(
     src: &Source,
     mut model: Model,
@@ -2575,6 +2669,7 @@ fn assemble(
             .map(|(i, _)| i)
             .collect(),
         stats,
+        compressed_sharing: None,
     }
 }
 
@@ -2967,6 +3062,7 @@ mod tests {
             time_grid: false,
             search_frames: true,
             translation_step: None,
+            compressed_sharing: false,
         }
     }
 
@@ -3139,7 +3235,7 @@ mod tests {
         let t = Plan::Pos(0, vec![0, 9], vec![[0.0, 1.0, 0.0], [0.9, 1.0, 0.0]]);
         let long = |j, w: usize| Plan::Rot(j, (0..10).step_by(w).collect(), vec![q(0.2); 10 / w]);
         let plans = vec![a.clone(), b.clone(), t.clone(), long(3, 1)];
-        let shared = share_times(&times, &plans).expect("merging the short sets pays");
+        let shared = share_times(&times, &plans, CORE_COSTS).expect("merging the short sets pays");
         assert_eq!(
             union_len(&frame_bits(&[0, 4, 9], 10), &frame_bits(&[0, 5, 9], 10)),
             4
@@ -3168,9 +3264,15 @@ mod tests {
         let even = |j| Plan::Rot(j, vec![0, 2, 4, 6, 8, 9], vec![q(0.0); 6]);
         let odd = |j| Plan::Rot(j, vec![0, 1, 3, 5, 7, 9], vec![q(0.0); 6]);
         let apart = vec![even(1), even(2), even(3), odd(4), odd(5), odd(6)];
-        assert!(share_times(&times, &apart).is_none());
+        assert!(share_times(&times, &apart, CORE_COSTS).is_none());
+        // priced as a compressed file prices a key (3 bytes a rotation, 1 a time) the union
+        // adds 72 bytes to save 102: the six tracks share one set
+        let merged = share_times(&times, &apart, COMPRESSED_COSTS).expect("compressed, it pays");
+        assert!(merged
+            .iter()
+            .all(|p| p.frames() == [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]));
         // with one track on each, it pays (64 bytes of keys for 108)
-        let pair = share_times(&times, &[even(1), odd(2)]).expect("one pair merges");
+        let pair = share_times(&times, &[even(1), odd(2)], CORE_COSTS).expect("one pair merges");
         assert_eq!(pair[0].frames(), &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9]);
     }
 

@@ -9,14 +9,18 @@
 //! noisy clips. The other fits store their key times on a power-of-two grid
 //! ([`bounded::Options::time_grid`], each key up to half a frame after its frame, which the fits
 //! play as such), so the EXPONENTIAL filter stores every time exactly as a small integer.
-//! For each share the filter settings
+//! Each of those fits is tried twice ([`Search::compressed_sharing`]): with its tracks' key-time
+//! sets merged where core glTF's key costs make one accessor fewer pay, and where a compressed
+//! file's do (a key costs there about a third of its core bytes, so more merges pay).
+//! For each share and sharing the filter settings
 //! are searched coordinate by coordinate (rotation bits; then fewer rotation bits for joints that
 //! reach less far, [`meshopt::Options::rotation_falloff`]; vector bits and exponent mode; time
 //! bits; repeated while something improves): a parent's rotation
 //! error moves everything below it, a finger's moves only the finger, so bits spent evenly on
 //! both are wasted on the finger. The winner's rotation outputs then get fewer bits still, output
 //! by output, where the points below their joints have room under the bound
-//! ([`meshopt::Options::rotation_accessor_bits`]). A candidate is accepted only when the file
+//! ([`meshopt::Options::rotation_accessor_bits`]); so do those of the other sharing's best file
+//! when it is within 3 % of the winner's size, and the smaller result wins. A candidate is accepted only when the file
 //! *as decoded* (by the runtime's meshopt decoder, then [`Rig`]) plays within `T * (1 - guard)`
 //! under both runtime models of [`crate::playback`]: the spec sampler (what
 //! [`measure_glb`](crate::measure::measure_glb) measures) and three.js (raw slerp, non-unit
@@ -75,6 +79,9 @@ pub struct Search {
     /// ([`bounded::Options::time_grid`]), which the exponential filter stores exactly in few bits
     /// (all but the fits keeping every frame, [`Search::dense_shares`]).
     pub time_grid: bool,
+    /// Whether each sparse fit is also tried with its key times shared as a compressed file
+    /// prices a key ([`bounded::Options::compressed_sharing`]), the smaller compressed file kept.
+    pub compressed_sharing: bool,
     /// Share of the tolerance kept free for other decoders (three.js's WebAssembly decoder may
     /// differ from ours by one int16 step): a candidate must measure at most `T * (1 - guard)`.
     pub guard: f64,
@@ -97,6 +104,7 @@ impl Default for Search {
             refine_rotations: true,
             search_frames: true,
             time_grid: true,
+            compressed_sharing: true,
             guard: 0.02,
         }
     }
@@ -111,6 +119,9 @@ pub struct Choice {
     pub dense: bool,
     /// Meshopt encoder settings.
     pub options: meshopt::Options,
+    /// True when the fit's key times were shared as a compressed file prices a key
+    /// ([`Search::compressed_sharing`]), false when as core glTF does.
+    pub compressed_sharing: bool,
 }
 
 impl std::fmt::Display for Choice {
@@ -123,9 +134,14 @@ impl std::fmt::Display for Choice {
         };
         write!(
             f,
-            "share {}{}, rotations {}{}{}, translations {} ({mode}), times {}",
+            "share {}{}{}, rotations {}{}{}, translations {} ({mode}), times {}",
             self.share,
             if self.dense { " (every frame)" } else { "" },
+            if self.compressed_sharing {
+                " (key times shared at compressed costs)"
+            } else {
+                ""
+            },
             bits(self.options.rotation_bits),
             match self.options.rotation_falloff {
                 Some(k) => format!(" (one fewer per halving of reach beyond 2^{k})"),
@@ -759,6 +775,10 @@ fn search_axes(
     Ok(())
 }
 
+/// How much larger than the smallest file a sharing family's winner may be and still have its
+/// rotation bits refined for the final choice ([`meshopt_within`]).
+const REFINE_CLOSE: f64 = 1.03;
+
 /// Converts a clip with bounded keys into the smallest `EXT_meshopt_compression` GLB found whose
 /// decoded playback stays within `tolerance` (output units) of the BVH (see the module docs).
 ///
@@ -797,10 +817,13 @@ pub fn meshopt_within(
         candidate: Candidate,
         share: f64,
         dense: bool,
+        compressed_sharing: bool,
         fit: bounded::Outcome,
         plain: Vec<u8>,
     }
-    let mut best: Option<Winner> = None;
+    // the smallest file of the fits sharing their key times as core glTF prices them (and of
+    // the dense fits), and of those sharing them as a compressed file would
+    let mut best: [Option<Winner>; 2] = [None, None];
     // one decimal step for the static translations of every share's fit, that of the whole
     // tolerance (as in the core file): the clips of a joined file, each with its own winning
     // share, then share a rest pose
@@ -835,51 +858,89 @@ pub fn meshopt_within(
             time_grid: search.time_grid && !dense,
             search_frames: search.search_frames,
             translation_step: Some(step),
+            compressed_sharing: search.compressed_sharing && !dense,
         };
         // A share too small for int16 rotations: try the next one.
-        let Ok(fit) = bounded::build(bvh, conversion, name, &opts) else {
+        let Ok(mut fit) = bounded::build(bvh, conversion, name, &opts) else {
             continue;
         };
-        let plain = write::glb_bytes(&write::encode(&fit.model, None)?)?;
-        let (root, bin) = parsed(&plain)?;
-        if let Some(c) = best_for_fit(
-            std::slice::from_ref(&ctx),
-            search,
-            (&root, bin),
-            fit.stats.on_time_grid,
-            &mut tried,
-        )? {
-            if best
-                .as_ref()
-                .is_none_or(|b| c.glb.len() < b.candidate.glb.len())
-            {
-                best = Some(Winner {
-                    candidate: c,
-                    share,
-                    dense,
-                    fit,
-                    plain,
-                });
+        // the fit as core glTF shares its key times, then as a compressed file would
+        let other = fit.compressed_sharing.take();
+        for (family, fit) in std::iter::once(fit).chain(other.map(|o| *o)).enumerate() {
+            let plain = write::glb_bytes(&write::encode(&fit.model, None)?)?;
+            let (root, bin) = parsed(&plain)?;
+            if let Some(c) = best_for_fit(
+                std::slice::from_ref(&ctx),
+                search,
+                (&root, bin),
+                fit.stats.on_time_grid,
+                &mut tried,
+            )? {
+                if best[family]
+                    .as_ref()
+                    .is_none_or(|b| c.glb.len() < b.candidate.glb.len())
+                {
+                    best[family] = Some(Winner {
+                        candidate: c,
+                        share,
+                        dense,
+                        compressed_sharing: family == 1,
+                        fit,
+                        plain,
+                    });
+                }
             }
         }
     }
+    let smallest = best
+        .iter()
+        .flatten()
+        .map(|w| w.candidate.glb.len())
+        .min()
+        .ok_or_else(|| {
+            Error::Compress(format!(
+                "no key fit and meshopt setting plays back within {tolerance:.4e} (output units)"
+            ))
+        })?;
+    // The winners' rotations, joint by joint where the skeleton has room: each family's winner
+    // within REFINE_CLOSE of the smallest file (lower bits per output can reverse a small lead).
+    let mut refined: Vec<Winner> = Vec::new();
+    for mut w in best.into_iter().flatten() {
+        if w.candidate.glb.len() as f64 > smallest as f64 * REFINE_CLOSE {
+            continue;
+        }
+        if search.refine_rotations {
+            let (root, bin) = parsed(&w.plain)?;
+            refine_rotation_bits(
+                std::slice::from_ref(&ctx),
+                &root,
+                bin,
+                &mut w.candidate,
+                &mut tried,
+            )?;
+        }
+        refined.push(w);
+    }
+    // (the first of the smallest: the core family's on a tie)
     let Some(Winner {
-        candidate: mut c,
+        candidate: c,
         share,
         dense,
+        compressed_sharing,
         fit,
         plain,
-    }) = best
+    }) = refined.into_iter().reduce(|a, b| {
+        if b.candidate.glb.len() < a.candidate.glb.len() {
+            b
+        } else {
+            a
+        }
+    })
     else {
-        return Err(Error::Compress(format!(
-            "no key fit and meshopt setting plays back within {tolerance:.4e} (output units)"
-        )));
+        return Err(Error::Compress(
+            "internal error: no winner to refine".to_string(),
+        ));
     };
-    // The winner's rotations, joint by joint where the skeleton has room.
-    if search.refine_rotations {
-        let (root, bin) = parsed(&plain)?;
-        refine_rotation_bits(std::slice::from_ref(&ctx), &root, bin, &mut c, &mut tried)?;
-    }
     let plain_bytes = plain.len();
     // The final check, on the returned bytes, by the converter's own measurement.
     let report =
@@ -901,6 +962,7 @@ pub fn meshopt_within(
             share,
             dense,
             options: c.options,
+            compressed_sharing,
         },
         bounded: fit,
         plain_bytes,
@@ -1356,6 +1418,38 @@ mod tests {
             let last = bvh.frames - 1;
             bounded::assert_key_times(&c.bounded.model, bvh.frame_time, grid, |i| i == last);
         }
+    }
+
+    #[test]
+    fn key_times_shared_at_compressed_costs_are_checked_and_kept_when_smaller() {
+        let bvh = clip();
+        let conv = Conversion::new(0.01, UpAxis::Y);
+        let height = skeleton::height(&bvh);
+        let tol = 0.005 * height * conv.scale;
+        let run = |compressed_sharing| {
+            let search = Search {
+                compressed_sharing,
+                ..Search::default()
+            };
+            meshopt_within(&bvh, &conv, height, "t", tol, &search).unwrap()
+        };
+        let (on, off) = (run(true), run(false));
+        assert!(!off.choice.compressed_sharing);
+        for c in [&on, &off] {
+            for bytes in [&c.glb, &c.twin] {
+                let got = measured(&bvh, bytes, &conv, height);
+                assert!(got <= tol, "{}: {got} > {tol}", c.choice);
+            }
+        }
+        // the core-priced candidates are the same either way: a smaller file comes from the
+        // other pricing
+        assert!(
+            on.glb.len() <= off.glb.len(),
+            "{} > {}",
+            on.glb.len(),
+            off.glb.len()
+        );
+        assert_eq!(on.glb.len() < off.glb.len(), on.choice.compressed_sharing);
     }
 
     #[test]

@@ -125,6 +125,9 @@ pub struct MeshoptReport {
     pub tolerance_share: Option<f64>,
     /// True when the fit kept every frame on every animated track (one shared time set).
     pub dense: bool,
+    /// True when the tracks' key times were shared as a compressed file prices a key, which
+    /// left a smaller file than core glTF's pricing.
+    pub compressed_sharing: bool,
     /// Bits per component of the QUATERNION filter for rotations (null: lossless).
     pub rotation_bits: Option<u8>,
     /// Rotations whose joint reaches `2^(k + m)` times less far than the farthest-reaching
@@ -424,6 +427,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
             time_grid: false,
             search_frames: settings.effort == Effort::Best,
             translation_step: None,
+            compressed_sharing: false,
         };
         let out = bounded::build_clip(src, &conversion, name, &opts)?;
         if std::env::var_os("BVH2GLTF_IK_ESTIMATE").is_some() {
@@ -558,6 +562,7 @@ fn encode_meshopt(
             lossless: true,
             tolerance_share: None,
             dense: false,
+            compressed_sharing: false,
             rotation_bits: None,
             rotation_falloff: None,
             rotation_refined: 0,
@@ -593,6 +598,7 @@ fn encode_meshopt(
         lossless: false,
         tolerance_share: Some(out.choice.share),
         dense: out.choice.dense,
+        compressed_sharing: out.choice.compressed_sharing,
         rotation_bits: out.choice.options.rotation_bits,
         rotation_falloff: out.choice.options.rotation_falloff,
         rotation_refined: crate::compress::refined(&out.choice.options),
@@ -1129,6 +1135,7 @@ fn compressed(plain: &[u8], clips: &[Joined]) -> Result<(Vec<u8>, Vec<MeshoptRep
             lossless,
             tolerance_share: c.meshopt.and_then(|m| m.tolerance_share),
             dense: c.meshopt.is_some_and(|m| m.dense),
+            compressed_sharing: c.meshopt.is_some_and(|m| m.compressed_sharing),
             rotation_bits: used.rotation_bits,
             rotation_falloff: used.rotation_falloff,
             rotation_refined: crate::compress::refined(&used),
