@@ -38,7 +38,9 @@
 //!
 //! Tracks that fit one constant value become the node's static transform; tracks that never move
 //! are not written. Static translations are written at a decimal step of a thousandth of the
-//! tolerance, which the full check measures with the rest of the motion. Identical key-time
+//! tolerance, and static rotations with three components at the coarsest decimal step that moves
+//! the farthest point they turn by a hundredth of it (the fourth from unit length), which the
+//! full check measures with the rest of the motion. Identical key-time
 //! sets share one accessor, and sets are merged where one accessor fewer saves more JSON than
 //! the added keys cost (the merged tracks are checked again; the meshopt search also merges them
 //! at a compressed file's key costs, [`Options::compressed_sharing`]).
@@ -350,16 +352,7 @@ impl Source {
     /// Returns the joints to fold and their constants ([`Source::folded`] applies them).
     fn prefold(&self, limit: f64) -> Vec<(usize, [f32; 4])> {
         let n = self.n;
-        // reach: farthest descendant at the first frame
-        let mut reach = vec![0.0f64; n];
-        for d in (0..n).rev() {
-            let mut a = self.parent[d];
-            while let Some(j) = a {
-                let r = (self.world[d] - self.world[j]).length();
-                reach[j] = reach[j].max(r);
-                a = self.parent[j];
-            }
-        }
+        let reach = self.reach();
         let mut acc = vec![0.0f64; n];
         let mut folded = Vec::new();
         for j in (0..n).rev() {
@@ -371,7 +364,7 @@ impl Source {
             let mean = self.rot[j]
                 .iter()
                 .fold(DQuat::from_xyzw(0.0, 0.0, 0.0, 0.0), |a, &q| a + q);
-            let c = quat32(mean);
+            let c = static_rotation(mean, reach[j], ROTATION_ROUNDING * self.quantum);
             let cq = dq(c).normalize();
             if !cq.is_finite() {
                 continue;
@@ -386,6 +379,20 @@ impl Source {
             }
         }
         folded
+    }
+
+    /// Per joint, the distance to its farthest descendant at the first frame.
+    fn reach(&self) -> Vec<f64> {
+        let mut reach = vec![0.0f64; self.n];
+        for d in (0..self.n).rev() {
+            let mut a = self.parent[d];
+            while let Some(j) = a {
+                let r = (self.world[d] - self.world[j]).length();
+                reach[j] = reach[j].max(r);
+                a = self.parent[j];
+            }
+        }
+        reach
     }
 
     /// The source with the given joints' rotations taken as not animated (their points then
@@ -869,16 +876,77 @@ fn round_to(v: [f32; 3], q: f64) -> [f32; 3] {
     if !(q.is_finite() && q > 0.0) {
         return v;
     }
-    let digits = (-q.log10()).round().max(0.0) as usize;
-    let r = |x: f32| {
-        let d = ((x as f64) / q).round() * q;
-        if !d.is_finite() {
-            return x;
-        }
-        // the float32 nearest the decimal, through its text (the division is not exact)
-        format!("{d:.digits$}").parse::<f32>().unwrap_or(x)
-    };
-    v.map(r)
+    let digits = decimal_digits(q);
+    v.map(|x| decimal(x as f64, q, digits).unwrap_or(x))
+}
+
+/// Decimal places of the power of ten `q`.
+fn decimal_digits(q: f64) -> usize {
+    (-q.log10()).round().max(0.0) as usize
+}
+
+/// `x` at the nearest multiple of the power of ten `q` (`digits` places), as the float32 nearest
+/// that decimal; `None` where it would not be finite.
+fn decimal(x: f64, q: f64, digits: usize) -> Option<f32> {
+    let d = (x / q).round() * q;
+    if !d.is_finite() {
+        return None;
+    }
+    // the float32 nearest the decimal, through its text (the division is not exact); `-0`
+    // written as `0`
+    let v = format!("{d:.digits$}").parse::<f32>().ok()?;
+    Some(if v == 0.0 { 0.0 } else { v })
+}
+
+/// Decimal steps a static rotation is tried at, coarsest first ([`static_rotation`]).
+const ROTATION_STEPS: [f64; 4] = [1e-3, 1e-4, 1e-5, 1e-6];
+
+/// How far, in decimal steps of static translations ([`translation_quantum`], a thousandth of
+/// the tolerance), a static rotation's rounding may move the farthest point it turns: about a
+/// hundredth of the tolerance.
+const ROTATION_ROUNDING: f64 = 10.0;
+
+/// The unit rotation `q` in the `w >= 0` hemisphere with all but its largest component at the
+/// nearest multiple of the power of ten `step` and the largest from unit length, so that the
+/// float32 quaternion is as unit as an exact one (a node's rotation must be; runtimes that do
+/// not normalize would play a shorter one as a scale); `None` where the rounded components leave
+/// no room or `q` is not finite.
+fn round_rotation(q: DQuat, step: f64) -> Option<[f32; 4]> {
+    let q = q.normalize();
+    if !q.is_finite() {
+        return None;
+    }
+    let q = if q.w < 0.0 { -q } else { q };
+    let c = q.to_array();
+    let big = (0..4).fold(0, |b, k| if c[k].abs() > c[b].abs() { k } else { b });
+    let digits = decimal_digits(step);
+    let mut out = [0.0f32; 4];
+    let mut rest = 0.0f64;
+    for k in (0..4).filter(|&k| k != big) {
+        out[k] = decimal(c[k], step, digits)?;
+        rest += (out[k] as f64) * (out[k] as f64);
+    }
+    if rest >= 1.0 {
+        return None;
+    }
+    out[big] = ((1.0 - rest).sqrt() * c[big].signum()) as f32;
+    Some(out)
+}
+
+/// The static rotation `q` ([`quat32`]) written at the coarsest of [`ROTATION_STEPS`] whose
+/// rounding moves a point at distance `reach` from the joint by at most `limit`; `q` with every
+/// digit where none does (or `limit` is 0).
+fn static_rotation(q: DQuat, reach: f64, limit: f64) -> [f32; 4] {
+    let exact = quat32(q);
+    let e = dq(exact).normalize();
+    if !(limit > 0.0 && e.is_finite()) {
+        return exact;
+    }
+    ROTATION_STEPS
+        .iter()
+        .filter_map(|&s| round_rotation(q, s))
+        .find(|c| dq(*c).normalize().angle_between(e) * reach <= limit)
+        .unwrap_or(exact)
 }
 
 fn f32x3(v: DVec3) -> [f32; 3] {
@@ -1890,8 +1958,8 @@ fn fit_joint(
     // rotation
     let local_r: Vec<DQuat> = if src.rot_anim[j] {
         if src.ctrl[j].is_empty() {
-            // Moves no measured point: a constant is exact.
-            let c = quat32(src.rot[j][0]);
+            // Moves no measured point: a constant is exact, at any step.
+            let c = static_rotation(src.rot[j][0], 0.0, f64::INFINITY);
             plans.push(Plan::StaticRot(j, c));
             vec![dq(c).normalize(); f]
         } else {
@@ -1900,12 +1968,20 @@ fn fit_joint(
                 .target
                 .iter()
                 .fold(DQuat::from_xyzw(0.0, 0.0, 0.0, 0.0), |a, &q| a + q);
-            let fixed = [quat32(mean), quat32(curve.target[0]), nodes[j].rotation]
-                .into_iter()
-                .find(|c| {
-                    let q = dq(*c).normalize();
-                    !seeded && q.is_finite() && (0..f).all(|i| curve.within(i, q))
-                });
+            // (the mean first at a decimal step: it writes shorter, and is checked the same)
+            let reach = curve.o.iter().fold(0.0f64, |m, o| m.max(o.length()));
+            let short = static_rotation(mean, reach, ROTATION_ROUNDING * src.quantum);
+            let fixed = [
+                short,
+                quat32(mean),
+                quat32(curve.target[0]),
+                nodes[j].rotation,
+            ]
+            .into_iter()
+            .find(|c| {
+                let q = dq(*c).normalize();
+                !seeded && q.is_finite() && (0..f).all(|i| curve.within(i, q))
+            });
             match fixed {
                 Some(c) => {
                     plans.push(Plan::StaticRot(j, c));
@@ -2123,6 +2199,16 @@ fn build_from(
         n.translation = round_to(n.translation, src.quantum);
     }
     base.inverse_bind = animation::inverse_bind_rounded(bvh, conv, |v| round_to(v, src.quantum));
+    // constant rotation channels at a decimal step too, one that moves the farthest point each
+    // turns by a hundredth of the tolerance at most (the step depends on the skeleton and the
+    // whole tolerance only, so the clips of a joined file agree)
+    let reach = src.reach();
+    for (j, n) in base.nodes.iter_mut().enumerate().take(src.n) {
+        if bvh.joints[j].has_rotation() && !src.rot_anim[j] {
+            let q = dq(n.rotation);
+            n.rotation = static_rotation(q, reach[j], ROTATION_ROUNDING * src.quantum);
+        }
+    }
     // Keys on the time grid where asked for; where no key set meets the bound there, at the
     // frames' own times.
     if opts.time_grid && src.on_time_grid(bvh.frame_time) {
@@ -3349,6 +3435,91 @@ mod tests {
         assert!(
             sets.iter().flatten().any(|&k| k > last),
             "the last frame keyed, moved"
+        );
+    }
+
+    #[test]
+    fn static_rotations_are_written_short_and_unit() {
+        // round_rotation: three components at the step, the largest from unit length
+        let mut rng = bvh2gltf_core::rng::Rng::new(20261224);
+        for _ in 0..200 {
+            let axis = DVec3::new(rng.signed_unit(), rng.signed_unit(), rng.signed_unit());
+            let q = DQuat::from_axis_angle(axis.normalize(), 3.0 * rng.signed_unit());
+            for step in ROTATION_STEPS {
+                let c = round_rotation(q, step).unwrap();
+                let r = dq(c);
+                assert!((r.length() - 1.0).abs() < 2e-7, "{c:?}");
+                assert!(r.w >= 0.0);
+                let big = (0..4)
+                    .max_by(|&a, &b| c[a].abs().total_cmp(&c[b].abs()))
+                    .unwrap();
+                for k in (0..4).filter(|&k| k != big) {
+                    let x = c[k] as f64 / step;
+                    assert!(
+                        (x - x.round()).abs() < 1e-3 + 1e-7 / step,
+                        "{c:?} at {step}"
+                    );
+                }
+                assert!(
+                    r.normalize().angle_between(q) <= 4.0 * step,
+                    "{c:?} at {step}"
+                );
+            }
+        }
+        // a step only where the farthest point it turns moves by at most the limit
+        let q = DQuat::from_euler(glam::EulerRot::ZXY, 0.2154, 0.1377, -0.056);
+        assert_eq!(static_rotation(q, 1.0, 0.0), quat32(q));
+        let far = static_rotation(q, 10.0, 1e-4);
+        let near = static_rotation(q, 0.01, 1e-4);
+        // (at 1e-3 the turn is at most 4e-3: 4e-5 at 0.01, within 1e-4)
+        assert_eq!(Some(near), round_rotation(q, 1e-3));
+        assert!(far != near && far != quat32(q), "{far:?}");
+        assert!(dq(far).normalize().angle_between(q) * 10.0 <= 1e-4);
+        // a constant rotation channel in a clip: written short, checked from the bytes
+        let mut t = String::from(
+            "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n\
+             JOINT Spine\n{\nOFFSET 0 10 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n\
+             JOINT Head\n{\nOFFSET 0 1 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n\
+             End Site\n{\nOFFSET 0 0.5 0\n}\n}\n}\n}\nMOTION\nFrames: 30\nFrame Time: 0.0333333\n",
+        );
+        for i in 0..30 {
+            let a = (i as f64 * 0.2).sin() * 20.0;
+            t.push_str(&format!(
+                "0 0 0 {a:.4} 0 0 12.3456 7.891 -3.21 {a:.4} 0 0\n"
+            ));
+        }
+        let bvh = parse(t.as_bytes(), &ParseOptions::default()).unwrap();
+        let conv = Conversion::new(1.0, UpAxis::Y);
+        let height = bvh2gltf_bvh::fk::height(&bvh);
+        let out = build(&bvh, &conv, "t", &plain_options(0.001 * height)).unwrap();
+        let (glb, pct) = written_max_pct(&bvh, &out.model, &conv, height);
+        assert!(pct <= 0.1, "{pct}");
+        let (json_bytes, _) = bvh2gltf_runtime::meshopt::read_glb(&glb).unwrap();
+        let doc: serde_json::Value = serde_json::from_slice(json_bytes).unwrap();
+        let spine = doc["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|n| n["name"] == "Spine")
+            .unwrap();
+        let c: Vec<String> = spine["rotation"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.to_string())
+            .collect();
+        // (the Spine turns the Head's 1.5 units: 1e-5 moves them by under 1e-4, the limit at
+        // this bound's translation step of 1e-5)
+        let places = |x: &String| x.split('.').nth(1).map_or(0, str::len);
+        assert_eq!(c.iter().filter(|x| places(x) <= 5).count(), 3, "{c:?}");
+        let exact = animation::build(&bvh, &conv, &[0], "t", &[]);
+        let e = exact.nodes.iter().find(|n| n.name == "Spine").unwrap();
+        assert!(
+            e.rotation
+                .iter()
+                .filter(|x| x.to_string().len() > 8)
+                .count()
+                >= 3
         );
     }
 

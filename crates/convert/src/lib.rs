@@ -37,6 +37,7 @@ pub use error::{Error, Result};
 /// 5: floats in the JSON re-read exactly (shorter where they were re-read one bit off); 6: the
 /// meshopt key-time grid at a quarter to a half of a frame; 7: bounded keys' static translations
 /// at a decimal step of a thousandth of the tolerance; 8: the same step for every share of a
-/// meshopt search, inverse bind matrices of the rounded rest pose.
-pub const OUTPUT_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+out.8");
+/// meshopt search, inverse bind matrices of the rounded rest pose; 9: meshopt key times also
+/// shared at a compressed file's key costs; 10: bounded keys' static rotations at a decimal step.
+pub const OUTPUT_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+out.10");
 pub use settings::{Settings, SettingsPatch};
