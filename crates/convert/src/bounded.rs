@@ -2199,10 +2199,17 @@ fn build_from(
         n.translation = round_to(n.translation, src.quantum);
     }
     base.inverse_bind = animation::inverse_bind_rounded(bvh, conv, |v| round_to(v, src.quantum));
-    // constant rotation channels at a decimal step too, one that moves the farthest point each
-    // turns by a hundredth of the tolerance at most (the step depends on the skeleton and the
-    // whole tolerance only, so the clips of a joined file agree)
-    let reach = src.reach();
+    // constant rotation channels at a decimal step too, one that moves the points below by a
+    // hundredth of the tolerance at most: the reach is the longest chain of rest offsets below
+    // the joint (a bound on every pose without position channels below it), so the step
+    // depends on the skeleton and the whole tolerance only and the clips of a joined file
+    // round a shared constant alike
+    let mut reach = vec![0.0f64; src.n];
+    for j in (0..src.n).rev() {
+        for &c in &src.children[j] {
+            reach[j] = reach[j].max(reach[c] + d3(rest[c].translation).length());
+        }
+    }
     for (j, n) in base.nodes.iter_mut().enumerate().take(src.n) {
         if bvh.joints[j].has_rotation() && !src.rot_anim[j] {
             let q = dq(n.rotation);
@@ -2240,6 +2247,9 @@ fn fit_folded(
         match fit_smallest(&folded_src, base, rest, name, opts, target) {
             Ok(mut o) => {
                 o.stats.prefolded = folded.len();
+                if let Some(alt) = o.compressed_sharing.as_mut() {
+                    alt.stats.prefolded = folded.len();
+                }
                 return Ok(o);
             }
             Err(crate::Error::ToleranceUnreachable(_)) => {}
@@ -2390,9 +2400,20 @@ fn fit(
                 )
             };
             let core = share(CORE_COSTS);
+            // (no alternative where nothing merges at compressed costs)
             let compressed = opts
                 .compressed_sharing
-                .then(|| share(COMPRESSED_COSTS))
+                .then(|| {
+                    shared_times(
+                        src,
+                        &base.nodes,
+                        (&plans, &checked),
+                        target,
+                        COMPRESSED_COSTS,
+                        debug,
+                    )
+                })
+                .flatten()
                 .filter(|c| {
                     c.0.len() != core.0.len()
                         || c.0

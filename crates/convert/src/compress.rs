@@ -17,10 +17,11 @@
 //! reach less far, [`meshopt::Options::rotation_falloff`]; vector bits and exponent mode; time
 //! bits; repeated while something improves): a parent's rotation
 //! error moves everything below it, a finger's moves only the finger, so bits spent evenly on
-//! both are wasted on the finger. The winner's rotation outputs then get fewer bits still, output
-//! by output, where the points below their joints have room under the bound
-//! ([`meshopt::Options::rotation_accessor_bits`]); so do those of the other sharing's best file
-//! when it is within 3 % of the winner's size, and the smaller result wins. A candidate is accepted only when the file
+//! both are wasted on the finger. The best file's rotation outputs (of the fits sharing key
+//! times at core glTF's key costs) then get fewer bits still, output by output, where the points
+//! below their joints have room under the bound ([`meshopt::Options::rotation_accessor_bits`]);
+//! so do those of the best file sharing them at a compressed file's costs, when it is within 3 %
+//! of the smallest, and the smaller result wins. A candidate is accepted only when the file
 //! *as decoded* (by the runtime's meshopt decoder, then [`Rig`]) plays within `T * (1 - guard)`
 //! under both runtime models of [`crate::playback`]: the spec sampler (what
 //! [`measure_glb`](crate::measure::measure_glb) measures) and three.js (raw slerp, non-unit
@@ -775,8 +776,8 @@ fn search_axes(
     Ok(())
 }
 
-/// How much larger than the smallest file a sharing family's winner may be and still have its
-/// rotation bits refined for the final choice ([`meshopt_within`]).
+/// How much larger than the smallest file the best file sharing key times at compressed costs
+/// may be and still have its rotation bits refined for the final choice ([`meshopt_within`]).
 const REFINE_CLOSE: f64 = 1.03;
 
 /// Converts a clip with bounded keys into the smallest `EXT_meshopt_compression` GLB found whose
@@ -902,11 +903,13 @@ pub fn meshopt_within(
                 "no key fit and meshopt setting plays back within {tolerance:.4e} (output units)"
             ))
         })?;
-    // The winners' rotations, joint by joint where the skeleton has room: each family's winner
+    // The winners' rotations, joint by joint where the skeleton has room: the core pricing's
+    // winner (what the search kept before the other pricing was tried), and the other's when
     // within REFINE_CLOSE of the smallest file (lower bits per output can reverse a small lead).
     let mut refined: Vec<Winner> = Vec::new();
-    for mut w in best.into_iter().flatten() {
-        if w.candidate.glb.len() as f64 > smallest as f64 * REFINE_CLOSE {
+    for (family, w) in best.into_iter().enumerate() {
+        let Some(mut w) = w else { continue };
+        if family > 0 && w.candidate.glb.len() as f64 > smallest as f64 * REFINE_CLOSE {
             continue;
         }
         if search.refine_rotations {
@@ -1442,14 +1445,38 @@ mod tests {
             }
         }
         // the core-priced candidates are the same either way: a smaller file comes from the
-        // other pricing
+        // other pricing, which wins on this clip
         assert!(
-            on.glb.len() <= off.glb.len(),
-            "{} > {}",
+            on.glb.len() < off.glb.len(),
+            "{} >= {}",
             on.glb.len(),
             off.glb.len()
         );
-        assert_eq!(on.glb.len() < off.glb.len(), on.choice.compressed_sharing);
+        assert!(on.choice.compressed_sharing, "{}", on.choice);
+        // the fit itself returns the other sharing checked: within the bound from its bytes
+        let opts = bounded::Options {
+            tolerance: tol * 0.9,
+            seed: Vec::new(),
+            margin: bounded::DEFAULT_MARGIN,
+            ik: Vec::new(),
+            contacts: Vec::new(),
+            own_rotations: true,
+            search_frames: true,
+            translation_step: None,
+            plainer_fits: false,
+            time_grid: true,
+            compressed_sharing: true,
+        };
+        let fit = bounded::build(&bvh, &conv, "t", &opts).unwrap();
+        let alt = fit
+            .compressed_sharing
+            .as_ref()
+            .expect("another sharing on this clip");
+        let plain = write::glb_bytes(&write::encode(&alt.model, None).unwrap()).unwrap();
+        let got = measured(&bvh, &plain, &conv, height);
+        assert!(got <= tol * 0.9, "{got} > {}", tol * 0.9);
+        let time_sets = |o: &bounded::Outcome| o.model.clip.as_ref().unwrap().time_sets.len();
+        assert!(time_sets(alt) < time_sets(&fit), "more key times shared");
     }
 
     #[test]
