@@ -2383,10 +2383,22 @@ fn fit(
         }
         if checked.passes(target) {
             drop(pose);
-            let share = |costs| {
-                shared_times(src, &base.nodes, (&plans, &checked), target, costs, debug)
-                    .unwrap_or_else(|| (plans.clone(), en, er))
-            };
+            let share =
+                |costs| shared_times(src, &base.nodes, (&plans, &checked), target, costs, debug);
+            let core_shared = share(CORE_COSTS);
+            // (no alternative where nothing merges at compressed costs)
+            let compressed = opts
+                .compressed_sharing
+                .then(|| share(COMPRESSED_COSTS))
+                .flatten();
+            let core = core_shared.unwrap_or((plans, en, er));
+            let compressed = compressed.filter(|c| {
+                c.0.len() != core.0.len()
+                    || c.0
+                        .iter()
+                        .zip(&core.0)
+                        .any(|(a, b)| a.frames() != b.frames())
+            });
             let finish = |(plans, en, er)| {
                 finish_fit(
                     src,
@@ -2399,28 +2411,6 @@ fn fit(
                     fits,
                 )
             };
-            let core = share(CORE_COSTS);
-            // (no alternative where nothing merges at compressed costs)
-            let compressed = opts
-                .compressed_sharing
-                .then(|| {
-                    shared_times(
-                        src,
-                        &base.nodes,
-                        (&plans, &checked),
-                        target,
-                        COMPRESSED_COSTS,
-                        debug,
-                    )
-                })
-                .flatten()
-                .filter(|c| {
-                    c.0.len() != core.0.len()
-                        || c.0
-                            .iter()
-                            .zip(&core.0)
-                            .any(|(a, b)| a.frames() != b.frames())
-                });
             let mut out = finish(core);
             out.compressed_sharing = compressed.map(|c| Box::new(finish(c)));
             return Ok(out);
