@@ -38,6 +38,7 @@ pub use error::{Error, Result};
 /// meshopt key-time grid at a quarter to a half of a frame; 7: bounded keys' static translations
 /// at a decimal step of a thousandth of the tolerance; 8: the same step for every share of a
 /// meshopt search, inverse bind matrices of the rounded rest pose; 9: meshopt key times also
-/// shared at a compressed file's key costs; 10: bounded keys' static rotations at a decimal step.
-pub const OUTPUT_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+out.10");
+/// shared at a compressed file's key costs; 10: bounded keys' static rotations at a decimal step;
+/// 11: the greedy fit's segments searched on estimates, their ends then keyed exactly.
+pub const OUTPUT_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+out.11");
 pub use settings::{Settings, SettingsPatch};

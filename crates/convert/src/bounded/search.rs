@@ -204,8 +204,21 @@ pub(super) fn greedy_replay<C: Curve>(
             }
         }
         let lim = next_forced[a];
-        let mut good = longest(c, times, (a, &va), (a + 1, lim), last_len, &mut tang, true);
-        let mut read = a + tang.len();
+        // (the frames read: the tangents this step's search filled)
+        let (mut good, mut read) = if lookahead {
+            let g = longest(c, times, (a, &va), (a + 1, lim), last_len, &mut tang, true);
+            (g, a + tang.len())
+        } else {
+            let g = longest_confirmed(
+                c,
+                times,
+                (a, &va),
+                (a + 1, lim),
+                last_len,
+                (&mut tang, &mut tang2),
+            );
+            (g, a + tang.len().max(tang2.len()))
+        };
         if lookahead {
             if let Some(g) = good {
                 let (better, r) =
@@ -623,6 +636,39 @@ pub(super) fn search_frames<C: Curve>(
         }
     }
     (frames, keys)
+}
+
+/// [`longest`] searched on estimates, its end then keyed exactly: the farthest end the estimates
+/// reach, else the frame before it, else the exact search below it (`tang` the exact tangents
+/// read, `tang_est` the estimated ones).
+fn longest_confirmed<C: Curve>(
+    c: &C,
+    times: Times<'_>,
+    (a, va): (usize, &C::K),
+    (need, lim): (usize, usize),
+    last_len: usize,
+    (tang, tang_est): (&mut Vec<DVec3>, &mut Vec<DVec3>),
+) -> Option<(usize, C::K)> {
+    let est = longest(c, times, (a, va), (need, lim), last_len, tang_est, false);
+    tang.clear();
+    let top = match est {
+        Some((b, _)) => {
+            for e in [b, b - 1] {
+                if e < need || e <= a {
+                    break;
+                }
+                if let Some(v) = fit_end(c, times, (a, va), e, tang, true) {
+                    return Some((e, v));
+                }
+            }
+            b.saturating_sub(2)
+        }
+        None => lim,
+    };
+    if top < need {
+        return None;
+    }
+    longest(c, times, (a, va), (need, top), last_len, tang, true)
 }
 
 /// The farthest frame up to `lim` a segment from `(a, va)` reaches with a least-squares end
