@@ -653,13 +653,18 @@ impl RotCurve {
         let k = self.points;
         let (o, r) = (&self.o[i * k..(i + 1) * k], &self.r[i * k..(i + 1) * k]);
         let allow = &self.allow[i * k..(i + 1) * k];
-        // (`e > a` is false for a NaN error, which err_of's max ignores too)
-        if (0..k).any(|d| (p * o[d] - r[d]).length() > allow[d]) {
+        // the rotation as a matrix once for all the points; squared distances (a negative
+        // allowance fails; `e > a` is false for a NaN error, which err_of's max ignores too)
+        let rot = glam::DMat3::from_quat(p);
+        if (0..k).any(|d| {
+            let a = allow[d];
+            a < 0.0 || (rot * o[d] - r[d]).length_squared() > a * a
+        }) {
             return false;
         }
         let m = self.look.len();
         !self.look.iter().enumerate().any(|(x, &d)| {
-            let c = p * o[d];
+            let c = rot * o[d];
             let lr = ((self.look_q[i * m + x] - c).length() - self.look_len[i * m + x]).abs();
             lr > self.look_allow[i * m + x]
         })
@@ -688,12 +693,13 @@ fn log_q(q: DQuat) -> DVec3 {
 fn log_q_estimate(q: DQuat) -> DVec3 {
     let q = if q.w < 0.0 { -q } else { q };
     let v = DVec3::new(q.x, q.y, q.z);
-    let x2 = v.length_squared() / (q.w * q.w);
+    let iw = 1.0 / q.w;
+    let x2 = v.length_squared() * (iw * iw);
     if x2.is_nan() || x2 >= 0.01 {
         return log_q(q);
     }
     // 2 atan(x) / x * v / w with atan(x) = x - x^3 / 3 + ..., x = |v| / w
-    v * (2.0 / q.w * (1.0 - x2 / 3.0))
+    v * (2.0 * iw * (1.0 - x2 * (1.0 / 3.0)))
 }
 
 /// The int16 key of a target rotation, in the hemisphere of the key before ([`Curve::pin`]).
@@ -759,6 +765,20 @@ fn rotation_step(base: &QKey, y: DVec3) -> DQuat {
     base.value.normalize() * DQuat::from_scaled_axis(y)
 }
 
+/// [`rotation_step`] for estimates: where the half angle is small (under 0.1), the sine and
+/// cosine by their series to the sixth power (off by under 1e-10), without trigonometry.
+fn rotation_step_estimate(base: &QKey, y: DVec3) -> DQuat {
+    let h2 = 0.25 * y.length_squared();
+    if h2.is_nan() || h2 >= 0.01 {
+        return rotation_step(base, y);
+    }
+    // sin(h) / h and cos(h), h the half angle (Horner's scheme, no division)
+    let s = 1.0 + h2 * (-1.0 / 6.0 + h2 * (1.0 / 120.0 - h2 * (1.0 / 5040.0)));
+    let c = 1.0 + h2 * (-0.5 + h2 * (1.0 / 24.0 - h2 * (1.0 / 720.0)));
+    let v = y * (0.5 * s);
+    base.value.normalize() * DQuat::from_xyzw(v.x, v.y, v.z, c)
+}
+
 impl Curve for RotTrack<'_> {
     type K = QKey;
     fn pin(&self, i: usize, near: Option<&QKey>) -> QKey {
@@ -769,6 +789,22 @@ impl Curve for RotTrack<'_> {
     }
     fn tangent_estimate(&self, base: &QKey, i: usize) -> DVec3 {
         log_q_estimate(base.value.normalize().conjugate() * self.target[i])
+    }
+    fn tangents(
+        &self,
+        base: &QKey,
+        frames: std::ops::Range<usize>,
+        exact: bool,
+        out: &mut Vec<DVec3>,
+    ) {
+        // (the key normalized once: the same bits as tangent and tangent_estimate)
+        let inv = base.value.normalize().conjugate();
+        let targets = &self.target[frames];
+        if exact {
+            out.extend(targets.iter().map(|&t| log_q(inv * t)));
+        } else {
+            out.extend(targets.iter().map(|&t| log_q_estimate(inv * t)));
+        }
     }
     fn retract(&self, base: &QKey, y: DVec3) -> QKey {
         quantize(rotation_step(base, y), Some(base.value))
@@ -829,7 +865,7 @@ impl Curve for RotTrack<'_> {
     fn retract_estimate(&self, base: &QKey, y: DVec3) -> QKey {
         QKey {
             code: [0; 4],
-            value: rotation_step(base, y),
+            value: rotation_step_estimate(base, y),
         }
     }
     fn scale(&self, i: usize) -> f64 {

@@ -15,6 +15,23 @@ pub(super) trait Curve: Sync {
     fn tangent_estimate(&self, base: &Self::K, i: usize) -> DVec3 {
         self.tangent(base, i)
     }
+    /// [`Curve::tangent`] (or [`Curve::tangent_estimate`] unless `exact`) at each frame of
+    /// `frames`, appended to `out`.
+    fn tangents(
+        &self,
+        base: &Self::K,
+        frames: std::ops::Range<usize>,
+        exact: bool,
+        out: &mut Vec<DVec3>,
+    ) {
+        out.extend(frames.map(|i| {
+            if exact {
+                self.tangent(base, i)
+            } else {
+                self.tangent_estimate(base, i)
+            }
+        }));
+    }
     fn retract(&self, base: &Self::K, y: DVec3) -> Self::K;
     /// [`Curve::retract`], or `None` when that key, played as itself at frame `end` (a segment's
     /// far end), surely puts a point over its allowance there: told without making the key.
@@ -270,13 +287,8 @@ fn fit_end<C: Curve>(
     tang: &mut Vec<DVec3>,
     exact: bool,
 ) -> Option<C::K> {
-    while tang.len() < b - a {
-        let i = a + 1 + tang.len();
-        tang.push(if exact {
-            c.tangent(va, i)
-        } else {
-            c.tangent_estimate(va, i)
-        });
+    if tang.len() < b - a {
+        c.tangents(va, a + 1 + tang.len()..b + 1, exact, tang);
     }
     let ta = times.key[a] as f64;
     let span = times.key[b] as f64 - ta;
