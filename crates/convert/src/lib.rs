@@ -39,7 +39,8 @@ pub use error::{Error, Result};
 /// at a decimal step of a thousandth of the tolerance; 8: the same step for every share of a
 /// meshopt search, inverse bind matrices of the rounded rest pose; 9: meshopt key times also
 /// shared at a compressed file's key costs; 10: bounded keys' static rotations at a decimal step;
-/// 11: the greedy fit's segments searched on estimates, their ends then keyed exactly, and a
-/// rotation's estimated steps by their series.
+/// 11: the greedy fit's segments searched on estimates, their ends then keyed exactly, a
+/// rotation's estimated steps by their series, the search over frames scoring 24 sets, each from
+/// the reach to beat.
 pub const OUTPUT_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+out.11");
 pub use settings::{Settings, SettingsPatch};

@@ -426,10 +426,10 @@ fn look_ahead<C: Curve>(
     (good, read)
 }
 
-/// How many of the partial key sets ending at a frame [`search_frames`] scores (1, 2, 3, 6, 24
-/// and all measured too, docs/BENCHMARKS.md tenth pass: 24 and all left about 0.5 % fewer bytes
-/// than 12, 6 about 1 % more).
-const FRAME_SPREAD: usize = 12;
+/// How many of the partial key sets ending at a frame [`search_frames`] scores (1 to all
+/// measured, docs/BENCHMARKS.md tenth pass; 12 until the scoring searches started at the reach to
+/// beat, which made 24 cost what 12 had: 16 and 32 measured then too, fourteenth pass).
+const FRAME_SPREAD: usize = 24;
 // (the spread picks `FRAME_SPREAD` evenly spaced candidates: two at least)
 const _: () = assert!(FRAME_SPREAD >= 2);
 
@@ -684,8 +684,9 @@ fn longest_confirmed<C: Curve>(
 }
 
 /// The farthest frame up to `lim` a segment from `(a, va)` reaches with a least-squares end
-/// value, searched from `last_len`, or `None` when it is before `need` (told as soon as the
-/// search knows); `tang` holds the tangents read (cleared first).
+/// value, searched from `last_len` (or from `need` when that is farther: a scoring search has a
+/// reach to beat), or `None` when it is before `need` (told as soon as the search knows); `tang`
+/// holds the tangents read (cleared first).
 fn longest<C: Curve>(
     c: &C,
     times: Times<'_>,
@@ -698,7 +699,7 @@ fn longest<C: Curve>(
     tang.clear();
     let mut good: Option<(usize, C::K)> = None;
     let mut bad: Option<usize> = None;
-    let mut step = last_len.max(1);
+    let mut step = last_len.max(1).max(need.saturating_sub(a));
     if step > 1 {
         if let Some(v) = fit_end(c, times, (a, va), (a + step).min(lim), tang, exact) {
             good = Some(((a + step).min(lim), v));
