@@ -765,18 +765,23 @@ fn rotation_step(base: &QKey, y: DVec3) -> DQuat {
     base.value.normalize() * DQuat::from_scaled_axis(y)
 }
 
-/// [`rotation_step`] for estimates: where the half angle is small (under 0.1), the sine and
-/// cosine by their series to the sixth power (off by under 1e-10), without trigonometry.
+/// [`rotation_step`] for estimates ([`small_rotation`]).
 fn rotation_step_estimate(base: &QKey, y: DVec3) -> DQuat {
+    base.value.normalize() * small_rotation(y)
+}
+
+/// `DQuat::from_scaled_axis(y)`, where the half angle is small (under 0.1) by the series of its
+/// sine and cosine to the sixth power (off by under 1e-12), without trigonometry.
+fn small_rotation(y: DVec3) -> DQuat {
     let h2 = 0.25 * y.length_squared();
     if h2.is_nan() || h2 >= 0.01 {
-        return rotation_step(base, y);
+        return DQuat::from_scaled_axis(y);
     }
     // sin(h) / h and cos(h), h the half angle (Horner's scheme, no division)
     let s = 1.0 + h2 * (-1.0 / 6.0 + h2 * (1.0 / 120.0 - h2 * (1.0 / 5040.0)));
     let c = 1.0 + h2 * (-0.5 + h2 * (1.0 / 24.0 - h2 * (1.0 / 720.0)));
     let v = y * (0.5 * s);
-    base.value.normalize() * DQuat::from_xyzw(v.x, v.y, v.z, c)
+    DQuat::from_xyzw(v.x, v.y, v.z, c)
 }
 
 impl Curve for RotTrack<'_> {
@@ -1563,7 +1568,7 @@ fn rot_curve(
             if !delta.is_finite() {
                 break;
             }
-            l = (DQuat::from_scaled_axis(delta) * l).normalize();
+            l = (small_rotation(delta) * l).normalize();
         }
         for d in 0..k {
             let res = (l * oi[d] - ri[d]).length();
