@@ -23,7 +23,8 @@
 //! 3. keys by a greedy forward fit with *free key values*: from a fixed key, the next key is the
 //!    farthest frame (exponential then binary search) for which the least-squares line through the
 //!    targets in the tangent space of the previous key (slerp from a key is a straight line there),
-//!    quantized to int16 before it is checked, keeps every frame in between within its allowance.
+//!    quantized to int16 before it is checked, keeps every frame in between within its allowance
+//!    (searched on estimates, the end found then keyed and checked exactly).
 //!    With [`Options::search_frames`] (`--effort best`, the default) the keys come from a
 //!    search over frames instead: each frame extends one of the partial key sets ending there,
 //!    of those with the fewest keys the one from whose last key the next segment reaches
