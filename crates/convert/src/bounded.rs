@@ -649,7 +649,9 @@ impl RotCurve {
         worst
     }
 
-    /// Whether `err_of(i, p) <= 0`, stopping at the first point over.
+    /// Whether `err_of(i, p) <= 0` for a unit `p` (up to rounding at the boundary: the rotation
+    /// as a matrix, squared distances; a negative allowance fails), stopping at the first point
+    /// over.
     fn within(&self, i: usize, p: DQuat) -> bool {
         let k = self.points;
         let (o, r) = (&self.o[i * k..(i + 1) * k], &self.r[i * k..(i + 1) * k]);
@@ -3350,6 +3352,27 @@ mod tests {
                     "angle {angle}: {e} against {x}"
                 );
             }
+            // the tangents of a run of frames are those frame by frame, bit for bit
+            for exact in [true, false] {
+                let mut run = Vec::new();
+                track.tangents(&base, 3..17, exact, &mut run);
+                for (i, t) in (3..17).zip(&run) {
+                    let one = if exact {
+                        track.tangent(&base, i)
+                    } else {
+                        track.tangent_estimate(&base, i)
+                    };
+                    assert_eq!(t.to_array(), one.to_array(), "angle {angle}, frame {i}");
+                }
+            }
+            // a small rotation by its series against the trigonometry (0.19 rad is under the
+            // series' cutoff of a 0.1 half angle, 1 and 3 rad take the trigonometry)
+            let y = v().normalize() * angle;
+            let (series, trig) = (small_rotation(y), DQuat::from_scaled_axis(y));
+            assert!(
+                (series - trig).length() <= 1e-12,
+                "angle {angle}: {series} against {trig}"
+            );
             // the normalized lerp against the slerp along a short segment
             let end = quantize(target[5], Some(base.value));
             let (exact, est) = (

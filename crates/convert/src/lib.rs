@@ -39,8 +39,10 @@ pub use error::{Error, Result};
 /// at a decimal step of a thousandth of the tolerance; 8: the same step for every share of a
 /// meshopt search, inverse bind matrices of the rounded rest pose; 9: meshopt key times also
 /// shared at a compressed file's key costs; 10: bounded keys' static rotations at a decimal step;
-/// 11: the greedy fit's segments searched on estimates, their ends then keyed exactly, a
-/// rotation's estimated steps by their series, the search over frames scoring 24 sets, each from
-/// the reach to beat.
+/// 11: the greedy fit's segments searched on estimates, their ends then keyed exactly; a point
+/// check by the played rotation's matrix and squared distances; small rotation steps (estimates
+/// and the compensated targets' Gauss-Newton steps) by their series; the scoring searches (the
+/// search over frames and the look-ahead) starting at the reach to beat; the search over frames
+/// scoring 24 sets.
 pub const OUTPUT_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+out.11");
 pub use settings::{Settings, SettingsPatch};

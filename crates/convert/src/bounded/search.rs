@@ -677,7 +677,8 @@ fn longest_confirmed<C: Curve>(
         }
         None => lim,
     };
-    if top < need {
+    // (an end at or before `a` is no segment)
+    if top < need.max(a + 1) {
         return None;
     }
     longest(c, times, (a, va), (need, top), last_len, tang, true)
