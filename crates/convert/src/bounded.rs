@@ -28,7 +28,7 @@
 //!    With [`Options::search_frames`] (`--effort best`, the default) the keys come from a
 //!    search over frames instead: each frame extends one of the partial key sets ending there,
 //!    of those with the fewest keys the one from whose last key the next segment reaches
-//!    farthest, to the ends up to three frames before its farthest one, each with its
+//!    farthest, to the ends up to four frames before its farthest one, each with its
 //!    least-squares value and that value moved along each tangent axis both ways (on capture
 //!    jitter the value a key leaves the next segment matters more than how far its own segment
 //!    reaches). The search runs on estimates; its keys are then rounded and checked exactly

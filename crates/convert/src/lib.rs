@@ -43,6 +43,6 @@ pub use error::{Error, Result};
 /// check by the played rotation's matrix and squared distances; small rotation steps (estimates
 /// and the compensated targets' Gauss-Newton steps) by their series; the scoring searches (the
 /// search over frames and the look-ahead) starting at the reach to beat; the search over frames
-/// scoring 24 sets.
+/// scoring 24 sets and ending segments up to four frames before the farthest.
 pub const OUTPUT_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+out.11");
 pub use settings::{Settings, SettingsPatch};

@@ -433,8 +433,10 @@ const FRAME_SPREAD: usize = 24;
 // (the spread picks `FRAME_SPREAD` evenly spaced candidates: two at least)
 const _: () = assert!(FRAME_SPREAD >= 2);
 
-/// How many frames before its farthest end [`search_frames`] also ends a segment at.
-const FRAME_BACK: usize = 3;
+/// How many frames before its farthest end [`search_frames`] also ends a segment at (3 until
+/// the fourteenth pass of docs/BENCHMARKS.md: 4 left 0.2-0.5 % fewer bytes, 5 fewer than 3 but
+/// more than 4).
+const FRAME_BACK: usize = 4;
 
 /// How far [`search_frames`] moves a key's value from the least-squares one, in units of
 /// [`Curve::scale`].
