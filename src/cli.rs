@@ -163,7 +163,8 @@ pub struct SweepArgs {
     /// Storages for the bounded table, comma-separated.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "none")]
     pub compress: Vec<bvh2gltf_convert::settings::Compress>,
-    /// How hard the bounded table's fits work for fewer keys: best or fast, as for convert.
+    /// How hard the bounded table's fits work for fewer keys: best, balanced or fast, as for
+    /// convert.
     #[arg(long, value_enum, default_value = "best")]
     pub effort: bvh2gltf_convert::settings::Effort,
     /// Write every per-file figure of the bounded table as CSV.

@@ -73,6 +73,14 @@ fn samples_stay_within_the_bound_and_are_smaller_than_all_keys() {
         // the default effort looks ahead; a small clip's file is never larger for it
         let (fast, _) = check_bound(&f, &out, &bounded("0.1%").with_effort(Effort::Fast));
         assert!(bytes <= fast, "{}: best {bytes} > fast {fast}", f.display());
+        // (a small clip's balanced fits include the fast ones, as the best's do)
+        let balanced = bounded("0.1%").with_effort(Effort::Balanced);
+        let (narrow, _) = check_bound(&f, &out, &balanced);
+        assert!(
+            narrow <= fast,
+            "{}: balanced {narrow} > fast {fast}",
+            f.display()
+        );
         smaller_than_fast += usize::from(bytes < fast);
         let all = convert_file(
             &f,
@@ -109,7 +117,16 @@ fn samples_stay_within_the_bound_and_are_smaller_than_all_keys() {
 #[test]
 #[ignore = "needs ../shared"]
 fn every_corpus_file_stays_within_0_1_and_0_03_percent() {
-    every_corpus_file_within(Compress::None);
+    every_corpus_file_within(Compress::None, Effort::Best, &["0.1%", "0.03%"]);
+}
+
+/// The other efforts' fits hold the bound too (their keys are picked otherwise).
+#[test]
+#[ignore = "needs ../shared"]
+fn every_corpus_file_stays_within_0_1_percent_at_the_other_efforts() {
+    for effort in [Effort::Balanced, Effort::Fast] {
+        every_corpus_file_within(Compress::None, effort, &["0.1%"]);
+    }
 }
 
 /// The same with `--compress meshopt`, measured on what the written file decodes to (slow in a
@@ -117,28 +134,30 @@ fn every_corpus_file_stays_within_0_1_and_0_03_percent() {
 #[test]
 #[ignore = "needs ../shared"]
 fn meshopt_every_corpus_file_stays_within_0_1_and_0_03_percent() {
-    every_corpus_file_within(Compress::Meshopt);
+    every_corpus_file_within(Compress::Meshopt, Effort::Best, &["0.1%", "0.03%"]);
 }
 
-fn every_corpus_file_within(compress: Compress) {
+fn every_corpus_file_within(compress: Compress, effort: Effort, tolerances: &[&str]) {
     let files = util::corpus();
     assert_eq!(files.len(), 47, "the corpus README lists 47 files");
     let dir = tempfile::tempdir().unwrap();
-    for tol in ["0.1%", "0.03%"] {
+    for &tol in tolerances {
         let (mut total, mut worst) = (0u64, (0.0f64, String::new()));
         for f in &files {
             let out = dir
                 .path()
                 .join(format!("{}.glb", util::short(f).replace('/', "__")));
-            let (bytes, e) = check_bound(f, &out, &bounded(tol).with_compress(compress));
+            let settings = bounded(tol).with_compress(compress).with_effort(effort);
+            let (bytes, e) = check_bound(f, &out, &settings);
             total += bytes;
             if e > worst.0 {
                 worst = (e, util::short(f));
             }
         }
         eprintln!(
-            "bounded {tol}, compress {}: {} files, {total} bytes, worst max error {:.4}% ({})",
+            "bounded {tol}, compress {}, effort {}: {} files, {total} bytes, worst max error {:.4}% ({})",
             compress.name(),
+            effort.name(),
             files.len(),
             worst.0,
             worst.1

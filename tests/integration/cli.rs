@@ -235,9 +235,11 @@ fn effort_is_reported_for_bounded_keys_and_a_bad_one_is_a_usage_error() {
     let bounded = ["--keys", "bounded", "--tolerance", "0.1%"];
     let best = json(&bounded);
     let fast = json(&[&bounded[..], &["--effort", "fast"]].concat());
+    let balanced = json(&[&bounded[..], &["--effort", "balanced"]].concat());
     assert_eq!(best["effort"], "best");
     assert_eq!(fast["effort"], "fast");
-    for r in [&best, &fast] {
+    assert_eq!(balanced["effort"], "balanced");
+    for r in [&best, &fast, &balanced] {
         assert!(r["error"]["sampler"]["max_pct"].as_f64().unwrap() <= 0.1);
     }
     assert!(json(&[])["effort"].is_null());
@@ -249,7 +251,7 @@ fn effort_is_reported_for_bounded_keys_and_a_bad_one_is_a_usage_error() {
         .code(2);
     let stderr = String::from_utf8_lossy(&a.get_output().stderr).into_owned();
     assert!(
-        stderr.contains("fast") && stderr.contains("best"),
+        stderr.contains("fast") && stderr.contains("best") && stderr.contains("balanced"),
         "{stderr}"
     );
 }

@@ -25,14 +25,16 @@
 //!    targets in the tangent space of the previous key (slerp from a key is a straight line there),
 //!    quantized to int16 before it is checked, keeps every frame in between within its allowance
 //!    (searched on estimates, the end found then keyed and checked exactly).
-//!    With [`Options::search_frames`] (`--effort best`, the default) the keys come from a
+//!    With [`KeySearch::Wide`] (`--effort best`, the default) the keys come from a
 //!    search over frames instead: each frame extends one of the partial key sets ending there,
 //!    of those with the fewest keys the one from whose last key the next segment reaches
 //!    farthest, to the ends up to four frames before its farthest one, each with its
 //!    least-squares value and that value moved along each tangent axis both ways (on capture
 //!    jitter the value a key leaves the next segment matters more than how far its own segment
-//!    reaches). The search runs on estimates; its keys are then rounded and checked exactly
-//!    (these fits live in `bounded/search.rs`);
+//!    reaches); [`KeySearch::Narrow`] (`--effort balanced`) scores two sets, ends a segment at its
+//!    farthest end and the frame before it, and tries the least-squares values only. The search
+//!    runs on estimates; its keys are then rounded and checked exactly (these fits live in
+//!    `bounded/search.rs`);
 //! 4. the full check: an f64 forward kinematics of the stored values under both runtime models.
 //!    Where a point is over the bound, the allowances of every fit above it are halved at that
 //!    frame and its neighbours, and everything is refit (two or three rounds on the corpus).
@@ -69,7 +71,7 @@ use bvh2gltf_runtime::extras::{AnimationExtras, IkChainExtra};
 use bvh2gltf_runtime::KeyPairSlerp;
 
 mod search;
-use search::{dirty_counts, greedy, key_track, Curve, Keying, Replay, Step, Times};
+use search::{dirty_counts, greedy, key_track, Curve, Keying, Replay, Step, Times, Width};
 
 /// A position tolerance: a length in output units or a share of the skeleton height.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -183,10 +185,8 @@ pub struct Options {
     /// at about twice the rotation fits' time (the meshopt search, which runs several fits and
     /// whose filter bits can step on a few keys, sets it).
     pub own_rotations: bool,
-    /// Key each track by a search over frames (fewer keys; on the longest corpus clip the whole
-    /// conversion takes about 4 times as long); off, each segment simply reaches as far as it
-    /// can.
-    pub search_frames: bool,
+    /// How each track's keys are searched for.
+    pub key_search: KeySearch,
     /// The decimal step static translations are written at ([`translation_quantum`]); `None`:
     /// that of this fit's own tolerance. The meshopt search gives every share's fit the step of
     /// the whole tolerance, so the clips of a joined file share one rest pose.
@@ -231,6 +231,33 @@ const GRID_FINE_BITS: i32 = 8;
 /// less, more than a quarter. `None` for a frame time that is not a positive finite number.
 pub fn time_grid_exponent(frame_time: f64) -> Option<i32> {
     (frame_time.is_finite() && frame_time > 0.0).then(|| frame_time.log2().floor() as i32 - 1)
+}
+
+/// How a bounded fit searches for each track's keys (measured on the longest corpus clip, CMU
+/// 01_03 at 0.1 %, docs/BENCHMARKS.md fifteenth pass: the whole conversion about 3.6, 4.4 and
+/// 14 times the default keys' time; over the corpus 12 % and 4 % more core bytes than `Wide`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum KeySearch {
+    /// Each segment reaches as far as it can (`--effort fast`).
+    Greedy,
+    /// A search over frames extending, at each frame, the partial key set whose next segment
+    /// reaches farthest to that segment's end and the frame before it (`--effort balanced`).
+    Narrow,
+    /// The same search scoring more sets, ending segments up to four frames back, with moved
+    /// key values too (`--effort best`).
+    #[default]
+    Wide,
+}
+
+impl KeySearch {
+    /// How the fits key a track.
+    fn keying(self) -> Keying {
+        match self {
+            KeySearch::Greedy => Keying::Greedy,
+            KeySearch::Narrow => Keying::Frames(Width::NARROW),
+            KeySearch::Wide => Keying::Frames(Width::WIDE),
+        }
+    }
 }
 
 /// Whether and how a fit also keys a rotation from the source's own local rotations (which may
@@ -2329,11 +2356,7 @@ fn fit_smallest(
         OwnFit::Skip
     };
     let how = |own, keying| Fitting { own, keying };
-    let keying = if opts.search_frames {
-        Keying::Frames
-    } else {
-        Keying::Greedy
-    };
+    let keying = opts.key_search.keying();
     let first = fit(
         src,
         base.clone(),
@@ -2351,7 +2374,7 @@ fn fit_smallest(
     // (the look-ahead still left the smallest file on 2 of the 45 small corpus clips at 0.1 %,
     // 8 % smaller than the search on xia_neutral_01_000).
     let mut others = vec![how(OwnFit::Trusted, keying)];
-    if opts.search_frames {
+    if opts.key_search != KeySearch::Greedy {
         for k in [Keying::LookAhead, Keying::Greedy] {
             others.extend([how(own, k), how(OwnFit::Trusted, k)]);
         }
@@ -3037,7 +3060,7 @@ mod tests {
             &vec![false; src.frames],
             Fitting {
                 own: OwnFit::Skip,
-                keying: Keying::Frames,
+                keying: KeySearch::Wide.keying(),
             },
             &mut memo,
         );
@@ -3201,7 +3224,7 @@ mod tests {
             own_rotations: false,
             plainer_fits: true,
             time_grid: false,
-            search_frames: true,
+            key_search: KeySearch::Wide,
             translation_step: None,
             compressed_sharing: false,
         }
@@ -3256,11 +3279,13 @@ mod tests {
             None,
             &mut Vec::new(),
         );
-        let searched = search_frames(&curve, Times::own(&times), &forced);
-        for (frames, keys) in [&plain, &ahead, &searched] {
+        let searched = search_frames(&curve, Times::own(&times), &forced, Width::WIDE);
+        let narrow = search_frames(&curve, Times::own(&times), &forced, Width::NARROW);
+        for (frames, keys) in [&plain, &ahead, &searched, &narrow] {
             assert_segments_pass(&curve, &times, (frames, keys), "");
         }
-        // (217 keys greedy, 162 looking ahead, 139 searched when this test was written)
+        // (217 keys greedy, 162 looking ahead, 139 searched when this test was written; 180
+        // searched narrowly, 138 widely, when the narrow search came)
         assert!(
             ahead.0.len() * 10 <= plain.0.len() * 9,
             "{} keys looking ahead, {} greedy",
@@ -3270,6 +3295,13 @@ mod tests {
         assert!(
             searched.0.len() * 10 <= plain.0.len() * 8,
             "{} keys searched over frames, {} greedy",
+            searched.0.len(),
+            plain.0.len()
+        );
+        assert!(
+            narrow.0.len() * 10 <= plain.0.len() * 9 && searched.0.len() <= narrow.0.len(),
+            "{} keys searched narrowly, {} widely, {} greedy",
+            narrow.0.len(),
             searched.0.len(),
             plain.0.len()
         );
@@ -3294,12 +3326,18 @@ mod tests {
             for i in (7..f).step_by(9) {
                 forced[i] = true;
             }
-            let (frames, keys) = search_frames(&curve, Times::own(&times), &forced);
-            assert_eq!(frames.len(), keys.len());
-            for (i, _) in forced.iter().enumerate().filter(|x| *x.1) {
-                assert!(frames.contains(&i), "forced frame {i} of {f} not keyed");
+            for width in [Width::WIDE, Width::NARROW] {
+                let (frames, keys) = search_frames(&curve, Times::own(&times), &forced, width);
+                assert_eq!(frames.len(), keys.len());
+                for (i, _) in forced.iter().enumerate().filter(|x| *x.1) {
+                    assert!(
+                        frames.contains(&i),
+                        "forced frame {i} of {f} not keyed ({width:?})"
+                    );
+                }
+                let what = format!("{f} frames, {width:?}: ");
+                assert_segments_pass(&curve, &times, (&frames, &keys), &what);
             }
-            assert_segments_pass(&curve, &times, (&frames, &keys), &format!("{f} frames: "));
         }
     }
 
@@ -3308,9 +3346,9 @@ mod tests {
         let bvh = clip(600);
         let conv = Conversion::new(0.01, UpAxis::Y);
         let height = bvh2gltf_bvh::fk::height(&bvh);
-        let fit = |search_frames| {
+        let fit = |key_search| {
             let opts = Options {
-                search_frames,
+                key_search,
                 ..plain_options(0.001 * height * 0.01)
             };
             let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");
@@ -3318,8 +3356,16 @@ mod tests {
             assert!(pct <= 0.1, "{pct}");
             out.stats.keys
         };
-        let (plain, searched) = (fit(false), fit(true));
-        assert!(searched < plain, "{searched} keys searched, {plain} greedy");
+        let (plain, narrow, searched) = (
+            fit(KeySearch::Greedy),
+            fit(KeySearch::Narrow),
+            fit(KeySearch::Wide),
+        );
+        // (2,124 greedy, 2,072 narrowly, 2,061 widely when the narrow search came)
+        assert!(
+            searched <= narrow && narrow < plain,
+            "{searched} keys searched widely, {narrow} narrowly, {plain} greedy"
+        );
     }
 
     #[test]

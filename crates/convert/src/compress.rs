@@ -74,8 +74,8 @@ pub struct Search {
     /// After the search, lower the bits of single rotation outputs wherever the points they
     /// move still have room under the bound.
     pub refine_rotations: bool,
-    /// Whether the key fits search over frames ([`bounded::Options::search_frames`]).
-    pub search_frames: bool,
+    /// How the key fits search for keys ([`bounded::Options::key_search`]).
+    pub key_search: bounded::KeySearch,
     /// Whether the key fits store their times on a power-of-two grid
     /// ([`bounded::Options::time_grid`]), which the exponential filter stores exactly in few bits
     /// (all but the fits keeping every frame, [`Search::dense_shares`]).
@@ -103,7 +103,7 @@ impl Default for Search {
             time_bits: vec![12, 14, 16, 18, 20],
             falloffs: vec![0, 1, 2, 3],
             refine_rotations: true,
-            search_frames: true,
+            key_search: bounded::KeySearch::Wide,
             time_grid: true,
             compressed_sharing: true,
             guard: 0.02,
@@ -857,7 +857,7 @@ pub fn meshopt_within(
             // (a key at every frame plays each frame exactly only at the frame's own time, in
             // the regular steps the filters pack best; one time set costs little)
             time_grid: search.time_grid && !dense,
-            search_frames: search.search_frames,
+            key_search: search.key_search,
             translation_step: Some(step),
             compressed_sharing: search.compressed_sharing && !dense,
         };
@@ -1461,7 +1461,7 @@ mod tests {
             ik: Vec::new(),
             contacts: Vec::new(),
             own_rotations: true,
-            search_frames: true,
+            key_search: bounded::KeySearch::Wide,
             translation_step: None,
             plainer_fits: false,
             time_grid: true,

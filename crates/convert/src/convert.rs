@@ -425,7 +425,7 @@ fn convert_source(src: &Source, name: &str, settings: &Settings) -> Result<Prepa
             own_rotations: false,
             plainer_fits: true,
             time_grid: false,
-            search_frames: settings.effort == Effort::Best,
+            key_search: settings.effort.key_search(),
             translation_step: None,
             compressed_sharing: false,
         };
@@ -586,7 +586,7 @@ fn encode_meshopt(
         settings.name.as_deref().unwrap_or(name),
         tolerance,
         &crate::compress::Search {
-            search_frames: settings.effort == Effort::Best,
+            key_search: settings.effort.key_search(),
             // a joined file stores every clip's times in one view: on one grid only if every
             // clip's fit keyed on it, which a clip's own search does not promise (its dense fit
             // keys at the frames' own times)

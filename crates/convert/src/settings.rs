@@ -45,12 +45,14 @@ impl Compress {
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Effort {
-    /// Each key ends its segment as far as it reaches: about 4 times faster.
+    /// Each key ends its segment as far as it reaches: about 4 times faster than `best`.
     Fast,
     /// Keys by a search over frames, each frame extending the partial key set whose next
     /// segment reaches farthest: fewer bytes.
     #[default]
     Best,
+    /// The same search, narrower: about 3 times faster than `best` for a few % more bytes.
+    Balanced,
 }
 
 impl Effort {
@@ -59,6 +61,16 @@ impl Effort {
         match self {
             Effort::Fast => "fast",
             Effort::Best => "best",
+            Effort::Balanced => "balanced",
+        }
+    }
+
+    /// How a bounded fit at this effort searches for keys.
+    pub fn key_search(self) -> crate::bounded::KeySearch {
+        match self {
+            Effort::Fast => crate::bounded::KeySearch::Greedy,
+            Effort::Best => crate::bounded::KeySearch::Wide,
+            Effort::Balanced => crate::bounded::KeySearch::Narrow,
         }
     }
 }
@@ -525,8 +537,9 @@ pub struct SettingsPatch {
     #[cfg_attr(feature = "cli", arg(long, value_enum))]
     pub compress: Option<Compress>,
     /// How hard --keys bounded works for fewer keys: best (a search over frames for the keys
-    /// whose segments reach farthest) or fast (each segment as long as it reaches, about 4 times
-    /// faster, 5-20 % more core bytes) [default: best].
+    /// whose segments reach farthest), balanced (the same search, narrower: about 3 times
+    /// faster, a few % more core bytes) or fast (each segment as long as it reaches, about 4
+    /// times faster, 5-22 % more core bytes) [default: best].
     #[cfg_attr(feature = "cli", arg(long, value_enum))]
     pub effort: Option<Effort>,
     /// How root and joint position channels relate to the OFFSET: replace (the channels are the

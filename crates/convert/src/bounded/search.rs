@@ -100,8 +100,8 @@ pub(super) enum Keying {
     /// Each key is picked by how far the next segment then reaches ([`look_ahead`]).
     LookAhead,
     /// A search over frames, each frame extending one of the partial key sets ending there
-    /// ([`search_frames`]).
-    Frames,
+    /// ([`search_frames`]), as wide as the [`Width`] says.
+    Frames(Width),
 }
 
 /// Keys one track as `keying` says: a greedy fit replays an earlier run's steps where it can
@@ -114,9 +114,9 @@ pub(super) fn key_track<C: Curve>(
     steps: &mut Vec<Step<C::K>>,
 ) -> (Vec<usize>, Vec<C::K>) {
     match keying {
-        Keying::Frames => {
+        Keying::Frames(width) => {
             steps.clear();
-            search_frames(c, times, forced)
+            search_frames(c, times, forced, width)
         }
         Keying::Greedy => greedy_replay(c, times, (forced, false), replay, steps),
         Keying::LookAhead => greedy_replay(c, times, (forced, true), replay, steps),
@@ -426,17 +426,44 @@ fn look_ahead<C: Curve>(
     (good, read)
 }
 
-/// How many of the partial key sets ending at a frame [`search_frames`] scores (1 to all
-/// measured, docs/BENCHMARKS.md tenth pass; 12 until the scoring searches started at the reach to
-/// beat, which made 24 cost what 12 had: 16 and 32 measured then too, fourteenth pass).
-const FRAME_SPREAD: usize = 24;
-// (the spread picks `FRAME_SPREAD` evenly spaced candidates: two at least)
-const _: () = assert!(FRAME_SPREAD >= 2);
+/// How widely [`search_frames`] searches (docs/BENCHMARKS.md, tenth, fourteenth and fifteenth
+/// passes).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) struct Width {
+    /// How many of the partial key sets ending at a frame are scored (two at least: the spread
+    /// picks that many evenly spaced candidates).
+    spread: usize,
+    /// How many frames before its farthest end a segment is also ended at.
+    back: usize,
+    /// How many values each end is tried with: its least-squares one, then that value moved by
+    /// [`FRAME_STEP`] along each tangent axis both ways (1, 3, 5 or 7).
+    values: usize,
+}
 
-/// How many frames before its farthest end [`search_frames`] also ends a segment at (3 until
-/// the fourteenth pass of docs/BENCHMARKS.md: 4 left 0.2-0.5 % fewer bytes, 5 fewer than 3 but
-/// more than 4).
-const FRAME_BACK: usize = 4;
+// (the spread picks `spread` evenly spaced candidates, two at least; `value_move` moves along
+// three axes)
+const _: () = assert!(Width::WIDE.spread >= 2 && Width::NARROW.spread >= 2);
+const _: () = assert!(Width::WIDE.values <= 7 && Width::NARROW.values <= 7);
+
+impl Width {
+    /// `--effort best`: 24 sets scored (1 to all measured in the tenth pass; 12 until the
+    /// scoring searches started at the reach to beat, which made 24 cost what 12 had: 16 and 32
+    /// measured then too, fourteenth pass), ends up to four frames back (3 until the fourteenth
+    /// pass: 4 left 0.2-0.5 % fewer bytes, 5 fewer than 3 but more than 4), every moved value.
+    pub(super) const WIDE: Width = Width {
+        spread: 24,
+        back: 4,
+        values: 7,
+    };
+    /// `--effort balanced`: two sets scored, the farthest end and the frame before it, the
+    /// least-squares values only (on CMU 01_03 the fit takes a fifth of the wide search's
+    /// time for 3 % more bytes; fifteenth pass).
+    pub(super) const NARROW: Width = Width {
+        spread: 2,
+        back: 1,
+        values: 1,
+    };
+}
 
 /// How far [`search_frames`] moves a key's value from the least-squares one, in units of
 /// [`Curve::scale`].
@@ -479,17 +506,19 @@ struct Scored<K> {
 
 /// Keys by a search over frames (the fit of [`Keying::Frames`]). Each frame holds the partial
 /// key sets that end there and extends one of them: of those with the fewest keys, the one from
-/// whose last key the next segment reaches farthest (up to [`FRAME_SPREAD`] of them scored by
+/// whose last key the next segment reaches farthest (up to `width.spread` of them scored by
 /// the search [`longest`] runs, on estimates: [`Curve::segment_estimate`], values not rounded
-/// for storage). It is extended to the ends up to [`FRAME_BACK`] frames before its farthest one,
-/// each with its least-squares value and that value moved by [`FRAME_STEP`] along each tangent
-/// axis both ways (a moved value's segment is checked once its set is scored). The set chosen at
+/// for storage). It is extended to the ends up to `width.back` frames before its farthest one,
+/// each with its least-squares value and (`width.values` of them in all) that value moved by
+/// [`FRAME_STEP`] along the tangent axes both ways (a moved value's segment is checked once its
+/// set is scored). The set chosen at
 /// the last frame is rounded for storage and each segment checked exactly; a segment that fails
 /// is keyed greedily up to its end.
 pub(super) fn search_frames<C: Curve>(
     c: &C,
     times: Times<'_>,
     forced: &[bool],
+    width: Width,
 ) -> (Vec<usize>, Vec<C::K>) {
     let f = times.len();
     let next_forced = next_forced_frames(forced);
@@ -521,11 +550,11 @@ pub(super) fn search_frames<C: Curve>(
                 .count();
             let group = &order[g0..g0 + n];
             g0 += n;
-            let spread: Vec<usize> = if n <= FRAME_SPREAD {
+            let spread: Vec<usize> = if n <= width.spread {
                 group.to_vec()
             } else {
-                (0..FRAME_SPREAD)
-                    .map(|y| group[y * (n - 1) / (FRAME_SPREAD - 1)])
+                (0..width.spread)
+                    .map(|y| group[y * (n - 1) / (width.spread - 1)])
                     .collect()
             };
             // the spread first; when none of it passes, the first of the rest that does
@@ -580,7 +609,7 @@ pub(super) fn search_frames<C: Curve>(
             });
             continue;
         };
-        let first = gb.saturating_sub(FRAME_BACK).max(a + 1);
+        let first = gb.saturating_sub(width.back).max(a + 1);
         for (b, at_b) in states.iter_mut().enumerate().take(gb + 1).skip(first) {
             let base = if b == gb {
                 gv
@@ -591,7 +620,7 @@ pub(super) fn search_frames<C: Curve>(
                 }
             };
             let step = FRAME_STEP * c.scale(b);
-            for k in 0..7 {
+            for k in 0..width.values {
                 let y = value_move(k, step);
                 let est = if k == 0 {
                     base
