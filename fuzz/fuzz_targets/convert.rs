@@ -1,9 +1,11 @@
-//! Any bytes: parse + convert (the first byte picks the key mode) gives a model or an error,
-//! never a panic; a model that converts encodes and reads back.
+//! Any bytes: parse + convert (the first byte picks the key mode, IK targets and the bounded
+//! keys' effort) gives a model or an error, never a panic; a model that converts encodes and
+//! reads back.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
 
 use bvh2gltf_convert::keys::KeyMode;
+use bvh2gltf_convert::settings::Effort;
 use bvh2gltf_convert::Settings;
 
 fuzz_target!(|data: &[u8]| {
@@ -22,7 +24,12 @@ fuzz_target!(|data: &[u8]| {
         1 => KeyMode::Features,
         _ => KeyMode::Bounded,
     };
-    let mut settings = Settings::default().with_keys(keys);
+    let effort = match (mode >> 5) % 3 {
+        0 => Effort::Best,
+        1 => Effort::Balanced,
+        _ => Effort::Fast,
+    };
+    let mut settings = Settings::default().with_keys(keys).with_effort(effort);
     settings.ik_targets = mode & 0x10 != 0;
     if let Ok(prepared) = bvh2gltf_convert::convert::convert_bvh(&bvh, "fuzz", &settings) {
         if let Ok(enc) = bvh2gltf_convert::write::encode(&prepared.model, None) {

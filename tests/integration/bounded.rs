@@ -70,10 +70,12 @@ fn samples_stay_within_the_bound_and_are_smaller_than_all_keys() {
     for f in util::samples() {
         let out = dir.path().join("b.glb");
         let (bytes, _) = check_bound(&f, &out, &bounded("0.1%"));
-        // the default effort looks ahead; a small clip's file is never larger for it
+        // the default effort searches over frames; a small clip also tries the fast effort's
+        // fits and keeps the smallest (as it is before the GLB pads its chunks), so its file is
+        // not larger
         let (fast, _) = check_bound(&f, &out, &bounded("0.1%").with_effort(Effort::Fast));
         assert!(bytes <= fast, "{}: best {bytes} > fast {fast}", f.display());
-        // (a small clip's balanced fits include the fast ones, as the best's do)
+        // (a small clip's balanced fits include the fast ones too)
         let balanced = bounded("0.1%").with_effort(Effort::Balanced);
         let (narrow, _) = check_bound(&f, &out, &balanced);
         assert!(
@@ -110,7 +112,7 @@ fn samples_stay_within_the_bound_and_are_smaller_than_all_keys() {
     }
     assert!(
         smaller_than_fast > 0,
-        "looking ahead made no sample smaller"
+        "searching over frames made no sample smaller"
     );
 }
 

@@ -219,11 +219,16 @@ fn sweep_takes_the_effort_to_its_bounded_fits() {
         (cells[4].parse().unwrap(), cells[5].parse().unwrap())
     };
     let ((best_bytes, best_keys), (fast_bytes, fast_keys)) = (row("best"), row("fast"));
+    let (balanced_bytes, balanced_keys) = row("balanced");
     assert!(
-        best_bytes <= fast_bytes,
-        "best {best_bytes} B, fast {fast_bytes} B"
+        best_bytes <= fast_bytes && balanced_bytes <= fast_bytes,
+        "best {best_bytes} B, balanced {balanced_bytes} B, fast {fast_bytes} B"
     );
-    assert_ne!(best_keys, fast_keys, "the effort did not reach the fits");
+    // (3,602 / 3,684 / 3,778 keys when the balanced effort came)
+    assert!(
+        best_keys != fast_keys && balanced_keys != best_keys && balanced_keys != fast_keys,
+        "the effort did not reach the fits: {best_keys} / {balanced_keys} / {fast_keys} keys"
+    );
 }
 
 #[test]

@@ -234,14 +234,14 @@ pub fn time_grid_exponent(frame_time: f64) -> Option<i32> {
 }
 
 /// How a bounded fit searches for each track's keys (measured on the longest corpus clip, CMU
-/// 01_03 at 0.1 %, docs/BENCHMARKS.md fifteenth pass: the whole conversion about 3.6, 4.4 and
+/// 01_03 at 0.1 %, docs/BENCHMARKS.md fifteenth pass: the whole conversion about 3.6, 4.5 and
 /// 14 times the default keys' time; over the corpus 12 % and 4 % more core bytes than `Wide`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum KeySearch {
     /// Each segment reaches as far as it can (`--effort fast`).
     Greedy,
-    /// A search over frames extending, at each frame, the partial key set whose next segment
-    /// reaches farthest to that segment's end and the frame before it (`--effort balanced`).
+    /// A search over frames extending, at each frame, the farther-reaching of two scored partial
+    /// key sets to its next segment's end and the frame before it (`--effort balanced`).
     Narrow,
     /// The same search scoring more sets, ending segments up to four frames back, with moved
     /// key values too (`--effort best`).
@@ -3346,9 +3346,11 @@ mod tests {
         let bvh = clip(600);
         let conv = Conversion::new(0.01, UpAxis::Y);
         let height = bvh2gltf_bvh::fk::height(&bvh);
+        // (one fit each: the plainer fits a small clip also tries are the same for all three)
         let fit = |key_search| {
             let opts = Options {
                 key_search,
+                plainer_fits: false,
                 ..plain_options(0.001 * height * 0.01)
             };
             let out = build(&bvh, &conv, "t", &opts).expect("the bound is met");
@@ -3361,7 +3363,7 @@ mod tests {
             fit(KeySearch::Narrow),
             fit(KeySearch::Wide),
         );
-        // (2,124 greedy, 2,072 narrowly, 2,061 widely when the narrow search came)
+        // (2,126 greedy, 2,091 narrowly, 2,061 widely when the narrow search came)
         assert!(
             searched <= narrow && narrow < plain,
             "{searched} keys searched widely, {narrow} narrowly, {plain} greedy"

@@ -47,12 +47,12 @@ impl Compress {
 pub enum Effort {
     /// Each key ends its segment as far as it reaches: about 4 times faster than `best`.
     Fast,
+    /// The search of `best`, narrower: about 3 times faster than `best` for a few % more bytes.
+    Balanced,
     /// Keys by a search over frames, each frame extending the partial key set whose next
     /// segment reaches farthest: fewer bytes.
     #[default]
     Best,
-    /// The same search, narrower: about 3 times faster than `best` for a few % more bytes.
-    Balanced,
 }
 
 impl Effort {
@@ -60,8 +60,8 @@ impl Effort {
     pub fn name(self) -> &'static str {
         match self {
             Effort::Fast => "fast",
-            Effort::Best => "best",
             Effort::Balanced => "balanced",
+            Effort::Best => "best",
         }
     }
 
@@ -69,8 +69,8 @@ impl Effort {
     pub fn key_search(self) -> crate::bounded::KeySearch {
         match self {
             Effort::Fast => crate::bounded::KeySearch::Greedy,
-            Effort::Best => crate::bounded::KeySearch::Wide,
             Effort::Balanced => crate::bounded::KeySearch::Narrow,
+            Effort::Best => crate::bounded::KeySearch::Wide,
         }
     }
 }
@@ -826,9 +826,13 @@ mod tests {
         assert!(!s.text().contains("effort"), "{}", s.text());
         s.keys = KeyMode::Bounded;
         assert!(s.text().ends_with(" effort=fast"), "{}", s.text());
+        s.effort = Effort::Balanced;
+        assert!(s.text().ends_with(" effort=balanced"), "{}", s.text());
         s.effort = Effort::Best;
         assert!(!s.text().contains("effort"), "{}", s.text());
         let mut p = SettingsPatch::default();
+        set(&mut p, "effort", "balanced".into()).unwrap();
+        assert_eq!(Settings::default().patched(&p).effort, Effort::Balanced);
         set(&mut p, "effort", "fast".into()).unwrap();
         assert_eq!(Settings::default().patched(&p).effort, Effort::Fast);
         assert!(set(&mut p, "effort", "hardest".into()).is_err());

@@ -440,10 +440,12 @@ pub(super) struct Width {
     values: usize,
 }
 
-// (the spread picks `spread` evenly spaced candidates, two at least; `value_move` moves along
-// three axes)
+// (the spread picks `spread` evenly spaced candidates, two at least; the least-squares value
+// is always tried, so every extended set leaves a checked one, and `value_move` moves along
+// three axes both ways)
 const _: () = assert!(Width::WIDE.spread >= 2 && Width::NARROW.spread >= 2);
-const _: () = assert!(Width::WIDE.values <= 7 && Width::NARROW.values <= 7);
+const _: () = assert!(Width::WIDE.values % 2 == 1 && Width::WIDE.values <= 7);
+const _: () = assert!(Width::NARROW.values % 2 == 1 && Width::NARROW.values <= 7);
 
 impl Width {
     /// `--effort best`: 24 sets scored (1 to all measured in the tenth pass; 12 until the
