@@ -9,7 +9,8 @@ for f in ../samples/*.bvh; do
   n=$(basename "$f" .bvh)
   cp "$f" "corpus/parse_bvh/$n.bvh"
   # a short clip keeps the convert seeds fast: the header and first 20 frames
-  for m in 0 1 2 17; do
+  # (first byte: key mode by % 3, IK targets by 0x10, effort by (>> 5) % 3: 32 bounded balanced, 65 bounded fast)
+  for m in 0 1 2 17 32 65; do
     { printf "\\x$(printf %02x $m)"; awk '/^Frames:/ {print "Frames: 20"; next} {print} /^Frame Time/ {n=1} n && ++k > 20 {exit}' "$f"; } > "corpus/convert/$n.$m"
   done
   "$bin" convert "$f" -o "corpus/load_gltf/$n.glb" 2>/dev/null
