@@ -3346,7 +3346,8 @@ mod tests {
         let bvh = clip(600);
         let conv = Conversion::new(0.01, UpAxis::Y);
         let height = bvh2gltf_bvh::fk::height(&bvh);
-        // (one fit each: the plainer fits a small clip also tries are the same for all three)
+        // (one fit each, so that the searches themselves are compared, not the smallest of the
+        // plainer fits a small clip also tries)
         let fit = |key_search| {
             let opts = Options {
                 key_search,

@@ -440,14 +440,16 @@ pub(super) struct Width {
     values: usize,
 }
 
-// (the spread picks `spread` evenly spaced candidates, two at least; the least-squares value
-// is always tried, so every extended set leaves a checked one, and `value_move` moves along
-// three axes both ways)
-const _: () = assert!(Width::WIDE.spread >= 2 && Width::NARROW.spread >= 2);
-const _: () = assert!(Width::WIDE.values % 2 == 1 && Width::WIDE.values <= 7);
-const _: () = assert!(Width::NARROW.values % 2 == 1 && Width::NARROW.values <= 7);
+const _: () = assert!(Width::WIDE.holds() && Width::NARROW.holds());
 
 impl Width {
+    /// Whether the search can run this wide: the spread picks `spread` evenly spaced
+    /// candidates (two at least); the least-squares value is always tried, so every extended set
+    /// leaves a checked one, and `value_move` moves along three axes both ways.
+    const fn holds(self) -> bool {
+        self.spread >= 2 && self.values % 2 == 1 && self.values <= 7
+    }
+
     /// `--effort best`: 24 sets scored (1 to all measured in the tenth pass; 12 until the
     /// scoring searches started at the reach to beat, which made 24 cost what 12 had: 16 and 32
     /// measured then too, fourteenth pass), ends up to four frames back (3 until the fourteenth
